@@ -1,0 +1,3 @@
+from lcprep.cli import main
+
+main()

@@ -1,0 +1,100 @@
+"""`lcprep` command line: a thin click layer over the library.
+
+Each command lives in its own module (``lcprep/cli/<name>.py``) exposing ``command``; modules are
+imported only when their command runs, so ``lcprep --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import click
+
+from lcprep._version import __version__
+from lcprep.errors import LcprepError
+
+# command name -> module under lcprep.cli
+COMMANDS: dict[str, str] = {
+    "synth": "synth",
+    "info": "info",
+    "build": "build",
+    "verify": "verify",
+    "stats": "stats",
+    "export-mcap": "export_mcap",
+    "preview": "preview",
+    "push": "share",
+    "pull": "share",
+    "merge": "merge",
+}
+
+SHORT_HELP: dict[str, str] = {
+    "synth": "Write synthetic PREVENTION drives.",
+    "info": "Summarise a drive: frames, tracks, events, problems.",
+    "build": "Build WebDataset shards of ROI clips, flow and labels.",
+    "verify": "Recheck a dataset against its manifest and schemas.",
+    "stats": "Print the class / split / scale table of a dataset.",
+    "export-mcap": "Export a drive or dataset samples to MCAP for Foxglove.",
+    "preview": "Write a contact-sheet PNG of one sample.",
+    "push": "Copy a built dataset to an object store or web server.",
+    "pull": "Copy a dataset from a URL to a local folder.",
+    "merge": "Join the manifests of a statically split build.",
+}
+
+
+class LazyGroup(click.Group):
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return [name for name in COMMANDS if self._module(name) is not None]
+
+    def _module(self, name: str):
+        try:
+            return importlib.import_module(f"lcprep.cli.{COMMANDS[name]}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"lcprep.cli.{COMMANDS[name]}":
+                return None
+            raise
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name not in COMMANDS:
+            return None
+        module = self._module(name)
+        if module is None:
+            return None
+        attr = "command" if COMMANDS[name] != "share" else name.replace("-", "_")
+        return getattr(module, attr)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="lcprep")
+def cli() -> None:
+    """Turn PREVENTION drives into verified WebDataset shards of lane-change samples.
+
+    \b
+    Example:
+      lcprep synth demo/drives
+      lcprep info demo/drives/RECORD1/DRIVE1
+      lcprep build demo/drives --out demo/shards --roi x3 --tte 20
+    """
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: user errors become one line on stderr and exit code 2, never a traceback."""
+    try:
+        rv = cli.main(args=argv, prog_name="lcprep", standalone_mode=False)
+    except click.exceptions.Abort:
+        click.echo("lcprep: aborted", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except LcprepError as exc:
+        click.echo(f"lcprep: error: {exc}", err=True)
+        sys.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        click.echo("lcprep: interrupted", err=True)
+        sys.exit(130)
+    except OSError as exc:
+        click.echo(f"lcprep: error: {exc}", err=True)
+        sys.exit(1)
+    if isinstance(rv, int) and rv:
+        sys.exit(rv)

@@ -1,0 +1,40 @@
+"""Errors that the CLI turns into one line and a non-zero exit."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class LcprepError(Exception):
+    """Base of every error a user can cause (bad input, bad config). The CLI prints it, exits 2."""
+
+    exit_code = 2
+
+
+class FormatError(LcprepError):
+    """A file does not follow its format. Always names file, 1-based line, the text, what was expected."""
+
+    def __init__(self, path: str | Path, line: int | None, text: str, expected: str):
+        self.path = str(path)
+        self.line = line
+        self.text = text
+        self.expected = expected
+        where = f"{self.path}:{line}" if line is not None else self.path
+        shown = text if len(text) <= 120 else text[:117] + "..."
+        super().__init__(f"{where}: expected {expected}, got {shown!r}")
+
+
+class MissingInputError(LcprepError):
+    """A file or folder the command needs is not there."""
+
+
+class VideoError(LcprepError):
+    """A video cannot be opened, or a frame cannot be decoded (names the frame index)."""
+
+
+class ConfigError(LcprepError):
+    """An option or combination of options is invalid."""
+
+
+class IntegrityError(LcprepError):
+    """A dataset does not match its manifest (checksum, count, schema)."""

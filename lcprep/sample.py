@@ -1,0 +1,173 @@
+"""The sample encoding: the only module that knows how members are laid out in a shard.
+
+A sample on disk is a WebDataset group of members sharing one key::
+
+    KEY.rgb.jpg | KEY.rgb.png | KEY.rgb.npy     N RGB frames of S x S (images: a vertical filmstrip)
+    KEY.flow.npy | KEY.flow.png                 N-1 flow fields, x and y, uint8-quantised
+    KEY.cls                                     class as ASCII digits (0 NLC, 1 LLC, 2 RLC)
+    KEY.json                                    metadata (schemas/sample.schema.json)
+
+Every member has an extension stock decoders read; none is pickle. ``decode_sample`` is what the
+trainer, the MCAP export and the previews call; nothing else parses members.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+RGB_CODECS = ("jpg", "png", "npy")
+FLOW_CODECS = ("npy", "png")
+LOSSY_CODECS = frozenset({"jpg"})
+
+# Flow quantisation: q = round(v / bound * 127) + 128, clipped to 1..255. Zero maps to 128 exactly
+# and negation is exact (q -> 256 - q), so a horizontal flip can be done on the stored values.
+FLOW_ZERO = 128
+FLOW_STEPS = 127
+
+
+@dataclass
+class Sample:
+    key: str
+    rgb: np.ndarray  # (N, S, S, 3) uint8, RGB order
+    flow: np.ndarray  # (N-1, S, S, 2) float32, pixels (x, y)
+    label: int
+    meta: dict[str, Any]
+
+
+def quantise_flow(flow: np.ndarray, bound: float) -> np.ndarray:
+    """float flow in pixels -> uint8 codes; values beyond +-bound saturate."""
+    q = np.rint(np.asarray(flow, dtype=np.float32) * (FLOW_STEPS / bound)) + FLOW_ZERO
+    return np.clip(q, 1, 255).astype(np.uint8)
+
+
+def dequantise_flow(q: np.ndarray, bound: float) -> np.ndarray:
+    return (q.astype(np.float32) - FLOW_ZERO) * np.float32(bound / FLOW_STEPS)
+
+
+def _npy_bytes(a: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, np.ascontiguousarray(a), allow_pickle=False)
+    return buf.getvalue()
+
+
+def _npy_load(b: bytes) -> np.ndarray:
+    return np.load(io.BytesIO(b), allow_pickle=False)
+
+
+def _imencode(ext: str, img: np.ndarray, jpeg_quality: int) -> bytes:
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if ext == "jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 3]
+    ok, buf = cv2.imencode("." + ext, img, params)
+    if not ok:
+        raise ValueError(f"cannot encode {ext} image of shape {img.shape}")
+    return buf.tobytes()
+
+
+def _imdecode(b: bytes, flags: int) -> np.ndarray:
+    img = cv2.imdecode(np.frombuffer(b, dtype=np.uint8), flags)
+    if img is None:
+        raise ValueError("member is not a decodable image")
+    return img
+
+
+def encode_rgb(rgb: np.ndarray, codec: str, jpeg_quality: int = 90) -> tuple[str, bytes]:
+    """(N, S, S, 3) uint8 RGB -> (member name, bytes)."""
+    if codec == "npy":
+        return "rgb.npy", _npy_bytes(rgb)
+    if codec not in RGB_CODECS:
+        raise ValueError(f"unknown rgb codec {codec!r}; choose from {RGB_CODECS}")
+    n, s, w, _ = rgb.shape
+    strip = np.ascontiguousarray(rgb[..., ::-1]).reshape(n * s, w, 3)  # BGR for OpenCV
+    return f"rgb.{codec}", _imencode(codec, strip, jpeg_quality)
+
+
+def encode_flow_codes(q: np.ndarray, codec: str) -> tuple[str, bytes]:
+    """(N-1, S, S, 2) uint8 codes -> (member name, bytes)."""
+    if codec == "npy":
+        return "flow.npy", _npy_bytes(q)
+    if codec != "png":
+        raise ValueError(f"unknown flow codec {codec!r}; choose from {FLOW_CODECS}")
+    n, s, w, _ = q.shape
+    # One grayscale strip: row block i holds field i, x on the left half and y on the right.
+    strip = np.concatenate([q[..., 0], q[..., 1]], axis=2).reshape(n * s, 2 * w)
+    return "flow.png", _imencode("png", strip, 0)
+
+
+def encode_sample(
+    key: str,
+    rgb: np.ndarray,
+    flow_codes: np.ndarray,
+    label: int,
+    meta: dict[str, Any],
+    rgb_codec: str = "jpg",
+    flow_codec: str = "npy",
+    jpeg_quality: int = 90,
+) -> dict[str, bytes | str]:
+    """Members of one sample, ready for a WebDataset TarWriter (``__key__`` included)."""
+    if "." in key:
+        raise ValueError(f"sample key must not contain dots: {key!r}")
+    rgb_name, rgb_bytes = encode_rgb(rgb, rgb_codec, jpeg_quality)
+    flow_name, flow_bytes = encode_flow_codes(flow_codes, flow_codec)
+    meta_bytes = json.dumps(meta, sort_keys=True, separators=(",", ":")).encode()
+    return {
+        "__key__": key,
+        rgb_name: rgb_bytes,
+        flow_name: flow_bytes,
+        "cls": str(int(label)).encode(),
+        "json": meta_bytes,
+    }
+
+
+def _member(raw: dict[str, Any], stem: str) -> tuple[str, bytes]:
+    for name, value in raw.items():
+        if name.startswith(stem + ".") and isinstance(value, bytes | bytearray | memoryview):
+            return name.split(".", 1)[1], bytes(value)
+    raise ValueError(f"sample {raw.get('__key__')!r} has no {stem}.* member (members: {sorted(raw)})")
+
+
+def decode_rgb(ext: str, data: bytes, n_frames: int) -> np.ndarray:
+    if ext == "npy":
+        return _npy_load(data)
+    strip = _imdecode(data, cv2.IMREAD_COLOR)
+    h, w, _ = strip.shape
+    if h != n_frames * w:
+        raise ValueError(f"rgb filmstrip of {h}x{w} does not hold {n_frames} square frames")
+    return np.ascontiguousarray(strip[..., ::-1]).reshape(n_frames, w, w, 3)
+
+
+def decode_flow_codes(ext: str, data: bytes, n_fields: int) -> np.ndarray:
+    if ext == "npy":
+        return _npy_load(data)
+    strip = _imdecode(data, cv2.IMREAD_UNCHANGED)
+    h, w2 = strip.shape[:2]
+    w = w2 // 2
+    if strip.ndim != 2 or h != n_fields * w or w2 != 2 * w:
+        raise ValueError(f"flow filmstrip of shape {strip.shape} does not hold {n_fields} fields")
+    fields = strip.reshape(n_fields, w, 2 * w)
+    return np.stack([fields[..., :w], fields[..., w:]], axis=-1)
+
+
+def decode_sample(raw: dict[str, Any]) -> Sample:
+    """A raw WebDataset sample (member name -> bytes) -> arrays, label and metadata."""
+    key = raw.get("__key__", "")
+    meta = json.loads(_member_exact(raw, "json"))
+    n = int(meta["n_frames"])
+    rgb_ext, rgb_data = _member(raw, "rgb")
+    flow_ext, flow_data = _member(raw, "flow")
+    rgb = decode_rgb(rgb_ext, rgb_data, n)
+    q = decode_flow_codes(flow_ext, flow_data, n - 1)
+    flow = dequantise_flow(q, float(meta["flow"]["bound"]))
+    label = int(_member_exact(raw, "cls").decode().strip())
+    return Sample(key=key, rgb=rgb, flow=flow, label=label, meta=meta)
+
+
+def _member_exact(raw: dict[str, Any], name: str) -> bytes:
+    value = raw.get(name)
+    if value is None:
+        raise ValueError(f"sample {raw.get('__key__')!r} has no {name} member")
+    return bytes(value)
