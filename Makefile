@@ -9,7 +9,10 @@ STAMP  := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	# torch is pinned in the [train] extra to the CPU build; never let pip pick a CUDA wheel.
+	# torch first, alone: pip then takes the CPU build of 2.13.0 and the project's pin
+	# (torch==2.13.0 in [train]) is already satisfied, so no multi-GB CUDA wheel is pulled.
+	$(BIN)/pip install --quiet 'torch==2.13.0'
+	$(BIN)/python -c "import torch, sys; sys.exit(0 if not torch.version.cuda else 'CUDA torch installed; expected the CPU build')"
 	$(BIN)/pip install --quiet -e '.[train,dev]'
 	touch $(STAMP)
 
