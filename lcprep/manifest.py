@@ -1,0 +1,502 @@
+"""The dataset contract on disk: build.json, manifest.json, samples.jsonl, and their provenance.
+
+Every JSON file here is written canonically (sorted keys, indent 2, trailing newline) and atomically
+(temp name, fsync, ``os.replace``), so the same build writes the same bytes and a reader never sees a
+half-written file. The packer calls these helpers; ``verify``, ``stats`` and lctrain read with them.
+
+File access for reading goes through :func:`filesystem`, one small function over fsspec, so local
+folders and URLs (``s3://``, ``https://``, ...) are read the same way.
+
+Layout (docs/dataset-format.md)::
+
+    OUT/build.json
+    OUT/roi-x{k}/tte-{t}/manifest.json      written last
+    OUT/roi-x{k}/tte-{t}/samples.jsonl      one row per planned window, sorted by key
+    OUT/roi-x{k}/tte-{t}/{split}-{NNNNNN}.tar
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import json
+import os
+import platform
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from lcprep._version import __version__
+from lcprep.config import BuildConfig
+from lcprep.errors import FormatError, IntegrityError, MissingInputError
+from lcprep.prevention.model import CLASS_NAMES, DriveFiles
+from lcprep.windows import Skipped
+
+BUILD_FORMAT = "lcprep-build"
+DATASET_FORMAT = "lcprep-dataset"
+FORMAT_VERSION = 1
+BUILD_JSON = "build.json"
+MANIFEST = "manifest.json"
+SAMPLES_INDEX = "samples.jsonl"
+SPLITS: tuple[str, ...] = ("train", "val")
+SHARD_RE = re.compile(r"^(train|val)-(\d{6})\.tar$")
+TMP_SUFFIX = ".tmp"
+FLOW_QUANTISATION = "q = clip(round(v / bound * 127) + 128, 1, 255)"
+# Roles of a drive's input files, in the order they are recorded.
+INPUT_ROLES: tuple[str, ...] = (
+    "video",
+    "detections_tracked",
+    "lane_changes",
+    "labels",
+    "intrinsics",
+    "extrinsics",
+    "camera_log",
+)
+_CHUNK = 1 << 20
+
+
+@dataclass(frozen=True)
+class ShardInfo:
+    """One finished shard as the manifest lists it."""
+
+    file: str  # e.g. "train-000003.tar", relative to the dataset folder
+    split: str  # "train" or "val"
+    samples: int
+    bytes: int
+    sha256: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> ShardInfo:
+        return cls(
+            file=str(d["file"]),
+            split=str(d["split"]),
+            samples=int(d["samples"]),
+            bytes=int(d["bytes"]),
+            sha256=str(d["sha256"]),
+        )
+
+    @classmethod
+    def of_file(cls, path: str | Path, split: str, samples: int) -> ShardInfo:
+        """Fingerprint a finished shard on disk."""
+        fp = file_fingerprint(path)
+        return cls(Path(path).name, split, int(samples), fp["bytes"], fp["sha256"])
+
+
+# ----------------------------------------------------------------------------------------- names
+
+
+def dataset_name(scale: int, tte: int) -> str:
+    """``roi-x3/tte-20``: the dataset's folder relative to the build root."""
+    return f"roi-x{int(scale)}/tte-{int(tte)}"
+
+
+def shard_name(split: str, index: int) -> str:
+    """``train-000000.tar``; brace-expandable as ``train-{000000..000007}.tar``."""
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; expected one of {SPLITS}")
+    return f"{split}-{int(index):06d}.tar"
+
+
+def brace_pattern(files: Sequence[str]) -> str | None:
+    """``train-{000000..000007}.tar`` for a contiguous run of shard names of one split, else None."""
+    parsed = [SHARD_RE.match(f) for f in files]
+    if not parsed or not all(parsed):
+        return None
+    splits = {m.group(1) for m in parsed}  # type: ignore[union-attr]
+    idx = sorted(int(m.group(2)) for m in parsed)  # type: ignore[union-attr]
+    if len(splits) != 1 or idx != list(range(idx[0], idx[0] + len(idx))):
+        return None
+    split = splits.pop()
+    if len(idx) == 1:
+        return shard_name(split, idx[0])
+    return f"{split}-{{{idx[0]:06d}..{idx[-1]:06d}}}.tar"
+
+
+# ----------------------------------------------------------------------------------- provenance
+
+
+def file_fingerprint(path: str | Path) -> dict[str, Any]:
+    """``{"bytes": n, "sha256": hex}`` of a local file, read in 1 MiB chunks (videos are large)."""
+    h = hashlib.sha256()
+    n = 0
+    try:
+        with open(path, "rb") as f:
+            while chunk := f.read(_CHUNK):
+                h.update(chunk)
+                n += len(chunk)
+    except FileNotFoundError:
+        raise MissingInputError(f"{path}: file not found") from None
+    return {"bytes": n, "sha256": h.hexdigest()}
+
+
+def _dist_version(name: str) -> str:
+    try:
+        return importlib.metadata.version(name)
+    except importlib.metadata.PackageNotFoundError:
+        return "not-installed"
+
+
+def versions() -> dict[str, str]:
+    """Versions that shape the bytes of a build. Never imports webdataset (it imports torch)."""
+    import cv2
+    import numpy
+
+    return {
+        "lcprep": __version__,
+        "python": platform.python_version(),
+        "numpy": numpy.__version__,
+        "opencv": cv2.__version__,
+        "webdataset": _dist_version("webdataset"),
+    }
+
+
+def _recorded_path(path: Path, root: str | Path | None) -> str:
+    # Relative to the source root the user gave, so build.json names no temp folders.
+    if root is not None:
+        try:
+            return Path(path).resolve().relative_to(Path(root).resolve()).as_posix()
+        except ValueError:
+            pass
+    return Path(path).as_posix()
+
+
+def input_record(files: DriveFiles, root: str | Path | None = None) -> dict[str, Any]:
+    """``{"drive": name, "files": {role: {"path", "bytes", "sha256"}}}`` for one drive's present files.
+
+    ``root`` is the SRC folder the drive was found under; paths inside it are recorded relative to it.
+    """
+    out: dict[str, Any] = {}
+    for role in INPUT_ROLES:
+        path = getattr(files, role, None)
+        if path is None:
+            continue
+        out[role] = {"path": _recorded_path(Path(path), root), **file_fingerprint(path)}
+    return {"drive": files.name, "files": out}
+
+
+def flow_record(config: BuildConfig) -> dict[str, Any]:
+    """The manifest's ``flow`` block: how flow was computed and stored."""
+    return {
+        "algorithm": config.flow.algorithm,
+        "params": dict(config.flow.params),
+        "bound": float(config.flow.bound),
+        "dtype": "uint8",
+        "quantisation": FLOW_QUANTISATION,
+        "computed_at": "size x size grey crops",
+        "lossy": True,
+    }
+
+
+_RGB_LAYOUT = {"jpg": "filmstrip-vertical", "png": "filmstrip-vertical", "npy": "(N,S,S,3) uint8"}
+_FLOW_LAYOUT = {
+    "npy": "(N-1,S,S,2) uint8",
+    "png": "filmstrip-vertical grey, field i = rows i*S..(i+1)*S, x left half, y right half",
+}
+
+
+def codecs_record(config: BuildConfig) -> dict[str, Any]:
+    """The ``codecs`` block (manifest and sample json): member name, codec, layout, lossy."""
+    rgb: dict[str, Any] = {
+        "member": f"rgb.{config.rgb_codec}",
+        "codec": config.rgb_codec,
+        "layout": _RGB_LAYOUT.get(config.rgb_codec, config.rgb_codec),
+        "lossy": config.rgb_codec == "jpg",
+    }
+    if config.rgb_codec == "jpg":
+        rgb["quality"] = int(config.jpeg_quality)
+    flow = {
+        "member": f"flow.{config.flow_codec}",
+        "codec": config.flow_codec,
+        "layout": _FLOW_LAYOUT.get(config.flow_codec, config.flow_codec),
+        "lossy": False,  # the quantisation is lossy (flow.lossy); the codec itself is not
+    }
+    return {"rgb": rgb, "flow": flow}
+
+
+# ----------------------------------------------------------------------------------- writing
+
+
+def plain(obj: Any) -> Any:
+    """``obj`` as JSON would read it back (tuples become lists), so dicts validate like files do."""
+    return json.loads(json.dumps(obj, allow_nan=False))
+
+
+def json_bytes(obj: Any) -> bytes:
+    """Canonical JSON: sorted keys, indent 2, trailing newline (same object, same bytes)."""
+    return (json.dumps(obj, sort_keys=True, indent=2, ensure_ascii=False, allow_nan=False) + "\n").encode()
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``path`` so that it appears only complete: ``path.tmp``, fsync, ``os.replace``."""
+    path = Path(path)
+    tmp = path.with_name(path.name + TMP_SUFFIX)
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def atomic_write_json(path: str | Path, obj: Any) -> Path:
+    return atomic_write_bytes(path, json_bytes(obj))
+
+
+def written_row(key: str, split: str, label: int, shard: str) -> dict[str, Any]:
+    """samples.jsonl row of a window that was packed into ``shard``."""
+    return {"key": key, "status": "written", "split": split, "label": int(label), "shard": shard}
+
+
+def skipped_row(skipped: Skipped) -> dict[str, Any]:
+    """samples.jsonl row of a window the planner or the extractor skipped."""
+    return {
+        "key": skipped.key,
+        "status": "skipped",
+        "reason": skipped.reason,
+        "detail": skipped.detail,
+        "label": int(skipped.label),
+    }
+
+
+def samples_index_bytes(rows: Iterable[Mapping[str, Any]]) -> bytes:
+    """samples.jsonl content: one compact JSON object per line, sorted by key; keys must be unique."""
+    ordered = sorted(rows, key=lambda r: r["key"])
+    for a, b in zip(ordered, ordered[1:], strict=False):
+        if a["key"] == b["key"]:
+            raise IntegrityError(f"samples index: key {a['key']!r} appears twice")
+    lines = [json.dumps(dict(r), sort_keys=True, separators=(",", ":")) + "\n" for r in ordered]
+    return "".join(lines).encode()
+
+
+def write_samples_index(dataset_dir: str | Path, rows: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """Write samples.jsonl atomically; returns the manifest's ``samples_index`` entry."""
+    data = samples_index_bytes(rows)
+    path = atomic_write_bytes(Path(dataset_dir) / SAMPLES_INDEX, data)
+    return {"file": path.name, "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+
+
+def split_counts(rows: Iterable[Mapping[str, Any]]) -> tuple[dict[str, dict[str, int]], dict[str, int]]:
+    """(per split: class name -> written samples, skipped reason -> count) from samples.jsonl rows."""
+    classes = {s: {name: 0 for name in CLASS_NAMES} for s in SPLITS}
+    skipped: dict[str, int] = {}
+    for r in rows:
+        if r["status"] == "written":
+            classes[r["split"]][CLASS_NAMES[int(r["label"])]] += 1
+        else:
+            skipped[r["reason"]] = skipped.get(r["reason"], 0) + 1
+    return classes, dict(sorted(skipped.items()))
+
+
+def build_manifest(
+    *,
+    config: BuildConfig,
+    scale: int,
+    tte: int,
+    inputs: Sequence[Mapping[str, Any]],
+    shards: Sequence[ShardInfo],
+    rows: Sequence[Mapping[str, Any]],
+    samples_index: Mapping[str, Any],
+    versions_: Mapping[str, str] | None = None,
+) -> dict[str, Any]:
+    """The manifest of one (scale, TTE) dataset as a dict (pure: no I/O besides ``versions()``).
+
+    Class counts, skipped counts and totals come from ``rows`` (the samples.jsonl rows), and are
+    checked against ``shards`` so the manifest cannot disagree with itself.
+    """
+    classes, skipped = split_counts(rows)
+    splits: dict[str, Any] = {}
+    for s in SPLITS:
+        mine = [sh for sh in shards if sh.split == s]
+        n = sum(sh.samples for sh in mine)
+        if n != sum(classes[s].values()):
+            raise IntegrityError(
+                f"{dataset_name(scale, tte)}: {s} shards hold {n} samples but samples.jsonl lists "
+                f"{sum(classes[s].values())} written"
+            )
+        splits[s] = {"samples": n, "shards": len(mine), "classes": classes[s]}
+    names = [sh.file for sh in shards]
+    if len(set(names)) != len(names):
+        raise IntegrityError(f"{dataset_name(scale, tte)}: a shard is listed twice")
+    return {
+        "format": DATASET_FORMAT,
+        "format_version": FORMAT_VERSION,
+        "dataset": dataset_name(scale, tte),
+        "roi_scale": int(scale),
+        "tte": int(tte),
+        "horizon": int(config.horizon),
+        "size": int(config.size),
+        "classes": list(CLASS_NAMES),
+        "config": plain(config.to_dict()),
+        "config_fingerprint": config.fingerprint(),
+        "versions": dict(versions_ if versions_ is not None else versions()),
+        "inputs": plain(list(inputs)),
+        "flow": flow_record(config),
+        "codecs": codecs_record(config),
+        "splits": splits,
+        "shards": [sh.to_dict() for sh in sorted(shards, key=lambda sh: sh.file)],
+        "skipped": skipped,
+        "samples_index": dict(samples_index),
+        "total_samples": sum(sh.samples for sh in shards),
+    }
+
+
+def write_manifest(
+    dataset_dir: str | Path,
+    *,
+    config: BuildConfig,
+    scale: int,
+    tte: int,
+    inputs: Sequence[Mapping[str, Any]],
+    shards: Sequence[ShardInfo],
+    rows: Sequence[Mapping[str, Any]],
+    versions_: Mapping[str, str] | None = None,
+) -> Path:
+    """Write samples.jsonl, then manifest.json (last, atomically). Call once all shards are final."""
+    dataset_dir = Path(dataset_dir)
+    index = write_samples_index(dataset_dir, rows)
+    manifest = build_manifest(
+        config=config,
+        scale=scale,
+        tte=tte,
+        inputs=inputs,
+        shards=shards,
+        rows=rows,
+        samples_index=index,
+        versions_=versions_,
+    )
+    return atomic_write_json(dataset_dir / MANIFEST, manifest)
+
+
+def build_record(
+    config: BuildConfig,
+    inputs: Sequence[Mapping[str, Any]],
+    datasets: Sequence[str],
+    versions_: Mapping[str, str] | None = None,
+) -> dict[str, Any]:
+    return {
+        "format": BUILD_FORMAT,
+        "format_version": FORMAT_VERSION,
+        "config": plain(config.to_dict()),
+        "config_fingerprint": config.fingerprint(),
+        "versions": dict(versions_ if versions_ is not None else versions()),
+        "inputs": plain(list(inputs)),
+        "datasets": sorted(datasets),
+    }
+
+
+def write_build_json(
+    out: str | Path,
+    config: BuildConfig,
+    inputs: Sequence[Mapping[str, Any]],
+    datasets: Sequence[str],
+    versions_: Mapping[str, str] | None = None,
+) -> Path:
+    """Write OUT/build.json atomically (no timestamps, no absolute temp paths)."""
+    return atomic_write_json(Path(out) / BUILD_JSON, build_record(config, inputs, datasets, versions_))
+
+
+# ----------------------------------------------------------------------------------- reading
+
+
+def filesystem(location: str | Path):
+    """(fsspec filesystem, path inside it) for a local folder or a URL: the one place that opens files."""
+    import fsspec
+
+    return fsspec.core.url_to_fs(str(location))
+
+
+def join(location: str | Path, *names: str) -> str:
+    """Join names onto a folder path or URL with '/' (URLs keep their scheme)."""
+    base = str(location).rstrip("/")
+    return "/".join([base, *names])
+
+
+def read_bytes(location: str | Path) -> bytes:
+    fs, path = filesystem(location)
+    try:
+        with fs.open(path, "rb") as f:
+            return f.read()
+    except FileNotFoundError:
+        raise MissingInputError(f"{location}: file not found") from None
+
+
+def exists(location: str | Path) -> bool:
+    fs, path = filesystem(location)
+    return bool(fs.exists(path))
+
+
+def _parse_json(data: bytes, where: str) -> Any:
+    try:
+        return json.loads(data)
+    except UnicodeDecodeError:
+        raise FormatError(where, None, repr(data[:40]), "UTF-8 JSON") from None
+    except json.JSONDecodeError as exc:
+        text = exc.doc.splitlines()[exc.lineno - 1] if exc.doc.splitlines() else ""
+        raise FormatError(where, exc.lineno, text, f"JSON ({exc.msg})") from None
+
+
+def read_json(location: str | Path) -> Any:
+    return _parse_json(read_bytes(location), str(location))
+
+
+def read_manifest(dir_or_url: str | Path) -> dict[str, Any]:
+    """The manifest.json of a dataset folder (or URL), parsed and checked for its format tag."""
+    where = join(dir_or_url, MANIFEST)
+    manifest = read_json(where)
+    if not isinstance(manifest, dict) or manifest.get("format") != DATASET_FORMAT:
+        got = manifest.get("format") if isinstance(manifest, dict) else type(manifest).__name__
+        raise FormatError(where, None, str(got), f'"format": "{DATASET_FORMAT}"')
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise FormatError(
+            where, None, str(manifest.get("format_version")), f"format_version {FORMAT_VERSION}"
+        )
+    return manifest
+
+
+def read_build_json(out: str | Path) -> dict[str, Any]:
+    where = join(out, BUILD_JSON)
+    record = read_json(where)
+    if not isinstance(record, dict) or record.get("format") != BUILD_FORMAT:
+        raise FormatError(where, None, str(record)[:60], f'"format": "{BUILD_FORMAT}"')
+    return record
+
+
+def read_samples_index(dir_or_url: str | Path) -> list[dict[str, Any]]:
+    """Rows of samples.jsonl; a malformed line raises FormatError naming its 1-based line."""
+    where = join(dir_or_url, SAMPLES_INDEX)
+    rows = []
+    for i, line in enumerate(read_bytes(where).decode("utf-8", "replace").splitlines(), start=1):
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            raise FormatError(where, i, line, "one JSON object per line") from None
+        if not isinstance(row, dict) or "key" not in row or "status" not in row:
+            raise FormatError(where, i, line, 'an object with "key" and "status"')
+        rows.append(row)
+    return rows
+
+
+def shard_urls(dir_or_url: str | Path, manifest: Mapping[str, Any], split: str) -> list[str]:
+    """Full paths/URLs of one split's shards, in manifest order (for WebDataset or lctrain)."""
+    return [join(dir_or_url, sh["file"]) for sh in manifest["shards"] if sh["split"] == split]
+
+
+def find_datasets(root: str | Path) -> list[str]:
+    """Dataset folders (relative names, e.g. ``roi-x3/tte-20``) under a build root, or ``["."]``
+    when ``root`` is itself a dataset folder. Found by their manifest.json, and by build.json."""
+    if exists(join(root, MANIFEST)):
+        return ["."]
+    fs, path = filesystem(root)
+    found = set()
+    for p in fs.glob(path.rstrip("/") + "/roi-x*/tte-*/" + MANIFEST):
+        parts = p.rstrip("/").split("/")
+        found.add(f"{parts[-3]}/{parts[-2]}")
+    if exists(join(root, BUILD_JSON)):
+        record = read_build_json(root)
+        found.update(str(d) for d in record.get("datasets", []))
+    return sorted(found)
