@@ -1,0 +1,202 @@
+"""The one-pass extractor: frames in order -> finished (window, scale) clips of crops and flow.
+
+The drive is read once, sequentially, by whoever supplies ``frames``. For every frame the extractor
+cuts each ROI that a pending window needs there, once per (track, scale, frame, box), for all
+scales and TTEs together; it computes each flow field once per (track, scale, consecutive frame
+pair) and hands the same arrays to every window that overlaps it. A crop or flow field is freed as
+soon as the last window that needs it is finished, so memory follows the windows in flight, never
+the drive length. Windows are activated at their first frame, so not even the bookkeeping grows
+with the drive.
+"""
+
+from __future__ import annotations
+
+from collections import Counter, defaultdict
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from lcprep.flow import FlowFn, quantise
+from lcprep.roi import Roi, crop, square_roi
+from lcprep.windows import Window
+
+# (track_id, scale, frame, box bytes): two windows share a crop only if they agree on the box.
+CropKey = tuple[int, int, int, bytes]
+FlowKey = tuple[CropKey, CropKey]
+
+
+@dataclass
+class Extracted:
+    """A finished clip of one window at one scale."""
+
+    window: Window
+    scale: int
+    rgb: np.ndarray  # (N, S, S, 3) uint8, RGB order
+    flow_codes: np.ndarray  # (N-1, S, S, 2) uint8, lcprep.sample.quantise_flow codes
+    clipped: int  # flow values with |v| > bound
+    rois: list[Roi]
+    padding: list[float]
+
+
+@dataclass
+class Failed:
+    """A window that could not be cut: ``reason`` as in samples.jsonl, ``detail`` for people."""
+
+    window: Window
+    scale: int
+    reason: str
+    detail: str
+
+
+@dataclass
+class ExtractStats:
+    frames: int = 0  # frames taken from the iterator
+    unreadable: int = 0
+    crops: int = 0  # unique crops cut
+    flows: int = 0  # unique flow fields computed
+    emitted: int = 0
+    peak_crops: int = 0  # most crops held at once (memory follows this)
+    peak_flows: int = 0
+
+
+@dataclass
+class _Crop:
+    bgr: np.ndarray
+    grey: np.ndarray
+    roi: Roi
+    padding: float
+
+
+@dataclass
+class _Job:
+    window: Window
+    scale: int
+    crops: list[CropKey]
+    flows: list[FlowKey]
+    bad_frame: int | None = None
+
+
+@dataclass
+class _State:
+    refs: Counter = field(default_factory=Counter)
+    crop_need: dict[int, dict[CropKey, np.ndarray]] = field(default_factory=lambda: defaultdict(dict))
+    flow_need: dict[int, dict[FlowKey, None]] = field(default_factory=lambda: defaultdict(dict))
+    ending: dict[int, list[_Job]] = field(default_factory=lambda: defaultdict(list))
+    active: list[_Job] = field(default_factory=list)
+    crops: dict[CropKey, _Crop] = field(default_factory=dict)
+    flows: dict[FlowKey, tuple[np.ndarray, int]] = field(default_factory=dict)
+
+
+def _activate(st: _State, window: Window, scale: int) -> None:
+    cks: list[CropKey] = []
+    for i, f in enumerate(window.frames):
+        box = np.ascontiguousarray(window.boxes[i], dtype=np.float32)
+        ck = (window.track_id, scale, f, box.tobytes())
+        cks.append(ck)
+        st.crop_need[f].setdefault(ck, box)
+        st.refs[ck] += 1
+    fks: list[FlowKey] = list(zip(cks[:-1], cks[1:], strict=True))
+    for fk in fks:
+        st.flow_need[fk[1][2]][fk] = None
+        st.refs[fk] += 1
+    job = _Job(window, scale, cks, fks)
+    st.ending[window.last].append(job)
+    st.active.append(job)
+
+
+def _release(st: _State, job: _Job) -> None:
+    for k in (*job.crops, *job.flows):
+        st.refs[k] -= 1
+        if st.refs[k] == 0:
+            del st.refs[k]
+            st.crops.pop(k, None)  # type: ignore[arg-type]
+            st.flows.pop(k, None)  # type: ignore[arg-type]
+
+
+def _assemble(st: _State, job: _Job) -> Extracted:
+    parts = [st.crops[ck] for ck in job.crops]
+    bgr = np.stack([c.bgr for c in parts])
+    rgb = np.ascontiguousarray(bgr[..., ::-1])
+    fields = [st.flows[fk] for fk in job.flows]
+    codes = np.stack([q for q, _ in fields])
+    return Extracted(
+        window=job.window,
+        scale=job.scale,
+        rgb=rgb,
+        flow_codes=codes,
+        clipped=sum(c for _, c in fields),
+        rois=[c.roi for c in parts],
+        padding=[c.padding for c in parts],
+    )
+
+
+def extract(
+    frames: Iterable[tuple[int, np.ndarray | None]],
+    windows: Sequence[Window],
+    scales: Sequence[int],
+    size: int,
+    flow_fn: FlowFn,
+    bound: float,
+    stats: ExtractStats | None = None,
+) -> Iterator[Extracted | Failed]:
+    """Yield every (window, scale) as soon as its last frame has been read.
+
+    ``frames`` yields ``(frame index, BGR image or None when unreadable)`` in ascending order,
+    starting no later than the first window's first frame. A window over an unreadable frame
+    fails with ``unreadable-frame``; one the frames end before, with ``past-video-end``.
+    """
+    st = _State()
+    stats = stats if stats is not None else ExtractStats()
+    todo = sorted(windows, key=lambda w: (w.first, w.last, w.key))
+    nxt = 0
+    for f, frame in frames:
+        if nxt < len(todo) and todo[nxt].first < f:
+            w = todo[nxt]
+            raise ValueError(f"frames start at {f}, after the first frame {w.first} of window {w.key}")
+        while nxt < len(todo) and todo[nxt].first == f:
+            for s in scales:
+                _activate(st, todo[nxt], s)
+            nxt += 1
+        stats.frames += 1
+        need = st.crop_need.pop(f, {})
+        pairs = st.flow_need.pop(f, {})
+        if frame is None:
+            stats.unreadable += 1
+            for job in st.active:
+                if job.bad_frame is None:
+                    job.bad_frame = f
+        else:
+            h, w = frame.shape[:2]
+            for ck, box in need.items():
+                roi = square_roi(box, ck[1])
+                bgr = crop(frame, roi, size)
+                grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+                st.crops[ck] = _Crop(bgr, grey, roi, roi.padding_fraction(w, h))
+                stats.crops += 1
+            for fk in pairs:
+                a, b = st.crops.get(fk[0]), st.crops.get(fk[1])
+                if a is not None and b is not None:
+                    st.flows[fk] = quantise(flow_fn(a.grey, b.grey), bound)
+                    stats.flows += 1
+        stats.peak_crops = max(stats.peak_crops, len(st.crops))
+        stats.peak_flows = max(stats.peak_flows, len(st.flows))
+        done = st.ending.pop(f, [])
+        if done:
+            finished = {id(j) for j in done}
+            st.active = [j for j in st.active if id(j) not in finished]
+        for job in done:
+            if job.bad_frame is not None:
+                yield Failed(job.window, job.scale, "unreadable-frame", f"frame {job.bad_frame} could not be decoded")
+            else:
+                stats.emitted += 1
+                yield _assemble(st, job)
+            _release(st, job)
+        if nxt >= len(todo) and not st.active:
+            return
+    for job in st.active:
+        yield Failed(job.window, job.scale, "past-video-end", "the video ended before the window's last frame")
+    for w in todo[nxt:]:
+        for s in scales:
+            yield Failed(w, s, "past-video-end", "the video ended before the window's first frame")

@@ -1,0 +1,87 @@
+"""Square, vehicle-centred ROI geometry and the crop that follows it (paper, Fig. 2).
+
+Pixel conventions (also in docs/dataset-format.md):
+
+* Pixel ``i`` of an image covers the continuous interval ``[i, i + 1)``; pixel centres sit at
+  ``i + 0.5``. Image pixels are ``0 .. W-1`` by ``0 .. H-1``.
+* A vehicle box ``(x0, y0, x1, y1)`` holds the *inclusive* extreme pixels of the contour (the
+  reader's ``Track.box``); it may be fractional after gap interpolation. Its continuous extent is
+  ``[x0, x1 + 1) x [y0, y1 + 1)``: width ``w = x1 - x0 + 1``, height ``h = y1 - y0 + 1``, centre
+  ``((x0 + x1 + 1) / 2, (y0 + y1 + 1) / 2)``.
+* The ROI of scale ``k`` is the integer square of side ``L = max(1, round(k * max(w, h)))`` whose
+  left/top edge is ``round(cx - L / 2)`` / ``round(cy - L / 2)``. ``round`` is half-up
+  (``floor(v + 0.5)``), never banker's rounding, so the result does not depend on numpy's mode.
+  When ``L`` and the box extent differ in parity the ROI centre sits half a pixel right/below the
+  box centre; that is the closest an integer square can get.
+* ROI boxes are recorded like vehicle boxes, as inclusive pixels ``[X0, Y0, X0 + L - 1, Y0 + L - 1]``;
+  they may extend past the image (negative, or >= W/H).
+* The crop is the ``L x L`` square of the frame with every pixel outside the image set to 0 (zero
+  padding, as in the paper), resized to ``S x S``: ``cv2.INTER_AREA`` (area average, no aliasing)
+  when shrinking (``L > S``), ``cv2.INTER_LINEAR`` when enlarging (``L < S``, distant vehicles).
+  When ``L == S`` the crop is copied pixel for pixel.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+def round_half_up(v: float) -> int:
+    return int(math.floor(v + 0.5))
+
+
+@dataclass(frozen=True)
+class Roi:
+    """An integer square: columns ``x .. x + side - 1``, rows ``y .. y + side - 1``."""
+
+    x: int
+    y: int
+    side: int
+
+    @property
+    def box(self) -> tuple[int, int, int, int]:
+        """Inclusive pixel box, the form recorded in the sample json."""
+        return (self.x, self.y, self.x + self.side - 1, self.y + self.side - 1)
+
+    def padding_fraction(self, width: int, height: int) -> float:
+        """Fraction of the square's pixels that fall outside a ``width x height`` image."""
+        iw = max(0, min(self.x + self.side, width) - max(self.x, 0))
+        ih = max(0, min(self.y + self.side, height) - max(self.y, 0))
+        return 1.0 - (iw * ih) / float(self.side * self.side)
+
+
+def square_roi(box: tuple[float, float, float, float] | np.ndarray, scale: float) -> Roi:
+    """The paper's ROI: the square around the box (side max(w, h), same centre) times ``scale``."""
+    x0, y0, x1, y1 = (float(v) for v in box)
+    w, h = x1 - x0 + 1.0, y1 - y0 + 1.0
+    if not (w > 0 and h > 0) or scale <= 0:
+        raise ValueError(f"box {tuple(box)} and scale {scale} do not make a square ROI")
+    side = max(1, round_half_up(scale * max(w, h)))
+    cx, cy = (x0 + x1 + 1.0) / 2.0, (y0 + y1 + 1.0) / 2.0
+    return Roi(round_half_up(cx - side / 2.0), round_half_up(cy - side / 2.0), side)
+
+
+def cut(frame: np.ndarray, roi: Roi) -> np.ndarray:
+    """The ``side x side`` square of ``frame`` (H, W[, C]), zero where it leaves the image."""
+    h, w = frame.shape[:2]
+    fx0, fy0 = max(roi.x, 0), max(roi.y, 0)
+    fx1, fy1 = min(roi.x + roi.side, w), min(roi.y + roi.side, h)
+    if fx0 == roi.x and fy0 == roi.y and fx1 == roi.x + roi.side and fy1 == roi.y + roi.side:
+        return frame[fy0:fy1, fx0:fx1]  # fully inside: a view, no copy
+    out = np.zeros((roi.side, roi.side) + frame.shape[2:], dtype=frame.dtype)
+    if fx1 > fx0 and fy1 > fy0:
+        out[fy0 - roi.y : fy1 - roi.y, fx0 - roi.x : fx1 - roi.x] = frame[fy0:fy1, fx0:fx1]
+    return out
+
+
+def crop(frame: np.ndarray, roi: Roi, size: int) -> np.ndarray:
+    """The ROI of ``frame`` resized to ``size x size`` (same channels and dtype as the frame)."""
+    square = cut(frame, roi)
+    if roi.side == size:
+        return np.ascontiguousarray(square)
+    interp = cv2.INTER_AREA if roi.side > size else cv2.INTER_LINEAR
+    return cv2.resize(square, (size, size), interpolation=interp)

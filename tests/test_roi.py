@@ -1,0 +1,118 @@
+"""ROI geometry and crops, pixel-exact on hand-made frames (lcprep.roi)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lcprep.roi import Roi, crop, cut, round_half_up, square_roi
+
+
+def ramp(h: int = 60, w: int = 80) -> np.ndarray:
+    """A frame whose every pixel is distinct (uint16 keeps them distinct), 3 channels."""
+    v = np.arange(h * w, dtype=np.uint16).reshape(h, w) + 1  # never 0, so padding is visible
+    return np.stack([v, v + 7, v + 13], axis=-1)
+
+
+def test_square_around_box_same_centre_side_max_w_h():
+    # Inclusive box: columns 10..19 (w=10), rows 20..29 (h=10), centre (15, 25).
+    assert square_roi((10, 20, 19, 29), 1) == Roi(10, 20, 10)
+    assert square_roi((10, 20, 19, 29), 2) == Roi(5, 15, 20)
+    assert square_roi((10, 20, 19, 29), 3) == Roi(0, 10, 30)
+    assert square_roi((10, 20, 19, 29), 4) == Roi(-5, 5, 40)
+
+
+def test_wide_box_becomes_square_centred_vertically():
+    # w = 20 (x 0..19), h = 6 (y 10..15, centre 13): side 20, top = 13 - 10 = 3.
+    assert square_roi((0, 10, 19, 15), 1) == Roi(0, 3, 20)
+    # tall box: w = 4 (x 8..11, centre 10), h = 12: side 12, left = 10 - 6 = 4.
+    assert square_roi((8, 0, 11, 11), 1) == Roi(4, 0, 12)
+
+
+def test_rounding_is_half_up_and_fractional_boxes():
+    assert [round_half_up(v) for v in (0.5, 1.5, 2.5, -0.5, -1.5)] == [1, 2, 3, 0, -1]
+    # w = 11 -> side 22 at x2: cx = 15.5, left = round(4.5) = 5 (half up, not banker's 4).
+    assert square_roi((10, 10, 20, 20), 2) == Roi(5, 5, 22)
+    # Interpolated box with fractional extremes: w = h = 10.5 -> side round(31.5) = 32 at x3.
+    r = square_roi((10.25, 10.25, 19.75, 19.75), 3)
+    assert r.side == 32 and r.x == round_half_up(15.5 - 16) == 0
+
+
+def test_roi_box_is_inclusive_and_may_leave_the_image():
+    assert Roi(-5, 5, 40).box == (-5, 5, 34, 44)
+
+
+def test_bad_box_is_rejected():
+    with pytest.raises(ValueError):
+        square_roi((10, 10, 5, 20), 1)
+
+
+def test_crop_inside_is_an_exact_copy_when_side_equals_size():
+    f = ramp()
+    out = crop(f, Roi(12, 7, 16), 16)
+    np.testing.assert_array_equal(out, f[7:23, 12:28])
+
+
+@pytest.mark.parametrize(
+    "roi, valid",
+    [
+        # left border: columns -6..9, image columns 0..9 land at 6..15
+        (Roi(-6, 10, 16), (slice(0, 16), slice(6, 16), slice(10, 26), slice(0, 10))),
+        # top border: rows -4..11
+        (Roi(20, -4, 16), (slice(4, 16), slice(0, 16), slice(0, 12), slice(20, 36))),
+        # right border (W = 80): columns 70..85, image columns 70..79 -> 0..9
+        (Roi(70, 20, 16), (slice(0, 16), slice(0, 10), slice(20, 36), slice(70, 80))),
+        # bottom border (H = 60): rows 50..65
+        (Roi(30, 50, 16), (slice(0, 10), slice(0, 16), slice(50, 60), slice(30, 46))),
+        # top-left corner
+        (Roi(-3, -5, 16), (slice(5, 16), slice(3, 16), slice(0, 11), slice(0, 13))),
+    ],
+)
+def test_zero_padding_at_every_border(roi, valid):
+    f = ramp()
+    out = crop(f, roi, 16)
+    oy, ox, fy, fx = valid
+    expected = np.zeros((16, 16, 3), np.uint16)
+    expected[oy, ox] = f[fy, fx]
+    np.testing.assert_array_equal(out, expected)
+    inside = (oy.stop - oy.start) * (ox.stop - ox.start)
+    assert roi.padding_fraction(80, 60) == pytest.approx(1 - inside / 256)
+
+
+def test_roi_entirely_outside_is_all_padding():
+    f = ramp()
+    out = cut(f, Roi(200, 200, 8))
+    assert out.shape == (8, 8, 3) and not out.any()
+    assert Roi(200, 200, 8).padding_fraction(80, 60) == 1.0
+
+
+def test_shrinking_is_an_area_average():
+    # 2x2 blocks of constant value: shrinking a 32 px square to 16 gives the block grid exactly.
+    blocks = np.arange(30 * 40, dtype=np.uint8).reshape(30, 40)
+    f = np.repeat(np.repeat(blocks, 2, axis=0), 2, axis=1)[..., None].repeat(3, axis=2)
+    out = crop(f, Roi(8, 4, 32), 16)
+    np.testing.assert_array_equal(out, blocks[2:18, 4:20, None].repeat(3, axis=2))
+
+
+def test_shrinking_with_padding_averages_zeros_in():
+    f = np.full((60, 80, 3), 200, np.uint8)
+    out = crop(f, Roi(-16, 0, 32), 16)  # left half of the square is outside
+    assert (out[:, :8] == 0).all() and (out[:, 8:] == 200).all()
+
+
+def test_enlarging_keeps_a_constant_region_constant_and_the_size():
+    f = np.full((60, 80, 3), 77, np.uint8)
+    out = crop(f, Roi(10, 10, 8), 112)
+    assert out.shape == (112, 112, 3) and (out == 77).all()
+
+
+def test_crop_is_centred_on_the_vehicle():
+    # A single bright vehicle box: its crop at every scale has the vehicle in the middle.
+    f = np.zeros((600, 1920, 3), np.uint8)
+    f[300:340, 900:960] = 255  # box x 900..959, y 300..339
+    for k in (1, 2, 3, 4):
+        r = square_roi((900, 300, 959, 339), k)
+        out = crop(f, r, 112)
+        ys, xs = np.nonzero(out[..., 0] > 127)
+        assert abs((xs.min() + xs.max()) / 2 - 55.5) <= 1
+        assert abs((ys.min() + ys.max()) / 2 - 55.5) <= 1
