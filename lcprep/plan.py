@@ -1,0 +1,379 @@
+"""The planner: from a parsed drive and a build config to the windows to cut, per TTE. No pixels.
+
+``plan_drive(drive, config)`` returns ``{tte: TtePlan(windows, skipped)}``: for every requested TTE
+the windows to emit (sorted by key) and the windows that could not be emitted, each with a reason.
+A window is ``config.horizon`` label frames of one track ending at ``last``; it does not depend on
+the ROI scale, so one plan serves every scale of the build.
+
+Positives (LLC/RLC): for each event of a type in ``config.event_types`` and each TTE tau, the window
+ending at ``fe - tau``, and with ``config.jitter = J`` also those ending 1..J frames earlier.
+
+Negatives (NLC): window ends on a stride (``config.nlc_stride``) along each track of a kept category,
+the first window starting at the track's first frame; a candidate is kept only when no lane change
+of that vehicle (any type, ``[f0, ff]``) overlaps ``[first - margin, last + tau + margin]``. Of the
+valid candidates at most ``config.nlc_per_track`` (0 = all) are taken, spread evenly along the track.
+An NLC candidate that fails a check is recorded as skipped only when the track then has fewer
+windows than the cap, i.e. only when the failure cost a window (otherwise every long track with a
+gap would flood the skipped counts with windows nobody asked for).
+
+A window needs the vehicle in all its frames: runs of up to ``config.max_gap`` missing detections
+are filled by linear interpolation of the box (``Window.interpolated``); the whole run counts, even
+when only part of it lies inside the window.
+
+Skip reasons: ``event-track-missing`` (event of a vehicle without a track), ``category-excluded``,
+``before-video-start``, ``past-video-end`` (video frame = label frame + ``drive.frame_offset``,
+checked against ``drive.n_frames``), ``track-too-short`` (the track spans fewer frames than the
+horizon), ``outside-track`` (long enough, but the window runs past its first or last detection),
+``gap`` (a run of missing detections longer than ``max_gap``). The extractor adds
+``unreadable-frame`` later.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from lcprep.config import BuildConfig
+from lcprep.errors import ConfigError, FormatError, LcprepError
+from lcprep.prevention.model import CLASS_NAMES, NLC, Drive, LaneChange, Track
+from lcprep.split import SPLIT_BY, assign
+from lcprep.windows import Skipped, Window, sample_key
+
+POSITIVE_TYPES = {3: 1, 4: 2}  # event type -> class (LLC, RLC)
+
+
+class TtePlan(NamedTuple):
+    windows: list[Window]  # sorted by key
+    skipped: list[Skipped]  # sorted by key
+
+
+DrivePlan = dict[int, TtePlan]  # tte -> plan of that TTE
+
+
+def check_config(config: BuildConfig) -> None:
+    """Reject configs the planner cannot honour, with the option named."""
+    problems = []
+    if config.horizon < 2:
+        problems.append(f"horizon must be >= 2 (flow needs two frames), got {config.horizon}")
+    if not config.ttes or any(t < 0 for t in config.ttes):
+        problems.append(f"tte values must be >= 0, got {list(config.ttes)}")
+    if len(set(config.ttes)) != len(config.ttes):
+        problems.append(f"tte values repeat: {list(config.ttes)}")
+    if config.jitter < 0:
+        problems.append(f"jitter must be >= 0, got {config.jitter}")
+    if config.max_gap < 0:
+        problems.append(f"max_gap must be >= 0, got {config.max_gap}")
+    if config.nlc_stride < 1:
+        problems.append(f"nlc_stride must be >= 1, got {config.nlc_stride}")
+    if config.nlc_per_track < 0:
+        problems.append(f"nlc_per_track must be >= 0 (0 = no cap), got {config.nlc_per_track}")
+    if config.nlc_margin < 0:
+        problems.append(f"nlc_margin must be >= 0, got {config.nlc_margin}")
+    bad = sorted(set(config.event_types) - set(POSITIVE_TYPES))
+    if bad:
+        problems.append(
+            f"event_types {bad} have no class; only 3 (LLC) and 4 (RLC) make positives"
+        )
+    if config.split_by not in SPLIT_BY:
+        problems.append(f"split_by must be one of {SPLIT_BY}, got {config.split_by!r}")
+    if not 0.0 <= config.val_fraction <= 1.0:
+        problems.append(f"val_fraction must be within 0..1, got {config.val_fraction}")
+    if problems:
+        raise ConfigError("; ".join(problems))
+
+
+# ----------------------------------------------------------------------------- window geometry
+
+
+class _Cut(NamedTuple):
+    boxes: np.ndarray | None
+    interpolated: tuple[int, ...]
+    reason: str
+    detail: str
+
+
+def cut_window(track: Track, first: int, last: int, max_gap: int) -> _Cut:
+    """Boxes of ``track`` for frames first..last, gaps interpolated, or the reason it cannot be done."""
+    need = last - first + 1
+    span = track.last - track.first + 1 if len(track) else 0
+    if len(track) == 0 or first < track.first or last > track.last:
+        where = f"track {track.track_id} spans frames {track.first}..{track.last}" if len(track) else (
+            f"track {track.track_id} has no detections"
+        )
+        reason = "track-too-short" if span < need else "outside-track"
+        return _Cut(None, (), reason, f"{where}, window needs {first}..{last}")
+    frames = track.frames
+    # Detections bracketing the window: the last one at or before `first`, the first at or after `last`.
+    lo = int(np.searchsorted(frames, first, side="right")) - 1
+    hi = int(np.searchsorted(frames, last, side="left"))
+    sub = frames[lo : hi + 1].astype(np.int64)
+    runs = np.diff(sub) - 1
+    if runs.size and int(runs.max()) > max_gap:
+        j = int(np.argmax(runs))
+        return _Cut(
+            None,
+            (),
+            "gap",
+            f"{int(runs[j])} missing frames {int(sub[j]) + 1}..{int(sub[j + 1]) - 1} "
+            f"(max_gap {max_gap})",
+        )
+    want = np.arange(first, last + 1, dtype=np.int64)
+    box = np.asarray(track.box[lo : hi + 1], dtype=np.float64)
+    boxes = np.stack([np.interp(want, sub, box[:, c]) for c in range(4)], axis=1).astype(np.float32)
+    present = np.isin(want, sub)
+    interpolated = tuple(int(f) for f in want[~present])
+    return _Cut(boxes, interpolated, "", "")
+
+
+def _check(drive: Drive, track: Track, first: int, last: int, max_gap: int) -> _Cut:
+    """The video bounds first (video frame = label frame + drive.frame_offset), then the track."""
+    off = drive.frame_offset
+    if first + off < 0:
+        detail = f"window starts at label frame {first} (video frame {first + off})"
+        return _Cut(None, (), "before-video-start", detail)
+    if last + off >= drive.n_frames:
+        detail = f"window ends at label frame {last} (video frame {last + off}), video has {drive.n_frames} frames"
+        return _Cut(None, (), "past-video-end", detail)
+    return cut_window(track, first, last, max_gap)
+
+
+# ----------------------------------------------------------------------------------- planning
+
+
+def _unique_events(drive: Drive) -> list[LaneChange]:
+    """Events with one row per (vehicle, event frame): exact repeats are dropped, conflicts raise."""
+    seen: dict[tuple[int, int], LaneChange] = {}
+    for ev in sorted(drive.events, key=lambda e: (e.line, e.id_d, e.fe)):
+        k = (ev.id_d, ev.fe)
+        prev = seen.get(k)
+        if prev is None:
+            seen[k] = ev
+            continue
+        same = (prev.id_l, prev.type, prev.f0, prev.ff, prev.blinker) == (
+            ev.id_l,
+            ev.type,
+            ev.f0,
+            ev.ff,
+            ev.blinker,
+        )
+        if not same:
+            path = drive.files.lane_changes or drive.name
+            raise FormatError(
+                path,
+                ev.line or None,
+                f"{ev.id_l} {ev.id_d} {ev.type} {ev.f0} {ev.fe} {ev.ff} {ev.blinker}",
+                f"one event per vehicle and event frame (line {prev.line} already has vehicle "
+                f"{ev.id_d} at frame {ev.fe})",
+            )
+    return list(seen.values())
+
+
+def _busy_intervals(events: Iterable[LaneChange], margin: int) -> dict[int, list[tuple[int, int]]]:
+    busy: dict[int, list[tuple[int, int]]] = {}
+    for ev in events:
+        lo, hi = min(ev.f0, ev.fe, ev.ff), max(ev.f0, ev.fe, ev.ff)
+        busy.setdefault(ev.id_d, []).append((lo - margin, hi + margin))
+    return busy
+
+
+def _overlaps(intervals: list[tuple[int, int]], lo: int, hi: int) -> bool:
+    return any(a <= hi and lo <= b for a, b in intervals)
+
+
+def spread(items: list, cap: int) -> list:
+    """At most ``cap`` items evenly spread over ``items`` (all of them when cap is 0 or enough)."""
+    n = len(items)
+    if cap <= 0 or n <= cap:
+        return list(items)
+    return [items[((2 * i + 1) * n) // (2 * cap)] for i in range(cap)]
+
+
+def _window(drive: Drive, track: Track, cut: _Cut, key: str, label: int, tte: int, first: int,
+            last: int, split: str, ev: LaneChange | None, jitter: int) -> Window:
+    return Window(
+        key=key,
+        drive=drive.name,
+        track_id=track.track_id,
+        category=int(track.category),
+        label=label,
+        tte=tte,
+        first=first,
+        last=last,
+        boxes=cut.boxes,  # type: ignore[arg-type]
+        interpolated=cut.interpolated,
+        split=split,
+        event_type=None if ev is None else ev.type,
+        event_f0=None if ev is None else ev.f0,
+        event_fe=None if ev is None else ev.fe,
+        event_ff=None if ev is None else ev.ff,
+        blinker=None if ev is None else ev.blinker,
+        jitter=jitter,
+    )
+
+
+def _positives(drive: Drive, config: BuildConfig, events: list[LaneChange], tte: int, split_of):
+    windows: list[Window] = []
+    skipped: list[Skipped] = []
+    rec, drv = drive.files.record, drive.files.drive
+    for ev in events:
+        if ev.type not in config.event_types:
+            continue
+        label = POSITIVE_TYPES[ev.type]
+        for j in range(config.jitter + 1):
+            last = ev.fe - tte - j
+            first = last - config.horizon + 1
+            key = sample_key(rec, drv, ev.id_d, ev.fe, last)
+            track = drive.tracks.get(ev.id_d)
+            if track is None:
+                cut = _Cut(None, (), "event-track-missing", f"event at frame {ev.fe} (line {ev.line}): no track {ev.id_d}")
+            elif track.category not in config.categories:
+                cut = _Cut(None, (), "category-excluded", f"track {ev.id_d} has category {track.category}")
+            else:
+                cut = _check(drive, track, first, last, config.max_gap)
+            if cut.boxes is None:
+                skipped.append(Skipped(key, drive.name, ev.id_d, label, tte, last, cut.reason, cut.detail))
+                continue
+            windows.append(
+                _window(drive, track, cut, key, label, tte, first, last, split_of(ev.id_d), ev, j)
+            )
+    return windows, skipped
+
+
+def _negatives(drive: Drive, config: BuildConfig, busy, tte: int, split_of):
+    windows: list[Window] = []
+    skipped: list[Skipped] = []
+    rec, drv = drive.files.record, drive.files.drive
+    h = config.horizon
+    for tid in sorted(drive.tracks):
+        track = drive.tracks[tid]
+        if track.category not in config.categories or len(track) == 0:
+            continue
+        mine = busy.get(tid, [])
+        valid: list[Window] = []
+        failed: list[Skipped] = []
+        for last in range(track.first + h - 1, track.last + 1, config.nlc_stride):
+            first = last - h + 1
+            if _overlaps(mine, first, last + tte):
+                continue  # not a no-lane-change window: not a candidate at all
+            key = sample_key(rec, drv, tid, None, last)
+            cut = _check(drive, track, first, last, config.max_gap)
+            if cut.boxes is None:
+                failed.append(Skipped(key, drive.name, tid, NLC, tte, last, cut.reason, cut.detail))
+                continue
+            valid.append(_window(drive, track, cut, key, NLC, tte, first, last, split_of(tid), None, 0))
+        windows.extend(spread(valid, config.nlc_per_track))
+        if config.nlc_per_track == 0 or len(valid) < config.nlc_per_track:
+            skipped.extend(failed)
+    return windows, skipped
+
+
+def plan_drive(drive: Drive, config: BuildConfig) -> DrivePlan:
+    """``{tte: TtePlan(windows, skipped)}`` for one drive; windows and skips sorted by key."""
+    check_config(config)
+    events = _unique_events(drive)
+    busy = _busy_intervals(events, config.nlc_margin)
+
+    def split_of(track_id: int) -> str:
+        return assign(drive.name, track_id, config.split_by, config.seed, config.val_fraction)
+
+    out: DrivePlan = {}
+    for tte in config.ttes:
+        pw, ps = _positives(drive, config, events, tte, split_of)
+        nw, ns = _negatives(drive, config, busy, tte, split_of)
+        windows = sorted(pw + nw, key=lambda w: w.key)
+        skipped = sorted(ps + ns, key=lambda s: s.key)
+        check_unique_keys([w.key for w in windows] + [s.key for s in skipped], f"{drive.name} TTE {tte}")
+        out[tte] = TtePlan(windows, skipped)
+    return out
+
+
+def check_unique_keys(keys: Iterable[str], where: str) -> None:
+    """Raise when a key repeats: two windows would overwrite each other in a shard."""
+    seen: set[str] = set()
+    dup = sorted({k for k in keys if k in seen or seen.add(k)})  # type: ignore[func-returns-value]
+    if dup:
+        shown = ", ".join(dup[:5]) + (f" and {len(dup) - 5} more" if len(dup) > 5 else "")
+        raise LcprepError(f"{where}: sample keys collide: {shown}")
+
+
+# ----------------------------------------------------------------------------------- summary
+
+
+@dataclass
+class Plan:
+    """What a build will write: per TTE, windows per split and class, and skips per reason.
+
+    Windows do not depend on the ROI scale, so every scale of a TTE has the same counts.
+    """
+
+    scales: tuple[int, ...]
+    ttes: tuple[int, ...]
+    horizon: int
+    drives: tuple[str, ...]
+    windows: dict[int, dict[str, dict[str, int]]] = field(default_factory=dict)  # tte/split/class
+    skipped: dict[int, dict[str, int]] = field(default_factory=dict)  # tte/reason
+
+    def total(self, tte: int) -> int:
+        return sum(sum(c.values()) for c in self.windows[tte].values())
+
+    def records(self) -> list[dict]:
+        """One manifest-like record per (scale, TTE) dataset, for ``lcprep.stats.format_table``."""
+        out = []
+        for scale in self.scales:
+            for tte in self.ttes:
+                splits = {
+                    s: {"samples": sum(c.values()), "classes": dict(c)} for s, c in self.windows[tte].items()
+                }
+                out.append(
+                    {
+                        "dataset": f"roi-x{scale}/tte-{tte}",
+                        "roi_scale": scale,
+                        "tte": tte,
+                        "splits": splits,
+                        "skipped": dict(self.skipped[tte]),
+                        "total_samples": self.total(tte),
+                    }
+                )
+        return out
+
+
+def summarise(plans: Mapping[str, DrivePlan], config: BuildConfig) -> Plan:
+    """Counts of a whole build's plans (drive name -> drive plan)."""
+    plan = Plan(tuple(config.scales), tuple(config.ttes), config.horizon, tuple(sorted(plans)))
+    for tte in config.ttes:
+        counts = {s: {name: 0 for name in CLASS_NAMES} for s in ("train", "val")}
+        reasons: dict[str, int] = {}
+        for dp in plans.values():
+            for w in dp[tte].windows:
+                counts[w.split][CLASS_NAMES[w.label]] += 1
+            for s in dp[tte].skipped:
+                reasons[s.reason] = reasons.get(s.reason, 0) + 1
+        plan.windows[tte] = counts
+        plan.skipped[tte] = dict(sorted(reasons.items()))
+    return plan
+
+
+def plan_drives(drives: Iterable[Drive], config: BuildConfig) -> tuple[dict[str, DrivePlan], Plan]:
+    """Plan every drive of a build; drive names must be unique (keys are built from them)."""
+    plans: dict[str, DrivePlan] = {}
+    for drive in drives:
+        if drive.name in plans:
+            raise ConfigError(f"drive {drive.name} is given twice ({drive.files.drive_dir})")
+        plans[drive.name] = plan_drive(drive, config)
+    return plans, summarise(plans, config)
+
+
+def format_plan(plan: Plan) -> str:
+    """The ``--dry-run`` report: the table ``lcprep stats`` prints, for windows not yet cut."""
+    from lcprep.stats import format_table
+
+    scales = ",".join(f"x{s}" for s in plan.scales)
+    ttes = ",".join(str(t) for t in plan.ttes)
+    head = (
+        f"plan: {len(plan.drives)} drive(s), horizon {plan.horizon}, ROI {scales}, TTE {ttes} "
+        "(windows do not depend on the ROI scale)"
+    )
+    return head + "\n" + format_table(plan.records())
