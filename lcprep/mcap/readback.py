@@ -1,0 +1,71 @@
+"""Read an exported MCAP back, CRCs checked, messages decoded: for tests, benchmarks and scripts."""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mcap.decoder import DecoderFactory as McapDecoderFactory
+from mcap.reader import make_reader
+from mcap.records import Schema
+from mcap_protobuf.decoder import DecoderFactory
+
+
+class JsonDecoderFactory(McapDecoderFactory):
+    def decoder_for(self, message_encoding: str, schema: Schema | None):
+        return json.loads if message_encoding == "json" else None
+
+
+@dataclass
+class Message:
+    topic: str
+    schema: str
+    log_time: int
+    publish_time: int
+    value: Any  # decoded protobuf message, or a dict for JSON channels
+
+
+@dataclass
+class Contents:
+    library: str
+    profile: str
+    messages: list[Message] = field(default_factory=list)
+    counts: dict[str, int] = field(default_factory=dict)  # from the summary's statistics
+    schemas: dict[str, tuple[str, str]] = field(default_factory=dict)  # topic -> (name, encoding)
+    compression: set[str] = field(default_factory=set)
+    metadata: list[tuple[str, dict[str, str]]] = field(default_factory=list)
+
+    def topic(self, name: str) -> list[Message]:
+        return [m for m in self.messages if m.topic == name]
+
+    def by_time(self, name: str) -> dict[int, Message]:
+        return {m.log_time: m for m in self.topic(name)}
+
+
+def read_mcap(path: str | Path) -> Contents:
+    """Every message of the file, in log-time order, decoded; raises on any CRC mismatch."""
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory(), JsonDecoderFactory()])
+        header = reader.get_header()
+        summary = reader.get_summary()
+        out = Contents(library=header.library, profile=header.profile)
+        if summary is not None:
+            topics = {cid: ch.topic for cid, ch in summary.channels.items()}
+            if summary.statistics is not None:
+                counts: dict[str, int] = defaultdict(int)
+                for cid, n in summary.statistics.channel_message_counts.items():
+                    counts[topics[cid]] += n
+                out.counts = dict(counts)
+            for ch in summary.channels.values():
+                sc = summary.schemas.get(ch.schema_id)
+                out.schemas[ch.topic] = (sc.name if sc else "", sc.encoding if sc else "")
+            out.compression = {ci.compression for ci in summary.chunk_indexes}
+        decoded = reader.iter_decoded_messages(log_time_order=True)
+        for schema, channel, message, value in decoded:
+            out.messages.append(Message(channel.topic, schema.name if schema else "",
+                                        message.log_time, message.publish_time, value))
+        out.metadata = [(r.name, dict(r.metadata)) for r in reader.iter_metadata()]
+    return out

@@ -1,0 +1,154 @@
+"""Contact sheets: one sample (RGB frames over their flow images) or one annotated drive frame.
+
+Pictures for a person to check a dataset by eye and for docs/. The drive frame uses the same
+``Overlay`` as the MCAP export, so what the PNG shows is what Foxglove shows.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from lcprep.flowviz import DEFAULT_MAX_MAGNITUDE, colour_wheel, flow_to_rgb
+from lcprep.mcap.overlay import LANE_CHANGE, VEHICLE, DriveOverlays, Overlay, sample_overlay
+from lcprep.prevention.model import CLASS_NAMES, Drive
+from lcprep.sample import Sample
+
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+BACKGROUND = (24, 24, 24)
+TEXT = (235, 235, 235)
+_SHIFT = 4  # sub-pixel bits for cv2 drawing
+
+
+def _rgb255(rgba: Sequence[float]) -> tuple[int, int, int]:
+    return tuple(int(round(c * 255)) for c in rgba[:3])  # type: ignore[return-value]
+
+
+def draw_overlay(img: np.ndarray, overlay: Overlay, scale: float = 1.0) -> np.ndarray:
+    """Draws in place on an RGB image; overlay coordinates are Foxglove's (pixel corners)."""
+    for poly in overlay.polygons:
+        # Corner coordinates -> OpenCV's pixel-centre coordinates: shift by half a pixel.
+        pts = np.array([[(x * scale - 0.5) * (1 << _SHIFT), (y * scale - 0.5) * (1 << _SHIFT)]
+                        for x, y in poly.points], dtype=np.float64)
+        cv2.polylines(img, [np.rint(pts).astype(np.int32)], True, _rgb255(poly.colour),
+                      max(1, int(round(poly.thickness))), cv2.LINE_AA, _SHIFT)
+    for label in overlay.labels:
+        x, y = label.position
+        put_text(img, label.text, (int(round(x * scale)), int(round(y * scale))),
+                 label.font_size * max(scale, 0.5), _rgb255(label.colour), box=True)
+    return img
+
+
+def put_text(img: np.ndarray, text: str, org: tuple[int, int], size_px: float,
+             colour: tuple[int, int, int] = TEXT, box: bool = False) -> None:
+    """Text whose capital letters are about ``size_px`` high, bottom-left at ``org``."""
+    fs = size_px / 22.0
+    th = max(1, int(round(fs * 1.6)))
+    if box:
+        (w, h), base = cv2.getTextSize(text, FONT, fs, th)
+        x, y = org
+        cv2.rectangle(img, (x - 1, y - h - 2), (x + w + 1, y + base), (0, 0, 0), -1)
+    cv2.putText(img, text, org, FONT, fs, colour, th, cv2.LINE_AA)
+
+
+def _grid(tiles: Sequence[np.ndarray | None], columns: int, tile: int, gap: int) -> np.ndarray:
+    rows = max(1, -(-len(tiles) // columns))
+    out = np.full((rows * (tile + gap) - gap, columns * (tile + gap) - gap, 3), BACKGROUND,
+                  dtype=np.uint8)
+    for i, t in enumerate(tiles):
+        if t is None:
+            continue
+        r, c = divmod(i, columns)
+        if t.shape[0] != tile:
+            t = cv2.resize(t, (tile, tile), interpolation=cv2.INTER_AREA)
+        out[r * (tile + gap): r * (tile + gap) + tile, c * (tile + gap): c * (tile + gap) + tile] = t
+    return out
+
+
+def sample_sheet(
+    sample: Sample,
+    columns: int = 10,
+    tile: int | None = None,
+    flow_scale: float = DEFAULT_MAX_MAGNITUDE,
+    boxes: bool = True,
+) -> np.ndarray:
+    """RGB contact sheet: header, the N frames in a grid, then the N-1 flow images in the same grid.
+
+    Flow field j (frame j -> j+1) sits in the slot of frame j+1, so each flow image is under the
+    same grid position as the frame it ends on; the first flow slot is empty.
+    """
+    m = sample.meta
+    n, size = sample.rgb.shape[0], sample.rgb.shape[1]
+    tile = tile or size
+    gap = max(2, tile // 28)
+    first = int(m.get("first_frame", 0))
+    label_name = CLASS_NAMES[sample.label] if 0 <= sample.label < len(CLASS_NAMES) else str(sample.label)
+    colour = VEHICLE if sample.label == 0 else LANE_CHANGE.get(label_name, VEHICLE)
+    small = max(8.0, tile / 8.0)
+    rgb_tiles = []
+    for j in range(n):
+        t = cv2.resize(sample.rgb[j], (tile, tile), interpolation=cv2.INTER_AREA) \
+            if tile != size else sample.rgb[j].copy()
+        if boxes and m.get("boxes") and m.get("roi_boxes"):
+            draw_overlay(t, Overlay(sample_overlay(m["boxes"][j], m["roi_boxes"][j], size, "",
+                                                   colour).polygons), tile / size)
+        put_text(t, str(first + j), (2, tile - 3), small, box=True)
+        rgb_tiles.append(t)
+    flow_tiles: list[np.ndarray | None] = [None]
+    flow_tiles += [flow_to_rgb(sample.flow[j], flow_scale) for j in range(n - 1)]
+    columns = max(1, min(columns, n))
+    rgb_grid = _grid(rgb_tiles, columns, tile, gap)
+    flow_grid = _grid(flow_tiles, columns, tile, gap)
+    width = rgb_grid.shape[1]
+
+    fte = m.get("frames_to_event")
+    ev = m.get("event") or {}
+    lines = [
+        f"{sample.key}",
+        f"class {label_name}   TTE {m.get('tte')}   frames to event "
+        f"{'-' if fte is None else fte}   frames {first}..{first + n - 1}",
+        f"drive {(m.get('source') or {}).get('drive')}  track {m.get('track_id')}  "
+        f"split {m.get('split')}  ROI x{m.get('roi_scale')}"
+        + (f"  event {ev.get('type_name')} f0 {ev.get('f0')} fe {ev.get('fe')} ff {ev.get('ff')}"
+           if ev else ""),
+        f"top: RGB frames; bottom: flow into each frame (hue = direction, full brightness "
+        f"= {flow_scale:g} px)",
+    ]
+    fs = float(np.clip(width / 60.0, 9.0, 15.0))
+    line_h = int(fs * 1.7)
+    wheel = colour_wheel(int(line_h * len(lines) - 4), flow_scale)
+    header_h = line_h * len(lines) + 8
+    header = np.full((header_h, width, 3), BACKGROUND, dtype=np.uint8)
+    for i, text in enumerate(lines):
+        put_text(header, text, (4, (i + 1) * line_h), fs if i else fs * 1.15)
+    if wheel.shape[1] + 4 < width:
+        header[4:4 + wheel.shape[0], width - wheel.shape[1] - 4: width - 4] = wheel
+    sep = np.full((gap * 3, width, 3), BACKGROUND, dtype=np.uint8)
+    return np.concatenate([header, rgb_grid, sep, flow_grid], axis=0)
+
+
+def drive_frame_image(drive: Drive, frame: int, image_bgr: np.ndarray, roi_scale: int = 3) -> np.ndarray:
+    """The camera frame (RGB) with every vehicle's contour, box, ROI square and id drawn."""
+    img = np.ascontiguousarray(image_bgr[..., ::-1])
+    overlays = DriveOverlays(drive, roi_scale)
+    draw_overlay(img, overlays.at(frame))
+    n = len(overlays.vehicles_at(frame))
+    put_text(img, f"{drive.name} frame {frame}  {n} vehicles  ROI x{roi_scale}", (6, 22), 16.0, box=True)
+    return img
+
+
+def write_png(path: str | Path, rgb: np.ndarray) -> Path:
+    """Atomic PNG write (temp name, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, 6])
+    if not ok:
+        raise ValueError(f"cannot PNG-encode an image of shape {rgb.shape}")
+    tmp = path.with_name(f".{path.name}.partial")
+    tmp.write_bytes(buf.tobytes())
+    os.replace(tmp, path)
+    return path
