@@ -1,0 +1,268 @@
+"""Copy a built dataset to and from an object store or web server: ``lcprep push`` / ``lcprep pull``.
+
+Only what a manifest vouches for travels: the shards, the samples index, the manifest, and for a
+whole build root ``build.json``. Every file is checked against the manifest's size and sha256 on
+both ends. Both directions resume: a file already at the destination with the right size and
+sha256 is skipped. A destination never looks complete before it is: a stale manifest there is
+removed first, and the manifest (then ``build.json``) is written last, once every file it lists
+is in place.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from lcprep.errors import ConfigError, IntegrityError, MissingInputError
+from lcprep.remote import (
+    BUILD_JSON,
+    MANIFEST,
+    as_lcprep_error,
+    exists,
+    fetch,
+    file_digest,
+    filesystem,
+    is_http_fs,
+    is_local_fs,
+    join,
+    listed_files,
+    read_build,
+    read_bytes,
+    read_manifest,
+    remote_size,
+    url_digest,
+)
+
+
+@dataclass
+class TransferReport:
+    """What a push or pull did: files copied, files already in place, bytes moved."""
+
+    copied: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    bytes_copied: int = 0
+
+    def add(self, other: TransferReport) -> None:
+        self.copied += other.copied
+        self.skipped += other.skipped
+        self.bytes_copied += other.bytes_copied
+
+
+def _bar(total: int, desc: str, progress: bool) -> tqdm:
+    return tqdm(total=total, desc=desc, unit="B", unit_scale=True, file=sys.stderr,
+                disable=not progress, leave=False)
+
+
+# ----------------------------------------------------------------------------- writing to a URL
+
+
+def put_file(local: Path, url: str, storage_options: dict | None = None) -> None:
+    """Upload one file so that it appears under its final name only when complete."""
+    fs, path = filesystem(url, storage_options)
+    try:
+        if is_local_fs(fs):
+            # Local and mounted destinations: temp name in the same folder, then an atomic rename.
+            parent = os.path.dirname(path)
+            os.makedirs(parent, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".part", dir=parent)
+            os.close(fd)
+            try:
+                shutil.copyfile(local, tmp)
+                os.replace(tmp, path)
+            except BaseException:
+                Path(tmp).unlink(missing_ok=True)
+                raise
+        else:
+            # Object stores make an object visible only once its upload completed.
+            fs.put_file(str(local), path)
+    except Exception as exc:
+        raise as_lcprep_error(url, exc) from exc
+    size = remote_size(url, storage_options)
+    if size != local.stat().st_size:
+        raise IntegrityError(f"{url}: {size} bytes after upload, expected {local.stat().st_size}")
+
+
+def remove(url: str, storage_options: dict | None = None) -> None:
+    fs, path = filesystem(url, storage_options)
+    try:
+        fs.rm(path)
+    except FileNotFoundError:
+        pass
+    except Exception as exc:
+        raise as_lcprep_error(url, exc) from exc
+
+
+def _same_remote(url: str, size: int, sha256: str, storage_options: dict | None) -> bool:
+    if remote_size(url, storage_options) != size:
+        return False
+    return url_digest(url, storage_options) == (size, sha256)
+
+
+def _retire_stale(url: str, data: bytes, storage_options: dict | None) -> bool:
+    """Remove the destination's manifest-like file when it differs from ``data``.
+
+    Returns True when the destination already holds exactly ``data``.
+    """
+    if remote_size(url, storage_options) is None:
+        return False
+    if read_bytes(url, storage_options=storage_options) == data:
+        return True
+    remove(url, storage_options)
+    return False
+
+
+# ----------------------------------------------------------------------------- push
+
+
+def _local_dataset(src: Path) -> tuple[dict, bytes]:
+    manifest, data = read_manifest(str(src))
+    for entry in listed_files(manifest):
+        path = src / entry["file"]
+        if not path.is_file():
+            raise MissingInputError(f"{path}: listed in {src / MANIFEST} but missing")
+        size, digest = file_digest(path)
+        if (size, digest) != (entry["bytes"], entry["sha256"]):
+            raise IntegrityError(
+                f"{path}: {size} bytes with sha256 {digest}, the manifest lists {entry['bytes']} "
+                f"bytes with sha256 {entry['sha256']}; refusing to push it"
+            )
+    return manifest, data
+
+
+def push_dataset(src: str | os.PathLike, url: str, storage_options: dict | None = None,
+                 progress: bool = True) -> TransferReport:
+    """Push one dataset folder (``OUT/roi-x3/tte-20``) to the folder ``url``."""
+    src = Path(src)
+    manifest, data = _local_dataset(src)
+    report = TransferReport()
+    manifest_url = join(url, MANIFEST)
+    # An identical manifest there still has its files checked: a previous push may have been cut.
+    already = _retire_stale(manifest_url, data, storage_options)
+    entries = listed_files(manifest)
+    with _bar(sum(e["bytes"] for e in entries), str(manifest.get("dataset", src.name)), progress) as bar:
+        for entry in entries:
+            target = join(url, entry["file"])
+            if _same_remote(target, entry["bytes"], entry["sha256"], storage_options):
+                report.skipped.append(target)
+            else:
+                put_file(src / entry["file"], target, storage_options)
+                report.copied.append(target)
+                report.bytes_copied += entry["bytes"]
+            bar.update(entry["bytes"])
+    if already:
+        report.skipped.append(manifest_url)
+    else:
+        put_file(src / MANIFEST, manifest_url, storage_options)
+        report.copied.append(manifest_url)
+        report.bytes_copied += len(data)
+    return report
+
+
+def push(src: str | os.PathLike, url: str, storage_options: dict | None = None,
+         progress: bool = True) -> TransferReport:
+    """Push a build root (``OUT`` with build.json) or one dataset folder to ``url``."""
+    src = Path(src)
+    fs, _ = filesystem(url, storage_options)
+    if is_http_fs(fs):
+        raise ConfigError(f"{url}: web servers are read-only here; push to s3://, gs://, file:// or a path, and serve that")
+    if (src / MANIFEST).is_file():
+        return push_dataset(src, url, storage_options, progress)
+    if not (src / BUILD_JSON).is_file():
+        raise MissingInputError(f"{src}: neither a dataset folder ({MANIFEST}) nor a build root ({BUILD_JSON})")
+    build, data = read_build(str(src))
+    for name in build["datasets"]:
+        if not (src / name / MANIFEST).is_file():
+            raise MissingInputError(f"{src / name}: no {MANIFEST}; finish the build (or run lcprep merge) before pushing")
+    report = TransferReport()
+    build_url = join(url, BUILD_JSON)
+    already = _retire_stale(build_url, data, storage_options)
+    for name in build["datasets"]:
+        report.add(push_dataset(src / name, join(url, *name.split("/")), storage_options, progress))
+    if already:
+        report.skipped.append(build_url)
+    else:
+        put_file(src / BUILD_JSON, build_url, storage_options)
+        report.copied.append(build_url)
+        report.bytes_copied += len(data)
+    return report
+
+
+# ----------------------------------------------------------------------------- pull
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _retire_stale_local(path: Path, data: bytes) -> bool:
+    if not path.is_file():
+        return False
+    if path.read_bytes() == data:
+        return True
+    path.unlink()
+    return False
+
+
+def pull_dataset(url: str, dest: str | os.PathLike, storage_options: dict | None = None,
+                 progress: bool = True) -> TransferReport:
+    """Pull the dataset folder at ``url`` into the local folder ``dest``."""
+    dest = Path(dest)
+    manifest, data = read_manifest(url, storage_options)
+    report = TransferReport()
+    already = _retire_stale_local(dest / MANIFEST, data)
+    entries = listed_files(manifest)
+    with _bar(sum(e["bytes"] for e in entries), str(manifest.get("dataset", dest.name)), progress) as bar:
+        for entry in entries:
+            target = dest / entry["file"]
+            source = join(url, entry["file"])
+            if target.is_file() and file_digest(target) == (entry["bytes"], entry["sha256"]):
+                report.skipped.append(str(target))
+                bar.update(entry["bytes"])
+                continue
+            fetch(source, target, sha256=entry["sha256"], size=entry["bytes"],
+                  storage_options=storage_options, progress=bar)
+            report.copied.append(str(target))
+            report.bytes_copied += entry["bytes"]
+    if already:
+        report.skipped.append(str(dest / MANIFEST))
+    else:
+        _write_atomic(dest / MANIFEST, data)
+        report.copied.append(str(dest / MANIFEST))
+        report.bytes_copied += len(data)
+    return report
+
+
+def pull(url: str, dest: str | os.PathLike, storage_options: dict | None = None,
+         progress: bool = True) -> TransferReport:
+    """Pull a dataset folder or a whole build root from ``url`` into ``dest``."""
+    dest = Path(dest)
+    if exists(join(url, MANIFEST), storage_options):
+        return pull_dataset(url, dest, storage_options, progress)
+    if not exists(join(url, BUILD_JSON), storage_options):
+        raise MissingInputError(f"{url}: no {MANIFEST} (a dataset) or {BUILD_JSON} (a build root) there")
+    build, data = read_build(url, storage_options)
+    report = TransferReport()
+    already = _retire_stale_local(dest / BUILD_JSON, data)
+    for name in build["datasets"]:
+        report.add(pull_dataset(join(url, *name.split("/")), dest / name, storage_options, progress))
+    if already:
+        report.skipped.append(str(dest / BUILD_JSON))
+    else:
+        _write_atomic(dest / BUILD_JSON, data)
+        report.copied.append(str(dest / BUILD_JSON))
+        report.bytes_copied += len(data)
+    return report

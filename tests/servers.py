@@ -1,0 +1,171 @@
+"""Loopback servers for tests, started and stopped by the tests themselves.
+
+- ``s3_server``: moto's S3 server (``ThreadedMotoServer``) on 127.0.0.1 at a free port, reached
+  through s3fs with dummy keys and ``AWS_ENDPOINT_URL`` set for the session.
+- ``s3_bucket``: a fresh bucket per test, as ``s3://name``.
+- ``http_server``: a plain ``http.server`` serving a temporary folder on 127.0.0.1.
+
+Also: :func:`write_tiny_dataset`, a few real samples packed per the dataset contract (shards,
+samples.jsonl, manifest.json, build.json) through lcprep.sample and lcprep.manifest, small enough
+to push and pull in milliseconds.
+
+Use with ``from servers import http_server, s3_bucket, s3_server`` (fixtures by name).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import itertools
+import logging
+import socket
+import tarfile
+import threading
+from collections.abc import Iterator
+from dataclasses import dataclass
+from functools import partial
+from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lcprep import manifest as mf
+from lcprep.config import BuildConfig
+from lcprep.sample import encode_sample, quantise_flow
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="session")
+def s3_server() -> Iterator[str]:
+    """Endpoint URL of a moto S3 server on loopback; AWS env points at it for the session."""
+    pytest.importorskip("s3fs")
+    moto_server = pytest.importorskip("moto.server")
+    logging.getLogger("werkzeug").setLevel(logging.ERROR)  # one request log line per call otherwise
+    port = free_port()
+    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
+    server.start()
+    endpoint = f"http://127.0.0.1:{port}"
+    with pytest.MonkeyPatch.context() as mp:
+        for name in ("AWS_PROFILE", "AWS_SESSION_TOKEN", "AWS_ENDPOINT_URL_S3"):
+            mp.delenv(name, raising=False)
+        mp.setenv("AWS_ACCESS_KEY_ID", "testing")
+        mp.setenv("AWS_SECRET_ACCESS_KEY", "testing")
+        mp.setenv("AWS_DEFAULT_REGION", "us-east-1")
+        mp.setenv("AWS_ENDPOINT_URL", endpoint)
+        import s3fs
+
+        s3fs.S3FileSystem.clear_instance_cache()  # an instance made before would talk to AWS
+        try:
+            yield endpoint
+        finally:
+            s3fs.S3FileSystem.clear_instance_cache()
+            server.stop()
+
+
+_buckets = itertools.count()
+
+
+@pytest.fixture
+def s3_bucket(s3_server: str) -> str:
+    import s3fs
+
+    name = f"lcprep-test-{next(_buckets)}"
+    s3fs.S3FileSystem(anon=False).mkdir(name)
+    return f"s3://{name}"
+
+
+class _QuietHandler(SimpleHTTPRequestHandler):
+    timeout = 10  # a stuck client cannot hold a server thread forever
+
+    def log_message(self, format, *args):  # noqa: A002 - signature of the base class
+        pass
+
+
+@dataclass
+class HttpServer:
+    root: Path  # folder served
+    url: str  # http://127.0.0.1:PORT
+
+
+@pytest.fixture
+def http_server(tmp_path: Path) -> Iterator[HttpServer]:
+    root = tmp_path / "www"
+    root.mkdir()
+    server = ThreadingHTTPServer(("127.0.0.1", 0), partial(_QuietHandler, directory=str(root)))
+    server.daemon_threads = True
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
+    thread.start()
+    try:
+        yield HttpServer(root, f"http://127.0.0.1:{server.server_address[1]}")
+    finally:
+        server.shutdown()
+        server.server_close()
+        thread.join(timeout=5)
+
+
+# ----------------------------------------------------------------------------- tiny datasets
+
+
+def tar_bytes(members: list[tuple[str, bytes]]) -> bytes:
+    """A plain tar of (name, data) members, laid out as webdataset's TarWriter does (fixed mtime)."""
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w", format=tarfile.USTAR_FORMAT) as tf:
+        for name, data in members:
+            info = tarfile.TarInfo(name)
+            info.size = len(data)
+            info.mode = 0o444
+            info.mtime = 0
+            tf.addfile(info, io.BytesIO(data))
+    return buf.getvalue()
+
+
+def tiny_sample(key: str, label: int, split: str, n: int = 3, size: int = 8) -> dict:
+    rng = np.random.default_rng(int(hashlib.sha256(key.encode()).hexdigest()[:8], 16))
+    rgb = rng.integers(0, 256, (n, size, size, 3), dtype=np.uint8)
+    flow = quantise_flow(rng.normal(0, 2, (n - 1, size, size, 2)).astype(np.float32), 20.0)
+    meta = {"key": key, "n_frames": n, "label": label, "split": split, "flow": {"bound": 20.0}}
+    return encode_sample(key, rgb, flow, label, meta, rgb_codec="png")
+
+
+def write_tiny_dataset(out: Path, counts: dict[str, int] | None = None, per_shard: int = 2,
+                       scale: int = 3, tte: int = 20) -> Path:
+    """Write a build root ``out`` holding one dataset (``roi-x3/tte-20``); returns the dataset folder."""
+    counts = counts or {"train": 5, "val": 2}
+    config = BuildConfig(scales=(scale,), ttes=(tte,), size=8, horizon=3, rgb_codec="png")
+    name = mf.dataset_name(scale, tte)
+    ds = out / name
+    ds.mkdir(parents=True, exist_ok=True)
+    shards, rows = [], []
+    for split, n in counts.items():
+        keys = [f"r1d{1 if split == 'train' else 2}-v{i:06d}-en-f{100 + i:06d}" for i in range(n)]
+        for index, start in enumerate(range(0, n, per_shard)):
+            file = mf.shard_name(split, index)
+            members = []
+            for k in keys[start:start + per_shard]:
+                label = int(k[-1]) % 3
+                sample = tiny_sample(k, label, split)
+                members += [(f"{k}.{ext}", data) for ext, data in sorted(sample.items()) if ext != "__key__"]
+                rows.append(mf.written_row(k, split, label, file))
+            (ds / file).write_bytes(tar_bytes(members))
+            shards.append(mf.ShardInfo.of_file(ds / file, split, len(keys[start:start + per_shard])))
+    versions = {"lcprep": "test", "python": "3", "numpy": "2", "opencv": "5", "webdataset": "1"}
+    mf.write_manifest(ds, config=config, scale=scale, tte=tte, inputs=[], shards=shards, rows=rows,
+                      versions_=versions)
+    mf.write_build_json(out, config, [], [name], versions_=versions)
+    return ds
+
+
+def tree_bytes(root: Path) -> dict[str, bytes]:
+    """Every regular file under ``root`` (relative posix path -> bytes), hidden files excluded."""
+    return {
+        p.relative_to(root).as_posix(): p.read_bytes()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and not any(part.startswith(".") for part in p.relative_to(root).parts)
+    }
+
