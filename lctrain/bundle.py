@@ -1,0 +1,133 @@
+"""A model kind as the trainer sees it: named parts, each with its inputs, loss and optimiser.
+
+- disjoint: parts "spatial" and "temporal" (CNN-M each), trained separately, fused by averaging
+  softmax scores;
+- spatial / temporal: one CNN-M part (the ablation baselines);
+- multiplier: one part holding both ResNet streams; loss 0.75 CE(appearance) + CE(motion).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from lcprep.errors import ConfigError
+
+from .models import (
+    SpatioTemporalMultiplier,
+    late_fusion,
+    load_pretrained,
+    spatial_stream,
+    temporal_stream,
+)
+
+MODELS = ("disjoint", "multiplier", "spatial", "temporal")
+APPEARANCE_LOSS_WEIGHT = 0.75
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    model: str
+    num_classes: int = 3
+    flow_fields: int = 10
+    width: float = 1.0  # 1.0 = the paper's CNN-M-2048 / ResNet-50 (base width 64)
+    resnet_layers: tuple[int, ...] = (3, 4, 6, 3)
+    dropout: float = 0.5
+    gating: bool = True
+    temporal_conv: bool = True
+    input_size: int = 112
+
+    def to_dict(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in self.__dict__.items()}
+
+
+@dataclass
+class PretrainedSpec:
+    rgb: str | None = None
+    flow: str | None = None
+    flow_from_rgb: bool = False  # cross-modality init of the flow stream from the RGB file
+    notes: list[str] = field(default_factory=list)
+
+
+def part_names(model: str) -> tuple[str, ...]:
+    if model == "disjoint":
+        return ("spatial", "temporal")
+    if model in ("spatial", "temporal", "multiplier"):
+        return (model,)
+    raise ConfigError(f"--model {model!r}: choose from {', '.join(MODELS)}")
+
+
+def build_parts(cfg: ModelConfig) -> dict[str, nn.Module]:
+    flow_channels = 2 * cfg.flow_fields
+    parts: dict[str, nn.Module] = {}
+    for name in part_names(cfg.model):
+        if name == "spatial":
+            parts[name] = spatial_stream(cfg.num_classes, cfg.width, cfg.dropout, cfg.input_size)
+        elif name == "temporal":
+            parts[name] = temporal_stream(flow_channels, cfg.num_classes, cfg.width, cfg.dropout, cfg.input_size)
+        else:
+            width = max(1, int(round(64 * cfg.width)))
+            parts[name] = SpatioTemporalMultiplier(
+                cfg.num_classes, flow_channels, cfg.resnet_layers, width,
+                dropout=cfg.dropout, gating=cfg.gating, temporal_conv=cfg.temporal_conv,
+            )
+    return parts
+
+
+def load_weights(parts: dict[str, nn.Module], spec: PretrainedSpec) -> list[str]:
+    """Apply --pretrained-rgb / --pretrained-flow (torchvision ResNet-50 state_dicts)."""
+    notes: list[str] = []
+    if not (spec.rgb or spec.flow):
+        return notes
+    net = parts.get("multiplier")
+    if not isinstance(net, SpatioTemporalMultiplier):
+        raise ConfigError("--pretrained-rgb/--pretrained-flow load ResNet-50 state_dicts: use --model multiplier")
+    if spec.rgb:
+        kept = load_pretrained(net.appearance, _load(spec.rgb), spec.rgb)
+        notes.append(f"appearance stream from {spec.rgb}" + (f" (kept own {', '.join(kept)})" if kept else ""))
+    flow_file = spec.flow or (spec.rgb if spec.flow_from_rgb else None)
+    if flow_file:
+        cross = spec.flow is None or spec.flow_from_rgb
+        kept = load_pretrained(net.motion, _load(flow_file), flow_file, cross_modality=cross)
+        how = "cross-modality init from " if cross else ""
+        notes.append(f"motion stream {how}{flow_file}" + (f" (kept own {', '.join(kept)})" if kept else ""))
+    return notes
+
+
+def _load(path: str) -> dict[str, torch.Tensor]:
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such weights file") from None
+    except Exception as exc:  # torch raises many types for a file that is not a state_dict
+        raise ConfigError(f"{path}: cannot load as a state_dict ({type(exc).__name__}: {exc})") from None
+    if not isinstance(obj, dict):
+        raise ConfigError(f"{path}: expected a state_dict (a dict of tensors), got {type(obj).__name__}")
+    return obj
+
+
+def part_logits(name: str, module: nn.Module, batch: dict) -> list[torch.Tensor]:
+    """Logits of one part; the multiplier returns appearance and motion logits."""
+    if name == "spatial":
+        return [module(batch["spatial"])]
+    if name == "temporal":
+        return [module(batch["temporal"])]
+    a, m = module(batch["spatial"], batch["temporal"])
+    return [a, m]
+
+
+def part_loss(name: str, logits: list[torch.Tensor], labels: torch.Tensor, weight: torch.Tensor | None) -> torch.Tensor:
+    if name == "multiplier":
+        a, m = logits
+        return APPEARANCE_LOSS_WEIGHT * F.cross_entropy(a.float(), labels, weight=weight) + F.cross_entropy(
+            m.float(), labels, weight=weight
+        )
+    return F.cross_entropy(logits[0].float(), labels, weight=weight)
+
+
+def fused_probs(all_logits: list[torch.Tensor]) -> torch.Tensor:
+    """Late fusion: average softmax of every stream's logits (one stream: its softmax)."""
+    return late_fusion(*all_logits)

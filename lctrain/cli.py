@@ -1,0 +1,141 @@
+"""`lctrain` command line: thin click layer over lctrain.train.fit and lctrain.evaluate."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from lcprep._version import __version__
+from lcprep.errors import LcprepError
+
+from .bundle import MODELS
+
+
+def _layers(ctx, param, value: str) -> tuple[int, ...]:
+    try:
+        layers = tuple(int(x) for x in value.split(","))
+    except ValueError:
+        raise click.BadParameter(f"{value!r}: expected four comma-separated integers like 3,4,6,3") from None
+    if len(layers) != 4 or min(layers) < 1:
+        raise click.BadParameter(f"{value!r}: expected four positive integers like 3,4,6,3")
+    return layers
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="lctrain")
+def cli() -> None:
+    """Train and evaluate the paper's lane-change models on lcprep shards.
+
+    \b
+    Example:
+      lctrain fit demo/shards/roi-x3/tte-20 --model disjoint --epochs 2 --out runs/demo
+      lctrain eval runs/demo/best.pt demo/shards/roi-x3/tte-20 --out runs/demo/eval
+    """
+
+
+@cli.command("fit")
+@click.argument("dataset")
+@click.option("--model", type=click.Choice(MODELS), default="disjoint", show_default=True,
+              help="disjoint two-stream CNN-M, ST multiplier ResNet-50, or one stream alone.")
+@click.option("--horizon", type=int, default=20, show_default=True, help="Observation horizon: the last N frames of each stored window.")
+@click.option("--epochs", type=int, default=10, show_default=True)
+@click.option("--batch-size", type=int, default=16, show_default=True)
+@click.option("--lr", type=float, default=1e-2, show_default=True)
+@click.option("--optimizer", type=click.Choice(["sgd", "adamw"]), default="sgd", show_default=True)
+@click.option("--weight-decay", type=float, default=5e-4, show_default=True)
+@click.option("--device", default="auto", show_default=True, help="auto (CUDA if present), cpu, cuda, cuda:N.")
+@click.option("--workers", type=int, default=2, show_default=True, help="DataLoader workers per process (each reads whole shards).")
+@click.option("--out", required=True, help="Run folder: checkpoints, metrics.jsonl, report.json, PNGs.")
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its last.pt.")
+@click.option("--class-weights", type=click.Choice(["none", "auto"]), default="none", show_default=True,
+              help="auto: inverse class frequency of the training split in the loss.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--width", type=float, default=1.0, show_default=True, help="Scale every layer's width (1.0 = the paper's nets).")
+@click.option("--resnet-layers", default="3,4,6,3", show_default=True, callback=_layers, help="Units per ResNet stage (multiplier).")
+@click.option("--flow-fields", type=int, default=10, show_default=True, help="L: flow fields per stack (2L channels).")
+@click.option("--frames", type=int, default=5, show_default=True, help="T: frames per clip for the multiplier net.")
+@click.option("--dropout", type=float, default=0.5, show_default=True)
+@click.option("--spatial-frame", type=click.Choice(["last", "random"]), default="last", show_default=True,
+              help="Spatial stream frame while training (evaluation always uses the last).")
+@click.option("--flow-scale", type=float, default=1.0, show_default=True, help="Divide mean-subtracted flow (pixels) by this.")
+@click.option("--no-augment", is_flag=True, help="Disable random crop/scale and flip.")
+@click.option("--shuffle-buffer", type=int, default=64, show_default=True, help="Encoded samples held per reader for shuffling.")
+@click.option("--pretrained-rgb", type=click.Path(dir_okay=False), help="torchvision-style ResNet-50 state_dict for the appearance stream.")
+@click.option("--pretrained-flow", type=click.Path(dir_okay=False), help="ResNet-50 state_dict with a 2L-channel conv1 for the motion stream.")
+@click.option("--flow-from-rgb", is_flag=True, help="Cross-modality init: motion conv1 = mean of the RGB conv1 filters, replicated.")
+@click.option("--no-amp", is_flag=True, help="Full precision on CUDA (AMP is never used on CPU).")
+@click.option("--quiet", is_flag=True, help="No progress bars.")
+def fit_command(dataset, **opts) -> None:
+    """Train a model on DATASET (a folder or URL holding manifest.json and shards).
+
+    \b
+    Example:
+      lctrain fit shards/roi-x3/tte-20 --model disjoint --horizon 20 --epochs 30 --out runs/disjoint
+      torchrun --nproc-per-node 2 -m lctrain.cli fit shards/roi-x3/tte-20 --model multiplier --out runs/st
+    """
+    from .config import FitConfig
+    from .train import fit
+
+    cfg = FitConfig(
+        dataset=dataset, out=opts["out"], model=opts["model"], horizon=opts["horizon"], epochs=opts["epochs"],
+        batch_size=opts["batch_size"], lr=opts["lr"], optimizer=opts["optimizer"], weight_decay=opts["weight_decay"],
+        device=opts["device"], workers=opts["workers"], class_weights=opts["class_weights"], seed=opts["seed"],
+        width=opts["width"], resnet_layers=opts["resnet_layers"], flow_fields=opts["flow_fields"],
+        frames=opts["frames"], dropout=opts["dropout"], spatial_frame=opts["spatial_frame"],
+        flow_scale=opts["flow_scale"], augment=not opts["no_augment"], shuffle_buffer=opts["shuffle_buffer"],
+        pretrained_rgb=opts["pretrained_rgb"], pretrained_flow=opts["pretrained_flow"],
+        flow_from_rgb=opts["flow_from_rgb"], amp=not opts["no_amp"], resume=opts["resume"],
+        progress=not opts["quiet"],
+    )
+    fit(cfg)
+
+
+@cli.command("eval")
+@click.argument("checkpoint", type=click.Path(dir_okay=False))
+@click.argument("dataset")
+@click.option("--out", required=True, help="Folder for report.json and confusion.png.")
+@click.option("--split", default="val", show_default=True)
+@click.option("--device", default="auto", show_default=True)
+@click.option("--workers", type=int, default=2, show_default=True)
+@click.option("--batch-size", type=int, default=None, help="Defaults to the training batch size.")
+@click.option("--quiet", is_flag=True)
+def eval_command(checkpoint, dataset, out, split, device, workers, batch_size, quiet) -> None:
+    """Evaluate CHECKPOINT (a run's best.pt or last.pt) on a split of DATASET.
+
+    \b
+    Example:
+      lctrain eval runs/disjoint/best.pt shards/roi-x3/tte-10 --out runs/disjoint/eval-tte10
+    """
+    from .evaluate import evaluate_checkpoint
+    from .report import format_table
+
+    rep = evaluate_checkpoint(checkpoint, dataset, out, split, device, workers, batch_size, progress=not quiet)
+    click.echo(format_table(rep))
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: user errors become one line on stderr and a non-zero exit, never a traceback."""
+    try:
+        rv = cli.main(args=argv, prog_name="lctrain", standalone_mode=False)
+    except click.exceptions.Abort:
+        click.echo("lctrain: aborted", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except LcprepError as exc:
+        click.echo(f"lctrain: error: {exc}", err=True)
+        sys.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        click.echo("lctrain: interrupted", err=True)
+        sys.exit(130)
+    except OSError as exc:
+        click.echo(f"lctrain: error: {exc}", err=True)
+        sys.exit(1)
+    if isinstance(rv, int) and rv:
+        sys.exit(rv)
+
+
+if __name__ == "__main__":
+    main()

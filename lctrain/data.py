@@ -1,0 +1,149 @@
+"""Streaming shards into batches: seeded shard + sample shuffling, split by rank and by worker.
+
+Every reader (one DataLoader worker of one rank) gets a disjoint slice of the epoch's shard
+permutation, so across all processes each sample is read exactly once per epoch. The permutation
+depends on (seed, epoch) only, so all ranks agree on it without talking. Samples are shuffled in a
+bounded buffer of raw (still encoded) samples before decoding, which keeps memory per worker at
+``shuffle_buffer`` encoded samples.
+"""
+
+from __future__ import annotations
+
+import random
+import zlib
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, IterableDataset, get_worker_info
+from webdataset.tariterators import tarfile_samples
+
+from lcprep.errors import ConfigError
+from lcprep.sample import Sample, decode_sample
+
+from .manifest import DatasetInfo, ShardInfo
+
+Transform = Callable[[Sample, np.random.Generator], dict[str, Any]]
+
+
+def epoch_shards(shards: list[ShardInfo], seed: int, epoch: int, shuffle: bool) -> list[ShardInfo]:
+    """The epoch's shard order; identical on every rank and worker."""
+    order = sorted(shards, key=lambda s: s.file)
+    if shuffle:
+        random.Random(f"shards/{seed}/{epoch}").shuffle(order)
+    return order
+
+
+def reader_shards(
+    shards: list[ShardInfo], reader: int, readers: int, seed: int, epoch: int, shuffle: bool
+) -> list[ShardInfo]:
+    check_readers(len(shards), readers)
+    return epoch_shards(shards, seed, epoch, shuffle)[reader::readers]
+
+
+def check_readers(n_shards: int, readers: int, what: str = "split") -> None:
+    if n_shards < readers:
+        raise ConfigError(
+            f"the {what} has {n_shards} shard(s) but {readers} readers (ranks x workers) would read it: "
+            f"every reader needs at least one shard; lower --workers or the number of processes, "
+            f"or rebuild the dataset with more shards"
+        )
+
+
+def sample_rng(seed: int, epoch: int, key: str) -> np.random.Generator:
+    """Per-sample augmentation RNG: depends on the sample, not on which worker reads it."""
+    return np.random.default_rng([seed, epoch, zlib.crc32(key.encode())])
+
+
+class ShardStream(IterableDataset):
+    """One split of a dataset as an iterable of transformed samples for this rank's readers."""
+
+    def __init__(
+        self,
+        info: DatasetInfo,
+        split: str,
+        transform: Transform,
+        *,
+        seed: int = 0,
+        shuffle: bool = True,
+        shuffle_buffer: int = 64,
+        rank: int = 0,
+        world_size: int = 1,
+    ):
+        self.info = info
+        self.split = split
+        self.shards = info.split_shards(split)
+        self.transform = transform
+        self.seed = seed
+        self.shuffle = shuffle
+        self.shuffle_buffer = shuffle_buffer
+        self.rank = rank
+        self.world_size = world_size
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def rank_samples(self, num_workers: int) -> int:
+        """How many samples this rank reads this epoch (for progress bars and step counts)."""
+        n = max(1, num_workers)
+        readers = self.world_size * n
+        return sum(
+            s.samples
+            for w in range(n)
+            for s in reader_shards(self.shards, self.rank * n + w, readers, self.seed, self.epoch, self.shuffle)
+        )
+
+    def raw_samples(self) -> Iterator[dict[str, Any]]:
+        """Encoded samples of this reader's shards, in buffer-shuffled order."""
+        wi = get_worker_info()
+        worker, workers = (wi.id, wi.num_workers) if wi is not None else (0, 1)
+        readers = self.world_size * workers
+        reader = self.rank * workers + worker
+        mine = reader_shards(self.shards, reader, readers, self.seed, self.epoch, self.shuffle)
+        stream = tarfile_samples({"url": s.url} for s in mine)
+        if not self.shuffle or self.shuffle_buffer <= 1:
+            yield from stream
+            return
+        rng = random.Random(f"samples/{self.seed}/{self.epoch}/{reader}")
+        buf: list[dict[str, Any]] = []
+        for raw in stream:
+            if len(buf) < self.shuffle_buffer:
+                buf.append(raw)
+                continue
+            i = rng.randrange(len(buf))
+            buf[i], raw = raw, buf[i]
+            yield raw
+        rng.shuffle(buf)
+        yield from buf
+
+    def __iter__(self) -> Iterator[dict[str, Any]]:
+        for raw in self.raw_samples():
+            sample = decode_sample(raw)
+            item = self.transform(sample, sample_rng(self.seed, self.epoch, sample.key))
+            item["key"] = sample.key
+            yield item
+
+
+def make_loader(stream: ShardStream, batch_size: int, workers: int) -> DataLoader:
+    """A DataLoader over the stream; checks up front that every reader gets a shard."""
+    check_readers(len(stream.shards), stream.world_size * max(1, workers), f"{stream.split} split")
+    return DataLoader(
+        stream,
+        batch_size=batch_size,
+        num_workers=workers,
+        persistent_workers=False,  # workers are re-created per epoch so they see set_epoch()
+        pin_memory=torch.cuda.is_available(),
+    )
+
+
+def batches_per_epoch(stream: ShardStream, batch_size: int, workers: int) -> int:
+    """Each worker batches its own samples, so the last batch of every worker may be short."""
+    n = max(1, workers)
+    readers = stream.world_size * n
+    total = 0
+    for w in range(n):
+        shards = reader_shards(stream.shards, stream.rank * n + w, readers, stream.seed, stream.epoch, stream.shuffle)
+        total += -(-sum(s.samples for s in shards) // batch_size)
+    return total

@@ -1,0 +1,126 @@
+"""Evaluation: fused predictions of a model's parts over a split, as a confusion matrix + report."""
+
+from __future__ import annotations
+
+from contextlib import nullcontext
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from lcprep.errors import ConfigError
+
+from . import checkpoint, report
+from .bundle import build_parts, fused_probs, part_logits
+from .config import FitConfig
+from .data import ShardStream, batches_per_epoch, make_loader
+from .distributed import Dist, all_sum
+from .manifest import DatasetInfo, load_manifest
+from .metrics import confusion_matrix
+
+
+def to_device(batch: dict, device: torch.device) -> dict:
+    return {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+
+
+def autocast(device: torch.device, enabled: bool):
+    if enabled and device.type == "cuda":
+        return torch.autocast("cuda", dtype=torch.float16)
+    return nullcontext()
+
+
+def eval_stream(info: DatasetInfo, split: str, cfg: FitConfig, d: Dist) -> tuple[ShardStream | None, int]:
+    """The split's stream for this rank and its worker count. With fewer shards than ranks, rank 0
+    reads everything (evaluation has no gradient sync, so uneven ranks are fine)."""
+    shards = info.split_shards(split)
+    if not shards:
+        return None, 0
+    if len(shards) >= d.world_size:
+        rank, world = d.rank, d.world_size
+    elif d.is_main:
+        rank, world = 0, 1
+    else:
+        return None, 0
+    stream = ShardStream(info, split, _transform(cfg), shuffle=False, rank=rank, world_size=world, seed=cfg.seed)
+    workers = min(cfg.workers, len(shards) // world)
+    return stream, workers
+
+
+def _transform(cfg: FitConfig):
+    from .transforms import ModelInputs
+
+    return ModelInputs(cfg.input_spec(train=False))
+
+
+@torch.no_grad()
+def confusion(
+    parts: dict[str, nn.Module],
+    stream: ShardStream | None,
+    workers: int,
+    cfg: FitConfig,
+    device: torch.device,
+    d: Dist,
+    n_classes: int,
+    desc: str = "eval",
+) -> np.ndarray:
+    """Confusion matrix of the fused prediction over the split, summed over ranks."""
+    cm = torch.zeros((n_classes, n_classes), dtype=torch.int64)
+    if stream is not None:
+        for m in parts.values():
+            m.eval()
+        loader = make_loader(stream, cfg.batch_size, workers)
+        total = batches_per_epoch(stream, cfg.batch_size, workers)
+        bar = tqdm(loader, total=total, desc=desc, leave=False, disable=not (cfg.progress and d.is_main))
+        for batch in bar:
+            batch = to_device(batch, device)
+            logits: list[torch.Tensor] = []
+            with autocast(device, cfg.amp):
+                for name, m in parts.items():
+                    logits += part_logits(name, m, batch)
+            pred = fused_probs(logits).argmax(dim=1).cpu().numpy()
+            cm += torch.from_numpy(confusion_matrix(batch["label"].cpu().numpy(), pred, n_classes))
+    return all_sum(cm.to(device if d.enabled and device.type == "cuda" else "cpu"), d).cpu().numpy()
+
+
+def parts_from_checkpoint(state: dict, device: torch.device) -> tuple[FitConfig, dict[str, nn.Module]]:
+    cfg = FitConfig.from_dict(state["config"])
+    parts = build_parts(cfg.model_config(len(state["classes"]), int(state.get("input_size", 112))))
+    for name, m in parts.items():
+        m.load_state_dict(state["parts"][name])
+        m.to(device)
+    return cfg, parts
+
+
+def evaluate_checkpoint(
+    ckpt: str | Path,
+    dataset: str,
+    out: str | Path,
+    split: str = "val",
+    device: str = "auto",
+    workers: int = 2,
+    batch_size: int | None = None,
+    progress: bool = True,
+) -> dict:
+    """`lctrain eval`: the fit report (metrics, majority baseline, confusion PNG) for any dataset."""
+    from .train import resolve_device
+
+    dev = resolve_device(device)
+    state = checkpoint.load(ckpt)
+    cfg, parts = parts_from_checkpoint(state, dev)
+    cfg = cfg.with_(workers=workers, progress=progress, batch_size=batch_size or cfg.batch_size)
+    info = load_manifest(dataset)
+    if info.horizon < cfg.horizon:
+        raise ConfigError(f"{dataset}: stores {info.horizon}-frame windows; the checkpoint was trained on --horizon {cfg.horizon}")
+    if not info.has_split(split):
+        raise ConfigError(f"{dataset}: has no samples in split {split!r} (splits: {sorted({s.split for s in info.shards})})")
+    classes = tuple(state.get("classes", info.classes))
+    stream, w = eval_stream(info, split, cfg, Dist())
+    cm = confusion(parts, stream, w, cfg, dev, Dist(), len(classes))
+    rep = report.build_report(
+        cm, classes, state.get("train_counts") or info.counts("train") or info.counts(split), cfg,
+        dataset=info, split=split, checkpoint=str(ckpt), epoch=int(state["epoch"]),
+    )
+    report.write(rep, out)
+    return rep

@@ -1,0 +1,119 @@
+"""Reading a dataset's manifest.json: the shard list, per-split counts and the manifest hash.
+
+The manifest is the only lcprep output lctrain reads besides the shards themselves. A dataset is a
+folder or any URL prefix WebDataset can open (``http://``, ``pipe:``, ``gs://`` ...): shard URLs
+are ``ROOT/<file>`` for each shard the manifest lists.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from typing import Any
+
+from webdataset.gopen import gopen
+
+from lcprep.errors import FormatError, MissingInputError
+
+_REQUIRED = ("format", "format_version", "dataset", "horizon", "size", "classes", "splits", "shards")
+
+
+@dataclass(frozen=True)
+class ShardInfo:
+    file: str
+    split: str
+    samples: int
+    url: str
+
+
+@dataclass(frozen=True)
+class DatasetInfo:
+    """What lctrain needs from a manifest; ``sha256`` is the hash of the manifest bytes."""
+
+    root: str
+    name: str
+    horizon: int
+    size: int
+    tte: int | None
+    roi_scale: int | None
+    classes: tuple[str, ...]
+    shards: tuple[ShardInfo, ...]
+    class_counts: dict[str, dict[str, int]]  # split -> class name -> count
+    flow_bound: float
+    sha256: str
+
+    def split_shards(self, split: str) -> list[ShardInfo]:
+        return [s for s in self.shards if s.split == split]
+
+    def split_samples(self, split: str) -> int:
+        return sum(s.samples for s in self.split_shards(split))
+
+    def has_split(self, split: str) -> bool:
+        return self.split_samples(split) > 0
+
+    def counts(self, split: str) -> list[int]:
+        by_name = self.class_counts.get(split, {})
+        return [int(by_name.get(c, 0)) for c in self.classes]
+
+
+def _join(root: str, name: str) -> str:
+    if "://" in root or root.startswith("pipe:"):
+        return root.rstrip("/") + "/" + name
+    return os.path.join(root, name)
+
+
+def _read(url: str) -> bytes:
+    if "://" not in url and not url.startswith("pipe:") and not os.path.exists(url):
+        raise MissingInputError(f"{url}: no such file (a dataset folder holds manifest.json)")
+    try:
+        with gopen(url, "rb") as f:
+            return f.read()
+    except OSError as exc:
+        raise MissingInputError(f"{url}: cannot read ({exc})") from exc
+
+
+def load_manifest(root: str | os.PathLike) -> DatasetInfo:
+    """Parse ROOT/manifest.json strictly; errors name the file, line, text and what was expected."""
+    root = str(root)
+    if root.endswith("manifest.json"):
+        root = root[: -len("manifest.json")].rstrip("/") or "."
+    url = _join(root, "manifest.json")
+    blob = _read(url)
+    try:
+        doc: Any = json.loads(blob)
+    except json.JSONDecodeError as exc:
+        line_text = blob.decode(errors="replace").splitlines()[exc.lineno - 1] if blob else ""
+        raise FormatError(url, exc.lineno, line_text, f"JSON ({exc.msg})") from None
+    if not isinstance(doc, dict):
+        raise FormatError(url, 1, blob[:60].decode(errors="replace"), "a JSON object")
+    missing = [k for k in _REQUIRED if k not in doc]
+    if missing:
+        raise FormatError(url, None, ", ".join(sorted(doc)), f"an lcprep manifest with keys {missing}")
+    if doc["format"] != "lcprep-dataset" or doc["format_version"] != 1:
+        raise FormatError(url, None, f"{doc['format']} v{doc['format_version']}", "lcprep-dataset v1")
+    shards = []
+    for i, s in enumerate(doc["shards"]):
+        try:
+            shards.append(ShardInfo(str(s["file"]), str(s["split"]), int(s["samples"]), _join(root, s["file"])))
+        except (KeyError, TypeError, ValueError):
+            raise FormatError(url, None, json.dumps(s)[:100], f"shards[{i}] with file, split, samples") from None
+    counts = {
+        split: {str(k): int(v) for k, v in (info.get("classes") or {}).items()}
+        for split, info in doc["splits"].items()
+    }
+    bound = float((doc.get("flow") or {}).get("bound", 20.0))
+    return DatasetInfo(
+        root=root,
+        name=str(doc["dataset"]),
+        horizon=int(doc["horizon"]),
+        size=int(doc["size"]),
+        tte=doc.get("tte"),
+        roi_scale=doc.get("roi_scale"),
+        classes=tuple(doc["classes"]),
+        shards=tuple(shards),
+        class_counts=counts,
+        flow_bound=bound,
+        sha256=hashlib.sha256(blob).hexdigest(),
+    )

@@ -1,0 +1,287 @@
+"""`lctrain fit`: train a model kind on a dataset, epoch by epoch, with exact resume.
+
+Per epoch: train every part on the training split (the disjoint streams each with their own
+loss and optimiser), evaluate the fused prediction on the validation split, append the epoch to
+metrics.jsonl, write last.pt (and best.pt when validation macro-F1 improves). At the end the best
+checkpoint is evaluated again into report.json, confusion.png and curves.png.
+
+Determinism: weights are initialised from --seed; shard/sample order and augmentation depend on
+(seed, epoch, sample key) only; the RNG states are saved at each epoch end, so resuming after
+epoch k gives the same weights as an uninterrupted run (same device, same --workers).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn.parallel import DistributedDataParallel as DDP
+from tqdm import tqdm
+
+from lcprep.errors import ConfigError, IntegrityError
+
+from . import checkpoint, report
+from .bundle import build_parts, fused_probs, load_weights, part_logits, part_loss
+from .config import FitConfig, resume_conflicts
+from .data import ShardStream, batches_per_epoch, make_loader
+from .distributed import Dist, all_sum, barrier, setup, teardown
+from .evaluate import autocast, confusion, eval_stream, to_device
+from .manifest import DatasetInfo, load_manifest
+from .metrics import confusion_matrix, summarise
+from .transforms import ModelInputs
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(name)
+    except RuntimeError:
+        raise ConfigError(f"--device {name!r}: use auto, cpu, cuda or cuda:N") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("--device cuda: no CUDA device is available (torch is the CPU build or no GPU)")
+    return dev
+
+
+def class_weights(counts: list[int]) -> list[float]:
+    """Inverse frequency N / (K n_c); a class absent from training gets weight 0."""
+    n, k = sum(counts), len(counts)
+    return [n / (k * c) if c else 0.0 for c in counts]
+
+
+def make_optimizer(cfg: FitConfig, params) -> torch.optim.Optimizer:
+    if cfg.optimizer == "adamw":
+        return torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    return torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
+
+
+def _seed_all(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def _write_history(history: list[dict], path: Path) -> None:
+    # Rewritten whole each epoch so a resumed run never duplicates or loses lines.
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("".join(json.dumps(h, sort_keys=True) + "\n" for h in history))
+    os.replace(tmp, path)
+
+
+class Trainer:
+    def __init__(self, cfg: FitConfig, info: DatasetInfo, device: torch.device, d: Dist):
+        self.cfg, self.info, self.device, self.d = cfg, info, device, d
+        self.classes = info.classes
+        self.train_counts = info.counts("train")
+        _seed_all(cfg.seed)
+        self.parts = build_parts(cfg.model_config(len(self.classes), info.size))
+        self.notes = load_weights(self.parts, cfg.pretrained()) if not cfg.resume else []
+        for m in self.parts.values():
+            m.to(device)
+        self.optimizers = {n: make_optimizer(cfg, m.parameters()) for n, m in self.parts.items()}
+        use_amp = cfg.amp and device.type == "cuda"
+        self.scalers = {n: torch.amp.GradScaler("cuda", enabled=use_amp) for n in self.parts}
+        self.wrapped: dict[str, nn.Module] = {
+            n: (DDP(m, device_ids=[device.index] if device.type == "cuda" else None) if d.enabled else m)
+            for n, m in self.parts.items()
+        }
+        w = class_weights(self.train_counts) if cfg.class_weights == "auto" else None
+        self.loss_weight = torch.tensor(w, dtype=torch.float32, device=device) if w else None
+        self.train_stream = ShardStream(
+            info, "train", ModelInputs(cfg.input_spec(train=True)), seed=cfg.seed,
+            shuffle=True, shuffle_buffer=cfg.shuffle_buffer, rank=d.rank, world_size=d.world_size,
+        )
+        self.val_stream, self.val_workers = eval_stream(info, "val", cfg, d)
+        self.history: list[dict] = []
+        self.best = -1.0
+        self.start_epoch = 0
+        # Dropout masks differ per rank; initial weights are the same everywhere (seeded above).
+        torch.manual_seed(cfg.seed * 1009 + d.rank + 1)
+
+    # -- state ---------------------------------------------------------------------------------
+    def state(self, epoch: int) -> dict:
+        return {
+            "epoch": epoch + 1,  # epochs completed
+            "config": self.cfg.to_dict(),
+            "classes": list(self.classes),
+            "input_size": self.info.size,
+            "train_counts": self.train_counts,
+            "dataset": self.info.name,
+            "manifest_sha256": self.info.sha256,
+            "parts": {n: m.state_dict() for n, m in self.parts.items()},
+            "optimizers": {n: o.state_dict() for n, o in self.optimizers.items()},
+            "scalers": {n: s.state_dict() for n, s in self.scalers.items()},
+            "history": self.history,
+            "best_macro_f1": self.best,
+            "rng": checkpoint.rng_state(),
+            "notes": self.notes,
+        }
+
+    def restore(self, state: dict) -> None:
+        if state["manifest_sha256"] != self.info.sha256:
+            raise IntegrityError(
+                f"the checkpoint was trained on a dataset whose manifest sha256 is {state['manifest_sha256'][:12]}..., "
+                f"this dataset's is {self.info.sha256[:12]}...: resume on the same dataset"
+            )
+        for n, m in self.parts.items():
+            m.load_state_dict(state["parts"][n])
+            self.optimizers[n].load_state_dict(state["optimizers"][n])
+            self.scalers[n].load_state_dict(state["scalers"][n])
+        self.history = list(state["history"])
+        self.best = float(state["best_macro_f1"])
+        self.start_epoch = int(state["epoch"])
+        self.notes = list(state.get("notes", []))
+        checkpoint.set_rng_state(state["rng"])
+
+    # -- one epoch -----------------------------------------------------------------------------
+    def train_epoch(self, epoch: int) -> dict:
+        cfg, dev = self.cfg, self.device
+        self.train_stream.set_epoch(epoch)
+        for m in self.parts.values():
+            m.train()
+        loader = make_loader(self.train_stream, cfg.batch_size, cfg.workers)
+        total = batches_per_epoch(self.train_stream, cfg.batch_size, cfg.workers)
+        k = len(self.classes)
+        sums = {n: torch.zeros((), dtype=torch.float64) for n in self.parts}
+        seen = torch.zeros((), dtype=torch.float64)
+        cm = np.zeros((k, k), dtype=np.int64)
+        bar = tqdm(loader, total=total, desc=f"epoch {epoch + 1}/{cfg.epochs}", file=sys.stderr,
+                   disable=not (cfg.progress and self.d.is_main))
+        with self._join():
+            for batch in bar:
+                batch = to_device(batch, dev)
+                labels = batch["label"]
+                logits_all: list[torch.Tensor] = []
+                for n, m in self.wrapped.items():
+                    with autocast(dev, cfg.amp):
+                        logits = part_logits(n, m, batch)
+                    loss = part_loss(n, logits, labels, self.loss_weight)
+                    opt = self.optimizers[n]
+                    opt.zero_grad(set_to_none=True)
+                    self.scalers[n].scale(loss).backward()
+                    self.scalers[n].step(opt)
+                    self.scalers[n].update()
+                    sums[n] += float(loss.detach()) * labels.shape[0]
+                    logits_all += [x.detach() for x in logits]
+                seen += labels.shape[0]
+                pred = fused_probs(logits_all).argmax(1).cpu().numpy()
+                cm += confusion_matrix(labels.cpu().numpy(), pred, k)
+                bar.set_postfix(loss=f"{sum(float(s) for s in sums.values()) / float(seen):.3f}")
+        totals = all_sum(torch.stack([seen, *sums.values()]).to(self._reduce_device()), self.d).cpu()
+        cm = all_sum(torch.from_numpy(cm).to(self._reduce_device()), self.d).cpu().numpy()
+        n_seen = float(totals[0])
+        out = {"samples": int(n_seen), "loss": float(totals[1:].sum() / max(n_seen, 1))}
+        if len(self.parts) > 1:
+            out["loss_parts"] = {n: float(totals[i + 1] / max(n_seen, 1)) for i, n in enumerate(self.parts)}
+        s = summarise(cm, self.classes)
+        out.update({key: s[key] for key in ("accuracy", "balanced_accuracy", "macro_f1")})
+        return out
+
+    def _reduce_device(self) -> torch.device:
+        return self.device if self.d.enabled and self.device.type == "cuda" else torch.device("cpu")
+
+    def _join(self):
+        if not self.d.enabled:
+            from contextlib import nullcontext
+
+            return nullcontext()
+        from torch.distributed.algorithms.join import Join
+
+        # Ranks may hold different numbers of samples (whole shards per reader): Join shadows
+        # the collectives of ranks that ran out, so every sample is still used exactly once.
+        return Join(list(self.wrapped.values()))
+
+    def validate(self) -> dict | None:
+        if self.val_stream is None and not self.info.has_split("val"):
+            return None
+        cm = confusion(self.parts, self.val_stream, self.val_workers, self.cfg, self.device, self.d,
+                       len(self.classes), desc="val")
+        s = summarise(cm, self.classes)
+        return {key: s[key] for key in ("samples", "accuracy", "balanced_accuracy", "macro_f1")} | {
+            "confusion_matrix": s["confusion_matrix"]
+        }
+
+
+def fit(cfg: FitConfig) -> dict:
+    """Train as configured; returns the final report (also written under cfg.out)."""
+    device = resolve_device(cfg.device)
+    d = setup(device)
+    if device.type == "cuda" and d.enabled:
+        device = torch.device("cuda", d.local_rank)
+        torch.cuda.set_device(device)
+    try:
+        return _fit(cfg, device, d)
+    finally:
+        teardown(d)
+
+
+def _fit(cfg: FitConfig, device: torch.device, d: Dist) -> dict:
+    out = Path(cfg.out)
+    info = load_manifest(cfg.dataset)
+    if not info.has_split("train"):
+        raise ConfigError(f"{cfg.dataset}: the manifest lists no training samples")
+    cfg.input_spec(True).validate(info.horizon)
+    last = out / "last.pt"
+    saved = None
+    if cfg.resume:
+        saved = checkpoint.load(last)
+        conflicts = resume_conflicts(type(cfg).from_dict(saved["config"]), cfg)
+        if conflicts:
+            raise ConfigError(f"--resume: {last} was trained with different {', '.join(conflicts)}; use the same options")
+    elif last.exists():
+        raise ConfigError(f"{out} already holds a run (last.pt): pass --resume to continue it or choose another --out")
+    if d.is_main:
+        out.mkdir(parents=True, exist_ok=True)
+    barrier(d)
+    trainer = Trainer(cfg, info, device, d)
+    if saved is not None:
+        trainer.restore(saved)
+        if trainer.start_epoch >= cfg.epochs and d.is_main:
+            print(f"lctrain: {last} already finished epoch {trainer.start_epoch}; raise --epochs to train more", file=sys.stderr)
+    for epoch in range(trainer.start_epoch, cfg.epochs):
+        record = {"epoch": epoch + 1, "train": trainer.train_epoch(epoch), "val": trainer.validate(),
+                  "lr": cfg.lr}
+        trainer.history.append(record)
+        score = record["val"]["macro_f1"] if record["val"] else record["train"]["macro_f1"]
+        improved = score > trainer.best
+        if improved:
+            trainer.best = score
+        if d.is_main:
+            state = trainer.state(epoch)
+            checkpoint.save(last, state)
+            if improved:
+                checkpoint.save(out / "best.pt", state)
+            _write_history(trainer.history, out / "metrics.jsonl")
+            report.write_png(report.curves_png(trainer.history), out / "curves.png")
+            v = record["val"]
+            msg = f"epoch {epoch + 1}: train loss {record['train']['loss']:.4f}"
+            if v:
+                msg += f", val acc {v['accuracy']:.3f} bal.acc {v['balanced_accuracy']:.3f} macro-F1 {v['macro_f1']:.3f}"
+            print(msg + (" (best)" if improved else ""), file=sys.stderr)
+        barrier(d)
+    return final_report(cfg, info, device, d, out)
+
+
+def final_report(cfg: FitConfig, info: DatasetInfo, device: torch.device, d: Dist, out: Path) -> dict:
+    """Evaluate best.pt on the validation split (the training split when there is none)."""
+    best = out / "best.pt"
+    state = checkpoint.load(best if best.exists() else out / "last.pt")
+    from .evaluate import parts_from_checkpoint
+
+    _, parts = parts_from_checkpoint(state, device)
+    split = "val" if info.has_split("val") else "train"
+    stream, workers = eval_stream(info, split, cfg, d)
+    cm = confusion(parts, stream, workers, cfg, device, d, len(info.classes), desc=f"report [{split}]")
+    rep = report.build_report(cm, info.classes, info.counts("train"), cfg, dataset=info, split=split,
+                              checkpoint=str(best), epoch=int(state["epoch"]))
+    rep["notes"] = state.get("notes", [])
+    if d.is_main:
+        report.write(rep, out)
+        print(report.format_table(rep))
+    return rep

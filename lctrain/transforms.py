@@ -1,0 +1,163 @@
+"""From a decoded sample to the tensors each model reads.
+
+Inputs (all at the stored size S, 112 by default):
+
+- spatial stream: one RGB frame, the last of the horizon (or, with ``spatial_frame="random"``, a
+  random frame of it while training), as (3, S, S) float32 normalised with the ImageNet mean/std
+  on [0, 1] values, so a torchvision-style ImageNet state_dict sees the input it was trained on.
+- temporal stream: L flow fields sampled evenly over the horizon's N-1 fields, each with its own
+  mean vector subtracted (cheap camera-motion compensation, Simonyan & Zisserman), stacked as 2L
+  channels x0, y0, x1, y1, ... and divided by ``flow_scale`` (pixels at size S; default 1).
+- multiplier net: T anchor frames spread evenly over the horizon; for each, its RGB frame and the
+  stack of the L consecutive flow fields that end at it: (T, 3, S, S) and (T, 2L, S, S).
+
+Training-only augmentation, one draw per sample applied to every frame and field alike: a random
+square crop (side = scale x S, scale uniform in ``crop_scale``) resized back to S (flow values are
+rescaled with the image), then a horizontal flip with probability 1/2 that mirrors frames and
+fields, negates flow x and swaps LLC <-> RLC.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from lcprep.errors import ConfigError
+from lcprep.sample import Sample
+
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+FLIP_LABEL = (0, 2, 1)  # NLC stays, LLC <-> RLC
+
+
+@dataclass(frozen=True)
+class InputSpec:
+    model: str  # disjoint | spatial | temporal | multiplier
+    horizon: int = 20
+    flow_fields: int = 10  # L
+    frames: int = 5  # T, multiplier only
+    spatial_frame: str = "last"  # last | random (random only while training)
+    flow_scale: float = 1.0
+    augment: bool = False
+    crop_scale: tuple[float, float] = (0.66, 1.0)
+    flip: bool = True
+
+    def validate(self, stored_horizon: int) -> None:
+        if not 2 <= self.horizon <= stored_horizon:
+            raise ConfigError(f"--horizon {self.horizon}: the dataset stores windows of {stored_horizon} frames; choose 2..{stored_horizon}")
+        if self.flow_fields > self.horizon - 1:
+            raise ConfigError(f"--flow-fields {self.flow_fields} needs a horizon of at least {self.flow_fields + 1} frames")
+        if self.spatial_frame not in ("last", "random"):
+            raise ConfigError(f"--spatial-frame {self.spatial_frame!r}: choose last or random")
+        if self.model == "multiplier" and self.frames < 1:
+            raise ConfigError("--frames must be at least 1")
+
+
+def take_horizon(rgb: np.ndarray, flow: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The last n frames and the n-1 fields between them (windows are anchored at their last frame)."""
+    if n > rgb.shape[0]:
+        raise ConfigError(f"horizon {n} is longer than the stored window of {rgb.shape[0]} frames")
+    return rgb[-n:], flow[flow.shape[0] - (n - 1):]
+
+
+def field_indices(n_fields: int, count: int) -> np.ndarray:
+    """``count`` field indices spread evenly over 0..n_fields-1 (the last field always included)."""
+    return np.rint(np.linspace(0, n_fields - 1, count)).astype(np.int64)
+
+
+def anchor_frames(n_frames: int, frames: int, flow_fields: int) -> np.ndarray:
+    """T frame indices spread over the horizon, each late enough to have L fields before it."""
+    return np.rint(np.linspace(flow_fields, n_frames - 1, frames)).astype(np.int64)
+
+
+def stack_flow(fields: np.ndarray) -> np.ndarray:
+    """(L, S, S, 2) pixels -> (2L, S, S), per-field mean vector subtracted, x/y alternating."""
+    centred = fields - fields.mean(axis=(1, 2), keepdims=True)
+    return np.ascontiguousarray(centred.transpose(0, 3, 1, 2)).reshape(-1, *fields.shape[1:3])
+
+
+def normalise_rgb(frames: np.ndarray) -> np.ndarray:
+    """(..., S, S, 3) uint8 -> (..., 3, S, S) float32, ImageNet mean/std on [0, 1] values."""
+    x = (frames.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
+    return np.ascontiguousarray(np.moveaxis(x, -1, -3))
+
+
+def crop_resize(arr: np.ndarray, x0: int, y0: int, side: int, size: int) -> np.ndarray:
+    """Crop the same square from every (S, S, C) image of arr and resize it back to size x size."""
+    out = np.empty((arr.shape[0], size, size, arr.shape[3]), dtype=arr.dtype)
+    for i, img in enumerate(arr):
+        out[i] = cv2.resize(img[y0 : y0 + side, x0 : x0 + side], (size, size), interpolation=cv2.INTER_LINEAR)
+    return out
+
+
+def hflip(rgb: np.ndarray, flow: np.ndarray, label: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Mirror left-right: frames and fields flipped, flow x negated, LLC and RLC swapped."""
+    rgb = rgb[:, :, ::-1]
+    flow = flow[:, :, ::-1].copy()
+    flow[..., 0] *= -1
+    return np.ascontiguousarray(rgb), flow, FLIP_LABEL[label]
+
+
+def augment(
+    rgb: np.ndarray, flow: np.ndarray, label: int, spec: InputSpec, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Random crop/scale then random flip of selected frames (N, S, S, 3) and fields (M, S, S, 2)."""
+    size = rgb.shape[1]
+    lo, hi = spec.crop_scale
+    side = int(round(size * rng.uniform(lo, hi)))
+    side = min(size, max(8, side))
+    x0 = int(rng.integers(0, size - side + 1))
+    y0 = int(rng.integers(0, size - side + 1))
+    do_flip = spec.flip and rng.random() < 0.5
+    if side < size:
+        rgb = crop_resize(rgb, x0, y0, side, size)
+        flow = crop_resize(flow, x0, y0, side, size) * np.float32(size / side)
+    if do_flip:
+        rgb, flow, label = hflip(rgb, flow, label)
+    return rgb, flow, label
+
+
+class ModelInputs:
+    """Callable transform: (Sample, rng) -> {"spatial", "temporal", "label"} tensors for one model."""
+
+    def __init__(self, spec: InputSpec):
+        self.spec = spec
+
+    def select(self, sample: Sample, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        """Frames and fields the model needs: rgb (K, S, S, 3), fields (M, S, S, 2), stacks as index lists."""
+        spec = self.spec
+        rgb, flow = take_horizon(sample.rgb, sample.flow, spec.horizon)
+        n = rgb.shape[0]
+        if spec.model == "multiplier":
+            anchors = anchor_frames(n, spec.frames, spec.flow_fields)
+            stacks = [np.arange(a - spec.flow_fields, a) for a in anchors]
+            return rgb[anchors], flow, stacks
+        if spec.spatial_frame == "random" and spec.augment:
+            frame = int(rng.integers(0, n))
+        else:
+            frame = n - 1
+        return rgb[frame : frame + 1], flow, [field_indices(n - 1, spec.flow_fields)]
+
+    def __call__(self, sample: Sample, rng: np.random.Generator) -> dict[str, torch.Tensor | int]:
+        spec = self.spec
+        frames, flow, stacks = self.select(sample, rng)
+        used = np.unique(np.concatenate(stacks))
+        fields = flow[used]
+        label = sample.label
+        if spec.augment:
+            frames, fields, label = augment(frames, fields, label, spec, rng)
+        pos = {int(f): i for i, f in enumerate(used)}
+        stacked = np.stack([stack_flow(fields[[pos[int(f)] for f in s]]) for s in stacks])
+        stacked /= np.float32(spec.flow_scale)
+        rgb = normalise_rgb(frames)
+        if spec.model != "multiplier":
+            rgb, stacked = rgb[0], stacked[0]
+        out: dict[str, torch.Tensor | int] = {"label": int(label)}
+        if spec.model != "temporal":
+            out["spatial"] = torch.from_numpy(rgb)
+        if spec.model != "spatial":
+            out["temporal"] = torch.from_numpy(stacked)
+        return out

@@ -1,0 +1,111 @@
+"""Tiny lcprep-format datasets for lctrain tests, written with lcprep.sample.encode_sample.
+
+Classes carry a visible, flip-consistent signal, so a model can learn them and a horizontal flip
+of an LLC sample is exactly an RLC sample:
+
+- RGB: a bright vertical bar at the centre (NLC), in the left quarter (LLC) or the mirrored
+  position in the right quarter (RLC), over a grey noisy background;
+- flow: x = +v in the left half (LLC), x = -v in the right half (RLC), nothing (NLC), plus noise.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import webdataset as wds
+
+from lcprep.sample import encode_sample, quantise_flow
+
+CLASSES = ["NLC", "LLC", "RLC"]
+BOUND = 20.0
+
+
+def pattern(label: int, n_frames: int, size: int, rng: np.random.Generator, noise: float = 8.0,
+            v: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """rgb (N, S, S, 3) uint8 and flow (N-1, S, S, 2) float32 pixels for one sample of ``label``."""
+    rgb = np.clip(rng.normal(96, noise, size=(n_frames, size, size, 3)), 0, 255).astype(np.float32)
+    q = size // 8
+    bar = {0: (size // 2 - q // 2, size // 2 - q // 2 + q), 1: (q, 2 * q), 2: (size - 2 * q, size - q)}[label]
+    rgb[:, :, bar[0] : bar[1], :] = 230
+    flow = rng.normal(0, 0.1, size=(n_frames - 1, size, size, 2)).astype(np.float32)
+    if label == 1:
+        flow[:, :, : size // 2, 0] += v
+    elif label == 2:
+        flow[:, :, size // 2 :, 0] -= v
+    return rgb.astype(np.uint8), flow
+
+
+def sample_meta(key: str, label: int, split: str, n_frames: int, size: int, last: int, tte: int = 20) -> dict:
+    first = last - n_frames + 1
+    box = [40.0, 40.0, 80.0, 80.0]
+    event = None if label == 0 else {"type": 2 + label, "type_name": CLASSES[label], "f0": last, "fe": last + tte,
+                                     "ff": last + tte + 10, "blinker": 0, "id_l": 0}
+    return {
+        "key": key, "lcprep_version": "test", "source": {"drive": "r1d1", "record": 1, "drive_index": 1,
+                                                         "video": "video_camera1.mp4"},
+        "track_id": int(key.split("-v")[1][:6]), "category": 3, "label": label, "class_name": CLASSES[label],
+        "tte": tte, "horizon": n_frames, "first_frame": first, "last_frame": last,
+        "frames_to_event": None if label == 0 else tte, "event": event, "split": split, "roi_scale": 3,
+        "size": size, "boxes": [box] * n_frames, "roi_boxes": [[0.0, 0.0, 120.0, 120.0]] * n_frames,
+        "padding_fraction": [0.0] * n_frames, "interpolated_frames": [], "n_frames": n_frames,
+        "flow": {"algorithm": "farneback", "params": {}, "bound": BOUND, "clipped_fraction": 0.0},
+        "codecs": {"rgb": "jpg", "flow": "npy"}, "jitter": 0,
+    }
+
+
+def write_dataset(
+    root: str | Path,
+    n_train: int = 24,
+    n_val: int = 12,
+    train_shards: int = 4,
+    val_shards: int = 2,
+    horizon: int = 20,
+    size: int = 112,
+    seed: int = 0,
+    labels: list[int] | None = None,
+    rgb_codec: str = "jpg",
+) -> Path:
+    """Write ROOT/{train,val}-NNNNNN.tar + manifest.json; labels cycle 0,1,2 unless given."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    shards, splits = [], {}
+    track = 0
+    for split, n, k in (("train", n_train, train_shards), ("val", n_val, val_shards)):
+        counts = dict.fromkeys(CLASSES, 0)
+        per = [n // k + (1 if i < n % k else 0) for i in range(k)] if k else []
+        for s, count in enumerate(per):
+            name = f"{split}-{s:06d}.tar"
+            path = root / name
+            with open(path, "wb") as f, wds.TarWriter(f, mtime=0) as w:
+                for _ in range(count):
+                    label = labels[track % len(labels)] if labels else track % 3
+                    key = f"r1d1-v{track:06d}-e{'n' if label == 0 else f'{track + 100:06d}'}-f{track + 50:06d}"
+                    rgb, flow = pattern(label, horizon, size, rng)
+                    meta = sample_meta(key, label, split, horizon, size, track + 50)
+                    w.write(encode_sample(key, rgb, quantise_flow(flow, BOUND), label, meta, rgb_codec=rgb_codec))
+                    counts[CLASSES[label]] += 1
+                    track += 1
+            data = path.read_bytes()
+            shards.append({"file": name, "split": split, "samples": count, "bytes": len(data),
+                           "sha256": hashlib.sha256(data).hexdigest()})
+        splits[split] = {"samples": n, "shards": k, "classes": counts}
+    manifest = {
+        "format": "lcprep-dataset", "format_version": 1, "dataset": "roi-x3/tte-20", "roi_scale": 3, "tte": 20,
+        "horizon": horizon, "size": size, "classes": CLASSES, "config": {"horizon": horizon, "size": size},
+        "config_fingerprint": "test", "versions": {"lcprep": "test"}, "inputs": [],
+        "flow": {"algorithm": "farneback", "params": {}, "bound": BOUND, "dtype": "uint8",
+                 "quantisation": "q = clip(round(v / bound * 127) + 128, 1, 255)",
+                 "computed_at": "size x size grey crops", "lossy": True},
+        "codecs": {"rgb": {"member": f"rgb.{rgb_codec}", "codec": rgb_codec}, "flow": {"member": "flow.npy", "codec": "npy"}},
+        "splits": splits, "shards": shards, "skipped": {},
+        "samples_index": {"file": "samples.jsonl", "bytes": 0, "sha256": ""}, "total_samples": n_train + n_val,
+    }
+    tmp = root / "manifest.json.tmp"
+    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True))
+    os.replace(tmp, root / "manifest.json")
+    return root
