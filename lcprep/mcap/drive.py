@@ -49,8 +49,15 @@ class DriveExport:
 
 
 def label_frame_range(drive: Drive) -> range:
-    """Label frames that have a video frame (video frame = label frame + frame_offset)."""
-    return range(max(0, -drive.frame_offset), max(0, drive.n_frames - drive.frame_offset))
+    """Label frames that have a video frame (video frame = label frame + frame_offset).
+
+    When the frame count is unknown (0: video not probed) the labels bound the range instead.
+    """
+    n = drive.n_frames
+    if n <= 0:
+        ends = [t.last + 1 for t in drive.tracks.values()] + [e.ff + 1 for e in drive.events]
+        return range(max(0, -drive.frame_offset), max(ends, default=0))
+    return range(max(0, -drive.frame_offset), max(0, n - drive.frame_offset))
 
 
 def resolve_range(drive: Drive, start: int | None, end: int | None) -> range:
