@@ -1,0 +1,84 @@
+"""The Ray engine on a local Ray with 2 CPUs (started once per test session)."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray")
+
+from lcprep.engine_ray import RayEngine, UnitsFailed  # noqa: E402
+from lcprep.errors import ConfigError, VideoError  # noqa: E402
+
+pytestmark = pytest.mark.ray
+
+
+@pytest.fixture(scope="session")
+def local_ray():
+    # Workers cannot import this test module by name; ship its functions by value instead.
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    started = not ray.is_initialized()
+    if started:
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    if started:
+        ray.shutdown()
+
+
+def square(x: int) -> int:
+    return x * x
+
+
+def die_once(marker: str) -> str:
+    """Kills its worker process the first time (as an OOM kill would), succeeds when retried."""
+    path = Path(marker)
+    if not path.exists():
+        path.write_text("died")
+        os._exit(1)
+    return "survived"
+
+
+def fail_for_drive(item: tuple[str, int]) -> int:
+    name, value = item
+    if name == "r2d1":
+        raise VideoError(f"{name}/video_camera1.mp4: frame 17 cannot be decoded")
+    return value
+
+
+def test_results_are_those_of_a_plain_map(local_ray):
+    engine = RayEngine()
+    assert engine.workers == 2
+    assert sorted(engine.map(square, range(20))) == [x * x for x in range(20)]
+
+
+def test_a_worker_that_dies_is_retried(local_ray, tmp_path: Path):
+    engine = RayEngine(max_retries=2)
+    assert list(engine.map(die_once, [str(tmp_path / "marker")])) == ["survived"]
+
+
+def test_a_worker_that_keeps_dying_is_reported_by_name(local_ray, tmp_path: Path):
+    engine = RayEngine(max_retries=0)
+    with pytest.raises(UnitsFailed, match=r"1 work unit\(s\) failed .*marker"):
+        list(engine.map(die_once, [str(tmp_path / "marker")]))
+
+
+def test_a_failing_unit_is_named_with_its_error_and_the_others_complete(local_ray):
+    engine = RayEngine()
+    got = []
+    items = [("r1d1", 1), ("r2d1", 2), ("r3d1", 3)]
+    with pytest.raises(UnitsFailed) as exc:
+        for value in engine.map(fail_for_drive, items):
+            got.append(value)
+    assert sorted(got) == [1, 3]  # every other unit ran to completion
+    assert exc.value.completed == 2
+    (name, error), = exc.value.failures
+    assert "r2d1" in name and "frame 17 cannot be decoded" in error
+
+
+def test_ray_missing_is_a_clear_config_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    with pytest.raises(ConfigError, match=r"pip install 'lcprep\[ray\]'"):
+        RayEngine()
