@@ -1,29 +1,68 @@
-"""PREVENTION dataset reader: find a drive's files, parse them strictly, decode its frames."""
+"""PREVENTION dataset reader: find a drive's files, parse them strictly, decode its frames.
 
-from lcprep.prevention.detections import NEGATIVE_ID_POLICIES, read_detections
+Typical use::
+
+    from lcprep.prevention import find_drives, open_drive, iter_frames
+    for files in find_drives("data/RECORD4"):
+        drive = open_drive(files)
+        for index, frame in iter_frames(drive):
+            ...
+"""
+
+from lcprep.prevention.calibration import read_extrinsics, read_intrinsics, read_transform
+from lcprep.prevention.camera_log import read_camera_log
+from lcprep.prevention.detections import NEGATIVE_ID_POLICIES, contour_boxes, read_detections
+from lcprep.prevention.drive import open_drive
+from lcprep.prevention.labels import read_labels
 from lcprep.prevention.lane_changes import format_lane_changes, read_lane_changes
+from lcprep.prevention.layout import find_drives
 from lcprep.prevention.model import (
+    CATEGORY_NAMES,
+    EVENT_TYPES,
     VEHICLE_CATEGORIES,
+    CameraLogEntry,
     Detections,
     Drive,
     DriveFiles,
+    Extrinsics,
+    Intrinsics,
     LaneChange,
+    ManualLabel,
     Problem,
     Track,
 )
 from lcprep.prevention.tracks import build_tracks
+from lcprep.prevention.video import VideoInfo, iter_frames, probe_video, read_frame
 
 __all__ = [
+    "CATEGORY_NAMES",
+    "EVENT_TYPES",
     "NEGATIVE_ID_POLICIES",
     "VEHICLE_CATEGORIES",
+    "CameraLogEntry",
     "Detections",
     "Drive",
     "DriveFiles",
+    "Extrinsics",
+    "Intrinsics",
     "LaneChange",
+    "ManualLabel",
     "Problem",
     "Track",
+    "VideoInfo",
     "build_tracks",
+    "contour_boxes",
+    "find_drives",
     "format_lane_changes",
+    "iter_frames",
+    "open_drive",
+    "probe_video",
+    "read_camera_log",
     "read_detections",
+    "read_extrinsics",
+    "read_frame",
+    "read_intrinsics",
+    "read_labels",
     "read_lane_changes",
+    "read_transform",
 ]

@@ -42,10 +42,14 @@ def read_detections(path: str | Path, negative_ids: str = "abs") -> Detections:
     the usual trace of an interrupted copy.
     """
     if negative_ids not in NEGATIVE_ID_POLICIES:
-        raise ConfigError(f"negative_ids must be one of {', '.join(NEGATIVE_ID_POLICIES)}, not {negative_ids!r}")
+        raise ConfigError(
+            f"negative_ids must be one of {', '.join(NEGATIVE_ID_POLICIES)}, not {negative_ids!r}"
+        )
     data = read_bytes(path, "detections_tracked.txt")
     if not data.strip():
-        raise FormatError(path, 1, "", f"at least one detection line {EXPECTED} (the file is empty)")
+        raise FormatError(
+            path, 1, "", f"at least one detection line {EXPECTED} (the file is empty)"
+        )
     if not data.isascii():
         decode_ascii(path, data)  # raises, naming the line
     lines = _normalise(data).split(b"\n")
@@ -140,13 +144,19 @@ def _diagnose(path: str | Path, lines: list[bytes]) -> None:
         tokens = line.split(" ")
         line_no = i + 1
         if len(tokens) < len(HEADER):
-            raise FormatError(path, line_no, line, f"{EXPECTED}; only {len(tokens)} fields (truncated line?)")
+            raise FormatError(
+                path, line_no, line, f"{EXPECTED}; only {len(tokens)} fields (truncated line?)"
+            )
         for k, (tok, name) in enumerate(zip(tokens[:9], HEADER, strict=True)):
             if k in (3, 4, 5, 6, 7):
                 if not FLOAT_RE.match(tok):
-                    raise FormatError(path, line_no, line, f"a number for {name} (field {k + 1}), not {tok!r}")
+                    raise FormatError(
+                        path, line_no, line, f"a number for {name} (field {k + 1}), not {tok!r}"
+                    )
             elif not INT_RE.match(tok):
-                raise FormatError(path, line_no, line, f"an integer {name} (field {k + 1}), not {tok!r}")
+                raise FormatError(
+                    path, line_no, line, f"an integer {name} (field {k + 1}), not {tok!r}"
+                )
         frame, ident, category, n_points = (int(tokens[k]) for k in (0, 1, 2, 8))
         if not 0 <= frame <= _INT32.max:
             raise FormatError(path, line_no, line, f"a frame index >= 0, not {frame}")
@@ -159,9 +169,13 @@ def _diagnose(path: str | Path, lines: list[bytes]) -> None:
             raise FormatError(path, line_no, line, f"nPoints >= 0, not {n_points}")
         for k, tok in enumerate(tokens[9:], start=10):
             if not INT_RE.match(tok):
-                raise FormatError(path, line_no, line, f"an integer contour coordinate (field {k}), not {tok!r}")
+                raise FormatError(
+                    path, line_no, line, f"an integer contour coordinate (field {k}), not {tok!r}"
+                )
             if not _INT32.min <= int(tok) <= _INT32.max:
-                raise FormatError(path, line_no, line, f"a contour coordinate in range, not {tok!r}")
+                raise FormatError(
+                    path, line_no, line, f"a contour coordinate in range, not {tok!r}"
+                )
         got = len(tokens) - len(HEADER)
         if got != 2 * n_points:
             raise FormatError(

@@ -29,7 +29,9 @@ def read_lane_changes(path: str | Path) -> tuple[list[LaneChange], int]:
         tokens = line.split()
         if len(tokens) != len(COLUMNS):
             raise FormatError(path, line_no, line, f"{EXPECTED} ({len(tokens)} fields found)")
-        values = [parse_int(path, line_no, line, t, name) for t, name in zip(tokens, COLUMNS, strict=True)]
+        values = [
+            parse_int(path, line_no, line, t, name) for t, name in zip(tokens, COLUMNS, strict=True)
+        ]
         id_l, id_d, type_, f0, fe, ff, blinker = values
         if f0 == -1:
             skipped += 1

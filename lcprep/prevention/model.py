@@ -212,6 +212,11 @@ class Drive:
     skipped_events: int = 0  # rows with f0 == -1
     n_detections: int = 0
     problems: list[Problem] = field(default_factory=list)
+    # Added by the reader (additive): optional files and how the drive was read.
+    labels: list[ManualLabel] | None = None
+    extrinsics: Extrinsics | None = None
+    n_frames_exact: bool = False  # False: mp4 container's frame count (a hint), not decoded
+    negative_ids: str = "abs"  # policy applied to negative track ids
 
     @property
     def name(self) -> str:

@@ -1,0 +1,72 @@
+"""`lcprep info DRIVE`: what a drive holds and what is wrong with it."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+from tqdm import tqdm
+
+from lcprep.prevention import NEGATIVE_ID_POLICIES, VEHICLE_CATEGORIES, find_drives, open_drive
+from lcprep.prevention.summary import format_summary, summarize
+
+
+@click.command(name="info")
+@click.argument("drive", type=click.Path(path_type=str))
+@click.option("--json", "as_json", is_flag=True, help="Print one stable JSON document.")
+@click.option(
+    "--frame-offset",
+    type=int,
+    default=0,
+    show_default=True,
+    help="Video frame = label frame + offset.",
+)
+@click.option(
+    "--negative-ids",
+    type=click.Choice(NEGATIVE_ID_POLICIES),
+    default="abs",
+    show_default=True,
+    help="Negative track ids: fold with abs(), drop the rows, or keep them as their own tracks.",
+)
+@click.option(
+    "--all-categories", is_flag=True, help="Build tracks of every category, not only vehicles."
+)
+@click.option("--count-frames", is_flag=True, help="Decode the mp4 to count frames exactly (slow).")
+@click.option("--no-video", is_flag=True, help="Do not open the video (no checks against its end).")
+def command(
+    drive: str,
+    as_json: bool,
+    frame_offset: int,
+    negative_ids: str,
+    all_categories: bool,
+    count_frames: bool,
+    no_video: bool,
+) -> None:
+    """Summarise PREVENTION drive(s): frames, duration, resolution, tracks, detections, events per
+    type, blinker use, skipped rows and consistency problems with counts.
+
+    DRIVE is a drive folder (RECORDr/DRIVEd), a record folder or a root holding records; each
+    drive gets its own block.
+
+    \b
+    Example:
+      lcprep info demo/drives/RECORD1/DRIVE1
+      lcprep info demo/drives --json > drives.json
+    """
+    files = find_drives(drive)
+    summaries = []
+    for f in tqdm(files, desc="drives", unit="drive", file=sys.stderr, disable=len(files) < 2):
+        d = open_drive(
+            f,
+            frame_offset=frame_offset,
+            negative_ids=negative_ids,
+            categories=None if all_categories else VEHICLE_CATEGORIES,
+            probe_video=not no_video,
+            count_frames=count_frames,
+        )
+        summaries.append(summarize(d))
+    if as_json:
+        click.echo(json.dumps({"drives": summaries}, indent=2, sort_keys=False))
+    else:
+        click.echo("\n\n".join(format_summary(s) for s in summaries))
