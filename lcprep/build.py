@@ -1,0 +1,391 @@
+"""``lcprep build`` as a library: config -> plan -> units -> extract -> pack -> manifests.
+
+Order of events, and what a crash at any point leaves behind:
+
+1. Every drive is found, parsed and planned. Bad input fails here, before OUT is touched.
+2. ``OUT/.work/state.json`` records config, inputs and chunking (what ``--resume`` must match).
+3. Units run on the engine; each writes its blob, then its commit marker, under ``OUT/.work/units``.
+   A resumed build loads finished units' markers and runs only the rest.
+4. Per dataset, shards are written atomically (kept on resume when their marker and sha256 match),
+   then samples.jsonl, then manifest.json, last.
+5. ``OUT/build.json`` is written after every manifest; it marks the build finished. ``.work`` goes.
+
+Nothing appears under a final name before it is complete, and the final bytes depend only on the
+inputs and the config: not on ``--workers``, chunking, or whether the build was resumed.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from lcprep import manifest as mf
+from lcprep.config import BuildConfig
+from lcprep.engine import (
+    DEFAULT_CHUNK_FRAMES,
+    Engine,
+    UnitResult,
+    UnitSpec,
+    load_unit,
+    make_engine,
+    make_units,
+    run_unit,
+)
+from lcprep.errors import ConfigError, MissingInputError
+from lcprep.flow import default_params
+from lcprep.prevention.model import Drive
+from lcprep.sample import FLOW_CODECS, RGB_CODECS
+from lcprep.shards import (
+    BlobReader,
+    Entry,
+    atomic_write,
+    layout,
+    pack,
+    remove_markers,
+    remove_temp_files,
+)
+
+WORK = ".work"
+STATE = "state.json"
+
+
+@dataclass
+class DatasetReport:
+    name: str
+    manifest: dict[str, Any]
+    shards_kept: int = 0
+
+
+@dataclass
+class BuildReport:
+    out: Path
+    plan_text: str
+    dry_run: bool = False
+    already_complete: bool = False
+    units: int = 0
+    units_resumed: int = 0
+    frames_decoded: int = 0
+    flows: int = 0
+    crops: int = 0
+    seconds: float = 0.0
+    datasets: list[DatasetReport] = field(default_factory=list)
+
+    def records(self) -> list[dict[str, Any]]:
+        from lcprep.stats import dataset_record
+
+        return [dataset_record(d.manifest) for d in self.datasets]
+
+
+# ------------------------------------------------------------------------------ checks
+
+
+def check_build_config(config: BuildConfig) -> None:
+    """What the extractor and packer need of a config (the planner checks its own part)."""
+    problems = []
+    if not config.scales or any(s not in (1, 2, 3, 4) for s in config.scales):
+        problems.append(f"--roi: scales must be among x1, x2, x3, x4, got {list(config.scales)}")
+    if len(set(config.scales)) != len(config.scales):
+        problems.append(f"--roi: scales repeat: {list(config.scales)}")
+    if config.size < 8:
+        problems.append(f"--size must be >= 8, got {config.size}")
+    if config.rgb_codec not in RGB_CODECS:
+        problems.append(f"--rgb-codec must be one of {', '.join(RGB_CODECS)}, got {config.rgb_codec!r}")
+    if config.flow_codec not in FLOW_CODECS:
+        problems.append(f"--flow-codec must be one of {', '.join(FLOW_CODECS)}, got {config.flow_codec!r}")
+    if not 1 <= config.jpeg_quality <= 100:
+        problems.append(f"--jpeg-quality must be within 1..100, got {config.jpeg_quality}")
+    if not config.flow.bound > 0:
+        problems.append(f"--flow-bound must be > 0, got {config.flow.bound}")
+    if config.shard_max_samples < 1 or config.shard_max_bytes < 1 or config.min_shards < 1:
+        problems.append("--shard-max-samples, --shard-max-bytes and --min-shards must be >= 1")
+    try:
+        known = default_params(config.flow.algorithm)
+    except ConfigError as exc:
+        problems.append(str(exc))
+    else:
+        extra = sorted(set(config.flow.params) - set(known))
+        if extra:
+            problems.append(f"--flow-param: {', '.join(extra)} not a parameter of {config.flow.algorithm}")
+    if problems:
+        raise ConfigError("; ".join(problems))
+
+
+def config_difference(old: Mapping[str, Any], new: Mapping[str, Any], prefix: str = "") -> list[str]:
+    """Human lines ``horizon: 40 (in OUT) != 20 (now)`` for every differing leaf."""
+    out = []
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k), new.get(k)
+        name = f"{prefix}{k}"
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += config_difference(a, b, name + ".")
+        elif a != b:
+            out.append(f"{name}: {json.dumps(a)} (in OUT) != {json.dumps(b)} (now)")
+    return out
+
+
+# ------------------------------------------------------------------------------ inputs
+
+
+@dataclass
+class Source:
+    drive: Drive
+    root: str  # the SRC argument it was found under (input paths are recorded relative to it)
+
+
+def load_drives(sources: Sequence[str | Path], config: BuildConfig) -> list[Source]:
+    """Find and parse every drive under the SRC arguments (strict: errors name file and line)."""
+    from lcprep import prevention
+
+    if not sources:
+        raise MissingInputError("no SRC given: name at least one drive, record or root folder")
+    found: list[Source] = []
+    for src in sources:
+        for files in prevention.find_drives(src):
+            drive = prevention.open_drive(files, frame_offset=config.frame_offset)
+            found.append(Source(drive, str(src)))
+    found.sort(key=lambda s: (s.drive.files.record, s.drive.files.drive, s.drive.name))
+    return found
+
+
+def _inputs(sources: Sequence[Source]) -> list[dict[str, Any]]:
+    return [mf.input_record(s.drive.files, s.root) for s in sources]
+
+
+# ------------------------------------------------------------------------------ OUT state
+
+
+def _datasets(config: BuildConfig) -> list[str]:
+    return [mf.dataset_name(s, t) for s in config.scales for t in config.ttes]
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    data = mf.json_bytes(obj)
+    atomic_write(path, lambda f: f.write(data))
+
+
+def _clear(out: Path, datasets: Iterable[str]) -> None:
+    for d in datasets:
+        shutil.rmtree(out / d, ignore_errors=True)
+        parent = (out / d).parent
+        if parent.exists() and not any(parent.iterdir()):
+            parent.rmdir()
+    (out / mf.BUILD_JSON).unlink(missing_ok=True)
+    shutil.rmtree(out / WORK, ignore_errors=True)
+
+
+def prepare_out(
+    out: Path, config: BuildConfig, inputs: list[dict[str, Any]], chunk_frames: int, resume: bool, overwrite: bool
+) -> tuple[dict[str, Any], bool]:
+    """Check OUT against this build; returns (state, finished-and-identical)."""
+    state = {
+        "config": mf.plain(config.to_dict()),
+        "config_fingerprint": config.fingerprint(),
+        "inputs": mf.plain(inputs),
+        "chunk_frames": chunk_frames,
+        "datasets": _datasets(config),
+    }
+    work = out / WORK
+    if (out / mf.BUILD_JSON).exists():
+        done = mf.read_build_json(out)
+        same = done.get("config_fingerprint") == state["config_fingerprint"] and done.get("inputs") == state["inputs"]
+        if same and resume:
+            return state, True
+        if not same and not overwrite:
+            diff = config_difference(done.get("config", {}), state["config"])
+            if done.get("inputs") != state["inputs"]:
+                diff.append("inputs differ (drives or file contents)")
+            raise ConfigError(
+                f"{out} holds a finished build with a different config ({'; '.join(diff[:4])}); "
+                "pass --overwrite to replace it"
+            )
+        _clear(out, done.get("datasets", []))
+    elif (work / STATE).exists():
+        old = json.loads((work / STATE).read_text())
+        same = old.get("config_fingerprint") == state["config_fingerprint"]
+        if resume:
+            if not same:
+                diff = config_difference(old.get("config", {}), state["config"])
+                raise ConfigError(f"--resume: the unfinished build in {out} has a different config: {'; '.join(diff)}")
+            if old.get("inputs") != state["inputs"]:
+                raise ConfigError(f"--resume: the inputs changed since the unfinished build in {out} started")
+            state["chunk_frames"] = int(old.get("chunk_frames", chunk_frames))
+            remove_temp_files(out)
+            return state, False
+        if not same and not overwrite:
+            diff = config_difference(old.get("config", {}), state["config"])
+            raise ConfigError(
+                f"{out} holds an unfinished build with a different config ({'; '.join(diff[:4])}); "
+                "pass --resume with the same options, or --overwrite"
+            )
+        _clear(out, old.get("datasets", []))
+    elif out.exists() and any(out.iterdir()):
+        raise ConfigError(f"{out} is not empty and holds no lcprep build; choose a new or empty --out folder")
+    (work / "units").mkdir(parents=True, exist_ok=True)
+    _write_json(work / STATE, state)
+    return state, False
+
+
+# ------------------------------------------------------------------------------ build
+
+
+def _bars(sources: Sequence[Source], units: Sequence[UnitSpec], enabled: bool):
+    if not enabled:
+        return {}
+    from tqdm import tqdm
+
+    totals: dict[str, int] = {}
+    for u in units:
+        totals[u.drive.name] = totals.get(u.drive.name, 0) + (u.stop - u.start)
+    return {
+        name: tqdm(total=n, desc=name, unit="frame", position=i, leave=True, file=sys.stderr, dynamic_ncols=True)
+        for i, (name, n) in enumerate(sorted(totals.items()))
+    }
+
+
+def build(
+    sources: Sequence[str | Path],
+    out: str | Path,
+    config: BuildConfig,
+    *,
+    workers: int | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    dry_run: bool = False,
+    chunk_frames: int = DEFAULT_CHUNK_FRAMES,
+    progress: bool = False,
+    engine: Engine | None = None,
+    run: Callable[[UnitSpec], UnitResult] = run_unit,
+) -> BuildReport:
+    """Build every (scale, TTE) dataset of ``config`` from the drives under ``sources`` into ``out``."""
+    from lcprep import plan as planner
+
+    t0 = time.perf_counter()
+    check_build_config(config)
+    planner.check_config(config)
+    out = Path(out)
+    drives = load_drives(sources, config)
+    plans, summary = planner.plan_drives([s.drive for s in drives], config)
+    report = BuildReport(out=out, plan_text=planner.format_plan(summary), dry_run=dry_run)
+    if dry_run:
+        return report
+
+    inputs = _inputs(drives)
+    state, complete = prepare_out(out, config, inputs, chunk_frames, resume, overwrite)
+    if complete:
+        report.already_complete = True
+        report.datasets = [DatasetReport(d, mf.read_manifest(out / d)) for d in state["datasets"]]
+        report.seconds = time.perf_counter() - t0
+        return report
+    units_dir = out / WORK / "units"
+    units: list[UnitSpec] = []
+    for s in drives:
+        windows = [w for tte in config.ttes for w in plans[s.drive.name][tte].windows]
+        units += make_units(s.drive, windows, config, units_dir, int(state["chunk_frames"]))
+    report.units = len(units)
+
+    results: list[UnitResult] = []
+    todo: list[UnitSpec] = []
+    for u in units:
+        done = load_unit(units_dir, u.unit_id) if resume else None
+        if done is not None:
+            results.append(done)
+        else:
+            todo.append(u)
+    report.units_resumed = len(results)
+    bars = _bars(drives, units, progress)
+    spans = {u.unit_id: u.stop - u.start for u in units}
+    for r in results:
+        if r.drive in bars:
+            bars[r.drive].update(spans[r.unit_id])
+    engine = engine or make_engine(workers if todo else 1)
+    try:
+        for r in engine.map(run, todo):
+            results.append(r)
+            if r.drive in bars:
+                bars[r.drive].update(spans[r.unit_id])
+    finally:
+        for b in bars.values():
+            b.close()
+    for r in results:
+        if not r.resumed:
+            report.frames_decoded += r.frames
+            report.flows += int(r.stats.get("flows", 0))
+            report.crops += int(r.stats.get("crops", 0))
+
+    entries: dict[str, list[Entry]] = {d: [] for d in state["datasets"]}
+    failed: dict[str, list[dict[str, Any]]] = {d: [] for d in state["datasets"]}
+    for r in sorted(results, key=lambda r: r.unit_id):
+        for e in r.entries:
+            entries[e.dataset].append(e)
+        for ds, sk in r.failed:
+            failed[ds].append(mf.skipped_row(sk))
+
+    reader = BlobReader(units_dir)
+    try:
+        for scale in config.scales:
+            for tte in config.ttes:
+                name = mf.dataset_name(scale, tte)
+                report.datasets.append(
+                    _finish_dataset(out, name, scale, tte, config, plans, entries[name], failed[name], inputs, reader, resume)
+                )
+    finally:
+        reader.close()
+    mf.write_build_json(out, config, inputs, state["datasets"])
+    shutil.rmtree(out / WORK, ignore_errors=True)
+    report.seconds = time.perf_counter() - t0
+    return report
+
+
+def _finish_dataset(
+    out: Path,
+    name: str,
+    scale: int,
+    tte: int,
+    config: BuildConfig,
+    plans: Mapping[str, Any],
+    entries: list[Entry],
+    failed: list[dict[str, Any]],
+    inputs: list[dict[str, Any]],
+    reader: BlobReader,
+    resume: bool,
+) -> DatasetReport:
+    folder = out / name
+    folder.mkdir(parents=True, exist_ok=True)
+    shard_plans = layout(entries, config.seed, config.shard_max_samples, config.shard_max_bytes, config.min_shards)
+    wanted = {p.file for p in shard_plans}
+    for p in folder.glob("*.tar"):
+        if p.name not in wanted:  # left by an attempt that was planned differently
+            p.unlink()
+    infos, kept = pack(folder, shard_plans, reader, resume=resume)
+    rows: list[dict[str, Any]] = []
+    for p in shard_plans:
+        rows += [mf.written_row(e.key, e.split, e.label, p.file) for e in p.entries]
+    rows += failed
+    for dp in plans.values():
+        rows += [mf.skipped_row(s) for s in dp[tte].skipped]
+    mf.write_manifest(folder, config=config, scale=scale, tte=tte, inputs=inputs, shards=infos, rows=rows)
+    remove_markers(folder)
+    return DatasetReport(name, mf.read_manifest(folder), kept)
+
+
+def format_summary(report: BuildReport) -> str:
+    """The table printed at the end of a build: samples per split and class, skips, time."""
+    from lcprep.stats import format_table
+
+    head = f"built {len(report.datasets)} dataset(s) in {report.out}"
+    if report.already_complete:
+        head = f"{report.out} already holds this build; nothing to do"
+    lines = [head, format_table(report.records())]
+    lines.append(
+        f"units: {report.units} ({report.units_resumed} kept from an earlier run); "
+        f"frames decoded: {report.frames_decoded}; crops: {report.crops}; flow fields: {report.flows}; "
+        f"time: {report.seconds:.1f} s"
+    )
+    return "\n".join(lines)
+

@@ -1,0 +1,130 @@
+"""`lcprep build`: a thin layer over lcprep.build.build."""
+
+from __future__ import annotations
+
+import click
+
+from lcprep.config import BuildConfig, FlowConfig
+from lcprep.errors import ConfigError
+
+_D = BuildConfig()
+
+
+def _int_list(text: str, option: str, prefix: str = "") -> tuple[int, ...]:
+    values = []
+    for part in text.split(","):
+        part = part.strip()
+        if prefix and part.lower().startswith(prefix):
+            part = part[len(prefix) :]
+        try:
+            values.append(int(part))
+        except ValueError:
+            example = "x3 or x1,x2,x3,x4" if prefix else "20 or 0,10,20"
+            raise ConfigError(f"{option}: expected a comma-separated list like {example}, got {text!r}") from None
+    return tuple(values)
+
+
+def config_from_options(o: dict) -> BuildConfig:
+    """The BuildConfig of the command-line options (the library takes only the config)."""
+    from lcprep.flow import parse_flow_params
+
+    params = parse_flow_params(o["flow_param"], o["flow"])
+    return BuildConfig(
+        scales=_int_list(o["roi"], "--roi", "x"),
+        ttes=_int_list(o["tte"], "--tte"),
+        horizon=o["horizon"],
+        size=o["size"],
+        jitter=o["jitter"],
+        nlc_stride=o["nlc_stride"],
+        nlc_per_track=o["nlc_per_track"],
+        nlc_margin=o["nlc_margin"],
+        max_gap=o["max_gap"],
+        event_types=_int_list(o["event_types"], "--event-types"),
+        categories=_int_list(o["categories"], "--categories"),
+        split_by=o["split_by"],
+        val_fraction=o["val_fraction"],
+        seed=o["seed"],
+        frame_offset=o["frame_offset"],
+        rgb_codec=o["rgb_codec"],
+        flow_codec=o["flow_codec"],
+        jpeg_quality=o["jpeg_quality"],
+        shard_max_samples=o["shard_max_samples"],
+        shard_max_bytes=o["shard_max_bytes"],
+        min_shards=o["min_shards"],
+        flow=FlowConfig(algorithm=o["flow"], params=params, bound=o["flow_bound"]),
+    )
+
+
+def _csv(values) -> str:
+    return ",".join(str(v) for v in values)
+
+
+@click.command(
+    "build",
+    context_settings={"max_content_width": 100},
+    epilog="""\b
+Examples:
+  lcprep build demo/drives --out demo/shards --roi x3 --tte 20
+  lcprep build /data/prevention --out shards --roi x1,x2,x3,x4 --tte 0,10,20 --workers 8
+  lcprep build /data/prevention --out shards --roi x3 --tte 20 --dry-run
+  lcprep build /data/prevention --out shards --roi x3 --tte 20 --resume   # after an interruption
+""",
+)
+@click.argument("src", nargs=-1, required=True, type=click.Path())
+@click.option("--out", "-o", required=True, type=click.Path(file_okay=False), help="Output folder (OUT).")
+@click.option("--roi", default=_csv(f"x{s}" for s in _D.scales), show_default=True, help="ROI scales, e.g. x3 or x1,x2,x3,x4.")
+@click.option("--tte", default=_csv(_D.ttes), show_default=True, help="Times to event in frames, e.g. 20 or 0,10,20.")
+@click.option("--horizon", default=_D.horizon, show_default=True, help="Frames per window (observation horizon).")
+@click.option("--size", default=_D.size, show_default=True, help="Side S of the stored square crops.")
+@click.option("--jitter", default=_D.jitter, show_default=True, help="Extra positives ending up to J frames earlier.")
+@click.option("--max-gap", default=_D.max_gap, show_default=True, help="Missing detections filled by interpolation.")
+@click.option("--nlc-stride", default=_D.nlc_stride, show_default=True, help="Frames between NLC window ends on a track.")
+@click.option("--nlc-per-track", default=_D.nlc_per_track, show_default=True, help="Cap of NLC windows per track and TTE (0 = none).")
+@click.option("--nlc-margin", default=_D.nlc_margin, show_default=True, help="Frames kept clear of events around NLC windows.")
+@click.option("--event-types", default=_csv(_D.event_types), show_default=True, help="Event types that make positives.")
+@click.option("--categories", default=_csv(_D.categories), show_default=True, help="Vehicle categories kept.")
+@click.option("--split-by", type=click.Choice(["track", "drive"]), default=_D.split_by, show_default=True, help="Group kept on one side of the split.")
+@click.option("--val-fraction", default=_D.val_fraction, show_default=True, help="Fraction of groups in val.")
+@click.option("--seed", default=_D.seed, show_default=True, help="Seed of the split and the shard order.")
+@click.option("--frame-offset", default=_D.frame_offset, show_default=True, help="Video frame = label frame + offset.")
+@click.option("--rgb-codec", type=click.Choice(["jpg", "png", "npy"]), default=_D.rgb_codec, show_default=True, help="RGB member codec (jpg is lossy).")
+@click.option("--flow-codec", type=click.Choice(["npy", "png"]), default=_D.flow_codec, show_default=True, help="Flow member codec.")
+@click.option("--jpeg-quality", default=_D.jpeg_quality, show_default=True, help="JPEG quality of rgb.jpg.")
+@click.option("--flow", type=click.Choice(["farneback", "dis"]), default=_D.flow.algorithm, show_default=True, help="Optical flow algorithm.")
+@click.option("--flow-bound", default=_D.flow.bound, show_default=True, help="Flow quantisation bound in pixels.")
+@click.option("--flow-param", multiple=True, metavar="K=V", help="Flow parameter override, e.g. winsize=21 (repeatable).")
+@click.option("--shard-max-samples", default=_D.shard_max_samples, show_default=True, help="Samples per shard at most.")
+@click.option("--shard-max-bytes", default=_D.shard_max_bytes, show_default=True, help="Bytes per shard at most.")
+@click.option("--min-shards", default=_D.min_shards, show_default=True, help="Shards per split at least (given enough samples).")
+@click.option("--workers", "-j", default=0, show_default=True, help="Local worker processes (0 = all cores, 1 = in-process).")
+@click.option("--chunk-frames", default=None, type=int, help="Frames per work unit (does not change the output).")
+@click.option("--resume", is_flag=True, help="Continue an interrupted build in OUT (same options).")
+@click.option("--overwrite", is_flag=True, help="Replace a build in OUT made with other options.")
+@click.option("--dry-run", is_flag=True, help="Print the plan (windows per class, split, scale, TTE; skips) and write nothing.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress bars.")
+def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, **options) -> None:
+    """Build WebDataset shards of ROI clips, optical flow and lane-change labels.
+
+    SRC are drive, record or root folders of PREVENTION drives. Every drive is decoded once for
+    all requested ROI scales and TTEs; OUT gets one dataset per (scale, TTE) under
+    OUT/roi-x{k}/tte-{t}/ and OUT/build.json.
+    """
+    from lcprep.build import build, format_summary
+    from lcprep.engine import DEFAULT_CHUNK_FRAMES
+
+    config = config_from_options(options)
+    report = build(
+        list(src),
+        out,
+        config,
+        workers=workers or None,
+        resume=resume,
+        overwrite=overwrite,
+        dry_run=dry_run,
+        chunk_frames=chunk_frames or DEFAULT_CHUNK_FRAMES,
+        progress=not quiet,
+    )
+    if dry_run:
+        click.echo(report.plan_text)
+        return
+    click.echo(format_summary(report))

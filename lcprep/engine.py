@@ -1,0 +1,327 @@
+"""Work units (drive, frame chunk) and the engines that map them.
+
+A unit owns the planned windows of one drive whose *last* frame falls in its chunk of frames; it
+decodes, with one seek, from the first frame any of them needs (the horizon of overlap before the
+chunk) to the last, runs the one-pass extractor for all scales and TTEs, encodes the samples and
+appends them to a blob file under the units folder. Its index (``UNIT.json``) is written last and
+is the unit's commit marker: a resumed build loads it instead of redoing the unit.
+
+``run_unit`` is a top-level function of a picklable spec with no global state, so any engine can
+run it: :class:`InProcessEngine` (``--workers 1``), :class:`ProcessEngine` (local processes, the
+default), or a distributed engine offering the same ``map``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Protocol, TypeVar
+
+from lcprep._version import __version__
+from lcprep.config import BuildConfig
+from lcprep.errors import LcprepError
+from lcprep.extract import Extracted, ExtractStats, Failed, extract
+from lcprep.flow import flow_function
+from lcprep.manifest import codecs_record, dataset_name
+from lcprep.prevention.model import CLASS_NAMES, EVENT_TYPES, Drive
+from lcprep.sample import encode_sample
+from lcprep.shards import BlobWriter, Entry, atomic_write
+from lcprep.windows import Skipped, Window
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+# Frames per unit: long enough that the horizon of overlap decoded twice is a few percent.
+DEFAULT_CHUNK_FRAMES = 2000
+
+
+# ------------------------------------------------------------------------------ units
+
+
+@dataclass(frozen=True)
+class UnitSpec:
+    """Everything a unit needs; picklable, no open files."""
+
+    unit_id: str  # "r1d1-000003": drive and chunk index
+    drive: Drive  # files and geometry only (tracks and events stripped)
+    start: int  # first label frame to decode
+    stop: int  # one past the last
+    windows: tuple[Window, ...]  # all TTEs
+    config: BuildConfig
+    event_ids: tuple[tuple[int, int, int, int], ...]  # (track, fe, type, id_l) for the sample json
+    units_dir: str
+
+
+@dataclass
+class UnitResult:
+    unit_id: str
+    drive: str
+    frames: int  # frames this unit decoded
+    entries: list[Entry]
+    failed: list[tuple[str, Skipped]]  # (dataset, skipped window)
+    stats: dict[str, int] = field(default_factory=dict)
+    resumed: bool = False  # loaded from a previous run's commit marker
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "unit_id": self.unit_id,
+            "drive": self.drive,
+            "frames": self.frames,
+            "entries": [e.to_dict() for e in self.entries],
+            "failed": [[d, asdict(s)] for d, s in self.failed],
+            "stats": self.stats,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> UnitResult:
+        return cls(
+            unit_id=d["unit_id"],
+            drive=d["drive"],
+            frames=int(d["frames"]),
+            entries=[Entry.from_dict(e) for e in d["entries"]],
+            failed=[(ds, Skipped(**s)) for ds, s in d["failed"]],
+            stats=dict(d["stats"]),
+        )
+
+
+def slim_drive(drive: Drive) -> Drive:
+    """The drive without tracks and events: what decoding needs, cheap to send to a worker."""
+    heavy = {"tracks": {}, "events": [], "problems": [], "camera_log": None, "labels": None}
+    names = {f.name for f in fields(drive)}
+    return replace(drive, **{k: v for k, v in heavy.items() if k in names})
+
+
+def make_units(
+    drive: Drive,
+    windows: Sequence[Window],
+    config: BuildConfig,
+    units_dir: str | Path,
+    chunk_frames: int = DEFAULT_CHUNK_FRAMES,
+) -> list[UnitSpec]:
+    """Cut one drive's windows (all TTEs) into units by the chunk their last frame falls in."""
+    if chunk_frames < 1:
+        raise ValueError("chunk_frames must be >= 1")
+    chunks: dict[int, list[Window]] = {}
+    for w in windows:
+        chunks.setdefault(w.last // chunk_frames, []).append(w)
+    events = tuple(sorted({(e.id_d, e.fe, e.type, e.id_l) for e in drive.events}))
+    slim = slim_drive(drive)
+    units = []
+    for c in sorted(chunks):
+        ws = tuple(sorted(chunks[c], key=lambda w: (w.first, w.last, w.tte, w.key)))
+        units.append(
+            UnitSpec(
+                unit_id=f"{drive.name}-{c:06d}",
+                drive=slim,
+                start=min(w.first for w in ws),
+                stop=max(w.last for w in ws) + 1,
+                windows=ws,
+                config=config,
+                event_ids=events,
+                units_dir=str(units_dir),
+            )
+        )
+    return units
+
+
+def sample_meta(ex: Extracted, spec: UnitSpec, clipped_fraction: float) -> dict[str, Any]:
+    """The sample json (schemas/sample.schema.json) of one extracted clip."""
+    w, cfg, files = ex.window, spec.config, spec.drive.files
+    event = None
+    if w.event_fe is not None:
+        id_l = next(
+            (e[3] for e in spec.event_ids if e[0] == w.track_id and e[1] == w.event_fe and e[2] == w.event_type),
+            -1,
+        )
+        event = {
+            "type": int(w.event_type or 0),
+            "type_name": EVENT_TYPES.get(int(w.event_type or 0), "unknown"),
+            "f0": int(w.event_f0 if w.event_f0 is not None else w.event_fe),
+            "fe": int(w.event_fe),
+            "ff": int(w.event_ff if w.event_ff is not None else w.event_fe),
+            "blinker": int(w.blinker or 0),
+            "id_l": int(id_l),
+        }
+    n = len(w.frames)
+    return {
+        "key": w.key,
+        "lcprep_version": __version__,
+        "source": {
+            "drive": files.name,
+            "record": int(files.record),
+            "drive_index": int(files.drive),
+            "video": Path(files.video).name if files.video else "",
+        },
+        "track_id": int(w.track_id),
+        "category": int(w.category),
+        "label": int(w.label),
+        "class_name": CLASS_NAMES[w.label],
+        "tte": int(w.tte),
+        "horizon": n,
+        "first_frame": int(w.first),
+        "last_frame": int(w.last),
+        "frames_to_event": w.frames_to_event,
+        "event": event,
+        "split": w.split,
+        "roi_scale": int(ex.scale),
+        "size": int(cfg.size),
+        "boxes": [[float(v) for v in b] for b in w.boxes],
+        "roi_boxes": [list(r.box) for r in ex.rois],
+        "padding_fraction": [float(p) for p in ex.padding],
+        "interpolated_frames": [int(f) for f in w.interpolated],
+        "n_frames": n,
+        "flow": {
+            "algorithm": cfg.flow.algorithm,
+            "params": dict(cfg.flow.params),
+            "bound": float(cfg.flow.bound),
+            "clipped_fraction": clipped_fraction,
+        },
+        "codecs": codecs_record(cfg),
+        "jitter": int(w.jitter),
+    }
+
+
+def _frames(spec: UnitSpec) -> Iterator[tuple[int, Any]]:
+    # Imported here so that a unit spec names no reader state; the reader seeks once to start.
+    prevention = importlib.import_module("lcprep.prevention")
+    return prevention.iter_frames(spec.drive, spec.start, spec.stop)
+
+
+def unit_paths(units_dir: str | Path, unit_id: str) -> tuple[Path, Path]:
+    """(blob, commit marker) of a unit."""
+    d = Path(units_dir)
+    return d / f"{unit_id}.bin", d / f"{unit_id}.json"
+
+
+def run_unit(spec: UnitSpec) -> UnitResult:
+    """Decode the unit's frames once, extract every (window, scale), write blob then marker."""
+    cfg = spec.config
+    blob_path, marker = unit_paths(spec.units_dir, spec.unit_id)
+    stats = ExtractStats()
+    entries: list[Entry] = []
+    failed: list[tuple[str, Skipped]] = []
+    flow_fn = flow_function(cfg.flow)
+    n_fields_px = 2 * cfg.size * cfg.size
+
+    def write(f) -> None:
+        writer = BlobWriter(f, blob_path.name)
+        results = extract(_frames(spec), spec.windows, cfg.scales, cfg.size, flow_fn, cfg.flow.bound, stats)
+        for item in results:
+            w = item.window
+            ds = dataset_name(item.scale, w.tte)
+            if isinstance(item, Failed):
+                failed.append((ds, Skipped(w.key, w.drive, w.track_id, w.label, w.tte, w.last, item.reason, item.detail)))
+                continue
+            n_values = (len(w.frames) - 1) * n_fields_px
+            meta = sample_meta(item, spec, item.clipped / n_values if n_values else 0.0)
+            sample = encode_sample(
+                w.key, item.rgb, item.flow_codes, w.label, meta, cfg.rgb_codec, cfg.flow_codec, cfg.jpeg_quality
+            )
+            entries.append(writer.add(ds, w.split, w.label, sample))
+
+    atomic_write(blob_path, write)
+    result = UnitResult(
+        unit_id=spec.unit_id,
+        drive=spec.drive.name,
+        frames=stats.frames,
+        entries=entries,
+        failed=failed,
+        stats=asdict(stats),
+    )
+    data = json.dumps(result.to_dict(), sort_keys=True).encode()
+    atomic_write(marker, lambda f: f.write(data))
+    return result
+
+
+def load_unit(units_dir: str | Path, unit_id: str) -> UnitResult | None:
+    """A finished unit's result from its commit marker, or None if it has to be (re)done."""
+    blob, marker = unit_paths(units_dir, unit_id)
+    if not marker.exists() or not blob.exists():
+        return None
+    try:
+        result = UnitResult.from_dict(json.loads(marker.read_text()))
+    except (ValueError, KeyError, TypeError):
+        return None
+    end = max((o + n for e in result.entries for _, o, n in e.members), default=0)
+    if blob.stat().st_size < end:
+        return None
+    result.resumed = True
+    return result
+
+
+# ------------------------------------------------------------------------------ engines
+
+
+class Engine(Protocol):
+    """Maps a top-level function over picklable items; results arrive in any order."""
+
+    workers: int
+
+    def map(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]: ...
+
+
+class InProcessEngine:
+    """``--workers 1``: units run one after another in this process (easiest to debug)."""
+
+    workers = 1
+
+    def map(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
+        for item in items:
+            yield fn(item)
+
+
+def _init_worker() -> None:
+    # Parallelism comes from processes; OpenCV's own threads would only contend with them.
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
+def _guarded(call: tuple[Callable[[Any], Any], Any]) -> tuple[str, Any]:
+    fn, item = call
+    try:
+        return "ok", fn(item)
+    except LcprepError as exc:
+        # LcprepError subclasses take custom __init__ arguments, so they do not survive pickling:
+        # ship class and message, rebuild in the parent.
+        return "error", (type(exc).__module__, type(exc).__qualname__, str(exc))
+
+
+def _rebuild(module: str, name: str, message: str) -> LcprepError:
+    cls = getattr(importlib.import_module(module), name, LcprepError)
+    exc = cls.__new__(cls)
+    Exception.__init__(exc, message)
+    return exc
+
+
+class ProcessEngine:
+    """``--workers N``: N spawned local processes (spawn, not fork: OpenCV and threads are safe)."""
+
+    def __init__(self, workers: int):
+        self.workers = max(1, int(workers))
+
+    def map(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
+        ctx = multiprocessing.get_context("spawn")
+        with ctx.Pool(self.workers, initializer=_init_worker) as pool:
+            for status, value in pool.imap_unordered(_guarded, ((fn, i) for i in items)):
+                if status == "error":
+                    pool.terminate()
+                    raise _rebuild(*value)
+                yield value
+
+
+def default_workers() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def make_engine(workers: int | None) -> Engine:
+    n = default_workers() if workers is None or workers <= 0 else int(workers)
+    return InProcessEngine() if n == 1 else ProcessEngine(n)

@@ -1,0 +1,303 @@
+"""The packer: unit outputs -> deterministic, atomically written WebDataset shards.
+
+Work units (lcprep.engine) append encoded samples to a *unit blob* (members back to back) and an
+index (key, split, label, member offsets). The packer then lays the samples of one (scale, TTE)
+dataset out over shards:
+
+* order: ``sha256(f"{seed}:{key}")`` ascending, per split, so neighbouring windows of one vehicle
+  land far apart and the order never depends on how the work was cut into units or workers;
+* count: enough shards for the sample and byte caps, and never fewer than ``min_shards`` per split
+  when the split has that many samples (one shard per reader for that many readers); samples are
+  dealt evenly (shard sizes differ by at most one sample);
+* bytes: plain ustar, members of a sample sorted by name, mtime 0, uid/gid 0, no user names, mode
+  0444: the same samples give the same bytes;
+* atomicity: every file is written to a temp name in the same folder, fsynced and ``os.replace``d.
+
+All file writes go through :func:`atomic_write`, the one helper a remote backend has to replace.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+import os
+import tarfile
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from lcprep.manifest import SPLITS, ShardInfo, shard_name
+
+TAR_MODE = 0o444
+
+
+def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
+    """Call ``write(f)`` on a temp file beside ``path``, fsync, rename into place.
+
+    The temp name carries the pid, so a worker left running by a killed build and the build that
+    resumes it never write through the same temp file.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)
+    return path
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass  # some filesystems cannot fsync a directory; the rename is still atomic
+    finally:
+        os.close(fd)
+
+
+def remove_temp_files(folder: str | Path) -> int:
+    """Delete temp files left by an interrupted build under ``folder``; returns how many."""
+    n = 0
+    for p in Path(folder).rglob(".*.tmp"):
+        p.unlink(missing_ok=True)
+        n += 1
+    return n
+
+
+# ------------------------------------------------------------------------------ unit blobs
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One encoded sample inside a unit blob."""
+
+    dataset: str  # "roi-x3/tte-20"
+    key: str
+    split: str
+    label: int
+    blob: str  # blob file name, relative to the units folder
+    members: tuple[tuple[str, int, int], ...]  # (member name, offset, length), sorted by name
+
+    @property
+    def nbytes(self) -> int:
+        return sum(n for _, _, n in self.members)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "dataset": self.dataset,
+            "key": self.key,
+            "split": self.split,
+            "label": self.label,
+            "blob": self.blob,
+            "members": [list(m) for m in self.members],
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Entry:
+        return cls(
+            str(d["dataset"]),
+            str(d["key"]),
+            str(d["split"]),
+            int(d["label"]),
+            str(d["blob"]),
+            tuple((str(m[0]), int(m[1]), int(m[2])) for m in d["members"]),
+        )
+
+
+class BlobWriter:
+    """Appends samples (member dicts from ``lcprep.sample.encode_sample``) to an open binary file."""
+
+    def __init__(self, f: BinaryIO, blob: str):
+        self.f = f
+        self.blob = blob
+        self.offset = 0
+
+    def add(self, dataset: str, split: str, label: int, sample: Mapping[str, Any]) -> Entry:
+        key = str(sample["__key__"])
+        members = []
+        for name in sorted(n for n in sample if n != "__key__"):
+            data = sample[name]
+            data = data.encode() if isinstance(data, str) else bytes(data)
+            self.f.write(data)
+            members.append((name, self.offset, len(data)))
+            self.offset += len(data)
+        return Entry(dataset, key, split, int(label), self.blob, tuple(members))
+
+
+class BlobReader:
+    """Reads samples back from the blobs of a units folder, keeping files open between reads."""
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        self._open: dict[str, BinaryIO] = {}
+
+    def members(self, entry: Entry) -> list[tuple[str, bytes]]:
+        f = self._open.get(entry.blob)
+        if f is None:
+            f = self._open[entry.blob] = open(self.folder / entry.blob, "rb")  # noqa: SIM115 (closed in close())
+        out = []
+        for name, offset, length in entry.members:
+            f.seek(offset)
+            data = f.read(length)
+            if len(data) != length:
+                raise OSError(f"{self.folder / entry.blob}: truncated at sample {entry.key}")
+            out.append((name, data))
+        return out
+
+    def close(self) -> None:
+        for f in self._open.values():
+            f.close()
+        self._open.clear()
+
+
+# ------------------------------------------------------------------------------ layout
+
+
+def order_key(seed: int, key: str) -> str:
+    """Sort key of a sample: a seeded hash, so order mixes vehicles but never changes by itself."""
+    return hashlib.sha256(f"{int(seed)}:{key}".encode()).hexdigest()
+
+
+def shard_count(n: int, nbytes: int, max_samples: int, max_bytes: int, min_shards: int) -> int:
+    """Shards for one split of ``n`` samples and ``nbytes`` bytes."""
+    if n == 0:
+        return 0
+    k = max(math.ceil(n / max(1, max_samples)), math.ceil(nbytes / max(1, max_bytes)), 1)
+    if n >= min_shards:
+        k = max(k, min_shards)
+    return min(k, n)
+
+
+@dataclass(frozen=True)
+class ShardPlan:
+    split: str
+    index: int
+    entries: tuple[Entry, ...]
+
+    @property
+    def file(self) -> str:
+        return shard_name(self.split, self.index)
+
+
+def layout(
+    entries: Iterable[Entry], seed: int, max_samples: int, max_bytes: int, min_shards: int
+) -> list[ShardPlan]:
+    """Assign samples of one dataset to shards: seeded order, even deal, caps respected."""
+    by_split: dict[str, list[Entry]] = {s: [] for s in SPLITS}
+    seen: set[str] = set()
+    for e in entries:
+        if e.key in seen:
+            raise ValueError(f"sample key {e.key} appears twice in dataset {e.dataset}")
+        seen.add(e.key)
+        by_split[e.split].append(e)
+    plans: list[ShardPlan] = []
+    for split in SPLITS:
+        items = sorted(by_split[split], key=lambda e: order_key(seed, e.key))
+        n = len(items)
+        k = shard_count(n, sum(e.nbytes for e in items), max_samples, max_bytes, min_shards)
+        while True:
+            parts = [items[i * n // k : (i + 1) * n // k] for i in range(k)] if k else []
+            too_big = any(sum(e.nbytes for e in p) > max_bytes and len(p) > 1 for p in parts)
+            if not too_big or k >= n:
+                break
+            k += 1  # uneven sample sizes: one more shard until every shard fits the byte cap
+        plans.extend(ShardPlan(split, i, tuple(p)) for i, p in enumerate(parts))
+    return plans
+
+
+# ------------------------------------------------------------------------------ tar
+
+
+def _tarinfo(name: str, size: int) -> tarfile.TarInfo:
+    info = tarfile.TarInfo(name)
+    info.size = size
+    info.mtime = 0
+    info.mode = TAR_MODE
+    info.uid = info.gid = 0
+    info.uname = info.gname = ""
+    info.type = tarfile.REGTYPE
+    return info
+
+
+def write_tar(f: BinaryIO, samples: Iterable[tuple[str, Sequence[tuple[str, bytes]]]]) -> int:
+    """Write ``(key, [(member, bytes), ...])`` samples as a deterministic ustar; returns the count."""
+    n = 0
+    with tarfile.open(fileobj=f, mode="w", format=tarfile.USTAR_FORMAT) as tar:
+        for key, members in samples:
+            for member, data in sorted(members):
+                tar.addfile(_tarinfo(f"{key}.{member}", len(data)), io.BytesIO(data))
+            n += 1
+    return n
+
+
+def _marker(folder: Path, file: str) -> Path:
+    return folder / f".{file}.done.json"
+
+
+def pack(
+    dataset_dir: str | Path,
+    plans: Sequence[ShardPlan],
+    reader: BlobReader,
+    resume: bool = False,
+    progress: Callable[[int], None] | None = None,
+) -> tuple[list[ShardInfo], int]:
+    """Write the planned shards of one dataset; returns (shard infos, shards kept from a previous run).
+
+    With ``resume`` a shard whose done-marker matches its plan and whose bytes still hash to the
+    recorded sha256 is kept as it is.
+    """
+    folder = Path(dataset_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    infos: list[ShardInfo] = []
+    kept = 0
+    for plan in plans:
+        path = folder / plan.file
+        marker = _marker(folder, plan.file)
+        keys = [e.key for e in plan.entries]
+        if resume and path.exists() and marker.exists():
+            done = json.loads(marker.read_text())
+            info = ShardInfo.from_dict(done["shard"])
+            if done.get("keys") == keys and ShardInfo.of_file(path, plan.split, len(keys)) == info:
+                infos.append(info)
+                kept += 1
+                if progress:
+                    progress(len(keys))
+                continue
+
+        def write(f: BinaryIO, plan: ShardPlan = plan) -> None:
+            write_tar(f, ((e.key, reader.members(e)) for e in plan.entries))
+
+        atomic_write(path, write)
+        info = ShardInfo.of_file(path, plan.split, len(keys))
+        blob = json.dumps({"shard": info.to_dict(), "keys": keys}, sort_keys=True).encode()
+        atomic_write(marker, lambda f, blob=blob: f.write(blob))
+        infos.append(info)
+        if progress:
+            progress(len(keys))
+    return infos, kept
+
+
+def remove_markers(dataset_dir: str | Path) -> None:
+    for p in Path(dataset_dir).glob(".*.done.json"):
+        p.unlink(missing_ok=True)
+
+
+def iter_tar(path: str | Path) -> Iterator[tuple[str, bytes]]:
+    """(member name, bytes) of a tar, in order: for tests and benchmarks."""
+    with tarfile.open(path, "r") as tar:
+        for m in tar:
+            f = tar.extractfile(m)
+            yield m.name, f.read() if f else b""
