@@ -230,3 +230,45 @@ def test_deterministic_bytes(tmp_path: Path) -> None:
         ds = open_dataset(make_dataset(folder))
         export_samples(ds, select(ds), out)
     assert a.read_bytes() == b.read_bytes()
+
+
+def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
+    from lcprep.cli import main
+
+    try:
+        main(args)
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_cli_export_and_preview(tmp_path: Path, capsys) -> None:
+    root = make_dataset(tmp_path / "build")
+    out = tmp_path / "llc.mcap"
+    code, stdout, _ = run_cli(["export-mcap", str(root), "--out", str(out), "--class", "LLC",
+                               "--quiet"], capsys)
+    assert code == 0 and "1 samples of roi-x3/tte-20" in stdout
+    assert read_mcap(out).counts["/sample/rgb"] == N
+    png = tmp_path / "sheet.png"
+    code, stdout, _ = run_cli(["preview", str(root), SPECS[0][0], "--out", str(png)], capsys)
+    assert code == 0 and cv2.imread(str(png)) is not None
+
+
+@pytest.mark.parametrize("args,message", [
+    (["export-mcap", "{root}", "--out", "{out}", "--keys", "r1d1-v000001-en-f000001"],
+     "unknown sample key 'r1d1-v000001-en-f000001'"),
+    (["export-mcap", "{root}", "--out", "{out}", "--start", "3"], "--start apply to drives"),
+    (["export-mcap", "{tmp}/missing", "--out", "{out}"], "not found"),
+    (["preview", "{root}", "--out", "{out}"], "give the KEY"),
+    (["preview", "{root}", SKIPPED, "--out", "{out}"], "was planned but skipped"),
+])
+def test_cli_errors_are_one_line(tmp_path: Path, capsys, args: list[str], message: str) -> None:
+    root = make_dataset(tmp_path / "build")
+    out = tmp_path / "x.out"
+    fmt = [a.format(root=root, out=out, tmp=tmp_path) for a in args]
+    code, _, err = run_cli(fmt, capsys)
+    assert code == 2
+    assert message in err and err.count("\n") == 1 and err.startswith("lcprep: error: ")
+    assert not out.exists()
