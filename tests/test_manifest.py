@@ -1,0 +1,166 @@
+"""Manifest, build.json and samples.jsonl helpers: canonical, atomic, self-consistent, schema-valid."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from lcprep import manifest as mf
+from lcprep.config import BuildConfig
+from lcprep.errors import FormatError, IntegrityError, MissingInputError
+from lcprep.prevention.model import DriveFiles
+from lcprep.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_errors, validator
+from lcprep.windows import Skipped
+
+H = hashlib.sha256(b"x").hexdigest()
+VERSIONS = {"lcprep": "0.1.0", "python": "3.11", "numpy": "2", "opencv": "5", "webdataset": "1.0.2"}
+
+
+def rows_and_shards():
+    rows = [
+        mf.written_row("r1d1-v000002-en-f000100", "train", 0, "train-000000.tar"),
+        mf.written_row("r1d1-v000001-e000130-f000110", "train", 1, "train-000000.tar"),
+        mf.written_row("r1d1-v000009-e000300-f000280", "val", 2, "val-000000.tar"),
+        mf.skipped_row(Skipped("r1d1-v000004-en-f000040", "r1d1", 4, 0, 20, 40, "gap", "5 missing frames")),
+        mf.skipped_row(Skipped("r1d1-v000005-e000010-f000000", "r1d1", 5, 1, 10, 0, "before-video-start")),
+    ]
+    shards = [mf.ShardInfo("val-000000.tar", "val", 1, 2048, H), mf.ShardInfo("train-000000.tar", "train", 2, 4096, H)]
+    return rows, shards
+
+
+def test_canonical_json_and_atomic_write(tmp_path):
+    obj = {"b": 1, "a": [1, 2], "c": {"z": None, "y": "é"}}
+    data = mf.json_bytes(obj)
+    assert data.endswith(b"}\n") and data.index(b'"a"') < data.index(b'"b"') and b'\n  "a"' in data
+    assert mf.json_bytes(json.loads(data)) == data
+    p = mf.atomic_write_json(tmp_path / "x.json", obj)
+    assert p.read_bytes() == data and sorted(f.name for f in tmp_path.iterdir()) == ["x.json"]
+    with pytest.raises(ValueError):  # NaN is not JSON: the old file must survive untouched
+        mf.atomic_write_json(p, {"v": float("nan")})
+    assert p.read_bytes() == data and sorted(f.name for f in tmp_path.iterdir()) == ["x.json"]
+
+
+def test_manifest_is_schema_valid_deterministic_and_counts_from_rows(tmp_path):
+    rows, shards = rows_and_shards()
+    cfg = BuildConfig(scales=(1, 3), ttes=(10, 20))
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    a = mf.write_manifest(tmp_path / "a", config=cfg, scale=3, tte=20, inputs=[], shards=shards, rows=rows,
+                          versions_=VERSIONS)
+    b = mf.write_manifest(tmp_path / "b", config=cfg, scale=3, tte=20, inputs=[], shards=list(reversed(shards)),
+                          rows=list(reversed(rows)), versions_=VERSIONS)
+    assert a.read_bytes() == b.read_bytes()
+    assert (tmp_path / "a/samples.jsonl").read_bytes() == (tmp_path / "b/samples.jsonl").read_bytes()
+    m = mf.read_manifest(tmp_path / "a")
+    assert schema_errors(m, MANIFEST_SCHEMA) == []
+    assert m["dataset"] == "roi-x3/tte-20" and m["roi_scale"] == 3 and m["tte"] == 20
+    assert m["splits"]["train"] == {"samples": 2, "shards": 1, "classes": {"NLC": 1, "LLC": 1, "RLC": 0}}
+    assert m["splits"]["val"] == {"samples": 1, "shards": 1, "classes": {"NLC": 0, "LLC": 0, "RLC": 1}}
+    assert m["skipped"] == {"before-video-start": 1, "gap": 1} and m["total_samples"] == 3
+    assert [s["file"] for s in m["shards"]] == ["train-000000.tar", "val-000000.tar"]
+    assert m["config"]["scales"] == [1, 3] and m["config_fingerprint"] == cfg.fingerprint()
+    assert m["codecs"]["rgb"] == {"member": "rgb.jpg", "codec": "jpg", "layout": "filmstrip-vertical",
+                                  "lossy": True, "quality": 90}
+    assert m["flow"]["bound"] == 20.0 and m["flow"]["lossy"] is True
+    index = (tmp_path / "a/samples.jsonl").read_bytes()
+    assert m["samples_index"] == {"file": "samples.jsonl", "bytes": len(index),
+                                  "sha256": hashlib.sha256(index).hexdigest()}
+    keys = [json.loads(line)["key"] for line in index.splitlines()]
+    assert keys == sorted(keys) and len(keys) == 5
+    assert mf.read_samples_index(tmp_path / "a")[0] == json.loads(index.splitlines()[0])
+    text = a.read_text()
+    assert not re.search(r"\d{4}-\d{2}-\d{2}[T ]\d{2}:", text) and str(tmp_path) not in text  # no timestamps
+
+
+def test_manifest_refuses_to_disagree_with_itself(tmp_path):
+    rows, shards = rows_and_shards()
+    short = [mf.ShardInfo("train-000000.tar", "train", 1, 4096, H), shards[0]]
+    with pytest.raises(IntegrityError, match="train shards hold 1 samples"):
+        mf.build_manifest(config=BuildConfig(), scale=3, tte=20, inputs=[], shards=short, rows=rows,
+                          samples_index={}, versions_=VERSIONS)
+    with pytest.raises(IntegrityError, match="appears twice"):
+        mf.write_samples_index(tmp_path, rows + rows[:1])
+    assert not (tmp_path / "samples.jsonl").exists()
+
+
+def test_fingerprints_inputs_and_build_json(tmp_path):
+    src = tmp_path / "src" / "RECORD1" / "DRIVE1"
+    src.mkdir(parents=True)
+    (src / "video_camera1.mp4").write_bytes(b"v" * 3_000_000)  # several read chunks
+    (src / "lane_changes.txt").write_bytes(b"000001 ...\n")
+    assert mf.file_fingerprint(src / "video_camera1.mp4") == {
+        "bytes": 3_000_000, "sha256": hashlib.sha256(b"v" * 3_000_000).hexdigest()}
+    with pytest.raises(MissingInputError):
+        mf.file_fingerprint(src / "nope")
+    files = DriveFiles("r1d1", 1, 1, src, "web", src / "video_camera1.mp4", "mp4", None, src / "lane_changes.txt")
+    rec = mf.input_record(files, root=tmp_path / "src")
+    assert rec["drive"] == "r1d1" and set(rec["files"]) == {"video", "lane_changes"}
+    assert rec["files"]["video"]["path"] == "RECORD1/DRIVE1/video_camera1.mp4"
+    assert rec["files"]["lane_changes"]["bytes"] == 11
+    assert mf.input_record(files)["files"]["video"]["path"] == (src / "video_camera1.mp4").as_posix()
+    cfg = BuildConfig(scales=(3, 1))
+    (tmp_path / "out").mkdir()
+    p = mf.write_build_json(tmp_path / "out", cfg, [rec], ["roi-x3/tte-20", "roi-x1/tte-20"], versions_=VERSIONS)
+    b = json.loads(p.read_text())
+    assert b == mf.read_build_json(tmp_path / "out")
+    assert set(b) == {"format", "format_version", "config", "config_fingerprint", "versions", "inputs", "datasets"}
+    assert b["format"] == "lcprep-build" and b["datasets"] == ["roi-x1/tte-20", "roi-x3/tte-20"]
+    assert str(tmp_path) not in p.read_text()
+    assert mf.find_datasets(tmp_path / "out") == ["roi-x1/tte-20", "roi-x3/tte-20"]
+
+
+def test_versions_and_no_torch_or_webdataset_import():
+    code = (
+        "import sys\n"
+        "import lcprep.manifest, lcprep.verify, lcprep.plan, lcprep.stats, lcprep.split, lcprep.schemas_io\n"
+        "v = lcprep.manifest.versions()\n"
+        "assert set(v) == {'lcprep', 'python', 'numpy', 'opencv', 'webdataset'}, v\n"
+        "bad = [m for m in ('torch', 'webdataset') if m in sys.modules]\n"
+        "assert not bad, bad\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_read_errors_name_file_and_line(tmp_path):
+    with pytest.raises(MissingInputError):
+        mf.read_manifest(tmp_path)
+    (tmp_path / "manifest.json").write_text('{\n  "format": "lcprep-dataset",\n  "x": ,\n}\n')
+    with pytest.raises(FormatError) as exc:
+        mf.read_manifest(tmp_path)
+    assert exc.value.line == 3 and exc.value.path.endswith("manifest.json") and '"x": ,' in str(exc.value)
+    (tmp_path / "manifest.json").write_text('{"format": "something-else"}')
+    with pytest.raises(FormatError, match="lcprep-dataset"):
+        mf.read_manifest(tmp_path)
+    (tmp_path / "samples.jsonl").write_text('{"key": "a", "status": "written"}\nnot json\n')
+    with pytest.raises(FormatError) as exc:
+        mf.read_samples_index(tmp_path)
+    assert exc.value.line == 2 and "not json" in str(exc.value)
+
+
+def test_names_and_brace_patterns():
+    assert mf.dataset_name(3, 20) == "roi-x3/tte-20"
+    assert mf.shard_name("val", 12) == "val-000012.tar"
+    with pytest.raises(ValueError):
+        mf.shard_name("test", 0)
+    names = [mf.shard_name("train", i) for i in range(8)]
+    assert mf.brace_pattern(names) == "train-{000000..000007}.tar"
+    assert mf.brace_pattern(names[:1]) == "train-000000.tar"
+    assert mf.brace_pattern(names[:2] + names[3:]) is None
+    assert mf.brace_pattern(["train-000000.tar", "val-000001.tar"]) is None
+    m = {"shards": [{"file": "train-000000.tar", "split": "train"}, {"file": "val-000000.tar", "split": "val"}]}
+    assert mf.shard_urls("s3://bucket/ds/", m, "val") == ["s3://bucket/ds/val-000000.tar"]
+
+
+def test_schemas_are_valid_2020_12_and_strict():
+    for name in (MANIFEST_SCHEMA, SAMPLE_SCHEMA):
+        v = validator(name)
+        assert v.schema["$schema"].endswith("2020-12/schema")
+    assert schema_errors({}, SAMPLE_SCHEMA)  # everything required
+    schema = json.loads((Path(__file__).parents[1] / "schemas/sample.schema.json").read_text())
+    assert schema["additionalProperties"] is False and len(schema["required"]) == len(schema["properties"])
