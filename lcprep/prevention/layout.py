@@ -136,6 +136,8 @@ def find_drives(path: str | Path, **overrides) -> list[DriveFiles]:
         raise MissingInputError(f"drive, record or root folder not found: {root}")
     if not root.is_dir():
         raise MissingInputError(f"not a folder: {root} (expected a drive, record or root folder)")
+    if root.name == "processed_data":  # the web zip's folder: its parent is the drive
+        root = root.parent
     if _is_drive_dir(root) or _DRIVE_RE.match(root.name):
         dirs = [root]
     else:
