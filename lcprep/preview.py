@@ -43,11 +43,20 @@ def draw_overlay(img: np.ndarray, overlay: Overlay, scale: float = 1.0) -> np.nd
     return img
 
 
+def _font(size_px: float) -> tuple[float, int]:
+    fs = size_px / 22.0
+    return fs, max(1, int(round(fs * 1.6)))
+
+
+def text_width(text: str, size_px: float) -> int:
+    fs, th = _font(size_px)
+    return cv2.getTextSize(text, FONT, fs, th)[0][0]
+
+
 def put_text(img: np.ndarray, text: str, org: tuple[int, int], size_px: float,
              colour: tuple[int, int, int] = TEXT, box: bool = False) -> None:
     """Text whose capital letters are about ``size_px`` high, bottom-left at ``org``."""
-    fs = size_px / 22.0
-    th = max(1, int(round(fs * 1.6)))
+    fs, th = _font(size_px)
     if box:
         (w, h), base = cv2.getTextSize(text, FONT, fs, th)
         x, y = org
@@ -115,12 +124,18 @@ def sample_sheet(
         f"split {m.get('split')}  ROI x{m.get('roi_scale')}"
         + (f"  event {ev.get('type_name')} f0 {ev.get('f0')} fe {ev.get('fe')} ff {ev.get('ff')}"
            if ev else ""),
-        f"top: RGB frames; bottom: flow into each frame (hue = direction, full brightness "
-        f"= {flow_scale:g} px)",
+        f"top: frames; bottom: flow into each frame, hue = direction, full at {flow_scale:g} px",
     ]
-    fs = float(np.clip(width / 60.0, 9.0, 15.0))
+    # Largest font (up to 15 px) at which every line fits beside the colour-wheel legend.
+    fs = 15.0
+    while fs > 6.0:
+        line_h = int(fs * 1.7)
+        room = width - (line_h * len(lines) - 4) - 12
+        if max(text_width(t, fs * (1.15 if i == 0 else 1.0)) for i, t in enumerate(lines)) <= room:
+            break
+        fs -= 0.5
     line_h = int(fs * 1.7)
-    wheel = colour_wheel(int(line_h * len(lines) - 4), flow_scale)
+    wheel = colour_wheel(max(8, line_h * len(lines) - 4), flow_scale)
     header_h = line_h * len(lines) + 8
     header = np.full((header_h, width, 3), BACKGROUND, dtype=np.uint8)
     for i, text in enumerate(lines):

@@ -1,0 +1,127 @@
+"""End to end on a real (tiny) drive on disk: mp4 decoded by the reader, a real build, the CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from minidrive import write_mini_drive
+
+from lcprep.mcap.readback import read_mcap
+
+# write_mini_drive paints vehicle tid as BGR (40 * tid, 200, 255 - 60 * tid).
+PAINT = {tid: (40 * tid, 200, 255 - 60 * tid) for tid in (1, 2, 3)}
+
+
+def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
+    from lcprep.cli import main
+
+    try:
+        main([str(a) for a in args])
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.fixture(scope="module")
+def drive_dir(tmp_path_factory) -> Path:
+    return write_mini_drive(tmp_path_factory.mktemp("mini") / "drives", n_frames=100)
+
+
+@pytest.fixture(scope="module")
+def dataset_dir(drive_dir: Path, tmp_path_factory) -> Path:
+    from lcprep.build import build
+    from lcprep.config import BuildConfig
+
+    out = tmp_path_factory.mktemp("built") / "out"
+    build([drive_dir.parent.parent], out, BuildConfig(horizon=8, size=32, ttes=(10,), min_shards=1),
+          workers=1)
+    return out
+
+
+def test_drive_export_from_video(drive_dir: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "drive.mcap"
+    code, stdout, err = run_cli(["export-mcap", drive_dir, "--out", out, "--start", 45,
+                                 "--end", 74, "--roi", "x2", "--quiet"], capsys)
+    assert code == 0, err
+    assert "r1d1 frames 45..74, 30 images, 3 event marks" in stdout
+    c = read_mcap(out)
+    assert c.counts == {"/camera/image": 30, "/camera/annotations": 30, "/events": 3,
+                        "/events/lane_change": 3}
+    images = c.by_time("/camera/image")
+    assert sorted(images) == [f * 100_000_000 for f in range(45, 75)]
+    for ann in c.topic("/camera/annotations"):
+        img = cv2.imdecode(np.frombuffer(images[ann.log_time].value.data, np.uint8), cv2.IMREAD_COLOR)
+        assert img.shape == (200, 320, 3)
+        for p in ann.value.points:
+            m = {kv.key: kv.value for kv in p.metadata}
+            if m["role"] != "box":
+                continue
+            xs, ys = [q.x for q in p.points], [q.y for q in p.points]
+            x0, x1, y0, y1 = int(min(xs)), int(max(xs)), int(min(ys)), int(max(ys))
+            inside = img[y0 + 3:y1 - 3, x0 + 3:x1 - 3].reshape(-1, 3).mean(0)
+            assert np.abs(inside - PAINT[int(m["track_id"])]).max() < 40
+    md = dict(c.metadata)["lcprep.drive"]
+    assert json.loads(md["source_files"])["video"]["path"] == "RECORD1/DRIVE1/video_camera1.mp4"
+    assert md["roi_scale"] == "2" and md["clock"].startswith("frame index at 10 Hz")
+    # Same input, same bytes.
+    again = tmp_path / "again.mcap"
+    run_cli(["export-mcap", drive_dir, "--out", again, "--start", 45, "--end", 74, "--roi", "x2",
+             "--quiet"], capsys)
+    assert again.read_bytes() == out.read_bytes()
+
+
+def test_drive_frame_preview(drive_dir: Path, tmp_path: Path, capsys) -> None:
+    png = tmp_path / "frame.png"
+    code, stdout, err = run_cli(["preview", drive_dir, "--frame", 60, "--out", png], capsys)
+    assert code == 0, err
+    img = cv2.imread(str(png))
+    assert img.shape == (200, 320, 3)
+
+
+@pytest.mark.parametrize("args,message", [
+    (["export-mcap", "{drive}", "--out", "{out}", "--start", "150"], "empty frame range 150..99"),
+    (["export-mcap", "{drive}", "--out", "{out}", "--start", "50", "--end", "40"],
+     "empty frame range 50..40"),
+    (["export-mcap", "{tmp}/no-drive", "--out", "{out}"], "not found"),
+    (["export-mcap", "{drive}", "--out", "{out}", "--limit", "2"], "apply to datasets"),
+    (["export-mcap", "{drive}", "--out", "{out}", "--roi", "x0"], "--roi"),
+    (["preview", "{drive}", "--frame", "100", "--out", "{out}"], "empty frame range 100..100"),
+    (["preview", "{drive}", "--out", "{out}"], "give --frame"),
+])
+def test_drive_errors_are_one_line(drive_dir: Path, tmp_path: Path, capsys, args, message) -> None:
+    out = tmp_path / "x.out"
+    code, _, err = run_cli([a.format(drive=drive_dir, out=out, tmp=tmp_path) for a in args], capsys)
+    assert code == 2 and message in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_dataset_export_and_preview(dataset_dir: Path, tmp_path: Path, capsys) -> None:
+    rows = [json.loads(line) for line in
+            (dataset_dir / "roi-x3" / "tte-10" / "samples.jsonl").read_text().splitlines()]
+    written = [r for r in rows if r["status"] == "written"]
+    llc = [r["key"] for r in written if r["label"] == 1]
+    out = tmp_path / "samples.mcap"
+    code, stdout, err = run_cli(["export-mcap", dataset_dir, "--out", out, "--quiet"], capsys)
+    assert code == 0, err
+    c = read_mcap(out)
+    n = len(written)
+    assert c.counts["/sample/rgb"] == 8 * n and c.counts["/sample/flow"] == 7 * n
+    labels = c.topic("/sample/label")
+    assert sorted({m.value["key"] for m in labels}) == sorted(r["key"] for r in written)
+    last = {m.value["key"]: m.value for m in labels}  # the last step of each sample
+    for key in llc:
+        assert last[key]["class_name"] == "LLC" and last[key]["frames_to_event"] == 10
+    code, _, err = run_cli(["export-mcap", dataset_dir, "--out", out, "--class", "LLC",
+                            "--quiet"], capsys)
+    assert code == 0 and read_mcap(out).counts["/sample/rgb"] == 8 * len(llc)
+    png = tmp_path / "sheet.png"
+    code, stdout, err = run_cli(["preview", dataset_dir, llc[0], "--out", png], capsys)
+    assert code == 0, err
+    sheet = cv2.imread(str(png))
+    assert sheet.shape[1] == 8 * 32 + 7 * 2  # 8 frames of 32 px in one row
