@@ -11,6 +11,7 @@ import pytest
 from lcprep.errors import ConfigError, LcprepError
 from lcprep.mcap.drive import export_drive
 from lcprep.mcap.readback import read_mcap
+from lcprep.mcap.schemas import EVENT_SCHEMA
 from lcprep.mcap.timeline import choose_clock
 from lcprep.prevention.model import CameraLogEntry, Drive, DriveFiles, LaneChange, Track
 from lcprep.roi import square_roi
@@ -167,6 +168,7 @@ def test_events_at_f0_fe_ff(drive: Drive, tmp_path: Path) -> None:
     assert [(r["phase"], r["frame"], r["class_name"]) for r in rows] == [
         ("f0", 4, "LLC"), ("fe", 8, "LLC"), ("ff", 12, "LLC")]
     assert rows[1]["time"] == {"sec": 0, "nsec": 800_000_000}
+    assert all(set(r) <= set(EVENT_SCHEMA["properties"]) for r in rows)
     # A range that cuts the manoeuvre keeps only the marks inside it.
     export_drive(drive, out, start=6, end=10, frames=frames_of(drive))
     assert [m.value["phase"] for m in read_mcap(out).topic("/events/lane_change")] == ["fe"]

@@ -272,3 +272,32 @@ def test_cli_errors_are_one_line(tmp_path: Path, capsys, args: list[str], messag
     assert code == 2
     assert message in err and err.count("\n") == 1 and err.startswith("lcprep: error: ")
     assert not out.exists()
+
+
+def _foxglove_parsable(schema: dict, where: str = "root") -> list[str]:
+    """The rules of Foxglove's parseJsonSchema.ts: objects with properties, plain types only."""
+    bad = []
+    if schema.get("type") != "object" or not isinstance(schema.get("properties"), dict):
+        bad.append(f"{where}: not an object with properties")
+    for name, prop in schema.get("properties", {}).items():
+        if "$ref" in prop or "oneOf" in prop or "anyOf" in prop:
+            bad.append(f"{where}.{name}: $ref/oneOf/anyOf")
+        kind = prop.get("type")
+        if kind not in ("boolean", "string", "number", "integer", "object", "array"):
+            bad.append(f"{where}.{name}: type {kind!r}")
+        if kind == "object":
+            bad += _foxglove_parsable(prop, f"{where}.{name}")
+    return bad
+
+
+def test_json_schemas_are_ones_foxglove_parses(dataset, tmp_path: Path) -> None:
+    from lcprep.mcap.schemas import EVENT_SCHEMA, LABEL_SCHEMA
+
+    for schema in (EVENT_SCHEMA, LABEL_SCHEMA):
+        assert _foxglove_parsable(schema) == []
+    # Every label message uses only declared fields, and no value is null.
+    out = tmp_path / "samples.mcap"
+    export_samples(dataset, select(dataset), out)
+    for m in read_mcap(out).topic("/sample/label"):
+        assert set(m.value) <= set(LABEL_SCHEMA["properties"])
+        assert None not in m.value.values()
