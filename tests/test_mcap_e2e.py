@@ -8,7 +8,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from minidrive import write_mini_drive
 
 from lcprep.mcap.readback import read_mcap
 
@@ -29,8 +28,8 @@ def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
 
 
 @pytest.fixture(scope="module")
-def drive_dir(tmp_path_factory) -> Path:
-    return write_mini_drive(tmp_path_factory.mktemp("mini") / "drives", n_frames=100)
+def drive_dir(mini_root: Path) -> Path:
+    return mini_root / "RECORD1" / "DRIVE1"  # 120 frames of 320 x 200 (tests/minidrive.py)
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +38,7 @@ def dataset_dir(drive_dir: Path, tmp_path_factory) -> Path:
     from lcprep.config import BuildConfig
 
     out = tmp_path_factory.mktemp("built") / "out"
-    build([drive_dir.parent.parent], out, BuildConfig(horizon=8, size=32, ttes=(10,), min_shards=1),
+    build([drive_dir], out, BuildConfig(horizon=8, size=32, ttes=(10,), min_shards=1),
           workers=1)
     return out
 
@@ -85,13 +84,13 @@ def test_drive_frame_preview(drive_dir: Path, tmp_path: Path, capsys) -> None:
 
 
 @pytest.mark.parametrize("args,message", [
-    (["export-mcap", "{drive}", "--out", "{out}", "--start", "150"], "empty frame range 150..99"),
+    (["export-mcap", "{drive}", "--out", "{out}", "--start", "150"], "empty frame range 150..119"),
     (["export-mcap", "{drive}", "--out", "{out}", "--start", "50", "--end", "40"],
      "empty frame range 50..40"),
     (["export-mcap", "{tmp}/no-drive", "--out", "{out}"], "not found"),
     (["export-mcap", "{drive}", "--out", "{out}", "--limit", "2"], "apply to datasets"),
     (["export-mcap", "{drive}", "--out", "{out}", "--roi", "x0"], "--roi"),
-    (["preview", "{drive}", "--frame", "100", "--out", "{out}"], "empty frame range 100..100"),
+    (["preview", "{drive}", "--frame", "120", "--out", "{out}"], "empty frame range 120..120"),
     (["preview", "{drive}", "--out", "{out}"], "give --frame"),
 ])
 def test_drive_errors_are_one_line(drive_dir: Path, tmp_path: Path, capsys, args, message) -> None:
