@@ -25,13 +25,13 @@ BOUND = 20.0
 
 
 def pattern(label: int, n_frames: int, size: int, rng: np.random.Generator, noise: float = 8.0,
-            v: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+            v: float = 2.0, flow_noise: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
     """rgb (N, S, S, 3) uint8 and flow (N-1, S, S, 2) float32 pixels for one sample of ``label``."""
     rgb = np.clip(rng.normal(96, noise, size=(n_frames, size, size, 3)), 0, 255).astype(np.float32)
     q = size // 8
     bar = {0: (size // 2 - q // 2, size // 2 - q // 2 + q), 1: (q, 2 * q), 2: (size - 2 * q, size - q)}[label]
     rgb[:, :, bar[0] : bar[1], :] = 230
-    flow = rng.normal(0, 0.1, size=(n_frames - 1, size, size, 2)).astype(np.float32)
+    flow = rng.normal(0, flow_noise, size=(n_frames - 1, size, size, 2)).astype(np.float32)
     if label == 1:
         flow[:, :, : size // 2, 0] += v
     elif label == 2:

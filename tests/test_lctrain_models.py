@@ -1,0 +1,142 @@
+"""Models: torchvision-compatible ResNet-50 keys, shapes at 112x112, gating and temporal conv."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from lctrain.models import (
+    Bottleneck,
+    DisjointTwoStream,
+    ResNet,
+    SpatioTemporalMultiplier,
+    TemporalConv,
+    cnn_m_2048,
+    cross_modality_conv1,
+    load_pretrained,
+    resnet50,
+)
+
+BN = ("weight", "bias", "running_mean", "running_var", "num_batches_tracked")
+
+
+def torchvision_resnet50_keys() -> list[str]:
+    """torchvision.models.resnet50().state_dict() keys, in order (written out from its naming)."""
+    keys = ["conv1.weight"] + [f"bn1.{p}" for p in BN]
+    for layer, blocks in enumerate((3, 4, 6, 3), start=1):
+        for b in range(blocks):
+            pre = f"layer{layer}.{b}."
+            for i in (1, 2, 3):
+                keys += [f"{pre}conv{i}.weight"] + [f"{pre}bn{i}.{p}" for p in BN]
+            if b == 0:
+                keys += [f"{pre}downsample.0.weight"] + [f"{pre}downsample.1.{p}" for p in BN]
+    return keys + ["fc.weight", "fc.bias"]
+
+
+def test_resnet50_state_dict_matches_torchvision():
+    net = resnet50(num_classes=1000)
+    sd = net.state_dict()
+    assert list(sd) == torchvision_resnet50_keys()
+    assert sum(p.numel() for p in net.parameters()) == 25_557_032  # torchvision's resnet50
+    assert sd["layer1.0.conv1.weight"].shape == (64, 64, 1, 1)
+    assert sd["layer2.0.conv2.weight"].shape == (128, 128, 3, 3)  # v1.5: stride on the 3x3
+    assert sd["layer4.2.conv3.weight"].shape == (2048, 512, 1, 1)
+    assert net.layer2[0].conv2.stride == (2, 2) and net.layer2[0].conv1.stride == (1, 1)
+
+
+def test_pretrained_imagenet_file_loads_with_own_classifier_and_cross_modality(tmp_path):
+    imagenet = resnet50(num_classes=1000).state_dict()
+    rgb = resnet50(num_classes=3)
+    assert load_pretrained(rgb, imagenet, "in.pth") == ["fc.weight", "fc.bias"]
+    assert torch.equal(rgb.state_dict()["layer3.1.conv2.weight"], imagenet["layer3.1.conv2.weight"])
+    flow = resnet50(in_channels=20, num_classes=3)
+    load_pretrained(flow, imagenet, "in.pth", cross_modality=True)
+    w = flow.conv1.weight
+    assert w.shape == (64, 20, 7, 7)
+    assert torch.allclose(w[:, 7], imagenet["conv1.weight"].mean(dim=1))
+    assert torch.equal(cross_modality_conv1(imagenet["conv1.weight"], 20), w.detach())
+    from lcprep.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="conv1.weight has shape"):
+        load_pretrained(resnet50(in_channels=20), imagenet, "in.pth")
+    with pytest.raises(ConfigError, match="missing"):
+        load_pretrained(resnet50(), {"conv1.weight": imagenet["conv1.weight"]}, "bad.pth")
+
+
+def test_cnn_m_2048_at_112():
+    spatial = cnn_m_2048(3)
+    temporal = cnn_m_2048(20, lrn2=False)
+    assert spatial.feature_size == 3 * 3 * 512
+    assert [m.out_channels for m in spatial.features if isinstance(m, torch.nn.Conv2d)] == [96, 256, 512, 512, 512]
+    assert [m.out_features for m in spatial.classifier if isinstance(m, torch.nn.Linear)] == [4096, 2048, 3]
+    lrn = [type(m).__name__ for m in temporal.features].count("LocalResponseNorm")
+    assert lrn == 1  # the temporal stream drops the second normalisation
+    assert spatial(torch.zeros(2, 3, 112, 112)).shape == (2, 3)
+    assert temporal(torch.zeros(2, 20, 112, 112)).shape == (2, 3)
+    fused = DisjointTwoStream(width=0.25).eval()(torch.randn(2, 3, 112, 112), torch.randn(2, 20, 112, 112))
+    assert fused.shape == (2, 3) and torch.allclose(fused.sum(1), torch.ones(2))
+
+
+def test_full_multiplier_resnet50_shapes():
+    net = SpatioTemporalMultiplier().eval()
+    with torch.no_grad():
+        a, m = net(torch.randn(1, 2, 3, 112, 112), torch.randn(1, 2, 20, 112, 112))
+    assert a.shape == (1, 3) and m.shape == (1, 3)
+    assert list(net.appearance.state_dict()) == torchvision_resnet50_keys()
+
+
+def _small(**kw) -> SpatioTemporalMultiplier:
+    torch.manual_seed(0)
+    return SpatioTemporalMultiplier(layers=(2, 2, 2, 2), width=8, flow_channels=4, dropout=0.0, **kw)
+
+
+def test_identity_temporal_conv_leaves_outputs_unchanged_at_start():
+    x = torch.randn(6, 5, 7, 7)
+    assert torch.equal(TemporalConv(5)(x, frames=3), x)
+    with_t, without = _small().eval(), _small(temporal_conv=False).eval()
+    without.load_state_dict(with_t.state_dict(), strict=False)
+    rgb, flow = torch.randn(2, 3, 3, 32, 32), torch.randn(2, 3, 4, 32, 32)
+    for a, b in zip(with_t(rgb, flow), without(rgb, flow), strict=True):
+        assert torch.allclose(a, b, atol=1e-6)
+    # Once trained away from identity, the conv mixes neighbouring frames.
+    with torch.no_grad():
+        with_t.appearance_temporal[1].conv.weight[:, :, 0] += 0.5
+    assert not torch.allclose(with_t(rgb, flow)[0], without(rgb, flow)[0], atol=1e-4)
+
+
+def test_temporal_max_pooling_ignores_frame_order_at_init():
+    net = _small().eval()
+    rgb, flow = torch.randn(1, 4, 3, 32, 32), torch.randn(1, 4, 4, 32, 32)
+    perm = torch.tensor([2, 0, 3, 1])
+    a, m = net(rgb, flow)
+    a2, m2 = net(rgb[:, perm], flow[:, perm])
+    assert torch.allclose(a, a2, atol=1e-5) and torch.allclose(m, m2, atol=1e-5)
+
+
+def test_gate_multiplies_the_residual_branch_only():
+    torch.manual_seed(0)
+    blk = Bottleneck(32, 8).eval()
+    x, g = torch.randn(2, 32, 5, 5), torch.rand(2, 32, 5, 5)
+    residual = blk.bn3(blk.conv3(blk.relu(blk.bn2(blk.conv2(blk.relu(blk.bn1(blk.conv1(x * g))))))))
+    assert torch.allclose(blk(x, gate=g), torch.relu(residual + x), atol=1e-6)  # shortcut ungated
+    assert torch.allclose(blk(x, gate=torch.ones_like(x)), blk(x))
+
+
+def test_gating_sends_the_appearance_gradient_into_the_motion_stream():
+    for gating in (True, False):
+        net = _small(gating=gating)
+        a, _ = net(torch.randn(2, 2, 3, 32, 32), torch.randn(2, 2, 4, 32, 32))
+        a.sum().backward()
+        grad = net.motion.conv1.weight.grad
+        reached = grad is not None and grad.abs().sum() > 0
+        assert reached == gating
+        # Unit b of every stage is gated (one connection per stage): motion units after the
+        # last gate get no appearance gradient.
+        last = net.motion.layer4[1].conv3.weight.grad
+        assert last is None or last.abs().sum() == 0
+
+
+def test_multiplier_needs_a_unit_b_per_stage():
+    with pytest.raises(ValueError, match="more than 1 units"):
+        SpatioTemporalMultiplier(layers=(1, 1, 1, 1), width=8)
+    assert ResNet((1, 1, 1, 1), width=8)(torch.zeros(1, 3, 112, 112)).shape == (1, 3)
