@@ -10,6 +10,9 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
+from lcprep.build import build  # noqa: E402
+from lcprep.config import BuildConfig  # noqa: E402
+from lcprep.engine import InProcessEngine, run_unit  # noqa: E402
 from lcprep.engine_ray import RayEngine, UnitsFailed  # noqa: E402
 from lcprep.errors import ConfigError, VideoError  # noqa: E402
 
@@ -82,3 +85,54 @@ def test_ray_missing_is_a_clear_config_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
     with pytest.raises(ConfigError, match=r"pip install 'lcprep\[ray\]'"):
         RayEngine()
+
+
+# ----------------------------------------------------------------------------- whole builds
+
+CFG = BuildConfig(scales=(2,), ttes=(0, 10), horizon=8, nlc_stride=12, size=32, min_shards=2)
+CHUNK = 40
+
+
+def tree(out: Path) -> dict[str, bytes]:
+    return {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
+
+
+def run_unit_but_r1d2_breaks(spec):
+    """A unit runner whose drive r1d2 fails for good, as a drive with a corrupt video would."""
+    if spec.drive.name == "r1d2":
+        raise VideoError(f"{spec.drive.name}/video_camera1.mp4: frame {spec.start} cannot be decoded")
+    return run_unit(spec)
+
+
+def test_a_ray_build_is_byte_identical_to_a_local_build(local_ray, mini_root: Path, tmp_path: Path):
+    build([mini_root], tmp_path / "local", CFG, engine=InProcessEngine(), chunk_frames=CHUNK)
+    report = build([mini_root], tmp_path / "ray", CFG, engine=RayEngine(), chunk_frames=CHUNK)
+    assert report.units > 2  # several units really ran as tasks
+    assert tree(tmp_path / "ray") == tree(tmp_path / "local")
+
+
+def test_a_drive_that_fails_is_named_and_the_rest_is_kept_for_resume(local_ray, mini_root: Path, tmp_path: Path):
+    out = tmp_path / "out"
+    with pytest.raises(UnitsFailed) as exc:
+        build([mini_root], out, CFG, engine=RayEngine(), chunk_frames=CHUNK, run=run_unit_but_r1d2_breaks)
+    message = str(exc.value)
+    assert "r1d2-000000: " in message and "video_camera1.mp4: frame" in message and "r1d1" not in message
+    assert not (out / "build.json").exists()  # never a dataset silently missing a drive
+    kept = sorted(p.name for p in (out / ".work" / "units").glob("r1d1-*.json"))
+    assert kept and not list((out / ".work" / "units").glob("r1d2-*.json"))
+
+    report = build([mini_root], out, CFG, engine=RayEngine(), chunk_frames=CHUNK, resume=True)
+    assert report.units_resumed == len(kept)  # only the failed drive's units ran again
+    build([mini_root], tmp_path / "local", CFG, engine=InProcessEngine(), chunk_frames=CHUNK)
+    assert tree(out) == tree(tmp_path / "local")
+
+
+def test_cli_build_with_the_ray_engine(local_ray, mini_root: Path, tmp_path: Path, capsys):
+    from lcprep.cli import main
+
+    args = ["--roi", "x2", "--tte", "0,10", "--horizon", "8", "--nlc-stride", "12", "--size", "32",
+            "--min-shards", "2", "--chunk-frames", str(CHUNK), "-q"]
+    main(["build", str(mini_root), "--out", str(tmp_path / "ray"), *args, "--engine", "ray"])
+    assert "built 2 dataset(s)" in capsys.readouterr().out
+    build([mini_root], tmp_path / "local", CFG, engine=InProcessEngine(), chunk_frames=CHUNK)
+    assert tree(tmp_path / "ray") == tree(tmp_path / "local")

@@ -1,0 +1,284 @@
+"""A build split statically over K tasks (Slurm arrays, k8s jobs, several machines), then merged.
+
+``lcprep build SRC --out OUT --num-tasks K --task-index i`` plans every drive (cheap: no pixels),
+cuts the same work units a local build would, and runs only units ``i, i+K, i+2K, ...`` of them,
+writing their blobs and commit markers under ``OUT/.work/units``. OUT must be one folder that every
+task reaches (a shared filesystem). A task that is rerun skips the units it already committed. When
+its units are done, the task writes its part marker ``OUT/.work/parts/part-{i}-of-{K}.json``.
+
+``lcprep merge OUT`` checks that all K part markers are there and agree, loads every unit's commit
+marker, and packs the datasets with the very packer a local build uses: the shards, samples.jsonl,
+manifests and build.json are byte-identical to a one-machine build of the same inputs and config.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from lcprep import manifest as mf
+from lcprep.build import (
+    STATE,
+    WORK,
+    BuildReport,
+    _finish_dataset,
+    _inputs,
+    check_build_config,
+    load_drives,
+)
+from lcprep.config import BuildConfig, FlowConfig
+from lcprep.engine import (
+    DEFAULT_CHUNK_FRAMES,
+    Engine,
+    UnitResult,
+    UnitSpec,
+    load_unit,
+    make_engine,
+    make_units,
+    run_unit,
+)
+from lcprep.errors import ConfigError, FormatError, IntegrityError, MissingInputError
+from lcprep.shards import BlobReader, atomic_write
+from lcprep.windows import Skipped
+
+PARTS = "parts"
+PART_FORMAT = "lcprep-build-part"
+
+
+@dataclass
+class TaskReport:
+    out: Path
+    task_index: int
+    num_tasks: int
+    units: int  # units of this task
+    units_resumed: int  # already committed by an earlier run of this task
+    already_complete: bool = False
+    seconds: float = 0.0
+
+
+def part_path(out: str | Path, task_index: int, num_tasks: int) -> Path:
+    return Path(out) / WORK / PARTS / f"part-{task_index:05d}-of-{num_tasks:05d}.json"
+
+
+def task_units(units: Sequence[UnitSpec], num_tasks: int, task_index: int) -> list[UnitSpec]:
+    """This task's share: every K-th unit in unit-id order, so long drives spread over tasks."""
+    return sorted(units, key=lambda u: u.unit_id)[task_index::num_tasks]
+
+
+def check_task(num_tasks: int, task_index: int) -> None:
+    if num_tasks < 1:
+        raise ConfigError(f"--num-tasks must be >= 1, got {num_tasks}")
+    if not 0 <= task_index < num_tasks:
+        raise ConfigError(f"--task-index must be within 0..{num_tasks - 1} for --num-tasks {num_tasks}, got {task_index}")
+
+
+def config_from_dict(d: dict[str, Any]) -> BuildConfig:
+    """The BuildConfig recorded in state.json / build.json (lists back to tuples)."""
+    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k != "flow"}
+    flow = FlowConfig(**d["flow"]) if "flow" in d else FlowConfig()
+    return BuildConfig(**fields, flow=flow)
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = mf.json_bytes(obj)
+    atomic_write(path, lambda f: f.write(data))
+
+
+def _state(config: BuildConfig, inputs: list[dict[str, Any]], chunk_frames: int) -> dict[str, Any]:
+    # Same fields as a local build's state (lcprep.build.prepare_out), so --resume can take over.
+    return {
+        "config": mf.plain(config.to_dict()),
+        "config_fingerprint": config.fingerprint(),
+        "inputs": mf.plain(inputs),
+        "chunk_frames": chunk_frames,
+        "datasets": [mf.dataset_name(s, t) for s in config.scales for t in config.ttes],
+    }
+
+
+def _claim_out(out: Path, state: dict[str, Any]) -> bool:
+    """Join (or start) the split build in OUT; True when OUT already holds it finished.
+
+    K tasks may get here at the same moment: nothing is ever deleted, and state.json is written
+    only when absent (every task would write the same bytes).
+    """
+    if (out / mf.BUILD_JSON).exists():
+        done = mf.read_build_json(out)
+        if done.get("config_fingerprint") == state["config_fingerprint"] and done.get("inputs") == state["inputs"]:
+            return True
+        raise ConfigError(f"{out} holds a finished build with a different config or inputs; choose another --out")
+    path = out / WORK / STATE
+    if path.exists():
+        old = json.loads(path.read_text())
+        if old.get("config_fingerprint") != state["config_fingerprint"]:
+            raise ConfigError(f"{out} holds an unfinished build with a different config; every task needs the same options")
+        if old.get("inputs") != state["inputs"]:
+            raise ConfigError(f"{out}: the inputs differ from those of the build's other tasks (drives or file contents)")
+        state["chunk_frames"] = int(old.get("chunk_frames", state["chunk_frames"]))
+    elif out.exists() and any(p.name != WORK for p in out.iterdir()):
+        raise ConfigError(f"{out} is not empty and holds no lcprep build; choose a new or empty --out folder")
+    else:
+        _write_json(path, state)
+    (out / WORK / "units").mkdir(parents=True, exist_ok=True)
+    return False
+
+
+def run_task(
+    sources: Sequence[str | Path],
+    out: str | Path,
+    config: BuildConfig,
+    *,
+    num_tasks: int,
+    task_index: int,
+    workers: int | None = None,
+    engine: Engine | None = None,
+    chunk_frames: int = DEFAULT_CHUNK_FRAMES,
+    run: Callable[[UnitSpec], UnitResult] = run_unit,
+) -> TaskReport:
+    """Run task ``task_index`` of ``num_tasks`` of the build of ``sources`` into ``out``."""
+    from lcprep import plan as planner
+
+    t0 = time.perf_counter()
+    check_task(num_tasks, task_index)
+    check_build_config(config)
+    planner.check_config(config)
+    out = Path(out)
+    drives = load_drives(sources, config)
+    plans, _ = planner.plan_drives([s.drive for s in drives], config)
+    state = _state(config, _inputs(drives), chunk_frames)
+    report = TaskReport(out, task_index, num_tasks, 0, 0)
+    if _claim_out(out, state):
+        report.already_complete = True
+        return report
+    units_dir = out / WORK / "units"
+    units: list[UnitSpec] = []
+    for s in drives:
+        windows = [w for tte in config.ttes for w in plans[s.drive.name][tte].windows]
+        units += make_units(s.drive, windows, config, units_dir, int(state["chunk_frames"]))
+    mine = task_units(units, num_tasks, task_index)
+    todo = [u for u in mine if load_unit(units_dir, u.unit_id) is None]
+    report.units, report.units_resumed = len(mine), len(mine) - len(todo)
+    engine = engine or make_engine(workers if todo else 1)
+    for _ in engine.map(run, todo):
+        pass
+    skipped = {
+        str(tte): sorted((asdict(s) for dp in plans.values() for s in dp[tte].skipped), key=lambda r: r["key"])
+        for tte in config.ttes
+    }
+    _write_json(
+        part_path(out, task_index, num_tasks),
+        {
+            "format": PART_FORMAT,
+            "format_version": 1,
+            "task_index": task_index,
+            "num_tasks": num_tasks,
+            "config_fingerprint": state["config_fingerprint"],
+            "units": [u.unit_id for u in mine],
+            "all_units": sorted(u.unit_id for u in units),
+            "planned_skips": skipped,
+        },
+    )
+    report.seconds = time.perf_counter() - t0
+    return report
+
+
+@dataclass(frozen=True)
+class _Skips:
+    skipped: list[Skipped]
+
+
+def _read_parts(out: Path, fingerprint: str) -> list[dict[str, Any]]:
+    folder = out / WORK / PARTS
+    files = sorted(folder.glob("part-*-of-*.json")) if folder.is_dir() else []
+    if not files:
+        raise MissingInputError(f"{out}: no finished task (no {WORK}/{PARTS}/part-*.json); run the build's tasks first")
+    parts = []
+    for f in files:
+        try:
+            part = json.loads(f.read_text())
+        except json.JSONDecodeError as exc:
+            raise FormatError(f, exc.lineno, "", f"JSON ({exc.msg})") from None
+        if not isinstance(part, dict) or part.get("format") != PART_FORMAT:
+            raise FormatError(f, None, str(part)[:60], f'"format": "{PART_FORMAT}"')
+        if part["config_fingerprint"] != fingerprint:
+            raise ConfigError(f"{f}: written by a task with a different config than {out}'s build")
+        parts.append(part)
+    counts = {p["num_tasks"] for p in parts}
+    if len(counts) != 1:
+        raise ConfigError(f"{out}: parts of builds split {sorted(counts)} ways; every task needs the same --num-tasks")
+    (k,) = counts
+    have = {p["task_index"] for p in parts}
+    missing = sorted(set(range(k)) - have)
+    if missing:
+        shown = ", ".join(str(i) for i in missing[:20]) + (" ..." if len(missing) > 20 else "")
+        raise MissingInputError(f"{out}: {len(missing)} of {k} tasks have not finished (--task-index {shown}); run them, then merge")
+    if len({json.dumps(p["all_units"]) for p in parts}) != 1 or len({json.dumps(p["planned_skips"], sort_keys=True) for p in parts}) != 1:
+        raise IntegrityError(f"{out}: the tasks planned different work (inputs changed between tasks?); rebuild")
+    return sorted(parts, key=lambda p: p["task_index"])
+
+
+def merge(out: str | Path) -> BuildReport:
+    """Pack the datasets of a split build once all its tasks are done; writes manifests, build.json."""
+    t0 = time.perf_counter()
+    out = Path(out)
+    state_path = out / WORK / STATE
+    if (out / mf.BUILD_JSON).exists() and not state_path.exists():
+        done = mf.read_build_json(out)
+        report = BuildReport(out=out, plan_text="", already_complete=True)
+        from lcprep.build import DatasetReport
+
+        report.datasets = [DatasetReport(d, mf.read_manifest(out / d)) for d in done.get("datasets", [])]
+        return report
+    if not state_path.exists():
+        raise MissingInputError(f"{out}: no split build here ({WORK}/{STATE} missing)")
+    state = json.loads(state_path.read_text())
+    config = config_from_dict(state["config"])
+    if config.fingerprint() != state["config_fingerprint"]:
+        raise IntegrityError(f"{state_path}: the recorded config does not match its fingerprint")
+    parts = _read_parts(out, state["config_fingerprint"])
+    all_units = parts[0]["all_units"]
+    units_dir = out / WORK / "units"
+    results: list[UnitResult] = []
+    lost = []
+    for unit_id in all_units:
+        r = load_unit(units_dir, unit_id)
+        if r is None:
+            lost.append(unit_id)
+        else:
+            results.append(r)
+    if lost:
+        raise IntegrityError(
+            f"{out}: {len(lost)} unit(s) have no commit marker though their task finished "
+            f"({', '.join(lost[:5])}); rerun their tasks"
+        )
+    report = BuildReport(out=out, plan_text="", units=len(all_units), units_resumed=len(all_units))
+    entries: dict[str, list] = {d: [] for d in state["datasets"]}
+    failed: dict[str, list[dict[str, Any]]] = {d: [] for d in state["datasets"]}
+    for r in sorted(results, key=lambda r: r.unit_id):
+        report.frames_decoded += r.frames
+        for e in r.entries:
+            entries[e.dataset].append(e)
+        for ds, sk in r.failed:
+            failed[ds].append(mf.skipped_row(sk))
+    skips = parts[0]["planned_skips"]
+    inputs = state["inputs"]
+    reader = BlobReader(units_dir)
+    try:
+        for scale in config.scales:
+            for tte in config.ttes:
+                name = mf.dataset_name(scale, tte)
+                plans = {"*": {tte: _Skips([Skipped(**s) for s in skips[str(tte)]])}}
+                report.datasets.append(
+                    _finish_dataset(out, name, scale, tte, config, plans, entries[name], failed[name], inputs, reader, True)
+                )
+    finally:
+        reader.close()
+    mf.write_build_json(out, config, inputs, state["datasets"])
+    shutil.rmtree(out / WORK, ignore_errors=True)
+    report.seconds = time.perf_counter() - t0
+    return report
