@@ -68,6 +68,8 @@ Examples:
   lcprep build /data/prevention --out shards --roi x1,x2,x3,x4 --tte 0,10,20 --workers 8
   lcprep build /data/prevention --out shards --roi x3 --tte 20 --dry-run
   lcprep build /data/prevention --out shards --roi x3 --tte 20 --resume   # after an interruption
+  lcprep build /data/prevention --out shards --engine ray --ray-address auto
+  lcprep build /data/prevention --out /shared/shards --num-tasks 8 --task-index 3 && lcprep merge /shared/shards
 """,
 )
 @click.argument("src", nargs=-1, required=True, type=click.Path())
@@ -98,11 +100,15 @@ Examples:
 @click.option("--min-shards", default=_D.min_shards, show_default=True, help="Shards per split at least (given enough samples).")
 @click.option("--workers", "-j", default=0, show_default=True, help="Local worker processes (0 = all cores, 1 = in-process).")
 @click.option("--chunk-frames", default=None, type=int, help="Frames per work unit (does not change the output).")
+@click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True, help="Where work units run: local processes, or Ray tasks (pip install 'lcprep[ray]').")
+@click.option("--ray-address", default=None, metavar="ADDRESS", help="Ray cluster to join (auto, ray://host:10001); default: a local Ray.")
+@click.option("--num-tasks", type=int, default=None, help="Static split: this build is one of K tasks (then run lcprep merge OUT).")
+@click.option("--task-index", type=int, default=None, help="Static split: which task this is, 0..K-1 (e.g. $SLURM_ARRAY_TASK_ID).")
 @click.option("--resume", is_flag=True, help="Continue an interrupted build in OUT (same options).")
 @click.option("--overwrite", is_flag=True, help="Replace a build in OUT made with other options.")
 @click.option("--dry-run", is_flag=True, help="Print the plan (windows per class, split, scale, TTE; skips) and write nothing.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bars.")
-def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, **options) -> None:
+def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, engine, ray_address, num_tasks, task_index, **options) -> None:
     """Build WebDataset shards of ROI clips, optical flow and lane-change labels.
 
     SRC are drive, record or root folders of PREVENTION drives. Every drive is decoded once for
@@ -113,6 +119,18 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
     from lcprep.engine import DEFAULT_CHUNK_FRAMES
 
     config = config_from_options(options)
+    unit_engine = None
+    if engine == "ray":
+        from lcprep.engine_ray import make_ray_engine
+
+        unit_engine = make_ray_engine(ray_address, workers or None)
+    elif ray_address:
+        raise ConfigError("--ray-address needs --engine ray")
+    if num_tasks is not None or task_index is not None:
+        from lcprep.cli.merge import run_task_command
+
+        run_task_command(list(src), out, config, num_tasks, task_index, workers, unit_engine, chunk_frames)
+        return
     report = build(
         list(src),
         out,
@@ -123,6 +141,7 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
         dry_run=dry_run,
         chunk_frames=chunk_frames or DEFAULT_CHUNK_FRAMES,
         progress=not quiet,
+        engine=unit_engine,
     )
     if dry_run:
         click.echo(report.plan_text)
