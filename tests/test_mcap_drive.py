@@ -239,3 +239,14 @@ def test_camera_log_that_cannot_be_a_clock(tmp_path: Path) -> None:
     short = [CameraLogEntry(f, f, f * 100_000_000, 0) for f in range(3)]
     assert choose_clock("auto", short, range(0, 5)).kind == "frames"  # log misses frames 3, 4
     assert choose_clock("auto", short, range(0, 3)).kind == "camera-log"
+
+
+def test_summary_text_lists_topics_and_metadata(drive: Drive, tmp_path: Path) -> None:
+    from lcprep.mcap.readback import summary_text
+
+    out = tmp_path / "drive.mcap"
+    export_drive(drive, out, start=0, end=9, frames=frames_of(drive))
+    text = summary_text(out)
+    assert "chunks ['zstd']" in text and "0.9 s" in text
+    assert "/camera/image" in text and "10  foxglove.CompressedImage [protobuf]" in text
+    assert "metadata lcprep.drive:" in text and "drive=r1d1" in text

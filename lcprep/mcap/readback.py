@@ -69,3 +69,25 @@ def read_mcap(path: str | Path) -> Contents:
                                         message.log_time, message.publish_time, value))
         out.metadata = [(r.name, dict(r.metadata)) for r in reader.iter_metadata()]
     return out
+
+
+def summary_text(path: str | Path) -> str:
+    """What ``python -m lcprep.mcap.readback FILE`` prints: library, topics, counts, metadata."""
+    c = read_mcap(path)
+    times = [m.log_time for m in c.messages]
+    lines = [f"{path}: library {c.library!r}, chunks {sorted(c.compression)}, "
+             f"{len(c.messages)} messages"
+             + (f", {(max(times) - min(times)) / 1e9:.1f} s" if times else "")]
+    for topic in sorted(c.counts):
+        name, enc = c.schemas.get(topic, ("", ""))
+        lines.append(f"  {topic:24s} {c.counts[topic]:7d}  {name} [{enc}]")
+    for name, record in c.metadata:
+        lines.append(f"  metadata {name}: " + ", ".join(f"{k}={v}" for k, v in sorted(record.items())))
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    import sys
+
+    for arg in sys.argv[1:]:
+        print(summary_text(arg))
