@@ -3,6 +3,8 @@
 JSON schemas stay inside what Foxglove's JSON-schema parser accepts: every object has
 ``type: object`` and ``properties``; no ``null``, no unions, no ``$ref``; no int64 nanoseconds
 (JavaScript doubles), so times are ``{sec, nsec}``. Optional values are left out rather than null.
+Foxglove reads ``integer`` as uint32, so fields that can be negative (``id_l`` is -1 when absent,
+track ids under the "keep" policy, frames past the event) are declared ``number``.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ EVENT_SCHEMA: dict = {
     "type": "object",
     "properties": {
         "drive": {"type": "string"},
-        "track_id": {"type": "integer"},
+        "track_id": {"type": "number"},
         "type": {"type": "integer"},
         "type_name": {"type": "string"},
         "class_name": {"type": "string", "description": "LLC / RLC, or the type name"},
@@ -39,7 +41,7 @@ EVENT_SCHEMA: dict = {
         "fe": {"type": "integer"},
         "ff": {"type": "integer"},
         "blinker": {"type": "integer"},
-        "id_l": {"type": "integer"},
+        "id_l": {"type": "number", "description": "id in labels.txt, -1 when none"},
         "source_line": {"type": "integer"},
         "time": _TIME,
     },
@@ -59,11 +61,11 @@ LABEL_SCHEMA: dict = {
                             "description": "fe minus the window's last frame; absent for NLC"},
         "frame": {"type": "integer", "description": "label frame of this step"},
         "step": {"type": "integer", "description": "0-based position in the window"},
-        "frames_to_event_here": {"type": "integer",
+        "frames_to_event_here": {"type": "number",
                                  "description": "fe minus this step's frame; absent for NLC"},
         "time_to_event_s": {"type": "number", "description": "frames_to_event_here / fps"},
         "drive": {"type": "string"},
-        "track_id": {"type": "integer"},
+        "track_id": {"type": "number"},
         "split": {"type": "string"},
         "roi_scale": {"type": "integer"},
         "padding_fraction": {"type": "number"},
