@@ -120,6 +120,9 @@ def cut_window(track: Track, first: int, last: int, max_gap: int) -> _Cut:
             f"{int(runs[j])} missing frames {int(sub[j]) + 1}..{int(sub[j + 1]) - 1} "
             f"(max_gap {max_gap})",
         )
+    if hi - lo == last - first and frames[lo] == first and frames[hi] == last:
+        # every frame detected (the common case): no interpolation
+        return _Cut(np.array(track.box[lo : hi + 1], dtype=np.float32), (), "", "")
     want = np.arange(first, last + 1, dtype=np.int64)
     box = np.asarray(track.box[lo : hi + 1], dtype=np.float64)
     boxes = np.stack([np.interp(want, sub, box[:, c]) for c in range(4)], axis=1).astype(np.float32)

@@ -142,6 +142,16 @@ def test_gap_up_to_max_gap_is_interpolated_longer_gap_skips():
     assert s.reason == "gap" and "101..104" in s.detail and s.key == sample_key(1, 1, 9, 140, 120)
 
 
+def test_missing_first_frame_is_interpolated_from_outside_the_window():
+    # Window 81..120: frame 81 is missing, 80 (outside the window) and 82 bracket it.
+    frames = [f for f in range(0, 200) if f != 81]
+    w = positives(plan_drive(make_drive([make_track(9, frames)], [ev(9, 3, 100, 140, 160)]),
+                             replace(CFG, ttes=(20,))), 20)[0]
+    assert w.interpolated == (81,) and w.boxes.shape == (40, 4)
+    np.testing.assert_allclose(w.boxes[0], (np.array(box_at(80)) + np.array(box_at(82))) / 2, rtol=1e-6)
+    np.testing.assert_array_equal(w.boxes[1:], np.array([box_at(f) for f in range(82, 121)], np.float32))
+
+
 def test_gap_run_counts_whole_even_when_window_holds_part_of_it():
     # Detections stop at 115 and resume at 125 (9 missing); the window 81..120 sees only 116..120.
     frames = [f for f in range(0, 200) if not 116 <= f <= 124]
