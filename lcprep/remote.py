@@ -174,12 +174,14 @@ def fetch(
     size: int,
     storage_options: dict | None = None,
     progress=None,
+    check: bool = True,
 ) -> Path:
     """Copy ``url`` to ``dest`` and check it is exactly ``size`` bytes with digest ``sha256``.
 
     The copy goes to a temporary name beside ``dest`` and is renamed only once verified, so a
     half-fetched or tampered file never appears under the final name. ``progress`` (a tqdm bar or
-    anything with ``update(n)``) is advanced by the bytes read.
+    anything with ``update(n)``) is advanced by the bytes read. ``check=False`` keeps a file that
+    does not match (at most ``size + 1`` bytes of it) for a checker that reports the difference.
     """
     dest = Path(dest)
     dest.parent.mkdir(parents=True, exist_ok=True)
@@ -193,6 +195,12 @@ def fetch(
                 with _open_read(fs, path) as f:
                     while chunk := f.read(CHUNK):
                         got += len(chunk)
+                        if got > size and not check:
+                            chunk = chunk[: len(chunk) - (got - size - 1)]
+                            got = size + 1
+                            h.update(chunk)
+                            out.write(chunk)
+                            break
                         if got > size:
                             raise IntegrityError(
                                 f"{url}: longer than the {size} bytes the manifest lists; refusing to use it"
@@ -205,10 +213,10 @@ def fetch(
                 raise
             except Exception as exc:
                 raise as_lcprep_error(url, exc) from exc
-        if got != size:
+        if got != size and check:
             raise IntegrityError(f"{url}: {got} bytes, the manifest lists {size}; refusing to use it")
         digest = h.hexdigest()
-        if digest != sha256:
+        if digest != sha256 and check:
             raise IntegrityError(
                 f"{url}: sha256 {digest} does not match the manifest's {sha256}; refusing to use it"
             )

@@ -10,10 +10,13 @@ is in place.
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import os
 import shutil
 import sys
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -218,8 +221,12 @@ def _retire_stale_local(path: Path, data: bytes) -> bool:
 
 
 def pull_dataset(url: str, dest: str | os.PathLike, storage_options: dict | None = None,
-                 progress: bool = True) -> TransferReport:
-    """Pull the dataset folder at ``url`` into the local folder ``dest``."""
+                 progress: bool = True, strict: bool = True) -> TransferReport:
+    """Pull the dataset folder at ``url`` into the local folder ``dest``.
+
+    ``strict=False`` keeps files that do not match the manifest instead of refusing them (for
+    ``lcprep verify``, which reports every difference).
+    """
     dest = Path(dest)
     manifest, data = read_manifest(url, storage_options)
     report = TransferReport()
@@ -234,7 +241,7 @@ def pull_dataset(url: str, dest: str | os.PathLike, storage_options: dict | None
                 bar.update(entry["bytes"])
                 continue
             fetch(source, target, sha256=entry["sha256"], size=entry["bytes"],
-                  storage_options=storage_options, progress=bar)
+                  storage_options=storage_options, progress=bar, check=strict)
             report.copied.append(str(target))
             report.bytes_copied += entry["bytes"]
     if already:
@@ -247,18 +254,18 @@ def pull_dataset(url: str, dest: str | os.PathLike, storage_options: dict | None
 
 
 def pull(url: str, dest: str | os.PathLike, storage_options: dict | None = None,
-         progress: bool = True) -> TransferReport:
+         progress: bool = True, strict: bool = True) -> TransferReport:
     """Pull a dataset folder or a whole build root from ``url`` into ``dest``."""
     dest = Path(dest)
     if exists(join(url, MANIFEST), storage_options):
-        return pull_dataset(url, dest, storage_options, progress)
+        return pull_dataset(url, dest, storage_options, progress, strict)
     if not exists(join(url, BUILD_JSON), storage_options):
         raise MissingInputError(f"{url}: no {MANIFEST} (a dataset) or {BUILD_JSON} (a build root) there")
     build, data = read_build(url, storage_options)
     report = TransferReport()
     already = _retire_stale_local(dest / BUILD_JSON, data)
     for name in build["datasets"]:
-        report.add(pull_dataset(join(url, *name.split("/")), dest / name, storage_options, progress))
+        report.add(pull_dataset(join(url, *name.split("/")), dest / name, storage_options, progress, strict))
     if already:
         report.skipped.append(str(dest / BUILD_JSON))
     else:
@@ -266,3 +273,43 @@ def pull(url: str, dest: str | os.PathLike, storage_options: dict | None = None,
         report.copied.append(str(dest / BUILD_JSON))
         report.bytes_copied += len(data)
     return report
+
+
+# ----------------------------------------------------------------------------- local copies
+
+
+@contextlib.contextmanager
+def local_copy(url: str, cache: str | os.PathLike | None = None, storage_options: dict | None = None,
+               progress: bool = False) -> Iterator[Path]:
+    """A local folder holding what the dataset or build root at ``url`` lists, for a checker.
+
+    Files are fetched whatever their checksum (the checker reports mismatches); files in the copy
+    that the manifests do not list are removed, so they cannot be blamed on ``url``. With ``cache``
+    the copy is kept under ``cache/<hash of url>`` and refreshed incrementally; without it, it lives
+    in a temporary folder for the duration of the ``with`` block.
+    """
+    tmp = None
+    if cache is None:
+        tmp = tempfile.mkdtemp(prefix="lcprep-copy-")
+        dest = Path(tmp)
+    else:
+        dest = Path(cache) / hashlib.sha256(str(url).rstrip("/").encode()).hexdigest()[:16]
+    try:
+        pull(url, dest, storage_options, progress=progress, strict=False)
+        _prune(dest)
+        yield dest
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _prune(root: Path) -> None:
+    folders = [root] if (root / MANIFEST).is_file() else [
+        root / name for name in read_build(str(root))[0]["datasets"]
+    ]
+    for folder in folders:
+        manifest, _ = read_manifest(str(folder))
+        keep = {e["file"] for e in listed_files(manifest)} | {MANIFEST}
+        for p in folder.iterdir():
+            if p.is_file() and p.name not in keep:
+                p.unlink()
