@@ -335,9 +335,22 @@ def verify_dataset(loc: str, name: str, progress: bool = False) -> tuple[list[Fi
     return findings, len(shards), samples, manifest
 
 
-def verify(root: str | Path, progress: bool = False) -> Report:
-    """Check a build root (every dataset under it, and build.json) or one dataset folder."""
+def verify(root: str | Path, progress: bool = False, cache: str | Path | None = None) -> Report:
+    """Check a build root (every dataset under it, and build.json) or one dataset folder.
+
+    A remote ``root`` (``s3://``, ``https://``, ...) is first copied, manifest first, into
+    ``cache`` (a temporary folder when None) by :func:`lcprep.share.local_copy`; the copy is checked.
+    """
     root = str(root)
+    from lcprep.remote import filesystem, is_local_fs, is_url
+
+    if is_url(root) and not is_local_fs(filesystem(root)[0]):
+        from lcprep.share import local_copy
+
+        with local_copy(root, cache, progress=progress) as local:
+            report = verify(local, progress)
+        report.root = root
+        return report
     if not mf.exists(root):
         raise MissingInputError(f"{root}: no such folder")
     report = Report(root)

@@ -12,7 +12,9 @@ from lcprep.errors import IntegrityError
 @click.option("--max-problems", default=100, show_default=True, type=click.IntRange(min=1),
               help="Print at most this many problems (all are counted).")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar on stderr.")
-def command(location: str, max_problems: int, progress: bool) -> None:
+@click.option("--cache", type=click.Path(file_okay=False), default=None,
+              help="For a URL: keep the fetched copy here (reused next time); default a temporary folder.")
+def command(location: str, max_problems: int, progress: bool, cache: str | None) -> None:
     """Recheck every shard's size, sha256 and sample count, every sample against the schema, and
     that no stray or leftover file sits beside the shards. LOCATION is a build root (every dataset
     under it is checked) or one dataset folder; an fsspec URL works too. Exit 0 only when clean.
@@ -21,10 +23,11 @@ def command(location: str, max_problems: int, progress: bool) -> None:
     Example:
       lcprep verify demo/shards
       lcprep verify demo/shards/roi-x3/tte-20
+      lcprep verify s3://my-bucket/lanechange/v1 --cache /tmp/lc-cache
     """
     from lcprep.verify import verify
 
-    report = verify(location, progress=progress)
+    report = verify(location, progress=progress, cache=cache)
     for finding in report.findings[:max_problems]:
         click.echo(str(finding))
     if len(report.findings) > max_problems:
