@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import resource
 import statistics
@@ -78,29 +79,34 @@ def generate(
 
 
 def parse(out: Path, repeat: int) -> dict:
-    """Run in the child: time each stage ``repeat`` times, report peak RSS."""
+    """Run in the child: time each stage ``repeat`` times (CPU and wall), report peak RSS.
+
+    CPU time of this single-threaded process is the one-core figure; wall time also counts
+    waiting for a core, which on a shared machine can be several times more.
+    """
     from lcprep.prevention import build_tracks, read_detections, read_lane_changes
 
-    det_t, trk_t, lc_t = [], [], []
+    times: dict[str, list[tuple[float, float]]] = {"det": [], "trk": [], "lc": []}
+
+    def clock() -> tuple[float, float]:
+        return time.process_time(), time.perf_counter()
+
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        c0 = clock()
         det = read_detections(out / "detections_tracked.txt")
-        t1 = time.perf_counter()
+        c1 = clock()
         tracks = build_tracks(det)
-        t2 = time.perf_counter()
+        c2 = clock()
         events, _ = read_lane_changes(out / "lane_changes.txt")
-        t3 = time.perf_counter()
-        det_t.append(t1 - t0)
-        trk_t.append(t2 - t1)
-        lc_t.append(t3 - t2)
+        c3 = clock()
+        for key, (a, b) in (("det", (c0, c1)), ("trk", (c1, c2)), ("lc", (c2, c3))):
+            times[key].append((b[0] - a[0], b[1] - a[1]))
     return {
         "lines": len(det),
         "points": int(det.points.shape[0]),
         "tracks": len(tracks),
         "events": len(events),
-        "read_detections": det_t,
-        "build_tracks": trk_t,
-        "read_lane_changes": lc_t,
+        "times": times,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
 
@@ -130,22 +136,28 @@ def main() -> None:
             text=True,
         )
     r = json.loads(child.stdout)
-    med = {
-        k: statistics.median(r[k]) for k in ("read_detections", "build_tracks", "read_lane_changes")
-    }
-    best = min(a + b for a, b in zip(r["read_detections"], r["build_tracks"], strict=True))
+    t = r["times"]
+
+    def med(key: str, which: int) -> float:
+        return statistics.median(x[which] for x in t[key])
+
+    both_cpu = min(a[0] + b[0] for a, b in zip(t["det"], t["trk"], strict=True))
+    load = os.getloadavg()[0]
     print(
-        f"generated {size_mb:.1f} MB in {gen_s:.1f} s on {platform.processor() or platform.machine()}",
+        f"generated {size_mb:.1f} MB in {gen_s:.1f} s; {platform.machine()}, "
+        f"{os.cpu_count()} cores, load average {load:.1f}",
         file=sys.stderr,
+        flush=True,
     )
     print(
-        "| frames | lines | MB | points | tracks | read_detections s | build_tracks s | both s (best) | lane_changes s | peak RSS MB |"
+        "| frames | lines | MB | contour points | tracks | read_detections CPU s | build_tracks CPU s "
+        "| both CPU s (best) | both wall s (median) | lane_changes CPU s | peak RSS MB |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     print(
         f"| {args.frames:,} | {r['lines']:,} | {size_mb:.1f} | {r['points']:,} | {r['tracks']:,} | "
-        f"{med['read_detections']:.2f} | {med['build_tracks']:.2f} | {best:.2f} | "
-        f"{med['read_lane_changes']:.4f} | {r['peak_rss_mb']:.0f} |"
+        f"{med('det', 0):.2f} | {med('trk', 0):.2f} | {both_cpu:.2f} | "
+        f"{med('det', 1) + med('trk', 1):.2f} | {med('lc', 0):.4f} | {r['peak_rss_mb']:.0f} |"
     )
 
 

@@ -53,10 +53,11 @@ def read_detections(path: str | Path, negative_ids: str = "abs") -> Detections:
     if not data.isascii():
         decode_ascii(path, data)  # raises, naming the line
     lines = _normalise(data).split(b"\n")
+    del data  # a full drive is ~100 MB: hold one copy of the text at a time
     try:
-        det = _parse_fast(path, lines)
+        det = _parse_fast(lines)  # empties ``lines`` as it goes
     except _FastPathFailed:
-        _diagnose(path, lines)
+        _diagnose(path, _normalise(read_bytes(path, "detections_tracked.txt")).split(b"\n"))
         raise FormatError(path, None, "", EXPECTED) from None  # unreachable in practice
     return apply_negative_id_policy(det, negative_ids)
 
@@ -75,7 +76,7 @@ def _normalise(data: bytes) -> bytes:
     return data
 
 
-def _parse_fast(path: str | Path, lines: list[bytes]) -> Detections:
+def _parse_fast(lines: list[bytes]) -> Detections:
     int_parts: list[bytes] = []
     float_parts: list[bytes] = []
     line_nos: list[int] = []
@@ -88,14 +89,20 @@ def _parse_fast(path: str | Path, lines: list[bytes]) -> Detections:
         float_parts.append(b" ".join(p[3:8]))
         int_parts.append(b" ".join((p[0], p[1], p[2], p[8])))
         line_nos.append(i + 1)
+    lines.clear()
     n = len(int_parts)
     n_int = np.fromiter((s.count(b" ") for s in int_parts), dtype=np.int64, count=n) + 1
+    int_text = b" ".join(int_parts)
+    del int_parts
+    float_text = b" ".join(float_parts)
+    del float_parts
     try:
         with warnings.catch_warnings():
             # numpy signals unparsable text with a DeprecationWarning and a truncated result.
             warnings.simplefilter("error")
-            ints = np.fromstring(b" ".join(int_parts), dtype=np.int64, sep=" ")
-            floats = np.fromstring(b" ".join(float_parts), dtype=np.float64, sep=" ")
+            ints = np.fromstring(int_text, dtype=np.int64, sep=" ")
+            del int_text
+            floats = np.fromstring(float_text, dtype=np.float64, sep=" ")
     except (ValueError, DeprecationWarning):
         raise _FastPathFailed from None
     if ints.size != int(n_int.sum()) or floats.size != 5 * n:
@@ -118,6 +125,7 @@ def _parse_fast(path: str | Path, lines: list[bytes]) -> Detections:
     keep = np.ones(ints.size, dtype=bool)
     keep[(starts[:, None] + np.arange(4)).ravel()] = False
     points = ints[keep]
+    del ints, keep
     if points.size and (points.min() < _INT32.min or points.max() > _INT32.max):
         raise _FastPathFailed
     offsets = np.zeros(n + 1, dtype=np.int64)
