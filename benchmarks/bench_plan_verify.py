@@ -57,12 +57,12 @@ def make_drive(n_frames: int, vehicles: int, event_every: int, seed: int = 0) ->
         box = box.astype(np.float32)
         tracks[tid] = Track(tid, 3, frames, box, box, np.ones(len(frames), np.float32), [])
     events = []
-    long_ids = [t for t, tr in tracks.items() if tr.last - tr.first > 120]
+    spans = [(t, tr.first, tr.last) for t, tr in tracks.items()]
     for i, fe in enumerate(range(200, n_frames - 100, event_every)):
-        t = long_ids[int(rng.integers(0, len(long_ids)))]
-        tr = tracks[t]
-        fe = int(np.clip(fe, tr.first + 60, tr.last - 30))
-        events.append(LaneChange(-1, t, 3 + i % 2, fe - 27, fe, fe + 27, 1, i + 1))
+        alive = [t for t, a, b in spans if a + 60 <= fe <= b - 30]
+        if alive:
+            t = alive[int(rng.integers(0, len(alive)))]
+            events.append(LaneChange(-1, t, 3 + i % 2, fe - 27, fe, fe + 27, 1, i + 1))
     files = DriveFiles("r1d1", 1, 1, Path("/bench/RECORD1/DRIVE1"), "web", None, None, None, None)
     return Drive(files, tracks, events, n_frames, 10.0, 1920, 600)
 
