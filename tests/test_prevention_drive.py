@@ -197,3 +197,28 @@ def test_parse_errors_surface_through_open_drive(tmp_path):
 def test_drivefiles_is_plain_data(tmp_path):
     files = find_drives(make_drive(tmp_path))[0]
     assert dataclasses.asdict(files)["name"] == "r1d1"
+
+
+def test_zero_padded_folder_names_and_missing_numbers(tmp_path):
+    d = make_drive(tmp_path)
+    padded = tmp_path / "recording_04" / "drive_03"
+    padded.parent.mkdir()
+    d.rename(padded)
+    assert find_drives(padded)[0].name == "r4d3"
+    odd = tmp_path / "somewhere" / "mydrive"
+    odd.parent.mkdir()
+    padded.rename(odd)
+    with pytest.raises(ConfigError, match="record= and drive="):
+        find_drives(odd)
+    assert find_drives(odd, record=4, drive=3)[0].name == "r4d3"
+
+
+def test_size_mismatch_and_no_tracks(tmp_path):
+    d = make_drive(
+        tmp_path,
+        detections=det_line(0, 9, 1, square(1, 1)),  # only a person
+        lane_changes="",
+        intrinsics=intrinsics_text(w=1920, h=600),
+    )
+    codes = _codes(open_drive(d))
+    assert codes == {"size-mismatch": ("warning", 1), "no-tracks": ("warning", 1)}
