@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from lcprep.config import BuildConfig
-from lcprep.errors import ConfigError, FormatError
-from lcprep.plan import format_plan, plan_drive, plan_drives, spread, summarise
+from lcprep.errors import ConfigError, FormatError, LcprepError
+from lcprep.plan import check_unique_keys, format_plan, plan_drive, plan_drives, spread, summarise
 from lcprep.prevention.model import LLC, NLC, RLC, Drive, DriveFiles, LaneChange, Track
 from lcprep.windows import sample_key
 
@@ -281,3 +281,9 @@ def test_bad_config_is_rejected_with_the_option_named():
                       ({"split_by": "frame"}, "split_by"), ({"max_gap": -1}, "max_gap")]:
         with pytest.raises(ConfigError, match=word):
             plan_drive(drive, replace(CFG, **bad))
+
+
+def test_key_collisions_are_reported_with_the_keys():
+    check_unique_keys(["r1d1-v000001-en-f000039", "r1d1-v000001-en-f000059"], "r1d1 TTE 0")
+    with pytest.raises(LcprepError, match="r1d1 TTE 0: sample keys collide: r1d1-v000001-en-f000039"):
+        check_unique_keys(["r1d1-v000001-en-f000039", "x", "r1d1-v000001-en-f000039"], "r1d1 TTE 0")

@@ -264,3 +264,8 @@ def test_cli_exits_non_zero_with_one_summary_line_and_names_missing_dirs(build, 
         with pytest.raises(SystemExit) as exc:
             main(["verify", str(target), "--no-progress"])
         assert exc.value.code != 0
+
+
+def test_a_file_url_is_read_through_fsspec(clean):
+    r = verify("file://" + str(clean))
+    assert r.ok and r.samples == 5, messages(r)
