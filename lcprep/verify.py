@@ -25,6 +25,7 @@ from lcprep.prevention.model import CLASS_NAMES, NLC
 from lcprep.sample import decode_sample
 from lcprep.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_errors
 
+BUILD_KEYS = ("format", "format_version", "config", "config_fingerprint", "versions", "inputs", "datasets")
 MAX_PER_SHARD = 50  # findings kept per shard; one broken shard must not drown the report
 
 
@@ -135,6 +136,8 @@ def _check_sample(
         report(key, "not in samples.jsonl")
     elif row.get("status") != "written" or row.get("shard") != shard["file"]:
         report(key, f"samples.jsonl says {row.get('status')} in {row.get('shard')!r}, found in {shard['file']}")
+    elif row.get("split") != shard["split"]:
+        report(key, f"samples.jsonl says split {row.get('split')!r}, the shard is {shard['split']}")
     try:
         meta = json.loads(members["json"])
     except (KeyError, ValueError) as exc:
@@ -288,6 +291,11 @@ def _check_manifest_totals(manifest, report) -> None:
     for sh in shards:
         if not str(sh.get("file", "")).startswith(f"{sh.get('split')}-"):
             report(mf.MANIFEST, "", f"shard {sh.get('file')} is listed under split {sh.get('split')}")
+    for s in mf.SPLITS:
+        # Readers address a split as s-{000000..N}.tar: the numbers must run from 0 without holes.
+        names = sorted(str(sh.get("file")) for sh in shards if sh.get("split") == s)
+        if names and names != [mf.shard_name(s, i) for i in range(len(names))]:
+            report(mf.MANIFEST, "", f"{s} shards are not numbered 0..{len(names) - 1}: {names[:4]}...")
 
 
 def verify_dataset(loc: str, name: str, progress: bool = False) -> tuple[list[Finding], int, int, dict]:
@@ -363,6 +371,11 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
             build = mf.read_build_json(root)
         except LcprepError as exc:
             report.findings.append(Finding("", mf.BUILD_JSON, "", str(exc)))
+        else:
+            missing = sorted(set(BUILD_KEYS) - set(build))
+            extra = sorted(set(build) - set(BUILD_KEYS))
+            if missing or extra:
+                report.findings.append(Finding("", mf.BUILD_JSON, "", f"fields missing {missing}, unexpected {extra}"))
     for name in names:
         loc = root if name == "." else mf.join(root, name)
         if not mf.exists(mf.join(loc, mf.MANIFEST)):

@@ -269,3 +269,29 @@ def test_cli_exits_non_zero_with_one_summary_line_and_names_missing_dirs(build, 
 def test_a_file_url_is_read_through_fsspec(clean):
     r = verify("file://" + str(clean))
     assert r.ok and r.samples == 5, messages(r)
+
+
+def test_shard_numbering_holes_and_index_split_mismatch(build):
+    d = build / "roi-x3/tte-20"
+    (d / "train-000001.tar").rename(d / "train-000003.tar")
+    m = json.loads((d / "manifest.json").read_text())
+    for sh in m["shards"]:
+        sh["file"] = sh["file"].replace("train-000001", "train-000003")
+    (d / "manifest.json").write_text(json.dumps(m))
+    lines = (d / "samples.jsonl").read_text().splitlines()
+    rows = [json.loads(line) for line in lines]
+    victim = next(r for r in rows if r.get("shard") == "val-000000.tar")
+    victim["split"] = "train"
+    (d / "samples.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    msgs = messages(verify(build))
+    assert any("train shards are not numbered 0..1" in m for m in msgs), msgs
+    assert any(victim["key"] in m and "split 'train', the shard is val" in m for m in msgs), msgs
+
+
+def test_build_json_fields_are_checked(build):
+    b = json.loads((build / "build.json").read_text())
+    b["created"] = "today"
+    del b["versions"]
+    (build / "build.json").write_text(json.dumps(b))
+    msgs = messages(verify(build))
+    assert any(m.startswith("build.json") and "['versions']" in m and "['created']" in m for m in msgs), msgs
