@@ -30,9 +30,9 @@ horizon), ``outside-track`` (long enough, but the window runs past its first or 
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 
@@ -42,6 +42,7 @@ from lcprep.prevention.model import CLASS_NAMES, NLC, Drive, LaneChange, Track
 from lcprep.split import SPLIT_BY, assign
 from lcprep.windows import Skipped, Window, sample_key
 
+T = TypeVar("T")
 POSITIVE_TYPES = {3: 1, 4: 2}  # event type -> class (LLC, RLC)
 
 
@@ -88,14 +89,16 @@ def check_config(config: BuildConfig) -> None:
 # ----------------------------------------------------------------------------- window geometry
 
 
-class _Cut(NamedTuple):
+class Cut(NamedTuple):
+    """Boxes of a window (``reason`` empty), or why there are none (``boxes`` None)."""
+
     boxes: np.ndarray | None
     interpolated: tuple[int, ...]
     reason: str
     detail: str
 
 
-def cut_window(track: Track, first: int, last: int, max_gap: int) -> _Cut:
+def cut_window(track: Track, first: int, last: int, max_gap: int) -> Cut:
     """Boxes of ``track`` for frames first..last, gaps interpolated, or the reason it cannot be done."""
     need = last - first + 1
     span = track.last - track.first + 1 if len(track) else 0
@@ -104,7 +107,7 @@ def cut_window(track: Track, first: int, last: int, max_gap: int) -> _Cut:
             f"track {track.track_id} has no detections"
         )
         reason = "track-too-short" if span < need else "outside-track"
-        return _Cut(None, (), reason, f"{where}, window needs {first}..{last}")
+        return Cut(None, (), reason, f"{where}, window needs {first}..{last}")
     frames = track.frames
     # Detections bracketing the window: the last one at or before `first`, the first at or after `last`.
     lo = int(np.searchsorted(frames, first, side="right")) - 1
@@ -113,7 +116,7 @@ def cut_window(track: Track, first: int, last: int, max_gap: int) -> _Cut:
     runs = np.diff(sub) - 1
     if runs.size and int(runs.max()) > max_gap:
         j = int(np.argmax(runs))
-        return _Cut(
+        return Cut(
             None,
             (),
             "gap",
@@ -122,24 +125,24 @@ def cut_window(track: Track, first: int, last: int, max_gap: int) -> _Cut:
         )
     if hi - lo == last - first and frames[lo] == first and frames[hi] == last:
         # every frame detected (the common case): no interpolation
-        return _Cut(np.array(track.box[lo : hi + 1], dtype=np.float32), (), "", "")
+        return Cut(np.array(track.box[lo : hi + 1], dtype=np.float32), (), "", "")
     want = np.arange(first, last + 1, dtype=np.int64)
     box = np.asarray(track.box[lo : hi + 1], dtype=np.float64)
     boxes = np.stack([np.interp(want, sub, box[:, c]) for c in range(4)], axis=1).astype(np.float32)
     present = np.isin(want, sub)
     interpolated = tuple(int(f) for f in want[~present])
-    return _Cut(boxes, interpolated, "", "")
+    return Cut(boxes, interpolated, "", "")
 
 
-def _check(drive: Drive, track: Track, first: int, last: int, max_gap: int) -> _Cut:
+def _check(drive: Drive, track: Track, first: int, last: int, max_gap: int) -> Cut:
     """The video bounds first (video frame = label frame + drive.frame_offset), then the track."""
     off = drive.frame_offset
     if first + off < 0:
         detail = f"window starts at label frame {first} (video frame {first + off})"
-        return _Cut(None, (), "before-video-start", detail)
+        return Cut(None, (), "before-video-start", detail)
     if last + off >= drive.n_frames:
         detail = f"window ends at label frame {last} (video frame {last + off}), video has {drive.n_frames} frames"
-        return _Cut(None, (), "past-video-end", detail)
+        return Cut(None, (), "past-video-end", detail)
     return cut_window(track, first, last, max_gap)
 
 
@@ -186,7 +189,7 @@ def _overlaps(intervals: list[tuple[int, int]], lo: int, hi: int) -> bool:
     return any(a <= hi and lo <= b for a, b in intervals)
 
 
-def spread(items: list, cap: int) -> list:
+def spread(items: Sequence[T], cap: int) -> list[T]:
     """At most ``cap`` items evenly spread over ``items`` (all of them when cap is 0 or enough)."""
     n = len(items)
     if cap <= 0 or n <= cap:
@@ -194,7 +197,7 @@ def spread(items: list, cap: int) -> list:
     return [items[((2 * i + 1) * n) // (2 * cap)] for i in range(cap)]
 
 
-def _window(drive: Drive, track: Track, cut: _Cut, key: str, label: int, tte: int, first: int,
+def _window(drive: Drive, track: Track, cut: Cut, key: str, label: int, tte: int, first: int,
             last: int, split: str, ev: LaneChange | None, jitter: int) -> Window:
     return Window(
         key=key,
@@ -231,9 +234,9 @@ def _positives(drive: Drive, config: BuildConfig, events: list[LaneChange], tte:
             key = sample_key(rec, drv, ev.id_d, ev.fe, last)
             track = drive.tracks.get(ev.id_d)
             if track is None:
-                cut = _Cut(None, (), "event-track-missing", f"event at frame {ev.fe} (line {ev.line}): no track {ev.id_d}")
+                cut = Cut(None, (), "event-track-missing", f"event at frame {ev.fe} (line {ev.line}): no track {ev.id_d}")
             elif track.category not in config.categories:
-                cut = _Cut(None, (), "category-excluded", f"track {ev.id_d} has category {track.category}")
+                cut = Cut(None, (), "category-excluded", f"track {ev.id_d} has category {track.category}")
             else:
                 cut = _check(drive, track, first, last, config.max_gap)
             if cut.boxes is None:
