@@ -101,11 +101,13 @@ def parse(out: Path, repeat: int) -> dict:
         c3 = clock()
         for key, (a, b) in (("det", (c0, c1)), ("trk", (c1, c2)), ("lc", (c2, c3))):
             times[key].append((b[0] - a[0], b[1] - a[1]))
+        sizes = (len(det), int(det.points.shape[0]), len(tracks), len(events))
+        del det, tracks  # so the next repeat's peak memory is its own
     return {
-        "lines": len(det),
-        "points": int(det.points.shape[0]),
-        "tracks": len(tracks),
-        "events": len(events),
+        "lines": sizes[0],
+        "points": sizes[1],
+        "tracks": sizes[2],
+        "events": sizes[3],
         "times": times,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
