@@ -44,7 +44,7 @@ class BuildConfig:
     seed: int = 0
     frame_offset: int = 0  # video frame = label frame + offset
     rgb_codec: str = "jpg"
-    flow_codec: str = "npy"
+    flow_codec: str = "png"  # by measurement: docs/performance.md "Build: codecs"
     jpeg_quality: int = 90
     shard_max_samples: int = 256
     shard_max_bytes: int = 256 * 1024 * 1024

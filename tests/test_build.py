@@ -195,11 +195,11 @@ def test_stock_webdataset_reads_every_sample(reference):
         "import sys, webdataset as wds\n"
         "n = 0\n"
         "for s in wds.WebDataset(sys.argv[1:], shardshuffle=False).decode():\n"  # default decoding
-        "    assert s['flow.npy'].shape == (9, 48, 48, 2) and s['rgb.jpg'][:2] == b'\\xff\\xd8'\n"
+        "    assert s['flow.png'][:4] == b'\\x89PNG' and s['rgb.jpg'][:2] == b'\\xff\\xd8'\n"
         "    assert s['json']['key'] == s['__key__'] and s['cls'] == s['json']['label']\n"
         "    n += 1\n"
         "for s in wds.WebDataset(sys.argv[1:], shardshuffle=False).decode('rgb8'):\n"  # images via PIL
-        "    assert s['rgb.jpg'].shape == (10 * 48, 48, 3)\n"
+        "    assert s['rgb.jpg'].shape == (10 * 48, 48, 3) and s['flow.png'].shape[:2] == (9 * 48, 2 * 48)\n"
         "assert 'lcprep' not in sys.modules\n"
         "print(n)\n"
     )
