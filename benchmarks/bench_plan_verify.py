@@ -110,7 +110,7 @@ def write_dataset(d: Path, n: int, per_shard: int = 64) -> None:
                              "clipped_fraction": 0.0},
                     "codecs": mf.codecs_record(cfg), "jitter": 0,
                 }
-                members = encode_sample(key, rgb, flow, 0, meta)
+                members = encode_sample(key, rgb, flow, 0, meta, cfg.rgb_codec, cfg.flow_codec, cfg.jpeg_quality)
                 for ext in sorted(k for k in members if k != "__key__"):
                     data = members[ext]
                     info = tarfile.TarInfo(f"{key}.{ext}")
