@@ -162,6 +162,12 @@ def test_detections_truncated_last_line_without_newline(tmp_path):
     assert err.line == 2 and "nPoints=4" in err.expected
 
 
+def test_detections_bad_last_token_of_the_file(tmp_path):
+    text = det_line(0, 5, 3, square(1, 1)) + "1 5 3 1.00 1.00 7.00 7.00 0.9 1 3 4x"
+    err = _format_error(read_detections, _write(tmp_path, "d.txt", text))
+    assert err.line == 2 and "integer contour" in err.expected and "'4x'" in err.expected
+
+
 def test_detections_empty_file_is_an_error(tmp_path):
     err = _format_error(read_detections, _write(tmp_path, "d.txt", "\n\n"))
     assert err.line == 1 and "empty" in err.expected

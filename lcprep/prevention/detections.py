@@ -97,14 +97,18 @@ def _parse_fast(lines: list[bytes]) -> Detections:
     float_text = b" ".join(float_parts)
     del float_parts
     try:
-        with warnings.catch_warnings():
-            # numpy signals unparsable text with a DeprecationWarning and a truncated result.
-            warnings.simplefilter("error")
+        with warnings.catch_warnings(record=True) as caught:
+            # numpy stops at unparsable text with a DeprecationWarning ("could not be read to
+            # its end"), a ValueError in later versions. A bad last token ("12x") still gives the
+            # expected count, so the warning itself must fail the fast path, and no other warning.
+            warnings.simplefilter("always")
             ints = np.fromstring(int_text, dtype=np.int64, sep=" ")
             del int_text
             floats = np.fromstring(float_text, dtype=np.float64, sep=" ")
-    except (ValueError, DeprecationWarning):
+    except ValueError:
         raise _FastPathFailed from None
+    if any("read to its end" in str(w.message) for w in caught):
+        raise _FastPathFailed
     if ints.size != int(n_int.sum()) or floats.size != 5 * n:
         raise _FastPathFailed
     starts = np.cumsum(n_int) - n_int
