@@ -542,6 +542,21 @@ class RemoteDataset:
         for s in self.shards(split):
             yield self.local_path(s.file, progress)
 
+    def materialise(self, progress=None) -> Path:
+        """A local dataset folder for readers that take a path: every listed file fetched and
+        verified, then (for a remote dataset) the manifest's exact bytes written beside them, last.
+        """
+        for entry in listed_files(self.manifest):
+            self.local_path(entry["file"], progress)
+        if not self.local:
+            target = self.cache_dir / MANIFEST
+            if not (target.is_file() and target.read_bytes() == self.manifest_bytes):
+                fd, tmp = tempfile.mkstemp(prefix=f".{MANIFEST}.", suffix=".part", dir=self.cache_dir)
+                with os.fdopen(fd, "wb") as f:
+                    f.write(self.manifest_bytes)
+                os.replace(tmp, target)
+        return self.cache_dir
+
     def samples(self, split: str | None = None, max_member_bytes: int = DEFAULT_MAX_MEMBER_BYTES) -> Iterator[dict]:
         """Raw samples of ``split`` in manifest order, each shard verified before it is opened."""
         for s in self.shards(split):

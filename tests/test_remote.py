@@ -67,6 +67,15 @@ def test_s3_dataset_is_fetched_into_the_cache_and_reused(dataset: Path, s3_bucke
     assert sum(1 for _ in again.samples("val")) == 2
 
 
+def test_materialise_makes_a_local_dataset_folder_of_a_remote_one(dataset: Path, http_server, tmp_path: Path):
+    shutil.copytree(dataset, http_server.root / "ds")
+    ds = remote.open_dataset(f"{http_server.url}/ds", cache=tmp_path / "cache")
+    folder = ds.materialise()
+    assert folder.parent == tmp_path / "cache"
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == {p.name: p.read_bytes() for p in dataset.iterdir()}
+    assert remote.open_dataset(dataset).materialise() == dataset  # a local dataset stays where it is
+
+
 def test_s3_tampered_shard_is_an_error_naming_it_and_never_cached(dataset: Path, s3_bucket: str, tmp_path: Path):
     import s3fs
 
