@@ -313,3 +313,26 @@ def _prune(root: Path) -> None:
         for p in folder.iterdir():
             if p.is_file() and p.name not in keep:
                 p.unlink()
+
+
+# ----------------------------------------------------------------------------- builds to a URL
+
+
+def staging_for(url: str, staging: str | os.PathLike | None = None) -> tuple[Path, bool]:
+    """(local folder a build for ``url`` is made in, whether it is a default one to remove after).
+
+    The default is the same folder for the same URL (under the system temp folder), so that
+    ``--resume`` after an interruption finds the units already done.
+    """
+    if staging is not None:
+        return Path(staging), False
+    tag = hashlib.sha256(str(url).rstrip("/").encode()).hexdigest()[:16]
+    return Path(tempfile.gettempdir()) / f"lcprep-staging-{tag}", True
+
+
+def publish(staging: Path, url: str, remove_after: bool, progress: bool = True) -> TransferReport:
+    """Push a finished build from its staging folder to ``url`` (resumable, manifests last)."""
+    report = push(staging, url, progress=progress)
+    if remove_after:
+        shutil.rmtree(staging, ignore_errors=True)
+    return report
