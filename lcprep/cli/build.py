@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
 from lcprep.config import BuildConfig, FlowConfig
@@ -69,6 +71,7 @@ Examples:
   lcprep build /data/prevention --out shards --roi x3 --tte 20 --dry-run
   lcprep build /data/prevention --out shards --roi x3 --tte 20 --resume   # after an interruption
   lcprep build /data/prevention --out shards --engine ray --ray-address auto
+  lcprep build /data/prevention --out s3://my-bucket/lc --roi x3 --tte 20   # built locally, then pushed
   lcprep build /data/prevention --out /shared/shards --num-tasks 8 --task-index 3 && lcprep merge /shared/shards
 """,
 )
@@ -104,11 +107,12 @@ Examples:
 @click.option("--ray-address", default=None, metavar="ADDRESS", help="Ray cluster to join (auto, ray://host:10001); default: a local Ray.")
 @click.option("--num-tasks", type=int, default=None, help="Static split: this build is one of K tasks (then run lcprep merge OUT).")
 @click.option("--task-index", type=int, default=None, help="Static split: which task this is, 0..K-1 (e.g. $SLURM_ARRAY_TASK_ID).")
+@click.option("--staging", type=click.Path(file_okay=False), default=None, help="With --out s3://... or https://...: build here, then push (default: a folder under the system temp folder).")
 @click.option("--resume", is_flag=True, help="Continue an interrupted build in OUT (same options).")
 @click.option("--overwrite", is_flag=True, help="Replace a build in OUT made with other options.")
 @click.option("--dry-run", is_flag=True, help="Print the plan (windows per class, split, scale, TTE; skips) and write nothing.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bars.")
-def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, engine, ray_address, num_tasks, task_index, **options) -> None:
+def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, engine, ray_address, num_tasks, task_index, staging, **options) -> None:
     """Build WebDataset shards of ROI clips, optical flow and lane-change labels.
 
     SRC are drive, record or root folders of PREVENTION drives. Every drive is decoded once for
@@ -126,6 +130,16 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
         unit_engine = make_ray_engine(ray_address, workers or None)
     elif ray_address:
         raise ConfigError("--ray-address needs --engine ray")
+    publish_to = None
+    if "://" in out and not out.startswith("file://"):
+        # The packer writes to a folder; a URL gets the finished build pushed to it, manifests last.
+        from lcprep.share import staging_for
+
+        if num_tasks is not None or task_index is not None:
+            raise ConfigError("--num-tasks/--task-index need --out on a folder every task reaches, not a URL")
+        publish_to = out
+        staged, remove_staging = staging_for(out, staging)
+        out = str(staged)
     if num_tasks is not None or task_index is not None:
         from lcprep.cli.merge import run_task_command
 
@@ -147,3 +161,8 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
         click.echo(report.plan_text)
         return
     click.echo(format_summary(report))
+    if publish_to is not None:
+        from lcprep.share import publish
+
+        pushed = publish(Path(out), publish_to, remove_staging, progress=not quiet)
+        click.echo(f"pushed to {publish_to}: {len(pushed.copied)} files, {len(pushed.skipped)} already there")
