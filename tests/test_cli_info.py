@@ -83,8 +83,10 @@ def test_info_options(tmp_path):
     assert (
         s["tracks_by_category"] == {"car": 1, "person": 1, "truck": 1} and s["frame_offset"] == -1
     )
+    (d / "video_camera1.mp4").unlink()
     (s,) = json.loads(_run("info", str(d), "--json", "--no-video").stdout)["drives"]
-    assert s["video"]["frames"] == 0
+    assert s["video"]["frames"] == 0 and s["video"]["path"] is None
+    assert "not probed" in _run("info", str(d), "--no-video").stdout
 
 
 def test_info_bad_input_is_one_line_and_exit_2(tmp_path):

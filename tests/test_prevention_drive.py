@@ -222,3 +222,13 @@ def test_size_mismatch_and_no_tracks(tmp_path):
     )
     codes = _codes(open_drive(d))
     assert codes == {"size-mismatch": ("warning", 1), "no-tracks": ("warning", 1)}
+
+
+def test_labels_only_drive_without_video(tmp_path):
+    d = make_drive(tmp_path)
+    (d / "video_camera1.mp4").unlink()
+    with pytest.raises(MissingInputError, match="video"):
+        open_drive(d)
+    drive = open_drive(d, probe_video=False)
+    assert drive.files.video is None and drive.n_frames == 0 and sorted(drive.tracks) == [5, 7]
+    assert find_drives(d, require_video=False)[0].video is None

@@ -33,7 +33,11 @@ from lcprep.prevention.summary import format_summary, summarize
     "--all-categories", is_flag=True, help="Build tracks of every category, not only vehicles."
 )
 @click.option("--count-frames", is_flag=True, help="Decode the mp4 to count frames exactly (slow).")
-@click.option("--no-video", is_flag=True, help="Do not open the video (no checks against its end).")
+@click.option(
+    "--no-video",
+    is_flag=True,
+    help="Do not open the video, which may then be absent (no checks against its end).",
+)
 def command(
     drive: str,
     as_json: bool,
@@ -54,7 +58,7 @@ def command(
       lcprep info demo/drives/RECORD1/DRIVE1
       lcprep info demo/drives --json > drives.json
     """
-    files = find_drives(drive)
+    files = find_drives(drive, require_video=not no_video)
     summaries = []
     for f in tqdm(files, desc="drives", unit="drive", file=sys.stderr, disable=len(files) < 2):
         d = open_drive(

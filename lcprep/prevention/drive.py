@@ -19,9 +19,11 @@ from lcprep.prevention.tracks import build_tracks
 from lcprep.prevention.video import DATASET_FPS, probe_video, raw_size
 
 
-def _resolve(path_or_files: str | Path | DriveFiles, overrides: dict) -> DriveFiles:
+def _resolve(
+    path_or_files: str | Path | DriveFiles, overrides: dict, require_video: bool
+) -> DriveFiles:
     if not isinstance(path_or_files, DriveFiles):
-        drives = find_drives(path_or_files, **overrides)
+        drives = find_drives(path_or_files, require_video=require_video, **overrides)
         if len(drives) != 1:
             names = ", ".join(d.name for d in drives)
             raise ConfigError(f"{path_or_files} holds {len(drives)} drives ({names}); open one")
@@ -56,10 +58,10 @@ def open_drive(
     ``negative_ids``: "abs" (default), "drop" or "keep", see read_detections. ``categories``:
     detection categories that become tracks (None: all). ``probe_video=False`` skips the video:
     n_frames is then 0 (unknown), fps 10 and the size that of the intrinsics (or 1920x600), and
-    no check against the video end runs. ``count_frames`` decodes an mp4 to count its frames
+    no check against the video end runs, and the video may be absent. ``count_frames`` decodes an mp4 to count its frames
     exactly instead of trusting the container. Overrides replace discovered paths.
     """
-    files = _resolve(path_or_files, overrides)
+    files = _resolve(path_or_files, overrides, require_video=probe_video)
     categories = None if categories is None else frozenset(int(c) for c in categories)
     events, skipped = read_lane_changes(files.lane_changes)
     det = read_detections(files.detections_tracked, negative_ids=negative_ids)
@@ -71,6 +73,8 @@ def open_drive(
 
     problems: list[Problem] = []
     if probe_video:
+        if files.video is None:
+            raise MissingInputError(f"drive {files.drive_dir}: no video to probe")
         info = _probe(files, intrinsics, count_frames)
         n_frames, fps, width, height, exact = (
             info.n_frames,

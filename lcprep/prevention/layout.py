@@ -51,7 +51,7 @@ def _first(*candidates: Path) -> Path | None:
     return next((c for c in candidates if c.is_file()), None)
 
 
-def _drive_files(drive_dir: Path, overrides: dict) -> DriveFiles:
+def _drive_files(drive_dir: Path, overrides: dict, require_video: bool) -> DriveFiles:
     record_dir = drive_dir.parent
     record = overrides.get("record", _number(_RECORD_RE, record_dir.name))
     drive = overrides.get("drive", _number(_DRIVE_RE, drive_dir.name))
@@ -94,7 +94,7 @@ def _drive_files(drive_dir: Path, overrides: dict) -> DriveFiles:
             ("detections_tracked", f"{det_dir}/detections_tracked.txt"),
             ("lane_changes", f"{det_dir}/lane_changes.txt"),
         )
-        if found[k] is None
+        if found[k] is None and (k != "video" or require_video)
     ]
     if missing:
         raise MissingInputError(
@@ -121,12 +121,13 @@ def _sorted_dirs(path: Path) -> list[Path]:
     return sorted(p for p in path.iterdir() if p.is_dir())
 
 
-def find_drives(path: str | Path, **overrides) -> list[DriveFiles]:
+def find_drives(path: str | Path, *, require_video: bool = True, **overrides) -> list[DriveFiles]:
     """The drives under ``path``: a drive folder, a record folder, or a root holding records.
 
     Sorted by (record, drive). ``overrides`` replace any discovered path (video=,
     detections_tracked=, lane_changes=, labels=, intrinsics=, extrinsics=, camera_log=) or the
     numbers (record=, drive=); they need ``path`` to hold exactly one drive.
+    ``require_video=False`` accepts drives without a video (labels only; ``video`` is None).
     """
     unknown = set(overrides) - set(PATH_OVERRIDES) - {"record", "drive"}
     if unknown:
@@ -151,6 +152,6 @@ def find_drives(path: str | Path, **overrides) -> list[DriveFiles]:
         )
     if len(dirs) > 1 and any(v is not None for v in overrides.values()):
         raise ConfigError(f"{root} holds {len(dirs)} drives; path overrides need a single drive")
-    drives = [_drive_files(d, overrides) for d in dirs]
+    drives = [_drive_files(d, overrides, require_video) for d in dirs]
     drives.sort(key=lambda f: (f.record, f.drive, str(f.drive_dir)))
     return drives
