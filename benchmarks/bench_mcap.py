@@ -2,7 +2,7 @@
 
 Usage (defaults make their own synthetic input under a temp folder)::
 
-    python benchmarks/bench_mcap.py                       # lcprep synth 1 drive x 300 frames + build
+    python benchmarks/bench_mcap.py                       # lcprep synth 1 drive x 300 frames, build x3 tte 20 horizon 40
     python benchmarks/bench_mcap.py --drive D --dataset S # measure on existing data
 
 Each figure is the best of ``--repeat`` runs (wall clock, one process). The drive figure is
@@ -43,7 +43,7 @@ def make_input(tmp: Path, frames: int) -> tuple[Path, Path]:
     drives = tmp / "drives"
     run(["synth", str(drives), "--records", "1", "--drives", "1", "--frames", str(frames), "--seed", "0"])
     out = tmp / "shards"
-    run(["build", str(drives), "--out", str(out), "--roi", "x3", "--tte", "20", "--horizon", "20",
+    run(["build", str(drives), "--out", str(out), "--roi", "x3", "--tte", "20", "--horizon", "40",
          "--workers", "1", "-q"])
     return drives / "RECORD1" / "DRIVE1", out
 
