@@ -293,17 +293,22 @@ def check_manifest(manifest: Any, where: str) -> dict:
         seen.add(entry["file"])
     index = manifest.get("samples_index")
     if index is not None:
-        _check_file_entry(index, where, "samples_index")
+        # Its name is checked now; its size and digest when the index itself is fetched
+        # (listed_files), so a reader that needs only the shards is not held up by it.
+        if not isinstance(index, dict):
+            raise FormatError(where, None, repr(index)[:80], "samples_index: an object with file, bytes, sha256")
+        safe_name(index.get("file"), where)
         if index["file"] in seen or index["file"] == MANIFEST:
             raise FormatError(where, None, index["file"], "a samples index that is not also a shard")
     return manifest
 
 
-def listed_files(manifest: dict) -> list[dict]:
+def listed_files(manifest: dict, where: str = MANIFEST) -> list[dict]:
     """Every file a manifest vouches for (shards, then the samples index), as {file, bytes, sha256}."""
     files = [{"file": s["file"], "bytes": s["bytes"], "sha256": s["sha256"]} for s in manifest["shards"]]
     index = manifest.get("samples_index")
     if index is not None:
+        _check_file_entry(index, where, "samples_index")
         files.append({"file": index["file"], "bytes": index["bytes"], "sha256": index["sha256"]})
     return files
 
@@ -501,7 +506,9 @@ class RemoteDataset:
         """Verified local path of a file the manifest lists (a shard or the samples index)."""
         if file in self._verified:
             return self._verified[file]
-        entry = next((e for e in listed_files(self.manifest) if e["file"] == file), None)
+        entry = next((e for e in self.manifest["shards"] if e["file"] == file), None)
+        if entry is None:
+            entry = next((e for e in listed_files(self.manifest, join(self.url, MANIFEST)) if e["file"] == file), None)
         if entry is None:
             raise MissingInputError(f"{join(self.url, MANIFEST)}: lists no file {file!r}")
         name = safe_name(file, join(self.url, MANIFEST))
@@ -542,11 +549,13 @@ class RemoteDataset:
         for s in self.shards(split):
             yield self.local_path(s.file, progress)
 
-    def materialise(self, progress=None) -> Path:
-        """A local dataset folder for readers that take a path: every listed file fetched and
-        verified, then (for a remote dataset) the manifest's exact bytes written beside them, last.
+    def materialise(self, progress=None, shards_only: bool = False) -> Path:
+        """A local dataset folder for readers that take a path: every listed file (or only the
+        shards) fetched and verified, then (for a remote dataset) the manifest's exact bytes
+        written beside them, last.
         """
-        for entry in listed_files(self.manifest):
+        entries = self.manifest["shards"] if shards_only else listed_files(self.manifest, join(self.url, MANIFEST))
+        for entry in entries:
             self.local_path(entry["file"], progress)
         if not self.local:
             target = self.cache_dir / MANIFEST

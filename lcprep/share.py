@@ -125,7 +125,7 @@ def _retire_stale(url: str, data: bytes, storage_options: dict | None) -> bool:
 
 def _local_dataset(src: Path) -> tuple[dict, bytes]:
     manifest, data = read_manifest(str(src))
-    for entry in listed_files(manifest):
+    for entry in listed_files(manifest, str(src / MANIFEST)):
         path = src / entry["file"]
         if not path.is_file():
             raise MissingInputError(f"{path}: listed in {src / MANIFEST} but missing")
@@ -147,7 +147,7 @@ def push_dataset(src: str | os.PathLike, url: str, storage_options: dict | None 
     manifest_url = join(url, MANIFEST)
     # An identical manifest there still has its files checked: a previous push may have been cut.
     already = _retire_stale(manifest_url, data, storage_options)
-    entries = listed_files(manifest)
+    entries = listed_files(manifest, str(src / MANIFEST))
     with _bar(sum(e["bytes"] for e in entries), str(manifest.get("dataset", src.name)), progress) as bar:
         for entry in entries:
             target = join(url, entry["file"])
@@ -231,7 +231,7 @@ def pull_dataset(url: str, dest: str | os.PathLike, storage_options: dict | None
     manifest, data = read_manifest(url, storage_options)
     report = TransferReport()
     already = _retire_stale_local(dest / MANIFEST, data)
-    entries = listed_files(manifest)
+    entries = listed_files(manifest, join(url, MANIFEST))
     with _bar(sum(e["bytes"] for e in entries), str(manifest.get("dataset", dest.name)), progress) as bar:
         for entry in entries:
             target = dest / entry["file"]

@@ -142,6 +142,15 @@ def test_manifest_with_bad_checksum_field_is_rejected(dataset: Path):
         remote.open_dataset(dataset)
 
 
+def test_a_bad_samples_index_entry_stops_a_copy_but_not_a_reader_of_shards(dataset: Path, tmp_path: Path):
+    manifest = json.loads((dataset / "manifest.json").read_text())
+    manifest["samples_index"]["sha256"] = ""
+    (dataset / "manifest.json").write_text(json.dumps(manifest))
+    assert len(remote.open_dataset(dataset).shard_paths()) == 4
+    with pytest.raises(FormatError, match="samples_index samples.jsonl: sha256 as 64"):
+        push(dataset, str(tmp_path / "copy"), progress=False)
+
+
 def test_manifest_that_is_not_json_names_file_and_line(dataset: Path):
     (dataset / "manifest.json").write_text('{\n  "format": "lcprep-dataset",\n  oops\n}\n')
     with pytest.raises(FormatError, match=r"manifest\.json:3: expected JSON"):
