@@ -35,11 +35,22 @@ from lcprep.prevention import iter_frames  # noqa: E402
 from lcprep.roi import crop, square_roi  # noqa: E402
 
 
-def decode_seconds(root: Path, cfg: BuildConfig) -> tuple[float, int]:
+def clocks() -> tuple[float, float]:
+    """(wall, CPU of this process incl. decoder threads): CPU time is what contention on a shared
+    machine distorts least."""
+    return time.perf_counter(), time.process_time()
+
+
+def since(t: tuple[float, float]) -> tuple[float, float]:
+    w, c = clocks()
+    return w - t[0], c - t[1]
+
+
+def decode_seconds(root: Path, cfg: BuildConfig) -> tuple[tuple[float, float], int]:
     (src,) = load_drives([root], cfg)
-    t = time.perf_counter()
+    t = clocks()
     n = sum(1 for _ in iter_frames(src.drive, 0, None))
-    return time.perf_counter() - t, n
+    return since(t), n
 
 
 def flow_pair_seconds(root: Path, cfg: BuildConfig, pairs: int = 300) -> float:
@@ -51,16 +62,21 @@ def flow_pair_seconds(root: Path, cfg: BuildConfig, pairs: int = 300) -> float:
         i = int(np.searchsorted(track.frames, f))
         crops.append(cv2.cvtColor(crop(frame, square_roi(track.box[i], 3), cfg.size), cv2.COLOR_BGR2GRAY))
     fn = flow_function(cfg.flow)
-    t = time.perf_counter()
+    t = clocks()
     for a, b in zip(crops[:-1], crops[1:], strict=True):
         fn(a, b)
-    return (time.perf_counter() - t) / (len(crops) - 1)
+    w, c = since(t)
+    return w / (len(crops) - 1), c / (len(crops) - 1)
 
 
 def timed_build(root: Path, out: Path, cfg: BuildConfig):
-    t = time.perf_counter()
+    t = clocks()
     report = build([root], out, cfg, workers=1)
-    return time.perf_counter() - t, report
+    return since(t), report
+
+
+def best(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
+    return min(a[0], b[0]), min(a[1], b[1])
 
 
 def main() -> None:
@@ -77,37 +93,42 @@ def main() -> None:
         root = write_long_drive(work / "drive", a.frames, track_frames=150, overlap=a.overlap).parents[1]
         dec, n = decode_seconds(root, single)
         pair = flow_pair_seconds(root, single)
-        print(f"drive: {n} frames 1920x600; decode {dec:.2f} s ({n / dec:.0f} fps); "
-              f"Farneback {1000 * pair:.2f} ms/pair at 112x112", flush=True)
-        rows = []
+        builds = {}
         for name, cfg in (("x3, TTE 20", single), ("x1..x4 x TTE 0,10,20 (12 datasets)", grid)):
-            sec, rep = timed_build(root, work / name.split()[0].replace(",", ""), cfg)
-            floor = dec + rep.flows * pair
-            samples = sum(d.manifest["total_samples"] for d in rep.datasets)
-            rows.append((name, samples, rep.flows, floor, sec, rep.frames_decoded))
-            print(f"build {name}: {sec:.1f} s, {samples} samples, {rep.flows} unique flow fields, "
-                  f"floor {floor:.1f} s, ratio {sec / floor:.2f}", flush=True)
+            builds[name] = timed_build(root, work / name.split()[0].replace(",", ""), cfg)
+            print(f"build {name}: wall {builds[name][0][0]:.1f} s, CPU {builds[name][0][1]:.1f} s", flush=True)
+        # Floor parts measured again after the builds; the lower of the two is kept (shared machine).
+        dec = best(dec, decode_seconds(root, single)[0])
+        pair = best(pair, flow_pair_seconds(root, single))
+        print(f"drive: {n} frames 1920x600; decode wall {dec[0]:.2f} s ({n / dec[0]:.0f} fps), CPU {dec[1]:.2f} s; "
+              f"Farneback {1000 * pair[0]:.2f} ms/pair wall, {1000 * pair[1]:.2f} ms CPU at 112x112", flush=True)
         naive = None
         if not a.skip_naive:
-            t = time.perf_counter()
+            t = clocks()
             stats = naive_build([root], work / "naive", grid)
-            naive = (time.perf_counter() - t, stats)
-            print(f"naive grid: {naive[0]:.1f} s, {stats}", flush=True)
+            naive = (since(t), stats)
+            print(f"naive grid: wall {naive[0][0]:.1f} s, CPU {naive[0][1]:.1f} s, {stats}", flush=True)
     print()
-    print(f"Machine: {platform.machine()}, Python {platform.python_version()}, OpenCV {cv2.__version__}, 1 worker, "
-          "OpenCV 1 thread")
-    print("| build | samples | unique flow fields | floor s | build s | build / floor |")
-    print("|---|---:|---:|---:|---:|---:|")
-    for name, samples, flows, floor, sec, _ in rows:
-        print(f"| {name} | {samples} | {flows} | {floor:.1f} | {sec:.1f} | {sec / floor:.2f} |")
+    print(f"Machine: {platform.machine()}, Python {platform.python_version()}, OpenCV {cv2.__version__}, "
+          "1 worker, OpenCV 1 thread")
+    print("| build | samples | frames decoded | unique flow fields | floor wall / CPU s | build wall / CPU s | "
+          "ratio wall | ratio CPU |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for name, ((w, c), rep) in builds.items():
+        fw, fc = dec[0] + rep.flows * pair[0], dec[1] + rep.flows * pair[1]
+        samples = sum(d.manifest["total_samples"] for d in rep.datasets)
+        print(f"| {name} | {samples} | {rep.frames_decoded} | {rep.flows} | {fw:.1f} / {fc:.1f} | {w:.1f} / {c:.1f} | "
+              f"{w / fw:.2f} | {c / fc:.2f} |")
     if naive:
-        sec, stats = naive
+        (nw, nc), stats = naive
+        (gw, gc), grep = builds["x1..x4 x TTE 0,10,20 (12 datasets)"]
         print()
-        print("| grid (12 datasets) | seconds | frames decoded | flow fields computed |")
-        print("|---|---:|---:|---:|")
-        print(f"| naive per-window extractor | {sec:.1f} | {stats['frames_decoded']} | {stats['flows']} |")
-        print(f"| lcprep build | {rows[1][4]:.1f} | {rows[1][5]} | {rows[1][2]} |")
-        print(f"\nbuild is {sec / rows[1][4]:.1f}x faster than the naive extractor on the grid")
+        print("| grid (12 datasets), 1 worker | wall s | CPU s | seeks | frames decoded | flow fields computed |")
+        print("|---|---:|---:|---:|---:|---:|")
+        print(f"| naive per-window extractor | {nw:.1f} | {nc:.1f} | {stats['seeks']} | {stats['frames_decoded']} | "
+              f"{stats['flows']} |")
+        print(f"| lcprep build | {gw:.1f} | {gc:.1f} | {grep.units} | {grep.frames_decoded} | {grep.flows} |")
+        print(f"\nlcprep build is {nw / gw:.1f}x faster (wall), {nc / gc:.1f}x (CPU) than the naive extractor")
 
 
 if __name__ == "__main__":

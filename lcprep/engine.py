@@ -17,10 +17,13 @@ import importlib
 import json
 import multiprocessing
 import os
+from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
+
+import numpy as np
 
 from lcprep._version import __version__
 from lcprep.config import BuildConfig
@@ -211,6 +214,10 @@ def run_unit(spec: UnitSpec) -> UnitResult:
     def write(f) -> None:
         writer = BlobWriter(f, blob_path.name)
         results = extract(_frames(spec), spec.windows, cfg.scales, cfg.size, flow_fn, cfg.flow.bound, stats)
+        # The same clip (track, scale, frames, boxes) is often planned for several TTEs (NLC windows):
+        # its pixels are identical, so its image members are encoded once. Such windows finish at the
+        # same frame, one after another, so a small cache holds them.
+        pixels: OrderedDict[tuple, dict[str, bytes | str]] = OrderedDict()
         for item in results:
             w = item.window
             ds = dataset_name(item.scale, w.tte)
@@ -219,9 +226,17 @@ def run_unit(spec: UnitSpec) -> UnitResult:
                 continue
             n_values = (len(w.frames) - 1) * n_fields_px
             meta = sample_meta(item, spec, item.clipped / n_values if n_values else 0.0)
-            sample = encode_sample(
-                w.key, item.rgb, item.flow_codes, w.label, meta, cfg.rgb_codec, cfg.flow_codec, cfg.jpeg_quality
-            )
+            ident = (item.scale, w.track_id, w.first, w.last, w.boxes.tobytes())
+            first = pixels.get(ident)
+            if first is None:
+                sample = encode_sample(
+                    w.key, item.rgb, item.flow_codes, w.label, meta, cfg.rgb_codec, cfg.flow_codec, cfg.jpeg_quality
+                )
+                pixels[ident] = sample
+                if len(pixels) > 64:
+                    pixels.popitem(last=False)
+            else:
+                sample = reuse_pixels(first, w.key, w.label, meta)
             entries.append(writer.add(ds, w.split, w.label, sample))
 
     atomic_write(blob_path, write)
@@ -236,6 +251,19 @@ def run_unit(spec: UnitSpec) -> UnitResult:
     data = json.dumps(result.to_dict(), sort_keys=True).encode()
     atomic_write(marker, lambda f: f.write(data))
     return result
+
+
+def reuse_pixels(sample: dict[str, bytes | str], key: str, label: int, meta: dict[str, Any]) -> dict[str, bytes | str]:
+    """``encode_sample``'s output for another window with the very same pixels: the rgb and flow
+    members are taken as they are; key, cls and json are encoded anew, exactly as encode_sample
+    does (a test pins the equality)."""
+    out = {k: v for k, v in sample.items() if k.startswith(("rgb.", "flow."))}
+    fresh = encode_sample(key, _EMPTY_RGB, _EMPTY_FLOW, label, meta, "npy", "npy")
+    return {"__key__": key, **out, "cls": fresh["cls"], "json": fresh["json"]}
+
+
+_EMPTY_RGB = np.zeros((1, 1, 1, 3), np.uint8)
+_EMPTY_FLOW = np.zeros((0, 1, 1, 2), np.uint8)
 
 
 def load_unit(units_dir: str | Path, unit_id: str) -> UnitResult | None:

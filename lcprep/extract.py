@@ -118,7 +118,9 @@ def _release(st: _State, job: _Job) -> None:
 def _assemble(st: _State, job: _Job) -> Extracted:
     parts = [st.crops[ck] for ck in job.crops]
     bgr = np.stack([c.bgr for c in parts])
-    rgb = np.ascontiguousarray(bgr[..., ::-1])
+    n, s = bgr.shape[:2]
+    # cvtColor on the (N*S, S, 3) strip is several times faster than a strided numpy channel flip.
+    rgb = cv2.cvtColor(bgr.reshape(n * s, s, 3), cv2.COLOR_BGR2RGB).reshape(bgr.shape)
     fields = [st.flows[fk] for fk in job.flows]
     codes = np.stack([q for q, _ in fields])
     return Extracted(

@@ -223,3 +223,13 @@ def test_missing_src_error_type(tmp_path):
         build([tmp_path / "none"], tmp_path / "o", CFG)
     with pytest.raises(MissingInputError):
         build([], tmp_path / "o", CFG)
+
+
+def test_shared_crops_flows_and_members_across_ttes_change_no_byte(reference, mini_root, tmp_path):
+    # One TTE alone must give the very shards (and samples.jsonl) the multi-TTE build gave it.
+    alone = BuildConfig(**{**CFG.__dict__, "ttes": (10,), "scales": (3,)})
+    build([mini_root], tmp_path / "alone", alone, workers=1)
+    mine, ref = tree(tmp_path / "alone" / "roi-x3" / "tte-10"), tree(reference / "roi-x3" / "tte-10")
+    shards = [k for k in ref if k.endswith(".tar")]
+    assert shards and all(mine[k] == ref[k] for k in shards)
+    assert mine["samples.jsonl"] == ref["samples.jsonl"]
