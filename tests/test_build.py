@@ -233,3 +233,23 @@ def test_shared_crops_flows_and_members_across_ttes_change_no_byte(reference, mi
     shards = [k for k in ref if k.endswith(".tar")]
     assert shards and all(mine[k] == ref[k] for k in shards)
     assert mine["samples.jsonl"] == ref["samples.jsonl"]
+
+
+def test_unreadable_frame_skips_its_windows_and_records_why(mini_root, tmp_path, monkeypatch):
+    real = prevention.iter_frames
+
+    def damaged(drive, start=0, stop=None, **kw):
+        for f, frame in real(drive, start, stop, **kw):
+            yield f, (None if (drive.name, f) == ("r1d1", 35) else frame)
+
+    monkeypatch.setattr(prevention, "iter_frames", damaged)
+    cfg = BuildConfig(**{**CFG.__dict__, "scales": (1,), "ttes": (0,)})
+    report = build([mini_root], tmp_path / "o", cfg, workers=1)
+    (ds,) = report.datasets
+    rows = [json.loads(x) for x in (tmp_path / "o" / "roi-x1" / "tte-0" / "samples.jsonl").read_text().splitlines()]
+    bad = [r for r in rows if r.get("reason") == "unreadable-frame"]
+    assert bad and all(r["key"].startswith("r1d1-") and "35" in r["detail"] for r in bad)
+    assert ds.manifest["skipped"]["unreadable-frame"] == len(bad)
+    for r in bad:  # the window covered frame 35
+        last = int(r["key"].rsplit("-f", 1)[1])
+        assert last - 9 <= 35 <= last

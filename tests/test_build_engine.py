@@ -1,0 +1,68 @@
+"""Work units and engines (lcprep.engine)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from lcprep.config import BuildConfig
+from lcprep.engine import (
+    InProcessEngine,
+    ProcessEngine,
+    load_unit,
+    make_engine,
+    make_units,
+    unit_paths,
+)
+from lcprep.errors import FormatError
+from lcprep.prevention.model import Drive, DriveFiles, LaneChange
+from lcprep.windows import Window, sample_key
+
+
+def _drive() -> Drive:
+    files = DriveFiles("r1d1", 1, 1, None, "web", None, "mp4", None, None)  # type: ignore[arg-type]
+    return Drive(files, {}, [LaneChange(7, 1, 3, 10, 50, 60, 1)], 5000, 10.0, 1920, 600)
+
+
+def _window(last: int, horizon: int = 40) -> Window:
+    return Window(sample_key(1, 1, 1, None, last), "r1d1", 1, 3, 0, 20, last - horizon + 1, last,
+                  np.zeros((horizon, 4), np.float32), (), "train")
+
+
+def test_units_group_windows_by_last_frame_and_decode_the_horizon_before():
+    windows = [_window(last) for last in (100, 1999, 2000, 2039, 4100)]
+    units = make_units(_drive(), windows, BuildConfig(), "/tmp/u", chunk_frames=2000)
+    assert [u.unit_id for u in units] == ["r1d1-000000", "r1d1-000001", "r1d1-000002"]
+    assert [(u.start, u.stop) for u in units] == [(61, 2000), (1961, 2040), (4061, 4101)]
+    assert [len(u.windows) for u in units] == [2, 2, 1]
+    assert units[0].drive.tracks == {} and units[0].event_ids == ((1, 50, 3, 7),)
+
+
+def _fail(x: int) -> int:
+    if x == 3:
+        raise FormatError("labels.txt", 4, "oops", "a number")
+    return x * 2
+
+
+def test_process_engine_maps_and_rebuilds_user_errors():
+    assert sorted(ProcessEngine(2).map(_fail, [1, 2])) == [2, 4]
+    with pytest.raises(FormatError, match="labels.txt:4: expected a number"):
+        list(ProcessEngine(2).map(_fail, [1, 3, 2]))
+    assert list(InProcessEngine().map(_fail, [1, 2])) == [2, 4]
+    assert isinstance(make_engine(1), InProcessEngine) and make_engine(3).workers == 3
+
+
+def test_a_unit_with_a_truncated_blob_is_redone(tmp_path):
+    blob, marker = unit_paths(tmp_path, "r1d1-000000")
+    entry = {"dataset": "roi-x3/tte-20", "key": "k", "split": "train", "label": 0, "blob": blob.name,
+             "members": [["cls", 0, 100]]}
+    marker.write_text(json.dumps({"unit_id": "r1d1-000000", "drive": "r1d1", "frames": 5, "entries": [entry],
+                                  "failed": [], "stats": {}}))
+    blob.write_bytes(b"x" * 100)
+    assert load_unit(tmp_path, "r1d1-000000").resumed
+    blob.write_bytes(b"x" * 50)
+    assert load_unit(tmp_path, "r1d1-000000") is None
+    marker.write_text("{half")
+    assert load_unit(tmp_path, "r1d1-000000") is None
