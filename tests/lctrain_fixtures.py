@@ -53,7 +53,7 @@ def sample_meta(key: str, label: int, split: str, n_frames: int, size: int, last
         "size": size, "boxes": [box] * n_frames, "roi_boxes": [[0.0, 0.0, 120.0, 120.0]] * n_frames,
         "padding_fraction": [0.0] * n_frames, "interpolated_frames": [], "n_frames": n_frames,
         "flow": {"algorithm": "farneback", "params": {}, "bound": BOUND, "clipped_fraction": 0.0},
-        "codecs": {"rgb": "jpg", "flow": "npy"}, "jitter": 0,
+        "codecs": {"rgb": "jpg", "flow": "npy"}, "jitter": 0,  # informational only
     }
 
 
@@ -68,6 +68,7 @@ def write_dataset(
     seed: int = 0,
     labels: list[int] | None = None,
     rgb_codec: str = "jpg",
+    flow_codec: str = "npy",
 ) -> Path:
     """Write ROOT/{train,val}-NNNNNN.tar + manifest.json; labels cycle 0,1,2 unless given."""
     root = Path(root)
@@ -87,7 +88,8 @@ def write_dataset(
                     key = f"r1d1-v{track:06d}-e{'n' if label == 0 else f'{track + 100:06d}'}-f{track + 50:06d}"
                     rgb, flow = pattern(label, horizon, size, rng)
                     meta = sample_meta(key, label, split, horizon, size, track + 50)
-                    w.write(encode_sample(key, rgb, quantise_flow(flow, BOUND), label, meta, rgb_codec=rgb_codec))
+                    w.write(encode_sample(key, rgb, quantise_flow(flow, BOUND), label, meta, rgb_codec=rgb_codec,
+                                         flow_codec=flow_codec))
                     counts[CLASSES[label]] += 1
                     track += 1
             data = path.read_bytes()
@@ -101,7 +103,7 @@ def write_dataset(
         "flow": {"algorithm": "farneback", "params": {}, "bound": BOUND, "dtype": "uint8",
                  "quantisation": "q = clip(round(v / bound * 127) + 128, 1, 255)",
                  "computed_at": "size x size grey crops", "lossy": True},
-        "codecs": {"rgb": {"member": f"rgb.{rgb_codec}", "codec": rgb_codec}, "flow": {"member": "flow.npy", "codec": "npy"}},
+        "codecs": {"rgb": {"member": f"rgb.{rgb_codec}", "codec": rgb_codec}, "flow": {"member": f"flow.{flow_codec}", "codec": flow_codec}},
         "splits": splits, "shards": shards, "skipped": {},
         "samples_index": {"file": "samples.jsonl", "bytes": 0, "sha256": ""}, "total_samples": n_train + n_val,
     }

@@ -1,0 +1,84 @@
+"""A short prepared GPU check for lctrain (about 2-3 minutes on one H100): run it where a GPU is lent.
+
+    python benchmarks/gpu_check.py [--out DIR]        # DIR defaults to $OUT or .
+
+1. training-step throughput of every model at the paper's sizes, float32 and AMP (float16 autocast
+   + GradScaler), with peak GPU memory;
+2. an end-to-end `lctrain fit` on a tiny synthetic dataset with --device cuda (AMP path, checkpoint,
+   report), for the disjoint and a small multiplier net.
+
+Needs torch with CUDA plus lcprep's dependencies (numpy, opencv-python-headless, webdataset, click,
+tqdm) importable; nothing is downloaded. Writes gpu_check.json and prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT), str(ROOT / "tests"), str(ROOT / "benchmarks")]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default=os.environ.get("OUT", "."))
+    ap.add_argument("--steps", type=int, default=10)
+    a = ap.parse_args()
+    missing = []
+    for mod in ("torch", "numpy", "cv2", "webdataset", "click", "tqdm"):
+        try:
+            __import__(mod)
+        except ImportError:
+            missing.append(mod)
+    if missing:
+        sys.exit(f"gpu_check: missing modules {missing}; install lcprep's dependencies and a CUDA torch first")
+    import torch
+
+    if not torch.cuda.is_available():
+        sys.exit("gpu_check: torch.cuda.is_available() is False (CPU build of torch, or no GPU)")
+    from bench_train_step import bench
+
+    dev = torch.device("cuda")
+    result = {"device": torch.cuda.get_device_name(0), "torch": torch.__version__, "cuda": torch.version.cuda,
+              "steps": [], "fit": []}
+    print(f"# {result['device']}, torch {result['torch']}, CUDA {result['cuda']}")
+    print("| model | batch | amp | train samples/s | peak GiB |")
+    print("|---|---|---|---|---|")
+    for model, b in (("spatial", 128), ("temporal", 128), ("disjoint", 128), ("multiplier", 16)):
+        for amp in (False, True):
+            torch.cuda.reset_peak_memory_stats()
+            rate = bench(model, b, a.steps, 3, dev, amp, frames=5, width=1.0)
+            peak = torch.cuda.max_memory_allocated() / 2**30
+            result["steps"].append({"model": model, "batch": b, "amp": amp, "samples_per_s": rate, "peak_gib": peak})
+            print(f"| {model} | {b} | {amp} | {rate:.1f} | {peak:.2f} |", flush=True)
+            torch.cuda.empty_cache()
+
+    from lctrain_fixtures import write_dataset
+
+    from lctrain.config import FitConfig
+    from lctrain.train import fit
+
+    with tempfile.TemporaryDirectory() as tmp:
+        ds = write_dataset(Path(tmp) / "ds", n_train=64, n_val=16, train_shards=4, val_shards=2, horizon=20)
+        for model, extra in (("disjoint", {}), ("multiplier", {"width": 0.25, "resnet_layers": (2, 2, 2, 2)})):
+            t = time.perf_counter()
+            rep = fit(FitConfig(str(ds), f"{tmp}/run-{model}", model=model, epochs=2, batch_size=16, workers=2,
+                                device="cuda", progress=False, **extra))
+            dt = time.perf_counter() - t
+            result["fit"].append({"model": model, "seconds": dt, "val_accuracy": rep["metrics"]["accuracy"],
+                                  "val_macro_f1": rep["metrics"]["macro_f1"]})
+            print(f"fit {model} on cuda (AMP): 2 epochs in {dt:.1f} s, val macro-F1 {rep['metrics']['macro_f1']:.3f}")
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "gpu_check.json").write_text(json.dumps(result, indent=2))
+    print(f"wrote {out / 'gpu_check.json'}")
+
+
+if __name__ == "__main__":
+    main()
