@@ -1,0 +1,65 @@
+"""`lcprep synth OUT`: write synthetic PREVENTION drives (the demo's and the tests' input)."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import click
+
+from lcprep.prevention.model import LLC_TYPE, RLC_TYPE
+
+
+@click.command(name="synth")
+@click.argument("out", type=click.Path(path_type=str, file_okay=False))
+@click.option("--records", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Records to write (RECORD1..R).")
+@click.option("--drives", type=click.IntRange(min=1), default=2, show_default=True,
+              help="Drives per record (DRIVE1..D).")
+@click.option("--frames", type=click.IntRange(min=1), default=400, show_default=True,
+              help="Frames per drive (10 fps).")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Same seed and options give byte-identical files.")
+@click.option("--raw", is_flag=True,
+              help="Also write the toolkit layout: video_camera1.raw (8-bit BayerBG) and "
+                   "detection_camera1/, logs/ beside processed_data/ (1.15 MB per frame).")
+@click.option("--vehicles", type=click.FloatRange(min=0.5), default=8.0, show_default=True,
+              help="Traffic density: mean vehicles within detection range, all lanes.")
+@click.option("--lc-rate", type=click.FloatRange(min=0.0), default=12.0, show_default=True,
+              help="Wanted lane changes per vehicle-minute in view (gaps permitting).")
+@click.option("--lanes", type=click.IntRange(2, 5), default=3, show_default=True,
+              help="Lanes of the one-way highway.")
+@click.option("--trucks", type=click.FloatRange(0.0, 1.0), default=0.2, show_default=True,
+              help="Share of trucks (category 8) among vehicles.")
+@click.option("--distractors", type=click.FloatRange(0.0, 1.0), default=0.3, show_default=True,
+              help="Share of vehicles that blink once while keeping their lane.")
+@click.option("--overwrite", is_flag=True, help="Replace drives that already exist under OUT.")
+@click.option("--quiet", is_flag=True, help="No progress bar and no summary.")
+def command(out: str, records: int, drives: int, frames: int, seed: int, raw: bool,
+            vehicles: float, lc_rate: float, lanes: int, trucks: float, distractors: float,
+            overwrite: bool, quiet: bool) -> None:
+    """Write synthetic PREVENTION drives under OUT in the dataset's web layout
+    (RECORDr/DRIVEd/video_camera1.mp4 + processed_data/detection_camera1/*.txt), with
+    calibration files in RECORDr/. Vehicles on a multi-lane highway change lanes (labelled in
+    lane_changes.txt exactly as the dataset writes it) and blink; detections carry contours.
+
+    \b
+    Example:
+      lcprep synth demo/drives
+      lcprep synth /tmp/drives --records 2 --drives 3 --frames 1200 --seed 7 --raw
+      lcprep info demo/drives/RECORD1/DRIVE1
+    """
+    from lcprep.synth import SynthConfig, generate
+
+    cfg = SynthConfig(frames=frames, vehicles=vehicles, lc_rate=lc_rate, lanes=lanes,
+                      truck_share=trucks, distractor_prob=distractors)
+    result = generate(out, records=records, drives=drives, frames=frames, seed=seed, raw=raw,
+                      config=cfg, overwrite=overwrite, progress=not quiet)
+    if quiet:
+        return
+    total: Counter[int] = Counter()
+    for d in result:
+        types = Counter(e.type for e in d.events)
+        total.update(types)
+        click.echo(f"{d.path}: {d.n_frames} frames, {len(d.tracks)} tracks, "
+                   f"{types[LLC_TYPE]} LLC, {types[RLC_TYPE]} RLC")
+    click.echo(f"{len(result)} drive(s): {total[LLC_TYPE]} LLC, {total[RLC_TYPE]} RLC events")
