@@ -69,6 +69,7 @@ def write_dataset(
     labels: list[int] | None = None,
     rgb_codec: str = "jpg",
     flow_codec: str = "npy",
+    pattern_kw: dict | None = None,
 ) -> Path:
     """Write ROOT/{train,val}-NNNNNN.tar + manifest.json; labels cycle 0,1,2 unless given."""
     root = Path(root)
@@ -86,7 +87,7 @@ def write_dataset(
                 for _ in range(count):
                     label = labels[track % len(labels)] if labels else track % 3
                     key = f"r1d1-v{track:06d}-e{'n' if label == 0 else f'{track + 100:06d}'}-f{track + 50:06d}"
-                    rgb, flow = pattern(label, horizon, size, rng)
+                    rgb, flow = pattern(label, horizon, size, rng, **(pattern_kw or {}))
                     meta = sample_meta(key, label, split, horizon, size, track + 50)
                     w.write(encode_sample(key, rgb, quantise_flow(flow, BOUND), label, meta, rgb_codec=rgb_codec,
                                          flow_codec=flow_codec))
