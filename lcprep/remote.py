@@ -558,6 +558,7 @@ class RemoteDataset:
         for entry in entries:
             self.local_path(entry["file"], progress)
         if not self.local:
+            self.cache_dir.mkdir(parents=True, exist_ok=True)
             target = self.cache_dir / MANIFEST
             if not (target.is_file() and target.read_bytes() == self.manifest_bytes):
                 fd, tmp = tempfile.mkstemp(prefix=f".{MANIFEST}.", suffix=".part", dir=self.cache_dir)
