@@ -226,9 +226,14 @@ class Renderer:
             left, right = v.indicators(t, scn.fps)
             self.states.append((v, lo, hi, v.x(t, scn.road), v.z(t, scn.fps), left, right))
 
-    def frame(self, i: int) -> np.ndarray:
+    def road_frame(self, i: int) -> np.ndarray:
+        """Frame ``i`` without any vehicle (tests compare against it)."""
         img = self.base.copy()
         _draw_road(img, self.scn, i)
+        return img
+
+    def frame(self, i: int) -> np.ndarray:
+        img = self.road_frame(i)
         visible = []
         for v, lo, hi, x, z, left, right in self.states:
             if lo <= i <= hi:
