@@ -32,17 +32,6 @@ def drive_dir(mini_root: Path) -> Path:
     return mini_root / "RECORD1" / "DRIVE1"  # 120 frames of 320 x 200 (tests/minidrive.py)
 
 
-@pytest.fixture(scope="module")
-def dataset_dir(drive_dir: Path, tmp_path_factory) -> Path:
-    from lcprep.build import build
-    from lcprep.config import BuildConfig
-
-    out = tmp_path_factory.mktemp("built") / "out"
-    build([drive_dir], out, BuildConfig(horizon=8, size=32, ttes=(10,), min_shards=1),
-          workers=1)
-    return out
-
-
 def test_drive_export_from_video(drive_dir: Path, tmp_path: Path, capsys) -> None:
     out = tmp_path / "drive.mcap"
     code, stdout, err = run_cli(["export-mcap", drive_dir, "--out", out, "--start", 45,
@@ -100,27 +89,38 @@ def test_drive_errors_are_one_line(drive_dir: Path, tmp_path: Path, capsys, args
     assert not out.exists()
 
 
-def test_dataset_export_and_preview(dataset_dir: Path, tmp_path: Path, capsys) -> None:
-    rows = [json.loads(line) for line in
-            (dataset_dir / "roi-x3" / "tte-10" / "samples.jsonl").read_text().splitlines()]
+def test_dataset_export_and_preview(built_dataset: Path, tmp_path: Path, capsys) -> None:
+    """On the shared synthetic build (conftest: x3, TTE 20, horizon 16)."""
+    root = built_dataset / "roi-x3" / "tte-20"
+    rows = [json.loads(line) for line in (root / "samples.jsonl").read_text().splitlines()]
     written = [r for r in rows if r["status"] == "written"]
     llc = [r["key"] for r in written if r["label"] == 1]
+    assert llc, "the synthetic build has left lane changes"
     out = tmp_path / "samples.mcap"
-    code, stdout, err = run_cli(["export-mcap", dataset_dir, "--out", out, "--quiet"], capsys)
+    code, stdout, err = run_cli(["export-mcap", built_dataset, "--out", out, "--limit", 4,
+                                 "--quiet"], capsys)
     assert code == 0, err
     c = read_mcap(out)
-    n = len(written)
-    assert c.counts["/sample/rgb"] == 8 * n and c.counts["/sample/flow"] == 7 * n
-    labels = c.topic("/sample/label")
-    assert sorted({m.value["key"] for m in labels}) == sorted(r["key"] for r in written)
-    last = {m.value["key"]: m.value for m in labels}  # the last step of each sample
-    for key in llc:
-        assert last[key]["class_name"] == "LLC" and last[key]["frames_to_event"] == 10
-    code, _, err = run_cli(["export-mcap", dataset_dir, "--out", out, "--class", "LLC",
+    assert c.counts["/sample/rgb"] == 16 * 4 and c.counts["/sample/flow"] == 15 * 4
+    keys = sorted({m.value["key"] for m in c.topic("/sample/label")})
+    assert len(keys) == 4 and set(keys) <= {r["key"] for r in written}
+    code, _, err = run_cli(["export-mcap", root, "--out", out, "--keys", ",".join(llc[:2]),
                             "--quiet"], capsys)
-    assert code == 0 and read_mcap(out).counts["/sample/rgb"] == 8 * len(llc)
+    assert code == 0, err
+    c = read_mcap(out)
+    last = {m.value["key"]: m.value for m in c.topic("/sample/label")}  # last step per sample
+    assert sorted(last) == sorted(llc[:2])
+    for key in llc[:2]:
+        assert last[key]["class_name"] == "LLC" and last[key]["frames_to_event"] == 20
+        assert last[key]["frames_to_event_here"] == 20
+    # The vehicle box, mapped into the crop, is centred: an x3 ROI puts it in the middle third.
+    for ann in c.topic("/sample/annotations"):
+        (box,) = ann.value.points
+        xs, ys = [p.x for p in box.points], [p.y for p in box.points]
+        assert abs((min(xs) + max(xs)) / 2 - 56) < 2 and abs((min(ys) + max(ys)) / 2 - 56) < 2
+        assert max(max(xs) - min(xs), max(ys) - min(ys)) == pytest.approx(112 / 3, abs=1.5)
     png = tmp_path / "sheet.png"
-    code, stdout, err = run_cli(["preview", dataset_dir, llc[0], "--out", png], capsys)
+    code, stdout, err = run_cli(["preview", root, llc[0], "--out", png], capsys)
     assert code == 0, err
     sheet = cv2.imread(str(png))
-    assert sheet.shape[1] == 8 * 32 + 7 * 2  # 8 frames of 32 px in one row
+    assert sheet.shape[1] == 10 * 112 + 9 * 4  # rows of 10 tiles of 112 px, 4 px apart
