@@ -6,8 +6,8 @@ metrics.jsonl, write last.pt (and best.pt when validation macro-F1 improves). At
 checkpoint is evaluated again into report.json, confusion.png and curves.png.
 
 Determinism: weights are initialised from --seed; shard/sample order and augmentation depend on
-(seed, epoch, sample key) only; the RNG states are saved at each epoch end, so resuming after
-epoch k gives the same weights as an uninterrupted run (same device, same --workers).
+(seed, epoch, sample key) only, dropout on (seed, epoch, rank); so resuming after epoch k gives the
+same weights as an uninterrupted run (same device, same --workers and number of processes).
 """
 
 from __future__ import annotations
@@ -101,8 +101,6 @@ class Trainer:
         self.history: list[dict] = []
         self.best = -1.0
         self.start_epoch = 0
-        # Dropout masks differ per rank; initial weights are the same everywhere (seeded above).
-        torch.manual_seed(cfg.seed * 1009 + d.rank + 1)
 
     # -- state ---------------------------------------------------------------------------------
     def state(self, epoch: int) -> dict:
@@ -142,6 +140,10 @@ class Trainer:
     # -- one epoch -----------------------------------------------------------------------------
     def train_epoch(self, epoch: int) -> dict:
         cfg, dev = self.cfg, self.device
+        # Dropout (and DataLoader worker seeds) draw from torch's RNG: reseeding it per (seed,
+        # epoch, rank) makes every epoch reproducible on its own, so a resumed run (DDP included)
+        # repeats exactly what an uninterrupted one does. Masks differ between ranks.
+        torch.manual_seed(cfg.seed * 1_000_003 + epoch * 1009 + self.d.rank + 1)
         self.train_stream.set_epoch(epoch)
         for m in self.parts.values():
             m.train()
