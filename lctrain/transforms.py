@@ -73,10 +73,17 @@ def anchor_frames(n_frames: int, frames: int, flow_fields: int) -> np.ndarray:
     return np.rint(np.linspace(flow_fields, n_frames - 1, frames)).astype(np.int64)
 
 
+def centre_fields(fields: np.ndarray) -> np.ndarray:
+    """(M, S, S, 2) pixels -> (M, 2, S, S) with each field's mean vector subtracted."""
+    chw = np.ascontiguousarray(fields.transpose(0, 3, 1, 2), dtype=np.float32)
+    flat = chw.reshape(chw.shape[0] * 2, -1)  # reducing contiguous rows is ~10x faster than axes (1, 2)
+    flat -= flat.mean(axis=1, keepdims=True)
+    return chw
+
+
 def stack_flow(fields: np.ndarray) -> np.ndarray:
     """(L, S, S, 2) pixels -> (2L, S, S), per-field mean vector subtracted, x/y alternating."""
-    centred = fields - fields.mean(axis=(1, 2), keepdims=True)
-    return np.ascontiguousarray(centred.transpose(0, 3, 1, 2)).reshape(-1, *fields.shape[1:3])
+    return centre_fields(fields).reshape(-1, *fields.shape[1:3])
 
 
 def normalise_rgb(frames: np.ndarray) -> np.ndarray:
@@ -150,8 +157,11 @@ class ModelInputs:
         if spec.augment:
             frames, fields, label = augment(frames, fields, label, spec, rng)
         pos = {int(f): i for i, f in enumerate(used)}
-        stacked = np.stack([stack_flow(fields[[pos[int(f)] for f in s]]) for s in stacks])
-        stacked /= np.float32(spec.flow_scale)
+        centred = centre_fields(fields)  # once per field, even when stacks overlap
+        size = centred.shape[-1]
+        stacked = np.stack([centred[[pos[int(f)] for f in s]].reshape(-1, size, size) for s in stacks])
+        if spec.flow_scale != 1.0:
+            stacked /= np.float32(spec.flow_scale)
         rgb = normalise_rgb(frames)
         if spec.model != "multiplier":
             rgb, stacked = rgb[0], stacked[0]
