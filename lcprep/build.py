@@ -195,6 +195,7 @@ def prepare_out(
         done = mf.read_build_json(out)
         same = done.get("config_fingerprint") == state["config_fingerprint"] and done.get("inputs") == state["inputs"]
         if same and resume:
+            shutil.rmtree(work, ignore_errors=True)  # killed between build.json and the clean-up
             return state, True
         if not same and not overwrite:
             diff = config_difference(done.get("config", {}), state["config"])
