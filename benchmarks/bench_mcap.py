@@ -30,6 +30,23 @@ def best(fn, repeat: int) -> float:
     return min(times)
 
 
+def png_level_costs(samples, repeat: int) -> list[tuple[int, float, int]]:
+    """(deflate level, ms per flow image, bytes per image after zstd) for the flow PNGs."""
+    import cv2
+    import zstandard
+
+    from lcprep.flowviz import flow_to_rgb
+
+    imgs = [flow_to_rgb(f) for s in samples for f in s.flow]
+    out = []
+    for level in (0, 1, 3):
+        params = [cv2.IMWRITE_PNG_COMPRESSION, level]
+        t = best(lambda: [cv2.imencode(".png", i, params) for i in imgs], repeat)  # noqa: B023
+        blob = b"".join(cv2.imencode(".png", i, params)[1].tobytes() for i in imgs)
+        out.append((level, t / len(imgs) * 1e3, len(zstandard.compress(blob)) // len(imgs)))
+    return out
+
+
 def make_input(tmp: Path, frames: int) -> tuple[Path, Path]:
     from lcprep.cli import main
 
@@ -88,6 +105,7 @@ def main() -> None:
         samples_bytes = sout.stat().st_size
         decoded = [decode_sample(raw) for _, raw in iter_raw(ds, entries)]
         t_read = best(lambda: [decode_sample(raw) for _, raw in iter_raw(ds, entries)], args.repeat)
+        png_levels = png_level_costs(decoded[:5], args.repeat)
         m = min(10, k)
         t_sheet = best(lambda: [sample_sheet(s) for s in decoded[:m]], args.repeat)
 
@@ -109,6 +127,11 @@ def main() -> None:
     print(f"| dataset: export-mcap | {k} samples of {n_frames}x{side}px | {t_samples:.2f} s | "
           f"{k / t_samples:.0f} samples/s | {samples_bytes / 1e6:.1f} MB ({samples_bytes / k / 1e3:.0f} kB/sample) |")
     print(f"| preview: contact sheet | {m} samples | {t_sheet:.2f} s | {m / t_sheet:.0f} sheets/s | - |")
+    print()
+    print(f"| flow PNG deflate level ({side}px flow images) | encode ms/image | bytes/image after zstd |")
+    print("|---|---|---|")
+    for level, ms, nbytes in png_levels:
+        print(f"| {level}{' (used)' if level == 1 else ''} | {ms:.2f} | {nbytes} |")
 
 
 if __name__ == "__main__":

@@ -98,8 +98,8 @@ def encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
 
 
 def encode_png(rgb: np.ndarray) -> bytes:
-    # Level 1: the zstd chunk recompresses anyway; measured on 112 px flow images, level 3 cost
-    # 40 % more encode time for 6 % fewer bytes in the file (benchmarks/bench_mcap.py section).
+    # Level 1: the zstd chunk recompresses anyway; on 112 px flow images level 3 took ~1.5x the
+    # encode time for bytes within ~10 % after zstd (docs/performance.md, MCAP section).
     ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, 1])
     if not ok:
         raise ValueError(f"cannot PNG-encode an image of shape {rgb.shape}")
