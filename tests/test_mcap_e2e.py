@@ -124,3 +124,21 @@ def test_dataset_export_and_preview(built_dataset: Path, tmp_path: Path, capsys)
     assert code == 0, err
     sheet = cv2.imread(str(png))
     assert sheet.shape[1] == 10 * 112 + 9 * 4  # rows of 10 tiles of 112 px, 4 px apart
+
+
+def test_synthetic_drive_uses_its_camera_log(synth_root: Path, tmp_path: Path, capsys) -> None:
+    drive = synth_root / "RECORD1" / "DRIVE1"
+    log = drive / "processed_data" / "logs" / "log_camera1.txt"
+    t0 = {int(f): int(t) for f, t in (line.split()[1:3] for line in log.read_text().splitlines())}
+    out = tmp_path / "drive.mcap"
+    code, _, err = run_cli(["export-mcap", drive, "--out", out, "--start", 10, "--end", 19,
+                            "--quiet"], capsys)
+    assert code == 0, err
+    c = read_mcap(out)
+    # The log's t_0 is in microseconds (100 ms apart): log times are those instants in ns.
+    assert [m.log_time for m in c.topic("/camera/image")] == [t0[f] * 1000 for f in range(10, 20)]
+    assert "camera log t_0 in us" in dict(c.metadata)["lcprep.drive"]["clock"]
+    code, _, err = run_cli(["export-mcap", drive, "--out", out, "--start", 10, "--end", 19,
+                            "--clock", "frames", "--quiet"], capsys)
+    assert [m.log_time for m in read_mcap(out).topic("/camera/image")] == [
+        f * 100_000_000 for f in range(10, 20)]

@@ -71,7 +71,8 @@ LABEL_SCHEMA: dict = {
         "padding_fraction": {"type": "number"},
         "interpolated": {"type": "boolean"},
         "event_type": {"type": "string"},
-        "source_time": _TIME,
+        "source_time": dict(_TIME, description="the frame's time in its drive at 10 Hz "
+                            "(frame index x 100 ms), not this file's timeline"),
     },
 }
 
