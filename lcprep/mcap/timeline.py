@@ -1,16 +1,17 @@
 """Log times of label frames, in integer nanoseconds.
 
-Two clocks:
+Two clocks, and a choice between them:
 
-* ``frames`` (default): ``t = frame * 10**9 // fps`` with PREVENTION's 10 Hz, i.e. frame 0 at
+* ``frames``: ``t = frame * 10**9 // fps`` with PREVENTION's 10 Hz, i.e. frame 0 at
   1970-01-01T00:00:00 in Foxglove and 100 ms per frame. Reproducible, and a frame number can be read
   straight off the timeline (seconds * 10).
 * ``camera-log``: ``t_0`` of ``logs/log_camera1.txt``. Its units are not documented, so they are
   inferred from the median spacing of consecutive frames, which must be close to 1/fps in one of
   ns, us or ms (within a factor of 3); otherwise the clock is refused with the spacing it saw.
 
-``auto`` takes the camera log when the drive has one that is strictly increasing and covers every
-exported frame, and the frame clock otherwise; the export records which clock it used.
+``auto`` (the CLI's default) takes the camera log when the drive has one that is strictly
+increasing and covers every exported frame, and the frame clock otherwise; the export records
+which clock it used.
 """
 
 from __future__ import annotations
