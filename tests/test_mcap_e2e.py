@@ -142,3 +142,21 @@ def test_synthetic_drive_uses_its_camera_log(synth_root: Path, tmp_path: Path, c
                             "--clock", "frames", "--quiet"], capsys)
     assert [m.log_time for m in read_mcap(out).topic("/camera/image")] == [
         f * 100_000_000 for f in range(10, 20)]
+
+
+def test_export_and_preview_never_import_torch(drive_dir: Path, tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    code = f"""
+import sys
+sys.modules["torch"] = None  # any import of torch now raises ImportError
+from lcprep.cli import main
+main(["export-mcap", {str(drive_dir)!r}, "--out", {str(tmp_path / "d.mcap")!r}, "--end", "5", "--quiet"])
+main(["preview", {str(drive_dir)!r}, "--frame", "3", "--out", {str(tmp_path / "f.png")!r}])
+import lcprep.mcap.samples, lcprep.mcap.readback, lcprep.preview
+assert "torch" not in [m for m in sys.modules if sys.modules[m] is not None]
+"""
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "d.mcap").is_file() and (tmp_path / "f.png").is_file()
