@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 from lctrain_fixtures import write_dataset
+from servers import http_server  # noqa: F401  (fixture)
 from torch.utils.data import DataLoader
 
 from lcprep.errors import ConfigError, FormatError, MissingInputError
@@ -95,3 +96,11 @@ def test_manifest_gives_counts_and_urls(ds):
     assert info.counts("train") == [10, 10, 10]
     assert [s.file for s in info.split_shards("train")] == [f"train-{i:06d}.tar" for i in range(5)]
     assert len(info.sha256) == 64
+
+
+def test_streams_from_an_http_url(http_server):  # noqa: F811 (pytest fixture by name)
+    write_dataset(http_server.root / "ds", n_train=6, n_val=2, train_shards=2, val_shards=1, horizon=6, size=16)
+    info = load_manifest(f"{http_server.url}/ds")
+    assert info.shards[0].url.startswith("http://127.0.0.1")
+    keys, _ = _keys(info, 0, 1, 2, epoch=0)
+    assert len(set(keys)) == 6

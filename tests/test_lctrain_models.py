@@ -140,3 +140,24 @@ def test_multiplier_needs_a_unit_b_per_stage():
     with pytest.raises(ValueError, match="more than 1 units"):
         SpatioTemporalMultiplier(layers=(1, 1, 1, 1), width=8)
     assert ResNet((1, 1, 1, 1), width=8)(torch.zeros(1, 3, 112, 112)).shape == (1, 3)
+
+
+def test_pretrained_files_reach_the_multiplier_streams(tmp_path):
+    from lcprep.errors import ConfigError
+    from lctrain.bundle import ModelConfig, PretrainedSpec, build_parts, load_weights
+
+    torch.manual_seed(1)
+    rgb_file = tmp_path / "r.pth"
+    imagenet = ResNet((2, 2, 2, 2), width=8, num_classes=1000).state_dict()
+    torch.save({"state_dict": imagenet}, rgb_file)
+    parts = build_parts(ModelConfig("multiplier", width=0.125, resnet_layers=(2, 2, 2, 2)))
+    notes = load_weights(parts, PretrainedSpec(rgb=str(rgb_file), flow_from_rgb=True))
+    net = parts["multiplier"]
+    assert torch.equal(net.appearance.layer2[1].conv2.weight, imagenet["layer2.1.conv2.weight"])
+    assert torch.equal(net.motion.conv1.weight, cross_modality_conv1(imagenet["conv1.weight"], 20))
+    assert any("cross-modality" in n for n in notes)
+    with pytest.raises(ConfigError, match="use --model multiplier"):
+        load_weights(build_parts(ModelConfig("disjoint", width=0.125)), PretrainedSpec(rgb=str(rgb_file)))
+    (tmp_path / "junk.pth").write_bytes(b"not a torch file")
+    with pytest.raises(ConfigError, match="cannot load"):
+        load_weights(parts, PretrainedSpec(rgb=str(tmp_path / "junk.pth")))
