@@ -474,7 +474,7 @@ def _plan_lane_changes(vehicles: list[VehiclePlan], occupancy: Occupancy,
                     break
                 m = _random_maneuver(rng, cfg, v, int(later[0]))
                 if m is not None and _accept(v, m, occupancy, camera, road, cfg):
-                    cursor = m.ff + 20
+                    cursor = m.ff + 8
                     break
                 f0 = int(later[0]) + 3
             else:
