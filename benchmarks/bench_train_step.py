@@ -80,14 +80,14 @@ def main() -> None:
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else platform.processor() or platform.machine()
     print(f"# {name}; {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads, "
           f"amp={a.amp and device.type == 'cuda'}, width {a.width}, python {sys.version.split()[0]}")
-    print("| model | batch | input | train samples/s |")
-    print("|---|---|---|---|")
+    print("| model | batch | input | train samples/s | s per step |")
+    print("|---|---|---|---|---|")
     for model in a.models.split(","):
         b = a.batch_multiplier if model == "multiplier" else a.batch
         shape = f"T={a.frames} x (3+20) x 112^2" if model == "multiplier" else {"spatial": "3 x 112^2", "temporal": "20 x 112^2",
                                                                                    "disjoint": "3 + 20 x 112^2"}[model]
         rate = bench(model, b, a.steps, a.warmup, device, a.amp, a.frames, a.width)
-        print(f"| {model} | {b} | {shape} | {rate:.1f} |", flush=True)
+        print(f"| {model} | {b} | {shape} | {rate:.3g} | {b / rate:.2f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -161,3 +161,24 @@ def test_pretrained_files_reach_the_multiplier_streams(tmp_path):
     (tmp_path / "junk.pth").write_bytes(b"not a torch file")
     with pytest.raises(ConfigError, match="cannot load"):
         load_weights(parts, PretrainedSpec(rgb=str(tmp_path / "junk.pth")))
+
+
+@pytest.mark.parametrize("horizon", [20, 30, 40])
+def test_every_model_runs_on_its_inputs_at_each_paper_horizon(horizon):
+    import numpy as np
+    from lctrain_fixtures import pattern
+
+    from lcprep.sample import Sample
+    from lctrain.bundle import ModelConfig, build_parts, fused_probs, part_logits
+    from lctrain.transforms import InputSpec, ModelInputs
+
+    rgb, flow = pattern(2, 40, 112, np.random.default_rng(0))
+    sample = Sample("k", rgb, flow, 2, {})
+    for model in ("disjoint", "multiplier", "spatial", "temporal"):
+        item = ModelInputs(InputSpec(model, horizon=horizon, frames=2))(sample, np.random.default_rng(0))
+        batch = {k: v.unsqueeze(0) for k, v in item.items() if isinstance(v, torch.Tensor)}
+        parts = build_parts(ModelConfig(model, width=0.125, resnet_layers=(2, 2, 2, 2)))
+        with torch.no_grad():
+            logits = [x for n, m in parts.items() for x in part_logits(n, m.eval(), batch)]
+        assert all(x.shape == (1, 3) for x in logits)
+        assert fused_probs(logits).sum().item() == pytest.approx(1.0, abs=1e-5)
