@@ -250,3 +250,22 @@ def test_summary_text_lists_topics_and_metadata(drive: Drive, tmp_path: Path) ->
     assert "chunks ['zstd']" in text and "0.9 s" in text
     assert "/camera/image" in text and "10  foxglove.CompressedImage [protobuf]" in text
     assert "metadata lcprep.drive:" in text and "drive=r1d1" in text
+
+
+def test_no_decodable_frame_is_an_error_and_decoding_stops_at_the_range(drive: Drive,
+                                                                         tmp_path: Path) -> None:
+    from lcprep.errors import VideoError
+
+    out = tmp_path / "drive.mcap"
+    with pytest.raises(VideoError, match=r"r1d1: no decodable frame in 2\.\.4"):
+        export_drive(drive, out, start=2, end=4, frames=frames_of(drive, unreadable=(2, 3, 4)))
+    assert not out.exists()
+    pulled = []
+
+    def counting():
+        for f, img in frames_of(drive):
+            pulled.append(f)
+            yield f, img
+
+    export_drive(drive, out, start=0, end=4, frames=counting())
+    assert pulled == [0, 1, 2, 3, 4, 5]  # the first frame past the range ends the decode

@@ -191,7 +191,9 @@ def _sequential(frames: FrameSource, span: range) -> Iterator[tuple[int, np.ndar
     expect = span.start
     for frame, image in frames:
         frame = int(frame)
-        if frame < expect or frame >= span.stop:
+        if frame >= span.stop:
+            break  # never decode past the range
+        if frame < expect:
             continue
         while expect < frame:
             yield expect, None
