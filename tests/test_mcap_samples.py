@@ -301,3 +301,25 @@ def test_json_schemas_are_ones_foxglove_parses(dataset, tmp_path: Path) -> None:
     for m in read_mcap(out).topic("/sample/label"):
         assert set(m.value) <= set(LABEL_SCHEMA["properties"])
         assert None not in m.value.values()
+
+
+def test_broken_sample_names_its_shard_and_leaves_no_file(tmp_path: Path) -> None:
+    from lcprep.errors import FormatError
+
+    root = make_dataset(tmp_path / "build")
+    key, label, split, event, speed = SPECS[2]  # the only sample of val-000000.tar
+    rgb, flow = sample_arrays(speed)
+    meta = meta_for(key, label, split, event)
+    meta["boxes"] = meta["boxes"][:-1]  # one box short
+    enc = encode_sample(key, rgb, quantise_flow(flow, BOUND), label, meta)
+    buf = io.BytesIO()
+    write_tar(buf, [(key, [(k, v) for k, v in enc.items() if k != "__key__"])])
+    (root / "val-000000.tar").write_bytes(buf.getvalue())
+    ds = open_dataset(root)
+    out = tmp_path / "out" / "samples.mcap"
+    with pytest.raises(FormatError, match=r"val-000000\.tar: expected 6 boxes .* got '.*: 5 boxes'"):
+        export_samples(ds, select(ds), out)
+    assert not out.parent.exists() or list(out.parent.iterdir()) == []
+    (root / "val-000000.tar").write_bytes(b"not a tar")
+    with pytest.raises(FormatError, match=r"val-000000\.tar: expected a readable tar shard"):
+        export_samples(ds, select(ds, keys=[key]), out)

@@ -74,15 +74,16 @@ def _label_record(sample: Sample, index: int, step: int, period_ns: int) -> dict
     })
 
 
-def _check(sample: Sample, entry: Entry) -> None:
+def _check(sample: Sample, where: Path) -> None:
+    """The fields the export draws from must agree with the arrays, or the error names the shard."""
     m = sample.meta
     n = int(m.get("n_frames", 0))
     for name in ("boxes", "roi_boxes"):
         if len(m.get(name) or ()) != n:
-            raise FormatError(entry.shard, None, f"{sample.key}: {len(m.get(name) or ())} {name}",
+            raise FormatError(where, None, f"{sample.key}: {len(m.get(name) or ())} {name}",
                               f"{n} {name} (one per frame, n_frames={n})")
     if sample.rgb.shape[0] != n or sample.flow.shape[0] != n - 1:
-        raise FormatError(entry.shard, None, f"{sample.key}: rgb {sample.rgb.shape} flow "
+        raise FormatError(where, None, f"{sample.key}: rgb {sample.rgb.shape} flow "
                           f"{sample.flow.shape}", f"{n} frames and {n - 1} flow fields")
 
 
@@ -157,7 +158,7 @@ def export_samples(
             except (ValueError, KeyError) as exc:
                 raise FormatError(ds.root / entry.shard, None, entry.key,
                                   f"a decodable sample ({exc})") from exc
-            _check(sample, entry)
+            _check(sample, ds.root / entry.shard)
             end = write_sample(out, sample, index, cursor, entry.shard, flow_scale, period,
                                jpeg_quality)
             result.keys.append(sample.key)
