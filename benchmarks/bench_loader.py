@@ -32,11 +32,18 @@ from lctrain.data import ShardStream, make_loader  # noqa: E402
 from lctrain.manifest import load_manifest  # noqa: E402
 from lctrain.transforms import InputSpec, ModelInputs  # noqa: E402
 
+REPEAT = 2
+
 
 def timed(fn) -> tuple[int, float]:
-    t = time.perf_counter()
-    n = fn()
-    return n, time.perf_counter() - t
+    """Best of REPEAT runs: on a shared machine the fastest run is the least disturbed one."""
+    best = None
+    for _ in range(REPEAT):
+        t = time.perf_counter()
+        n = fn()
+        dt = time.perf_counter() - t
+        best = dt if best is None else min(best, dt)
+    return n, best
 
 
 def raw_tar(urls) -> int:
@@ -78,7 +85,10 @@ def main() -> None:
     ap.add_argument("--workers", default="0,1,2")
     ap.add_argument("--models", default="disjoint,multiplier")
     ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--repeat", type=int, default=2, help="report the best of this many runs")
     a = ap.parse_args()
+    global REPEAT
+    REPEAT = a.repeat
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
         if a.dataset:
@@ -92,7 +102,8 @@ def main() -> None:
         urls = [s.url for s in info.split_shards("train")]
         mb = sum(os.path.getsize(u) for u in urls) / 1e6
         print(f"# {platform.machine()} {os.cpu_count()} cores, torch {torch.__version__}; {len(urls)} shards, "
-              f"{info.split_samples('train')} samples, {mb:.1f} MB, stored horizon {info.horizon}, flow {a.flow_codec}")
+              f"{info.split_samples('train')} samples, {mb:.1f} MB, stored horizon {info.horizon}, flow {a.flow_codec}, "
+          f"best of {a.repeat}, load average {os.getloadavg()[0]:.1f}")
         print("| stage | workers | samples/s | samples/s per worker |")
         print("|---|---|---|---|")
         wds_samples(urls)  # warm the page cache

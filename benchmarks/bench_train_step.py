@@ -79,7 +79,8 @@ def main() -> None:
     device = torch.device(a.device)
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else platform.processor() or platform.machine()
     print(f"# {name}; {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads, "
-          f"amp={a.amp and device.type == 'cuda'}, width {a.width}, python {sys.version.split()[0]}")
+          f"amp={a.amp and device.type == 'cuda'}, width {a.width}, python {sys.version.split()[0]}, "
+          f"load average {os.getloadavg()[0]:.1f}")
     print("| model | batch | input | train samples/s | s per step |")
     print("|---|---|---|---|---|")
     for model in a.models.split(","):

@@ -35,9 +35,21 @@ def build_report(cm, classes: Sequence[str], train_counts: Sequence[int], cfg, *
         "metrics": summarise(cm, classes),
         "majority_baseline": majority_baseline(train_counts, cm, classes),
         "config": cfg.to_dict(),
+        "versions": versions(),
         "note": "accuracy alone misleads on this class balance: compare balanced accuracy and macro-F1 "
                 "with the majority-class baseline",
     }
+
+
+def versions() -> dict[str, str]:
+    import platform
+
+    import torch
+
+    from lcprep._version import __version__
+
+    return {"lctrain": __version__, "torch": torch.__version__, "numpy": np.__version__,
+            "opencv": cv2.__version__, "python": platform.python_version()}
 
 
 def write_json(obj, path: str | Path) -> None:

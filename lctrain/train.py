@@ -119,6 +119,7 @@ class Trainer:
             "best_macro_f1": self.best,
             "rng": checkpoint.rng_state(),
             "notes": self.notes,
+            "versions": report.versions(),
         }
 
     def restore(self, state: dict) -> None:
