@@ -371,17 +371,35 @@ def _complete(sample: dict, shard: str) -> dict:
 
 
 def iter_tar_samples(
-    path: str | os.PathLike, *, max_member_bytes: int = DEFAULT_MAX_MEMBER_BYTES, name: str | None = None
+    path: str | os.PathLike, *, max_member_bytes: int = DEFAULT_MAX_MEMBER_BYTES, name: str | None = None,
+    storage_options: dict | None = None,
 ) -> Iterator[dict]:
-    """Samples (``{"__key__", "__url__", member type: bytes}``) of one local, already verified shard.
+    """Samples (``{"__key__", "__url__", member type: bytes}``) of one shard, read as a stream.
 
+    ``path`` is a local file (verified by :class:`RemoteDataset`) or a URL read as it comes.
     Nothing is extracted to disk. Only regular-file members with contract types are read; links,
     folders, devices, escaping names, oversize members, repeated members and samples split across
     the tar are errors naming the shard and the member.
     """
     shard = name or str(path)
+    if is_url(path):
+        fs, inner = filesystem(str(path), storage_options)
+        try:
+            raw = _open_read(fs, inner)
+        except Exception as exc:
+            raise as_lcprep_error(str(path), exc) from exc
+    else:
+        try:
+            raw = open(path, "rb")  # noqa: SIM115 - closed below, with the tar
+        except FileNotFoundError:
+            raise MissingInputError(f"{shard}: not found") from None
+    with raw:
+        yield from _tar_stream_samples(raw, shard, max_member_bytes)
+
+
+def _tar_stream_samples(raw: BinaryIO, shard: str, max_member_bytes: int) -> Iterator[dict]:
     try:
-        tf = tarfile.open(path, mode="r:")  # noqa: SIM115 - closed below; plain tar only, no decompressor
+        tf = tarfile.open(fileobj=raw, mode="r|")  # noqa: SIM115 - closed below; plain tar only, no decompressor
     except (tarfile.TarError, OSError) as exc:
         raise IntegrityError(f"{shard}: not a readable tar ({exc})") from exc
     done: set[str] = set()

@@ -242,3 +242,12 @@ def test_pipeline_stage_reads_what_a_webdataset_pipeline_hands_it(dataset: Path)
     urls = [{"url": str(p)} for p in remote.open_dataset(dataset).shard_paths("val")]
     keys = [s["__key__"] for s in remote.safe_tarfile_to_samples(urls)]
     assert keys == ["r1d2-v000000-en-f000100", "r1d2-v000001-en-f000101"]
+
+
+def test_a_shard_can_be_streamed_from_a_url_with_the_same_checks(dataset: Path, http_server):
+    shutil.copytree(dataset, http_server.root / "ds")
+    urls = [{"url": f"{http_server.url}/ds/train-{i:06d}.tar"} for i in range(3)]
+    assert len(list(remote.safe_tarfile_to_samples(urls))) == 5
+    (http_server.root / "evil.tar").write_bytes(tar_bytes([*GOOD[:3], ("k1.pickle", b"x")]))
+    with pytest.raises(IntegrityError, match="never decodes"):
+        list(remote.iter_tar_samples(f"{http_server.url}/evil.tar"))
