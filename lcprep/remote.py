@@ -20,6 +20,7 @@ import json
 import os
 import re
 import shutil
+import subprocess
 import tarfile
 import tempfile
 import weakref
@@ -55,7 +56,13 @@ class RemoteError(LcprepError):
 
 
 def is_url(location: str | os.PathLike) -> bool:
-    return "://" in str(location)
+    return "://" in str(location) or is_pipe(location)
+
+
+def is_pipe(location: str | os.PathLike) -> bool:
+    """``pipe:CMD``: WebDataset's convention for "the bytes a shell command prints" (the user's own
+    command, e.g. ``pipe:curl -sf https://host/ds``; file names appended to it are checked safe)."""
+    return str(location).startswith("pipe:")
 
 
 def join(base: str | os.PathLike, *names: str) -> str:
@@ -88,6 +95,41 @@ def _open_read(fs, path: str) -> BinaryIO:
     # Plain web servers often ignore Range; a streaming file (block_size=0) never needs it.
     kwargs: dict[str, Any] = {"block_size": 0} if is_http_fs(fs) else {}
     return fs.open(path, "rb", **kwargs)
+
+
+class _PipeReader:
+    """Read the standard output of a ``pipe:`` command; a failed command is an error on close."""
+
+    def __init__(self, url: str):
+        self.url = url
+        self.proc = subprocess.Popen(url[len("pipe:"):], shell=True, stdout=subprocess.PIPE)
+
+    def read(self, n: int = -1) -> bytes:
+        return self.proc.stdout.read(n)
+
+    def close(self, failed: bool = False) -> None:
+        if self.proc.poll() is None and not failed:
+            self.proc.stdout.read(1 << 20)  # tar padding a reader left; lets the command finish
+        self.proc.stdout.close()
+        if failed and self.proc.poll() is None:
+            self.proc.kill()
+        rc = self.proc.wait()
+        if rc != 0 and not failed:
+            raise RemoteError(f"{self.url}: the command exited with status {rc}")
+
+    def __enter__(self) -> _PipeReader:
+        return self
+
+    def __exit__(self, exc_type, *exc) -> None:
+        self.close(failed=exc_type is not None)
+
+
+def open_url(url: str, storage_options: dict | None = None) -> BinaryIO:
+    """A binary stream of the object at ``url`` (fsspec URL, local path or ``pipe:`` command)."""
+    if is_pipe(url):
+        return _PipeReader(str(url))  # type: ignore[return-value]
+    fs, path = filesystem(url, storage_options)
+    return _open_read(fs, path)
 
 
 def as_lcprep_error(url: str, exc: Exception) -> LcprepError:
@@ -129,9 +171,8 @@ def remote_size(url: str, storage_options: dict | None = None) -> int | None:
 
 def read_bytes(url: str, max_bytes: int = MAX_JSON_BYTES, storage_options: dict | None = None) -> bytes:
     """The whole object at ``url``; more than ``max_bytes`` is an error, not a memory blow-up."""
-    fs, path = filesystem(url, storage_options)
     try:
-        with _open_read(fs, path) as f:
+        with open_url(url, storage_options) as f:
             data = f.read(max_bytes + 1)
     except Exception as exc:
         raise as_lcprep_error(url, exc) from exc
@@ -153,11 +194,10 @@ def file_digest(path: str | os.PathLike) -> tuple[int, str]:
 
 def url_digest(url: str, storage_options: dict | None = None) -> tuple[int, str]:
     """(size, sha256 hex) of the object at ``url``, streamed."""
-    fs, path = filesystem(url, storage_options)
     h = hashlib.sha256()
     size = 0
     try:
-        with _open_read(fs, path) as f:
+        with open_url(url, storage_options) as f:
             while chunk := f.read(CHUNK):
                 h.update(chunk)
                 size += len(chunk)
@@ -185,14 +225,13 @@ def fetch(
     """
     dest = Path(dest)
     dest.parent.mkdir(parents=True, exist_ok=True)
-    fs, path = filesystem(url, storage_options)
     fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".part", dir=dest.parent)
     h = hashlib.sha256()
     got = 0
     try:
         with os.fdopen(fd, "wb") as out:
             try:
-                with _open_read(fs, path) as f:
+                with open_url(url, storage_options) as f:
                     while chunk := f.read(CHUNK):
                         got += len(chunk)
                         if got > size and not check:
@@ -383,9 +422,8 @@ def iter_tar_samples(
     """
     shard = name or str(path)
     if is_url(path):
-        fs, inner = filesystem(str(path), storage_options)
         try:
-            raw = _open_read(fs, inner)
+            raw = open_url(str(path), storage_options)
         except Exception as exc:
             raise as_lcprep_error(str(path), exc) from exc
     else:
@@ -483,7 +521,7 @@ class RemoteDataset:
         self.manifest = manifest
         self.manifest_bytes = manifest_bytes
         self.storage_options = storage_options
-        self.local = not is_url(url) or is_local_fs(filesystem(url, storage_options)[0])
+        self.local = not is_url(url) or (not is_pipe(url) and is_local_fs(filesystem(url, storage_options)[0]))
         self._verified: dict[str, Path] = {}
         self._tmp: str | None = None
         if self.local:

@@ -251,3 +251,14 @@ def test_a_shard_can_be_streamed_from_a_url_with_the_same_checks(dataset: Path, 
     (http_server.root / "evil.tar").write_bytes(tar_bytes([*GOOD[:3], ("k1.pickle", b"x")]))
     with pytest.raises(IntegrityError, match="never decodes"):
         list(remote.iter_tar_samples(f"{http_server.url}/evil.tar"))
+
+
+def test_a_pipe_command_dataset_is_fetched_and_verified_like_any_url(dataset: Path, tmp_path: Path):
+    url = f"pipe:cat {dataset}"  # WebDataset's convention: the bytes a command prints
+    with remote.open_dataset(url) as ds:
+        assert [p.read_bytes() for p in ds.shard_paths("val")] == [(dataset / "val-000000.tar").read_bytes()]
+    _tamper(dataset / "train-000000.tar")
+    with remote.open_dataset(url) as ds, pytest.raises(IntegrityError, match=r"train-000000\.tar: sha256"):
+        ds.shard_paths("train")
+    with pytest.raises(remote.RemoteError, match="exited with status"):
+        remote.open_dataset(f"pipe:cat {tmp_path / 'nothing'}")
