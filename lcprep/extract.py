@@ -134,6 +134,19 @@ def _assemble(st: _State, job: _Job) -> Extracted:
     )
 
 
+def _contiguous(frames: Iterable[tuple[int, np.ndarray | None]]) -> Iterator[tuple[int, np.ndarray | None]]:
+    """Frames in order with no index missing: a frame the source skipped counts as unreadable."""
+    expect = None
+    for f, frame in frames:
+        if expect is not None:
+            if f < expect:
+                raise ValueError(f"frames out of order: {f} after {expect - 1}")
+            for g in range(expect, f):
+                yield g, None
+        yield f, frame
+        expect = f + 1
+
+
 def extract(
     frames: Iterable[tuple[int, np.ndarray | None]],
     windows: Sequence[Window],
@@ -153,7 +166,7 @@ def extract(
     stats = stats if stats is not None else ExtractStats()
     todo = sorted(windows, key=lambda w: (w.first, w.last, w.key))
     nxt = 0
-    for f, frame in frames:
+    for f, frame in _contiguous(frames):
         if nxt < len(todo) and todo[nxt].first < f:
             w = todo[nxt]
             raise ValueError(f"frames start at {f}, after the first frame {w.first} of window {w.key}")

@@ -24,6 +24,7 @@ import json
 import math
 import os
 import tarfile
+from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -138,16 +139,22 @@ class BlobWriter:
 
 
 class BlobReader:
-    """Reads samples back from the blobs of a units folder, keeping files open between reads."""
+    """Reads samples back from the blobs of a units folder, keeping up to ``max_open`` files open
+    (samples are read in shuffled order, from every unit; a build may have thousands of units)."""
 
-    def __init__(self, folder: str | Path):
+    def __init__(self, folder: str | Path, max_open: int = 128):
         self.folder = Path(folder)
-        self._open: dict[str, BinaryIO] = {}
+        self.max_open = max(1, max_open)
+        self._open: OrderedDict[str, BinaryIO] = OrderedDict()
 
     def members(self, entry: Entry) -> list[tuple[str, bytes]]:
         f = self._open.get(entry.blob)
         if f is None:
+            if len(self._open) >= self.max_open:
+                self._open.popitem(last=False)[1].close()
             f = self._open[entry.blob] = open(self.folder / entry.blob, "rb")  # noqa: SIM115 (closed in close())
+        else:
+            self._open.move_to_end(entry.blob)
         out = []
         for name, offset, length in entry.members:
             f.seek(offset)

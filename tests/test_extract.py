@@ -137,3 +137,11 @@ def test_frames_starting_after_a_window_are_a_programming_error():
     frames = make_frames(20)
     with pytest.raises(ValueError, match="after the first frame"):
         list(extract(((i, frames[i]) for i in range(5, 20)), [window(1, 8, 5)], (1,), S, FLOW, BOUND))
+
+
+def test_a_frame_the_source_skips_counts_as_unreadable():
+    frames = make_frames(30)
+    source = ((i, frames[i]) for i in range(30) if i != 12)
+    out = list(extract(source, [window(1, 10, 5), window(1, 14, 5)], (1,), S, FLOW, BOUND))
+    assert [type(o).__name__ for o in out] == ["Extracted", "Failed"]
+    assert out[1].reason == "unreadable-frame" and "12" in out[1].detail

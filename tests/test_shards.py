@@ -136,3 +136,15 @@ def test_blob_roundtrip_pack_and_resume(tmp_path):
     infos3, kept3 = pack(out, plans, reader, resume=True)
     assert kept3 == len(infos) - 1 and infos3 == infos
     reader.close()
+
+
+def test_blob_reader_keeps_a_bounded_number_of_files_open(tmp_path):
+    entries_ = []
+    for u in range(5):
+        atomic_write(tmp_path / f"u{u}.bin", lambda f, u=u: entries_.append(
+            BlobWriter(f, f"u{u}.bin").add("d", "train", 0, {"__key__": f"k{u}", "cls": str(u).encode()})))
+    reader = BlobReader(tmp_path, max_open=2)
+    for e in entries_ + entries_[::-1]:
+        assert reader.members(e) == [("cls", e.key[1:].encode())]
+        assert len(reader._open) <= 2
+    reader.close()
