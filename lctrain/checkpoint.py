@@ -39,6 +39,22 @@ def save(path: str | Path, state: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
+def keep_as(src: str | Path, dst: str | Path) -> None:
+    """Make dst the same checkpoint as src, atomically: a hard link where the filesystem allows
+    (a full-size disjoint checkpoint is ~0.5 GB; the next save of src replaces src's name, not the
+    linked file), else a copy."""
+    src, dst = Path(src), Path(dst)
+    tmp = dst.with_name(dst.name + ".tmp")
+    tmp.unlink(missing_ok=True)
+    try:
+        os.link(src, tmp)
+    except OSError:
+        import shutil
+
+        shutil.copyfile(src, tmp)
+    os.replace(tmp, dst)
+
+
 def load(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():

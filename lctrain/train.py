@@ -259,7 +259,7 @@ def _fit(cfg: FitConfig, device: torch.device, d: Dist) -> dict:
             state = trainer.state(epoch)
             checkpoint.save(last, state)
             if improved:
-                checkpoint.save(out / "best.pt", state)
+                checkpoint.keep_as(last, out / "best.pt")
             _write_history(trainer.history, out / "metrics.jsonl")
             report.write_png(report.curves_png(trainer.history), out / "curves.png")
             v = record["val"]

@@ -48,6 +48,9 @@ def test_tiny_dataset_overfits_and_writes_the_run(ds, tmp_path):
         img = cv2.imread(str(out / png))
         assert img is not None and img.shape[0] > 100
     state = checkpoint.load(out / "best.pt")
+    f1 = [h["val"]["macro_f1"] for h in history]
+    assert state["epoch"] == f1.index(max(f1)) + 1  # best.pt kept from the best epoch, not the last
+    assert checkpoint.load(out / "last.pt")["epoch"] == 8
     assert state["manifest_sha256"] == rep["manifest_sha256"] and state["config"]["model"] == "disjoint"
     assert set(state["optimizers"]) == {"spatial", "temporal"}  # each stream its own optimiser
     assert not list(out.glob("*.tmp"))
