@@ -19,6 +19,8 @@ import multiprocessing
 import os
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
@@ -327,20 +329,58 @@ def _rebuild(module: str, name: str, message: str) -> LcprepError:
     return exc
 
 
+class WorkerDied(LcprepError):
+    """A worker process ended without a result (killed, out of memory): the build stops instead of
+    waiting for it forever. Finished units are committed; ``--resume`` continues from them."""
+
+
 class ProcessEngine:
-    """``--workers N``: N spawned local processes (spawn, not fork: OpenCV and threads are safe)."""
+    """``--workers N``: N spawned local processes (spawn, not fork: OpenCV and threads are safe).
+
+    concurrent.futures rather than multiprocessing.Pool: a Pool waits forever for the task of a
+    worker that was killed; the executor reports it (WorkerDied). At most 2N units are queued.
+    """
 
     def __init__(self, workers: int):
         self.workers = max(1, int(workers))
 
     def map(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
         ctx = multiprocessing.get_context("spawn")
-        with ctx.Pool(self.workers, initializer=_init_worker) as pool:
-            for status, value in pool.imap_unordered(_guarded, ((fn, i) for i in items)):
-                if status == "error":
-                    pool.terminate()
-                    raise _rebuild(*value)
-                yield value
+        ex = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker)
+        todo = iter(items)
+        pending: dict[Future, Any] = {}
+
+        def fill() -> None:
+            while len(pending) < 2 * self.workers:
+                item = next(todo, _END)
+                if item is _END:
+                    return
+                pending[ex.submit(_guarded, (fn, item))] = item
+
+        try:
+            fill()
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    item = pending.pop(fut)
+                    try:
+                        status, value = fut.result()
+                    except BrokenProcessPool:
+                        name = getattr(item, "unit_id", repr(item)[:60])
+                        raise WorkerDied(
+                            f"a worker process died while running {name} (killed or out of memory); "
+                            "finished units are kept: rerun with --resume"
+                        ) from None
+                    if status == "error":
+                        raise _rebuild(*value)
+                    yield value
+                fill()
+        finally:
+            # Units already running finish and commit (useful to --resume); queued ones are dropped.
+            ex.shutdown(wait=True, cancel_futures=True)
+
+
+_END = object()
 
 
 def default_workers() -> int:

@@ -66,3 +66,19 @@ def test_a_unit_with_a_truncated_blob_is_redone(tmp_path):
     assert load_unit(tmp_path, "r1d1-000000") is None
     marker.write_text("{half")
     assert load_unit(tmp_path, "r1d1-000000") is None
+
+
+def _die(x: int) -> int:
+    if x == 2:
+        import os
+        import signal
+
+        os.kill(os.getpid(), signal.SIGKILL)
+    return x
+
+
+def test_a_killed_worker_stops_the_map_instead_of_hanging():
+    from lcprep.engine import WorkerDied
+
+    with pytest.raises(WorkerDied, match="worker process died.*--resume"):
+        list(ProcessEngine(2).map(_die, [1, 2, 3]))
