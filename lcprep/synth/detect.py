@@ -62,13 +62,15 @@ def _contour(outline: np.ndarray, rng: np.random.Generator, width: int, height: 
 def detect(scn: Scenario) -> Truth:
     cfg = scn.config
     rng = _rng(scn.seed, scn.record, scn.drive, 4)
-    frames = np.arange(cfg.frames)
     segments: list[tuple[int, int, int]] = []  # (start, stop, vehicle index)
     for v in scn.vehicles:
-        seen = scn.detectable(v, frames)
+        lo, hi = max(v.first, 0), min(v.last, cfg.frames - 1)
+        if lo > hi:
+            continue
+        seen = scn.detectable(v, np.arange(lo, hi + 1))
         for a, b in _runs(seen):
             if b - a >= MIN_TRACK_FRAMES:
-                segments.append((a, b, v.index))
+                segments.append((lo + a, lo + b, v.index))
     segments.sort()
 
     by_index = {v.index: v for v in scn.vehicles}

@@ -132,9 +132,9 @@ class VehiclePlan:
         # A vehicle drives at its lane's speed and adapts to the new lane's speed while it
         # changes lane, so gaps inside a lane stay constant (no car drives through another).
         t = np.arange(self.first, self.last + 1)
-        v = np.full(t.shape, self.lane_speeds[self.lane])
-        for m, s in zip(self.maneuvers, self.lane_progress(t), strict=True):
-            v += s * (self.lane_speeds[m.to_lane] - self.lane_speeds[m.from_lane])
+        v = self.lane_speeds[self.lane] + _weighted_progress(
+            t, self.maneuvers,
+            [self.lane_speeds[m.to_lane] - self.lane_speeds[m.from_lane] for m in self.maneuvers])
         return self.z_first + np.concatenate([[0.0], np.cumsum(v[:-1])]) / fps
 
     def speed(self, frame: int) -> float:
@@ -147,9 +147,10 @@ class VehiclePlan:
     def x(self, frames: np.ndarray, road: Road) -> np.ndarray:
         """Lateral position of the vehicle's centre line (= middle of its rear bumper)."""
         t = np.asarray(frames, dtype=np.float64)
-        x = np.full(t.shape, float(road.lane_center(self.lane)))
-        for m, s in zip(self.maneuvers, self.lane_progress(frames), strict=True):
-            x += s * (float(road.lane_center(m.to_lane)) - float(road.lane_center(m.from_lane)))
+        x = float(road.lane_center(self.lane)) + _weighted_progress(
+            t, self.maneuvers,
+            [float(road.lane_center(m.to_lane) - road.lane_center(m.from_lane))
+             for m in self.maneuvers])
         amp, period, phase = self.wobble
         return x + amp * np.sin(2 * np.pi * t / period + phase) * self._wobble_taper(t)
 
@@ -157,8 +158,9 @@ class VehiclePlan:
         # No drift inside a manoeuvre, so the bumper is over the marking exactly at fe.
         g = np.ones_like(t)
         for m in self.maneuvers:
-            d = np.maximum(m.f0 - 5 - t, t - m.ff - 5)
-            g = np.minimum(g, np.clip(d / 10.0, 0.0, 1.0))
+            a, b = _span(t, m.f0 - 15, m.ff + 15)  # the taper is 1 outside this span
+            d = np.maximum(m.f0 - 5 - t[a:b], t[a:b] - m.ff - 5)
+            g[a:b] = np.minimum(g[a:b], np.clip(d / 10.0, 0.0, 1.0))
         return g
 
     def lane_mask(self, frames: np.ndarray, road: Road) -> np.ndarray:
@@ -198,6 +200,30 @@ class VehiclePlan:
             else:
                 right |= lit
         return left, right
+
+
+def _span(t: np.ndarray, lo: float, hi: float) -> tuple[int, int]:
+    """Slice [a, b) of the ascending array ``t`` holding lo <= t <= hi (all of t if unsorted)."""
+    if t.ndim != 1 or (len(t) > 1 and bool((np.diff(t) < 0).any())):
+        return 0, len(t) if t.ndim == 1 else 0
+    return int(np.searchsorted(t, lo, "left")), int(np.searchsorted(t, hi, "right"))
+
+
+def _weighted_progress(t: np.ndarray, maneuvers: list[Maneuver],
+                       weights: list[float]) -> np.ndarray:
+    """Sum over manoeuvres of weight x lateral progress; on ascending frames only the frames
+    inside each [f0, ff] are evaluated (progress is 0 before and 1 after)."""
+    t = np.asarray(t, dtype=np.float64)
+    out = np.zeros(t.shape)
+    ascending = t.ndim == 1 and not bool((np.diff(t) < 0).any())
+    for m, w in zip(maneuvers, weights, strict=True):
+        if not ascending:
+            out += w * lane_change_profile(m, t)
+            continue
+        a, b = int(np.searchsorted(t, m.f0, "left")), int(np.searchsorted(t, m.ff, "right"))
+        out[a:b] += w * lane_change_profile(m, t[a:b])
+        out[b:] += w
+    return out
 
 
 def lane_change_profile(m: Maneuver, frames: np.ndarray) -> np.ndarray:
@@ -301,55 +327,50 @@ def _frames(v: VehiclePlan) -> np.ndarray:
 
 
 class Occupancy:
-    """Every accepted vehicle's distance and lane mask per frame, as matrices.
+    """Every accepted vehicle's distance and lane mask per frame of its life.
 
-    Checking a candidate plan against all traffic is then a handful of vectorised operations,
-    which keeps gap acceptance cheap enough to try many start frames.
+    A check gathers only the vehicles alive at the same time into small matrices, so gap
+    acceptance stays cheap enough to try many start frames, and cost grows linearly with the
+    drive's length.
     """
 
-    def __init__(self, start: int, end: int, road: Road, fps: float):
-        self.start, self.end, self.road, self.fps = start, end, road, fps
-        n = end - start + 1
-        self.z = np.zeros((0, n))
-        self.mask = np.zeros((0, n), dtype=np.int64)
-        self.length = np.zeros(0)
-        self.rows: dict[int, int] = {}
+    def __init__(self, road: Road, fps: float):
+        self.road, self.fps = road, fps
+        self.rows: dict[int, tuple[int, int, np.ndarray, np.ndarray, float]] = {}
 
-    def _row(self, v: VehiclePlan) -> tuple[np.ndarray, np.ndarray]:
-        n = self.end - self.start + 1
-        z = np.zeros(n)
-        mask = np.zeros(n, dtype=np.int64)
+    def _row(self, v: VehiclePlan) -> tuple[int, int, np.ndarray, np.ndarray, float]:
         t = np.arange(v.first, v.last + 1)
-        z[t - self.start] = v.z(t, self.fps)
-        mask[t - self.start] = v.lane_mask(t, self.road)
-        return z, mask
+        return v.first, v.last, v.z(t, self.fps), v.lane_mask(t, self.road), v.shape.length
 
     def put(self, v: VehiclePlan) -> None:
-        z, mask = self._row(v)
-        if v.index in self.rows:
-            r = self.rows[v.index]
-            self.z[r], self.mask[r] = z, mask
-            return
-        self.rows[v.index] = len(self.length)
-        self.z = np.vstack([self.z, z])
-        self.mask = np.vstack([self.mask, mask])
-        self.length = np.append(self.length, v.shape.length)
+        self.rows[v.index] = self._row(v)
 
-    def conflicts(self, v: VehiclePlan, since: int | None = None) -> bool:
-        """True when v comes closer than SAFE_GAP to any other vehicle sharing a lane."""
-        lo = max(v.first, self.start if since is None else since) - self.start
-        hi = v.last - self.start + 1
-        if lo >= hi or not len(self.length):
+    def conflicts(self, v: VehiclePlan, since: int | None = None,
+                  until: int | None = None) -> bool:
+        """True when v comes closer than SAFE_GAP to any other vehicle sharing a lane
+        (between frames ``since`` and ``until``, default its whole life)."""
+        lo = v.first if since is None else max(v.first, since)
+        hi = v.last if until is None else min(v.last, until)
+        if lo > hi:
             return False
-        z, mask = self._row(v)
-        z, mask = z[lo:hi], mask[lo:hi]
-        shared = (self.mask[:, lo:hi] & mask) != 0
-        if v.index in self.rows:
-            shared[self.rows[v.index]] = False
+        others = [r for i, r in self.rows.items() if i != v.index and r[1] >= lo and r[0] <= hi]
+        if not others:
+            return False
+        _, _, z, mask, length = self._row(v)
+        z, mask = z[lo - v.first : hi - v.first + 1], mask[lo - v.first : hi - v.first + 1]
+        n = hi - lo + 1
+        oz = np.zeros((len(others), n))
+        om = np.zeros((len(others), n), dtype=np.int64)
+        ol = np.empty(len(others))
+        for k, (first, last, rz, rm, rl) in enumerate(others):
+            a, b = max(first, lo), min(last, hi)
+            oz[k, a - lo : b - lo + 1] = rz[a - first : b - first + 1]
+            om[k, a - lo : b - lo + 1] = rm[a - first : b - first + 1]
+            ol[k] = rl
+        shared = (om & mask) != 0
         if not shared.any():
             return False
-        others = self.z[:, lo:hi]
-        gap = np.maximum(others, z) - np.minimum(others + self.length[:, None], z + v.shape.length)
+        gap = np.maximum(oz, z) - np.minimum(oz + ol[:, None], z + length)
         return bool((shared & (gap < SAFE_GAP)).any())
 
 
@@ -407,7 +428,7 @@ def plan_drive(seed: int, record: int, drive: int, cfg: SynthConfig) -> Scenario
     # Mean spacing per lane so that about cfg.vehicles sit within the detection range.
     spacing = cfg.lanes * (Z_DETECT_MAX - Z_DETECT_MIN) / cfg.vehicles
     vehicles: list[VehiclePlan] = []
-    occupancy = Occupancy(start, end, road, fps)
+    occupancy = Occupancy(road, fps)
 
     def headway() -> float:
         return SAFE_GAP + 2.0 + float(rng_traffic.exponential(max(spacing - 12.0, 2.0)))
@@ -508,6 +529,8 @@ def _accept(v: VehiclePlan, m: Maneuver, occupancy: Occupancy, camera: Camera, r
         m.ff <= v.last
         and bool(detectable(v, window, camera, road, cfg.fps).all())
         and _ego_ok(v, road, cfg.fps)
+        # Most clashes happen around the manoeuvre: check that short span before the whole life.
+        and not occupancy.conflicts(v, since=m.f0, until=m.ff + 30)
         and not occupancy.conflicts(v, since=m.f0)
     )
     if ok:
