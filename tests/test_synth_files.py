@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import hashlib
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -190,6 +192,12 @@ def test_existing_drive_needs_overwrite(tmp_path):
     generate(tmp_path, drives=1, frames=7, overwrite=True)
     assert len((tmp_path / "RECORD1/DRIVE1/processed_data/logs/log_camera1.txt")
                .read_text().splitlines()) == 7
+
+
+def test_synth_never_imports_torch():
+    code = ("import sys, lcprep.synth, lcprep.cli.synth; from lcprep.synth import generate; "
+            "sys.exit(1 if 'torch' in sys.modules else 0)")
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 
 def test_cli_writes_drives_and_errors_in_one_line(tmp_path, capsys):

@@ -105,35 +105,6 @@ def projected_bbox(camera: Camera, corners: np.ndarray) -> np.ndarray:
     return np.stack([u.min(-1), v.min(-1), u.max(-1), v.max(-1)], axis=-1)
 
 
-def silhouette(camera: Camera, corners: np.ndarray) -> np.ndarray:
-    """Convex outline (k, 2) float64 of one frame's projected box corners (the silhouette)."""
-    u, v = camera.project(corners[:, 0], corners[:, 1], corners[:, 2])
-    return convex_hull(np.stack([u, v], axis=1))
-
-
-def convex_hull(points: np.ndarray) -> np.ndarray:
-    """Andrew's monotone chain; exact in float64 (cv2.convexHull would round to float32)."""
-    pts = np.unique(np.round(points, 9), axis=0)
-    if len(pts) < 3:
-        return pts
-
-    def half(seq: np.ndarray) -> list[np.ndarray]:
-        chain: list[np.ndarray] = []
-        for p in seq:
-            while len(chain) >= 2:
-                a, b = chain[-2], chain[-1]
-                if (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) <= 0:
-                    chain.pop()
-                else:
-                    break
-            chain.append(p)
-        return chain
-
-    lower = half(pts)
-    upper = half(pts[::-1])
-    return np.array(lower[:-1] + upper[:-1])
-
-
 def resample_outline(outline: np.ndarray, n_points: int) -> np.ndarray:
     """``n_points`` points evenly spaced along a closed polygon's perimeter, starting at vertex 0."""
     closed = np.vstack([outline, outline[:1]])

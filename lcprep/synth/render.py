@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from lcprep.synth.geometry import box_corners
-from lcprep.synth.scenario import LEFT, Z_NEAR, Z_RENDER_MAX, Scenario, VehiclePlan
+from lcprep.synth.scenario import Z_NEAR, Z_RENDER_MAX, Scenario, VehiclePlan
 
 SHIFT = 4  # fixed-point bits for sub-pixel polygon vertices
 _SCALE = float(1 << SHIFT)
@@ -245,4 +245,4 @@ class Renderer:
         return img
 
 
-__all__ = ["LEFT", "Renderer", "background", "lamp_boxes"]
+__all__ = ["Renderer", "background", "lamp_boxes"]

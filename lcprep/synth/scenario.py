@@ -137,13 +137,6 @@ class VehiclePlan:
             [self.lane_speeds[m.to_lane] - self.lane_speeds[m.from_lane] for m in self.maneuvers])
         return self.z_first + np.concatenate([[0.0], np.cumsum(v[:-1])]) / fps
 
-    def speed(self, frame: int) -> float:
-        return self.lane_speeds[self.lane_at(frame)]
-
-    def lane_progress(self, frames: np.ndarray) -> list[np.ndarray]:
-        """Per maneuver, the lateral progress 0..1 at each frame (0.5 exactly at fe)."""
-        return [lane_change_profile(m, frames) for m in self.maneuvers]
-
     def x(self, frames: np.ndarray, road: Road) -> np.ndarray:
         """Lateral position of the vehicle's centre line (= middle of its rear bumper)."""
         t = np.asarray(frames, dtype=np.float64)
