@@ -6,7 +6,8 @@ PREVENTION's class balance; they say nothing about lane-change prediction on rea
 
 By default the data is generated here (tests/lctrain_fixtures.py): NLC/LLC/RLC in the paper's
 proportions (80 / 9 / 11 %), a faint vehicle-position cue in RGB and a faint flow cue, both under
-heavy noise. Pass --dataset to use shards from `lcprep build` (e.g. of `lcprep synth` drives).
+heavy noise, and a quarter of the lane changes without any cue, so the best possible accuracy is
+about 95 % (macro-F1 about 0.9), not 100 %. Pass --dataset to use shards from `lcprep build` (e.g. of `lcprep synth` drives).
 
     .venv/bin/python benchmarks/synthetic_study.py --train 400 --val 100 --epochs 4 --width 0.25 \
         --out docs/synthetic_study.md
@@ -27,6 +28,8 @@ from lctrain.config import FitConfig  # noqa: E402
 from lctrain.manifest import load_manifest  # noqa: E402
 from lctrain.train import fit  # noqa: E402
 
+# Faint cues under heavy noise; 25 % of lane changes carry no cue at all (look like NLC).
+PATTERN = {"noise": 40.0, "bar": 112.0, "v": 0.3, "flow_noise": 1.5, "cue_prob": 0.75}
 PAPER_MIX = [0] * 80 + [1] * 9 + [2] * 11  # NLC 80 %, LLC 9 %, RLC 11 % (3110 / 342 / 438)
 
 
@@ -63,7 +66,7 @@ def main() -> None:
 
             ds = write_dataset(Path(tmp) / "synthetic", n_train=a.train, n_val=a.val, train_shards=8, val_shards=2,
                                horizon=a.horizon, labels=interleaved_mix(), seed=a.seed,
-                               pattern_kw={"noise": 48.0, "v": 0.5, "flow_noise": 1.5})
+                               pattern_kw=PATTERN)
         info = load_manifest(ds)
         rows, reports = [], {}
         for model in a.models.split(","):
@@ -81,7 +84,7 @@ def main() -> None:
                         f"{time.perf_counter() - t:.0f} |")
             print(rows[-1], flush=True)
     src = a.dataset or (f"generated: {a.train} train / {a.val} val samples, horizon {a.horizon}, 112x112, "
-                        "paper class mix, faint planted cues")
+                        "paper class mix, faint planted cues, 25 % of lane changes cue-less (ceiling ~95 % accuracy)")
     text = "\n".join([
         "**Synthetic numbers, not the paper's.** They show the pipeline learns a planted signal under "
         "PREVENTION's class balance, nothing about real lane changes.",

@@ -5,7 +5,8 @@ of an LLC sample is exactly an RLC sample:
 
 - RGB: a bright vertical bar at the centre (NLC), in the left quarter (LLC) or the mirrored
   position in the right quarter (RLC), over a grey noisy background;
-- flow: x = +v in the left half (LLC), x = -v in the right half (RLC), nothing (NLC), plus noise.
+- flow: x = +v in the bar's columns (LLC), x = -v in the mirrored columns (RLC), nothing (NLC),
+  plus noise.
 """
 
 from __future__ import annotations
@@ -25,17 +26,25 @@ BOUND = 20.0
 
 
 def pattern(label: int, n_frames: int, size: int, rng: np.random.Generator, noise: float = 8.0,
-            v: float = 2.0, flow_noise: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
-    """rgb (N, S, S, 3) uint8 and flow (N-1, S, S, 2) float32 pixels for one sample of ``label``."""
+            v: float = 2.0, flow_noise: float = 0.1, bar: float = 230.0,
+            cue_prob: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """rgb (N, S, S, 3) uint8 and flow (N-1, S, S, 2) float32 pixels for one sample of ``label``.
+
+    With probability 1 - cue_prob a lane-change sample carries the NLC pattern (no cue at all),
+    which caps what any model can reach: a known ceiling for studies.
+    """
     rgb = np.clip(rng.normal(96, noise, size=(n_frames, size, size, 3)), 0, 255).astype(np.float32)
+    cue = label if cue_prob >= 1.0 or rng.random() < cue_prob else 0
     q = size // 8
-    bar = {0: (size // 2 - q // 2, size // 2 - q // 2 + q), 1: (q, 2 * q), 2: (size - 2 * q, size - q)}[label]
-    rgb[:, :, bar[0] : bar[1], :] = 230
+    x0, x1 = {0: (size // 2 - q // 2, size // 2 - q // 2 + q), 1: (q, 2 * q), 2: (size - 2 * q, size - q)}[cue]
+    rgb[:, :, x0:x1, :] = np.clip(rgb[:, :, x0:x1, :] + (bar - 96), 0, 255) if bar < 230 else bar
     flow = rng.normal(0, flow_noise, size=(n_frames - 1, size, size, 2)).astype(np.float32)
-    if label == 1:
-        flow[:, :, : size // 2, 0] += v
-    elif label == 2:
-        flow[:, :, size // 2 :, 0] -= v
+    # Flow x moves in the bar's columns: +v for LLC, -v (mirrored columns) for RLC. A half-image
+    # step would not do: after per-field mean subtraction +v left and -v right look the same.
+    if cue == 1:
+        flow[:, :, x0:x1, 0] += v
+    elif cue == 2:
+        flow[:, :, x0:x1, 0] -= v
     return rgb.astype(np.uint8), flow
 
 
