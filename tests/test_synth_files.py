@@ -14,7 +14,7 @@ import pytest
 
 from lcprep.cli import main
 from lcprep.errors import ConfigError
-from lcprep.prevention import open_drive
+from lcprep.prevention import iter_frames, open_drive
 from lcprep.synth import generate
 from lcprep.synth.writers import bayer_bg
 
@@ -177,6 +177,11 @@ def test_raw_toolkit_layout_and_bayer(tmp_path):
         assert ok
     cap.release()
     assert np.abs(bgr.astype(int) - frame.astype(int)).mean() < 8.0
+    # The reader opens the toolkit video too, and it shows the same picture as the mp4.
+    drive = open_drive(d.path, video=str(raw))
+    assert drive.n_frames == 6 and (drive.width, drive.height) == (1920, 600)
+    [(index, decoded)] = list(iter_frames(drive, 3, 4))
+    assert index == 3 and np.abs(decoded.astype(int) - frame.astype(int)).mean() < 8.0
     # Exact on a flat colour patch: red stays red, blue stays blue.
     patch = np.zeros((8, 8, 3), np.uint8)
     patch[..., 2] = 200
