@@ -99,8 +99,8 @@ def encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
 
 
 def encode_png(rgb: np.ndarray) -> bytes:
-    # Level 1: the zstd chunk recompresses anyway; on 112 px flow images level 3 took ~1.5x the
-    # encode time for bytes within ~10 % after zstd (docs/performance.md, MCAP section).
+    # Level 1: the zstd chunk recompresses anyway; on 112 px flow images levels 0-3 end within
+    # ~10 % of each other in bytes, level 3 encoding slowest (docs/performance.md, MCAP section).
     ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, 1])
     if not ok:
         raise ValueError(f"cannot PNG-encode an image of shape {rgb.shape}")
