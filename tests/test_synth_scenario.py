@@ -136,7 +136,7 @@ def test_detections_are_tracks_with_growing_ids_and_jittered_contours(demo_plans
         assert gaps.min() >= 1 and gaps.max() <= 3  # at most two missed frames in a row
         missed += int((gaps > 1).sum())
         for k, c in enumerate(t.contours):
-            assert 12 <= len(c) <= 60
+            assert 16 <= len(c) <= 60
             assert c[:, 0].min() >= 1 and c[:, 0].max() <= 1919
             assert c[:, 1].min() >= 1 and c[:, 1].max() <= 599
             assert list(t.box[k]) == [c[:, 0].min(), c[:, 1].min(), c[:, 0].max(), c[:, 1].max()]
