@@ -2,6 +2,7 @@
 
     python benchmarks/bench_synth.py                 # the demo default: 1 record x 2 drives x 400
     python benchmarks/bench_synth.py --frames 1000 --drives 1 --raw
+    python benchmarks/bench_synth.py --frames 3000 --stages-only   # how planning scales
 
 Runs on one core (OpenCV threads pinned to 1) and prints a Markdown table for
 docs/performance.md. Each stage is timed on its own, then the whole generate() call.
@@ -32,6 +33,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=400)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--raw", action="store_true")
+    ap.add_argument("--stages-only", action="store_true", help="skip the whole generate() run")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     cfg = SynthConfig(frames=args.frames)
@@ -54,7 +56,8 @@ def main() -> None:
             sink.write(f)
         sink.close()
         t_encode = (time.perf_counter() - t) / len(frames)
-        rows.append(("plan one drive (traffic + lane changes)", f"{t_plan:.2f} s",
+        rows.append((f"plan one {args.frames}-frame drive (traffic + lane changes)",
+                     f"{t_plan:.2f} s",
                      f"{len(scn.vehicles)} vehicles, {len(truth.events)} events"))
         rows.append(("simulated detections of one drive", f"{t_detect:.2f} s",
                      f"{sum(len(x) for x in truth.tracks.values())} detections"))
@@ -63,6 +66,9 @@ def main() -> None:
         rows.append(("encode a frame (mp4v)", f"{t_encode * 1e3:.1f} ms",
                      f"{1 / t_encode:.0f} frames/s"))
         del frames
+        if args.stages_only:
+            _print(rows)
+            return
 
         t = time.perf_counter()
         drives = generate(Path(tmp) / "out", records=args.records, drives=args.drives,
@@ -74,6 +80,10 @@ def main() -> None:
                      + (" + raw" if args.raw else ""), f"{t_all:.1f} s",
                      f"{n / t_all:.0f} frames/s, {events} events"))
 
+    _print(rows)
+
+
+def _print(rows: list[tuple[str, str, str]]) -> None:
     print(f"machine: {platform.machine()} {platform.processor() or ''}, python "
           f"{platform.python_version()}, numpy {np.__version__}, opencv {cv2.__version__}")
     print("| step | time | rate |")
