@@ -190,6 +190,12 @@ def test_raw_toolkit_layout_and_bayer(tmp_path):
     assert (back[..., 2] == 200).all() and (back[..., 0] == 30).all()
 
 
+def test_drive_without_any_detection_is_refused_before_writing(tmp_path):
+    with pytest.raises(ConfigError, match="no detected vehicle"):
+        generate(tmp_path / "out", drives=2, frames=1)
+    assert not (tmp_path / "out" / "RECORD1").exists()
+
+
 def test_existing_drive_needs_overwrite(tmp_path):
     generate(tmp_path, drives=1, frames=5)
     with pytest.raises(ConfigError, match="already exists"):

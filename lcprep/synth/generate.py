@@ -135,11 +135,21 @@ def generate(
     if existing and not overwrite:
         raise ConfigError(f"{existing[0]} already exists (use --overwrite to replace it)")
 
-    result: list[SynthDrive] = []
-    staging = root / STAGING
+    # Plan every drive before writing any, so a bad option leaves nothing half-written.
+    plans = []
     for r, d, final in targets:
         scn = plan_drive(seed, r, d, cfg)
         truth = detect(scn)
+        if not truth.tracks:
+            raise ConfigError(
+                f"drive RECORD{r}/DRIVE{d} would hold no detected vehicle (an empty "
+                f"detections_tracked.txt is not a valid drive): raise --frames ({cfg.frames}) "
+                f"or --vehicles ({cfg.vehicles})")
+        plans.append((r, d, final, scn, truth))
+
+    result: list[SynthDrive] = []
+    staging = root / STAGING
+    for r, d, final, scn, truth in plans:
         stage = staging / f"RECORD{r}-DRIVE{d}"
         if stage.exists():
             shutil.rmtree(stage)  # left over from an interrupted run
