@@ -480,19 +480,24 @@ def _plan_lane_changes(vehicles: list[VehiclePlan], occupancy: Occupancy,
         wanted = int(rng.poisson(cfg.lc_rate * len(seen) / fps / 60.0))
         cursor = int(seen[0]) if len(seen) else n
         for _ in range(wanted):
-            # Scan forward from a random delay for the first start that fits (gap acceptance).
+            # Scan forward from a random delay for the first start that fits (gap acceptance);
+            # a failed scan moves the cursor on, so the next wanted change does not retry it.
             f0 = cursor + int(rng.integers(0, 40))
             for _try in range(60):
                 later = seen[seen >= f0]
                 if len(later) == 0:
                     break
+                # Two draws per start frame: another direction or duration may fit the gap.
                 m = _random_maneuver(rng, cfg, v, int(later[0]))
-                if m is not None and _accept(v, m, occupancy, camera, road, cfg):
-                    cursor = m.ff + 8
+                if m is not None and not _accept(v, m, occupancy, camera, road, cfg):
+                    m = _random_maneuver(rng, cfg, v, int(later[0]))
+                    if m is not None and not _accept(v, m, occupancy, camera, road, cfg):
+                        m = None
+                if m is not None:
+                    f0 = m.ff + 8
                     break
-                f0 = int(later[0]) + 3
-            else:
-                continue
+                f0 = int(later[0]) + 2
+            cursor = f0
             if cursor >= n:
                 break
 
