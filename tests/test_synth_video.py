@@ -8,6 +8,7 @@ import pytest
 
 from lcprep.prevention.model import LLC_TYPE
 from lcprep.synth import generate
+from lcprep.synth.detect import vehicle_outlines
 from lcprep.synth.render import Renderer, lamp_boxes
 
 FRAMES = 150
@@ -27,16 +28,22 @@ def drive(tmp_path_factory):
     return d, frames
 
 
-def _isolated(d, f, box, margin):
-    x0, y0, x1, y1 = box
-    for t in d.tracks.values():
-        k = np.searchsorted(t.frames, f)
-        if k < len(t) and t.frames[k] == f:
-            b = t.box[k]
-            if b is box or np.array_equal(b, box):
-                continue
-            if b[0] < x1 + margin and b[2] > x0 - margin and b[1] < y1 + margin and b[3] > y0 - margin:
-                return False
+def _unoccluded(d, f, tid):
+    """True when no nearer vehicle's box overlaps track ``tid``'s box at frame ``f``."""
+    scn = d.scenario
+    by_index = {v.index: v for v in scn.vehicles}
+    t = d.tracks[tid]
+    x0, y0, x1, y1 = t.box[np.searchsorted(t.frames, f)]
+    z = by_index[d.track_vehicle[tid]].z(np.array([f]), scn.fps)[0]
+    for v in scn.vehicles:
+        if v.index == d.track_vehicle[tid] or not v.first <= f <= v.last:
+            continue
+        if v.z(np.array([f]), scn.fps)[0] >= z:
+            continue  # behind: drawn first, cannot hide the tested vehicle
+        (o,) = vehicle_outlines(scn, v, np.array([f]))
+        if o[:, 0].min() < x1 + 2 and o[:, 0].max() > x0 - 2 and o[:, 1].min() < y1 + 2 \
+                and o[:, 1].max() > y0 - 2:
+            return False
     return True
 
 
@@ -49,29 +56,32 @@ def test_video_is_the_planned_size_and_length(drive):
 def test_vehicle_visible_at_its_planned_box(drive):
     d, frames = drive
     renderer = Renderer(d.scenario)
-    inside, ring = [], []
-    for t in d.tracks.values():
-        for k in range(0, len(t), 3):
+    inside, ring, seen = [], [], set()
+    for tid, t in d.tracks.items():
+        for k in range(0, len(t), 5):
             f = int(t.frames[k])
             x0, y0, x1, y1 = (int(v) for v in t.box[k])
-            if x1 - x0 < 24 or y1 - y0 < 24 or not _isolated(d, f, t.box[k], 30):
+            if x1 - x0 < 16 or y1 - y0 < 16 or not _unoccluded(d, f, tid):
                 continue
-            empty = renderer.road_frame(f).astype(np.int16)
-            diff = np.abs(frames[f].astype(np.int16) - empty).mean(axis=2)
+            # The same frame drawn without this vehicle: the difference is the vehicle itself.
+            without = renderer.frame(f, exclude=frozenset({d.track_vehicle[tid]}))
+            diff = np.abs(frames[f].astype(np.int16) - without.astype(np.int16)).mean(axis=2)
             w, h = x1 - x0, y1 - y0
             core = diff[y0 + h // 5 : y1 - h // 5, x0 + w // 5 : x1 - w // 5]
-            m = 14 + w // 10  # beyond the shadow, which is a little wider than the body
+            m = 6 + w // 8  # beyond the shadow, which is a little wider than the body
             sides = np.concatenate([
-                diff[y0:y1 - h // 3, max(x0 - m - 10, 0) : max(x0 - m, 0)].ravel(),
-                diff[y0:y1 - h // 3, x1 + m : x1 + m + 10].ravel(),
+                diff[y0 : y1 - h // 3, max(x0 - m - 8, 0) : max(x0 - m, 0)].ravel(),
+                diff[y0 : y1 - h // 3, x1 + m : x1 + m + 8].ravel(),
             ])
+            seen.add(tid)
             inside.append(core.mean())
-            ring.append(sides.mean())
-    assert len(inside) >= 20
+            ring.append(sides.mean() if sides.size else 0.0)
+    assert len(inside) >= 30 and len(seen) >= 5
     inside, ring = np.array(inside), np.array(ring)
-    # Inside the box the picture is the vehicle, not the road; around it, the road is intact.
+    # Inside the planned box the picture is the vehicle; around it, the scene is unchanged.
     assert np.median(inside) > 30 and (inside > 10).mean() > 0.95
-    assert np.median(ring) < 5 and (inside > 3 * ring + 5).mean() > 0.9
+    # (the ring is not exactly 0: mp4 compression noise of a few grey levels)
+    assert np.median(ring) < 8 and (inside > 3 * ring + 5).mean() > 0.9
 
 
 def test_indicator_blinks_on_the_side_of_the_change(drive):

@@ -232,11 +232,12 @@ class Renderer:
         _draw_road(img, self.scn, i)
         return img
 
-    def frame(self, i: int) -> np.ndarray:
+    def frame(self, i: int, exclude: frozenset[int] = frozenset()) -> np.ndarray:
+        """Frame ``i``; vehicles whose index is in ``exclude`` are left out (for tests)."""
         img = self.road_frame(i)
         visible = []
         for v, lo, hi, x, z, left, right in self.states:
-            if lo <= i <= hi:
+            if lo <= i <= hi and v.index not in exclude:
                 k = i - lo
                 if -v.shape.length < z[k] <= Z_RENDER_MAX:
                     visible.append((z[k], v, x[k], left[k], right[k]))
