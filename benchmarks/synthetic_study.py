@@ -6,8 +6,8 @@ PREVENTION's class balance; they say nothing about lane-change prediction on rea
 
 By default the data is generated here (tests/lctrain_fixtures.py): NLC/LLC/RLC in the paper's
 proportions (80 / 9 / 11 %), a faint vehicle-position cue in RGB and a faint flow cue, both under
-heavy noise, and a quarter of the lane changes without any cue, so the best possible accuracy is
-about 95 % (macro-F1 about 0.9), not 100 %. Pass --dataset to use shards from `lcprep build` (e.g. of `lcprep synth` drives).
+heavy noise, and a quarter of the lane changes without any cue, so the best possible scores are
+about 95 % accuracy, 83 % balanced accuracy and 0.89 macro-F1 (cue-less lane changes look NLC). Pass --dataset to use shards from `lcprep build` (e.g. of `lcprep synth` drives).
 
     .venv/bin/python benchmarks/synthetic_study.py --train 400 --val 100 --epochs 4 --width 0.25 \
         --out docs/synthetic_study.md
@@ -29,7 +29,7 @@ from lctrain.manifest import load_manifest  # noqa: E402
 from lctrain.train import fit  # noqa: E402
 
 # Faint cues under heavy noise; 25 % of lane changes carry no cue at all (look like NLC).
-PATTERN = {"noise": 40.0, "bar": 112.0, "v": 0.3, "flow_noise": 1.5, "cue_prob": 0.75}
+PATTERN = {"noise": 40.0, "bar": 140.0, "v": 0.6, "flow_noise": 1.0, "cue_prob": 0.75}
 PAPER_MIX = [0] * 80 + [1] * 9 + [2] * 11  # NLC 80 %, LLC 9 %, RLC 11 % (3110 / 342 / 438)
 
 
@@ -84,7 +84,7 @@ def main() -> None:
                         f"{time.perf_counter() - t:.0f} |")
             print(rows[-1], flush=True)
     src = a.dataset or (f"generated: {a.train} train / {a.val} val samples, horizon {a.horizon}, 112x112, "
-                        "paper class mix, faint planted cues, 25 % of lane changes cue-less (ceiling ~95 % accuracy)")
+                        "paper class mix, faint planted cues, 25 % of lane changes cue-less (ceiling ~95 % accuracy, ~83 % balanced accuracy, ~89 % macro-F1)")
     text = "\n".join([
         "**Synthetic numbers, not the paper's.** They show the pipeline learns a planted signal under "
         "PREVENTION's class balance, nothing about real lane changes.",
