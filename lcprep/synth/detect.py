@@ -15,7 +15,7 @@ import numpy as np
 
 from lcprep.prevention.model import LaneChange, ManualLabel, Track
 from lcprep.synth.geometry import box_corners, perimeter, resample_outline
-from lcprep.synth.scenario import Z_NEAR, Scenario, VehiclePlan, _rng
+from lcprep.synth.scenario import Z_NEAR, Scenario, VehiclePlan, seeded_rng
 
 MIN_TRACK_FRAMES = 3
 
@@ -61,7 +61,7 @@ def _contour(outline: np.ndarray, rng: np.random.Generator, width: int, height: 
 
 def detect(scn: Scenario) -> Truth:
     cfg = scn.config
-    rng = _rng(scn.seed, scn.record, scn.drive, 4)
+    rng = seeded_rng(scn.seed, scn.record, scn.drive, 4)
     segments: list[tuple[int, int, int]] = []  # (start, stop, vehicle index)
     for v in scn.vehicles:
         lo, hi = max(v.first, 0), min(v.last, cfg.frames - 1)

@@ -16,7 +16,7 @@ from lcprep.prevention.model import LaneChange, ManualLabel, Track
 from lcprep.synth import writers
 from lcprep.synth.detect import Truth, detect
 from lcprep.synth.render import Renderer
-from lcprep.synth.scenario import Scenario, SynthConfig, _rng, plan_drive
+from lcprep.synth.scenario import Scenario, SynthConfig, plan_drive, seeded_rng
 
 STAGING = ".synth-partial"
 
@@ -86,7 +86,7 @@ def _write_drive(stage: Path, scn: Scenario, truth: Truth, raw: bool, progress: 
         w.write_lines(det / "detections_tracked.txt", w.detection_lines(truth.tracks))
         w.write_text(det / "lane_changes.txt", w.lane_changes_text(truth.events))
         w.write_text(det / "labels.txt", w.labels_text(truth.labels))
-        jitter = _rng(scn.seed, scn.record, scn.drive, 5).integers(0, 800, scn.n_frames)
+        jitter = seeded_rng(scn.seed, scn.record, scn.drive, 5).integers(0, 800, scn.n_frames)
         start_us = 1_546_300_800_000_000 + scn.record * 10**10 + scn.drive * 10**9
         w.write_text(base / "logs" / "log_camera1.txt",
                      w.camera_log_text(scn.n_frames, scn.fps, start_us, jitter))

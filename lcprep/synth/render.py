@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from lcprep.synth.geometry import box_corners
-from lcprep.synth.scenario import Z_NEAR, Z_RENDER_MAX, Scenario, VehiclePlan
+from lcprep.synth.scenario import Z_NEAR, Z_RENDER_MAX, Scenario, VehiclePlan, seeded_rng
 
 SHIFT = 4  # fixed-point bits for sub-pixel polygon vertices
 _SCALE = float(1 << SHIFT)
@@ -73,7 +73,7 @@ def background(scn: Scenario) -> np.ndarray:
     haze = (1.0 - np.exp(-z / 350.0))[:, None]  # far ground fades toward the sky colour
     img[horizon:] = (verge * (1 - haze) + sky * haze).astype(np.uint8)[:, None, :]
     # Low hills on the horizon (static: they are too far to move).
-    rng = np.random.default_rng([scn.seed, scn.record, scn.drive, 9])
+    rng = seeded_rng(scn.seed, scn.record, scn.drive, 9)
     xs = np.linspace(-50, w + 50, 14)
     hill = cam.cy - rng.uniform(4, 26, len(xs))
     poly = np.vstack([np.column_stack([xs, hill]), [[w + 50, cam.cy + 1], [-50, cam.cy + 1]]])

@@ -1,11 +1,12 @@
 """Pure planning of one synthetic drive from a seed: traffic, lane changes, blinkers. No pixels.
 
-Traffic is simulated from a pre-roll before frame 0 so that the drive opens on steady traffic:
-vehicles keep a constant speed relative to the ego, left lanes run faster than right ones, faster
-vehicles enter from behind (from the sides of the picture) and slower ones appear far ahead.
-Plans are accepted only when they keep a safe gap to every vehicle sharing a lane (both lanes
-during a lane change) and when nothing sits closer than ``ego_gap`` in the ego lane, so the
-picture never shows two cars through each other.
+Traffic is simulated from a pre-roll before frame 0 so that the drive opens on steady traffic.
+Each lane has its own speed relative to the ego (left lanes faster than right ones); a vehicle
+drives at its lane's speed and adapts to the new lane's during a lane change. Faster vehicles
+enter from behind (from the sides of the picture), slower ones appear far ahead. Plans are
+accepted only when they keep SAFE_GAP to every vehicle sharing a lane (both lanes while the body
+overlaps two) and nothing sits closer than EGO_GAP in the ego lane, so the picture never shows
+two cars through each other.
 
 A lane change runs from ``f0`` to ``ff`` with a smooth lateral profile that puts the middle of the
 rear bumper exactly over the marking at ``fe`` (the dataset's definition of the event frame).
@@ -279,7 +280,8 @@ CAR_COLORS = [(235, 235, 235), (190, 190, 195), (40, 40, 45), (40, 40, 170), (15
 TRUCK_COLORS = [(240, 240, 240), (210, 210, 215), (160, 90, 40), (50, 50, 160), (60, 120, 60)]
 
 
-def _rng(seed: int, record: int, drive: int, stream: int) -> np.random.Generator:
+def seeded_rng(seed: int, record: int, drive: int, stream: int) -> np.random.Generator:
+    """Independent random stream ``stream`` of one drive: same inputs, same numbers."""
     return np.random.default_rng(np.random.SeedSequence([seed, record, drive, stream]))
 
 
@@ -393,10 +395,10 @@ def detectable(v: VehiclePlan, frames: np.ndarray, camera: Camera, road: Road,
 def plan_drive(seed: int, record: int, drive: int, cfg: SynthConfig) -> Scenario:
     """The full plan of drive (record, drive) for ``seed``: same inputs, same plan."""
     cfg.validate()
-    rng_scene = _rng(seed, record, drive, 0)
-    rng_traffic = _rng(seed, record, drive, 1)
-    rng_lc = _rng(seed, record, drive, 2)
-    rng_blink = _rng(seed, record, drive, 3)
+    rng_scene = seeded_rng(seed, record, drive, 0)
+    rng_traffic = seeded_rng(seed, record, drive, 1)
+    rng_lc = seeded_rng(seed, record, drive, 2)
+    rng_blink = seeded_rng(seed, record, drive, 3)
 
     camera = Camera()
     ego_lane = (cfg.lanes - 1) // 2 if cfg.lanes % 2 else int(rng_scene.integers(cfg.lanes // 2 - 1,
