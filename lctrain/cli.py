@@ -66,12 +66,15 @@ def cli() -> None:
 @click.option("--flow-from-rgb", is_flag=True, help="Cross-modality init: motion conv1 = mean of the RGB conv1 filters, replicated.")
 @click.option("--no-amp", is_flag=True, help="Full precision on CUDA (AMP is never used on CPU).")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
+@click.option("--cache", type=click.Path(file_okay=False), default=None,
+              help="For a dataset URL (s3://, https://): fetch shards here, kept between runs (default: a temp folder).")
 def fit_command(dataset, **opts) -> None:
     """Train a model on DATASET (a folder or URL holding manifest.json and shards).
 
     \b
     Example:
       lctrain fit shards/roi-x3/tte-20 --model disjoint --horizon 20 --epochs 30 --out runs/disjoint
+      lctrain fit s3://bucket/lc/roi-x3/tte-20 --cache ~/.cache/lcprep --out runs/disjoint
       torchrun --nproc-per-node 2 -m lctrain.cli fit shards/roi-x3/tte-20 --model multiplier --out runs/st
     """
     from .config import FitConfig
@@ -86,7 +89,7 @@ def fit_command(dataset, **opts) -> None:
         flow_scale=opts["flow_scale"], augment=not opts["no_augment"], shuffle_buffer=opts["shuffle_buffer"],
         pretrained_rgb=opts["pretrained_rgb"], pretrained_flow=opts["pretrained_flow"],
         flow_from_rgb=opts["flow_from_rgb"], amp=not opts["no_amp"], resume=opts["resume"],
-        progress=not opts["quiet"],
+        progress=not opts["quiet"], cache=opts["cache"],
     )
     fit(cfg)
 
@@ -100,7 +103,8 @@ def fit_command(dataset, **opts) -> None:
 @click.option("--workers", type=int, default=2, show_default=True)
 @click.option("--batch-size", type=int, default=None, help="Defaults to the training batch size.")
 @click.option("--quiet", is_flag=True)
-def eval_command(checkpoint, dataset, out, split, device, workers, batch_size, quiet) -> None:
+@click.option("--cache", type=click.Path(file_okay=False), default=None, help="For a dataset URL: fetch shards here.")
+def eval_command(checkpoint, dataset, out, split, device, workers, batch_size, quiet, cache) -> None:
     """Evaluate CHECKPOINT (a run's best.pt or last.pt) on a split of DATASET.
 
     \b
@@ -110,7 +114,8 @@ def eval_command(checkpoint, dataset, out, split, device, workers, batch_size, q
     from .evaluate import evaluate_checkpoint
     from .report import format_table
 
-    rep = evaluate_checkpoint(checkpoint, dataset, out, split, device, workers, batch_size, progress=not quiet)
+    rep = evaluate_checkpoint(checkpoint, dataset, out, split, device, workers, batch_size, progress=not quiet,
+                              cache=cache)
     click.echo(format_table(rep))
 
 

@@ -10,7 +10,7 @@ from .bundle import MODELS, ModelConfig, PretrainedSpec
 from .transforms import InputSpec
 
 # Fields that may change on --resume without changing what the run computes.
-RESUME_MAY_CHANGE = frozenset({"dataset", "out", "epochs", "device", "resume", "progress"})
+RESUME_MAY_CHANGE = frozenset({"dataset", "out", "epochs", "device", "resume", "progress", "cache"})
 
 
 @dataclass(frozen=True)
@@ -46,6 +46,7 @@ class FitConfig:
     amp: bool = True  # only ever used on CUDA
     resume: bool = False
     progress: bool = True
+    cache: str | None = None  # where shards of a dataset URL are fetched to (None: a temp folder)
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:

@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 import torch
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
-from webdataset.tariterators import tarfile_samples
 
 from lcprep.errors import ConfigError
+from lcprep.remote import safe_tarfile_to_samples as tarfile_samples  # no pickle, bounded members
 from lcprep.sample import Sample, decode_sample
 
 from .manifest import DatasetInfo, ShardInfo

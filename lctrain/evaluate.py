@@ -17,7 +17,7 @@ from .bundle import build_parts, fused_probs, part_logits
 from .config import FitConfig
 from .data import ShardStream, batches_per_epoch, make_loader
 from .distributed import Dist, all_sum
-from .manifest import DatasetInfo, load_manifest
+from .manifest import DatasetInfo, load_verified
 from .metrics import confusion_matrix
 
 
@@ -102,6 +102,7 @@ def evaluate_checkpoint(
     workers: int = 2,
     batch_size: int | None = None,
     progress: bool = True,
+    cache: str | None = None,
 ) -> dict:
     """`lctrain eval`: the fit report (metrics, majority baseline, confusion PNG) for any dataset."""
     from .train import resolve_device
@@ -110,7 +111,7 @@ def evaluate_checkpoint(
     state = checkpoint.load(ckpt)
     cfg, parts = parts_from_checkpoint(state, dev)
     cfg = cfg.with_(workers=workers, progress=progress, batch_size=batch_size or cfg.batch_size)
-    info = load_manifest(dataset)
+    info = load_verified(dataset, cache)
     if info.horizon < cfg.horizon:
         raise ConfigError(f"{dataset}: stores {info.horizon}-frame windows; the checkpoint was trained on --horizon {cfg.horizon}")
     if not info.has_split(split):

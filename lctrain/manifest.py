@@ -74,6 +74,32 @@ def _read(url: str) -> bytes:
         raise MissingInputError(f"{url}: cannot read ({exc})") from exc
 
 
+_OPEN: list = []  # remote datasets in use: their temporary caches live as long as the process
+
+
+def load_verified(root: str | os.PathLike, cache: str | os.PathLike | None = None) -> DatasetInfo:
+    """Like :func:`load_manifest`, for a folder or an ``s3://``, ``https://``, ... URL, with every
+    shard checked against the manifest's size and sha256 before training reads it.
+
+    Remote shards are fetched into ``cache`` (a temporary folder when None) by lcprep.remote; a
+    mismatch is an IntegrityError naming the shard. The shard URLs of the result are the verified
+    local files; ``root`` stays what the user gave.
+    """
+    from dataclasses import replace
+
+    from lcprep.remote import is_url, open_dataset
+
+    root = str(root)
+    if root.endswith("manifest.json"):
+        root = root[: -len("manifest.json")].rstrip("/") or "."
+    if not is_url(root):
+        load_manifest(root)  # a local folder: the same errors as before for what is not a dataset
+    ds = open_dataset(root, cache=cache)
+    _OPEN.append(ds)
+    folder = ds.materialise(shards_only=True)
+    return replace(load_manifest(folder), root=root)
+
+
 def load_manifest(root: str | os.PathLike) -> DatasetInfo:
     """Parse ROOT/manifest.json strictly; errors name the file, line, text and what was expected."""
     root = str(root)

@@ -32,7 +32,7 @@ from .config import FitConfig, resume_conflicts
 from .data import ShardStream, batches_per_epoch, make_loader
 from .distributed import Dist, all_sum, barrier, setup, teardown
 from .evaluate import autocast, confusion, eval_stream, to_device
-from .manifest import DatasetInfo, load_manifest
+from .manifest import DatasetInfo, load_verified
 from .metrics import confusion_matrix, summarise
 from .transforms import ModelInputs
 
@@ -226,7 +226,7 @@ def fit(cfg: FitConfig) -> dict:
 
 def _fit(cfg: FitConfig, device: torch.device, d: Dist) -> dict:
     out = Path(cfg.out)
-    info = load_manifest(cfg.dataset)
+    info = load_verified(cfg.dataset, cfg.cache)
     if not info.has_split("train"):
         raise ConfigError(f"{cfg.dataset}: the manifest lists no training samples")
     cfg.input_spec(True).validate(info.horizon)
