@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	# (torch==2.13.0 in [train]) is already satisfied, so no multi-GB CUDA wheel is pulled.
 	$(BIN)/pip install --quiet 'torch==2.13.0'
 	$(BIN)/python -c "import torch, sys; sys.exit(0 if not torch.version.cuda else 'CUDA torch installed; expected the CPU build')"
-	$(BIN)/pip install --quiet -e '.[train,dev]'
+	$(BIN)/pip install --quiet -e '.[train,dev,ray]'
 	touch $(STAMP)
 
 demo: $(STAMP)
