@@ -29,6 +29,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default=os.environ.get("OUT", "."))
     ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument("--cpu-smoke", action="store_true",
+                    help="run the same script on CPU with tiny models (checks the script, measures nothing)")
     a = ap.parse_args()
     missing = []
     for mod in ("torch", "numpy", "cv2", "webdataset", "click", "tqdm"):
@@ -40,24 +42,27 @@ def main() -> None:
         sys.exit(f"gpu_check: missing modules {missing}; install lcprep's dependencies and a CUDA torch first")
     import torch
 
-    if not torch.cuda.is_available():
+    if not torch.cuda.is_available() and not a.cpu_smoke:
         sys.exit("gpu_check: torch.cuda.is_available() is False (CPU build of torch, or no GPU)")
     from bench_train_step import bench
 
-    dev = torch.device("cuda")
-    result = {"device": torch.cuda.get_device_name(0), "torch": torch.__version__, "cuda": torch.version.cuda,
-              "steps": [], "fit": []}
+    dev = torch.device("cpu" if a.cpu_smoke else "cuda")
+    width, big, small, steps = (0.125, 2, 1, 1) if a.cpu_smoke else (1.0, 128, 16, a.steps)
+    name = "cpu (smoke test)" if a.cpu_smoke else torch.cuda.get_device_name(0)
+    result = {"device": name, "torch": torch.__version__, "cuda": torch.version.cuda, "steps": [], "fit": []}
     print(f"# {result['device']}, torch {result['torch']}, CUDA {result['cuda']}")
     print("| model | batch | amp | train samples/s | peak GiB |")
     print("|---|---|---|---|---|")
-    for model, b in (("spatial", 128), ("temporal", 128), ("disjoint", 128), ("multiplier", 16)):
+    for model, b in (("spatial", big), ("temporal", big), ("disjoint", big), ("multiplier", small)):
         for amp in (False, True):
-            torch.cuda.reset_peak_memory_stats()
-            rate = bench(model, b, a.steps, 3, dev, amp, frames=5, width=1.0)
-            peak = torch.cuda.max_memory_allocated() / 2**30
+            if dev.type == "cuda":
+                torch.cuda.reset_peak_memory_stats()
+            rate = bench(model, b, steps, 1 if a.cpu_smoke else 3, dev, amp, frames=5, width=width)
+            peak = torch.cuda.max_memory_allocated() / 2**30 if dev.type == "cuda" else 0.0
             result["steps"].append({"model": model, "batch": b, "amp": amp, "samples_per_s": rate, "peak_gib": peak})
             print(f"| {model} | {b} | {amp} | {rate:.1f} | {peak:.2f} |", flush=True)
-            torch.cuda.empty_cache()
+            if dev.type == "cuda":
+                torch.cuda.empty_cache()
 
     from lctrain_fixtures import write_dataset
 
@@ -65,15 +70,16 @@ def main() -> None:
     from lctrain.train import fit
 
     with tempfile.TemporaryDirectory() as tmp:
-        ds = write_dataset(Path(tmp) / "ds", n_train=64, n_val=16, train_shards=4, val_shards=2, horizon=20)
-        for model, extra in (("disjoint", {}), ("multiplier", {"width": 0.25, "resnet_layers": (2, 2, 2, 2)})):
+        n = 16 if a.cpu_smoke else 64
+        ds = write_dataset(Path(tmp) / "ds", n_train=n, n_val=n // 4, train_shards=4, val_shards=2, horizon=20)
+        for model, extra in (("disjoint", {"width": width}), ("multiplier", {"width": 0.25 * width, "resnet_layers": (2, 2, 2, 2)})):
             t = time.perf_counter()
             rep = fit(FitConfig(str(ds), f"{tmp}/run-{model}", model=model, epochs=2, batch_size=16, workers=2,
-                                device="cuda", progress=False, **extra))
+                                device=dev.type, progress=False, **extra))
             dt = time.perf_counter() - t
             result["fit"].append({"model": model, "seconds": dt, "val_accuracy": rep["metrics"]["accuracy"],
                                   "val_macro_f1": rep["metrics"]["macro_f1"]})
-            print(f"fit {model} on cuda (AMP): 2 epochs in {dt:.1f} s, val macro-F1 {rep['metrics']['macro_f1']:.3f}")
+            print(f"fit {model} on {dev.type} (AMP on CUDA): 2 epochs in {dt:.1f} s, val macro-F1 {rep['metrics']['macro_f1']:.3f}")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "gpu_check.json").write_text(json.dumps(result, indent=2))
