@@ -16,9 +16,12 @@ inputs and the config: not on ``--workers``, chunking, or whether the build was 
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import os
 import shutil
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -37,7 +40,7 @@ from lcprep.engine import (
     make_units,
     run_unit,
 )
-from lcprep.errors import ConfigError, MissingInputError
+from lcprep.errors import ConfigError, LcprepError, MissingInputError
 from lcprep.flow import default_params
 from lcprep.prevention.model import Drive
 from lcprep.sample import FLOW_CODECS, RGB_CODECS
@@ -53,6 +56,7 @@ from lcprep.shards import (
 
 WORK = ".work"
 STATE = "state.json"
+INPUTS = "inputs"  # OUT/.work/inputs: local cache of drives read from a URL
 
 
 @dataclass
@@ -68,6 +72,8 @@ class BuildReport:
     plan_text: str
     dry_run: bool = False
     already_complete: bool = False
+    failed_inputs: list[dict[str, str]] = field(default_factory=list)  # drives dropped (--keep-going)
+    videos_fetched: int = 0  # remote SRC: videos copied into the input cache by this run
     units: int = 0
     units_resumed: int = 0
     frames_decoded: int = 0
@@ -138,8 +144,14 @@ class Source:
     root: str  # the SRC argument it was found under (input paths are recorded relative to it)
 
 
-def load_drives(sources: Sequence[str | Path], config: BuildConfig) -> list[Source]:
-    """Find and parse every drive under the SRC arguments (strict: errors name file and line)."""
+def load_drives(
+    sources: Sequence[str | Path], config: BuildConfig, failed: list[tuple[Any, str, str]] | None = None
+) -> list[Source]:
+    """Find and parse every drive under the SRC arguments (strict: errors name file and line).
+
+    With ``failed`` (a list, ``--keep-going``), a drive that cannot be opened (corrupt video, bad
+    label file) is appended to it as ``(DriveFiles, root, error)`` instead of stopping the build.
+    """
     from lcprep import prevention
 
     if not sources:
@@ -147,7 +159,13 @@ def load_drives(sources: Sequence[str | Path], config: BuildConfig) -> list[Sour
     found: list[Source] = []
     for src in sources:
         for files in prevention.find_drives(src):
-            drive = prevention.open_drive(files, frame_offset=config.frame_offset)
+            try:
+                drive = prevention.open_drive(files, frame_offset=config.frame_offset)
+            except LcprepError as exc:
+                if failed is None:
+                    raise
+                failed.append((files, str(src), str(exc)))
+                continue
             found.append(Source(drive, str(src)))
     found.sort(key=lambda s: (s.drive.files.record, s.drive.files.drive, s.drive.name))
     return found
@@ -155,6 +173,50 @@ def load_drives(sources: Sequence[str | Path], config: BuildConfig) -> list[Sour
 
 def _inputs(sources: Sequence[Source]) -> list[dict[str, Any]]:
     return [mf.input_record(s.drive.files, s.root) for s in sources]
+
+
+def _check_out_target(out: Path) -> None:
+    """Refuse a non-empty OUT that holds no build before the input cache is written into it."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out} is not a folder; choose a new or empty --out folder")
+    if out.exists() and any(out.iterdir()) and not (out / mf.BUILD_JSON).exists() and not (out / WORK).is_dir():
+        raise ConfigError(f"{out} is not empty and holds no lcprep build; choose a new or empty --out folder")
+
+
+def _materialise(
+    sources: Sequence[str | Path], cache: Path, engine: Engine, progress: bool, report: BuildReport
+) -> tuple[list[str], dict[str, Any]]:
+    """Mirror remote SRCs into ``cache`` (small files by the driver, videos by the engine's
+    workers). Returns the SRC list with each URL replaced by its local mirror, and cached video
+    path -> RemoteFile, so that a unit re-checks (if need be refetches) its video on the worker
+    that decodes it: a stat where the cache is shared with the driver."""
+    from lcprep import inputs as remote_inputs
+
+    local: list[str] = []
+    remote: list[remote_inputs.RemoteSource] = []
+    for src in sources:
+        if remote_inputs.is_remote(src):
+            rs = remote_inputs.discover(str(src), cache)
+            remote.append(rs)
+            local.append(rs.root)
+        else:
+            local.append(str(src))
+    remote_inputs.fetch_small(remote)
+    videos = [v for rs in remote for v in rs.videos]
+    bar = None
+    if progress and videos:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(videos), desc="fetch videos", unit="video", file=sys.stderr, leave=False)
+    try:
+        for _url, fetched in engine.map(remote_inputs.fetch_video, videos):
+            report.videos_fetched += int(fetched)
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return local, {str(Path(v.local).resolve()): v for v in videos}
 
 
 # ------------------------------------------------------------------------------ OUT state
@@ -176,7 +238,20 @@ def _clear(out: Path, datasets: Iterable[str]) -> None:
         if parent.exists() and not any(parent.iterdir()):
             parent.rmdir()
     (out / mf.BUILD_JSON).unlink(missing_ok=True)
-    shutil.rmtree(out / WORK, ignore_errors=True)
+    _clear_work(out / WORK)
+
+
+def _clear_work(work: Path) -> None:
+    # The input cache of a remote SRC survives: it holds the same objects whatever the config.
+    if not work.is_dir():
+        return
+    for p in work.iterdir():
+        if p.name == INPUTS:
+            continue
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
 
 
 def prepare_out(
@@ -225,7 +300,7 @@ def prepare_out(
                 "pass --resume with the same options, or --overwrite"
             )
         _clear(out, old.get("datasets", []))
-    elif out.exists() and any(out.iterdir()):
+    elif out.exists() and any(p.name != WORK or set(os.listdir(p)) - {INPUTS} for p in out.iterdir()):
         raise ConfigError(f"{out} is not empty and holds no lcprep build; choose a new or empty --out folder")
     (work / "units").mkdir(parents=True, exist_ok=True)
     _write_json(work / STATE, state)
@@ -262,24 +337,82 @@ def build(
     progress: bool = False,
     engine: Engine | None = None,
     run: Callable[[UnitSpec], UnitResult] = run_unit,
+    keep_going: bool = False,
 ) -> BuildReport:
-    """Build every (scale, TTE) dataset of ``config`` from the drives under ``sources`` into ``out``."""
-    from lcprep import plan as planner
+    """Build every (scale, TTE) dataset of ``config`` from the drives under ``sources`` into ``out``.
+
+    ``sources`` may be fsspec URLs (``s3://bucket/prevention``): see :mod:`lcprep.inputs`.
+    ``keep_going``: a drive that fails for good (at opening, or in any of its units after the
+    engine's retries) is dropped and reported in ``BuildReport.failed_inputs`` (and in every
+    manifest and build.json as ``failed_inputs``); the datasets are written from the other drives.
+    """
+    from lcprep import inputs as remote_inputs
 
     t0 = time.perf_counter()
     check_build_config(config)
+    from lcprep import plan as planner
+
     planner.check_config(config)
     out = Path(out)
-    drives = load_drives(sources, config)
+    report = BuildReport(out=out, plan_text="", dry_run=dry_run)
+    fetches: dict[str, Any] = {}
+    scratch = None
+    if any(remote_inputs.is_remote(s) for s in sources):
+        if dry_run:  # a plan needs the videos' frame counts: a throw-away cache
+            scratch = tempfile.TemporaryDirectory(prefix="lcprep-inputs-")
+            cache = Path(scratch.name)
+        else:
+            _check_out_target(out)
+            cache = out / WORK / INPUTS
+        engine = engine or make_engine(workers)
+        try:
+            sources, fetches = _materialise(sources, cache, engine, progress, report)
+        except BaseException:
+            if scratch is not None:
+                scratch.cleanup()
+            raise
+    try:
+        return _build(sources, out, config, report, t0, workers, resume, overwrite, dry_run,
+                      chunk_frames, progress, engine, run, keep_going, fetches)
+    finally:
+        if scratch is not None:
+            scratch.cleanup()
+
+
+@dataclass(frozen=True)
+class _Attempt:
+    """A unit run that reports a permanent failure as data (``--keep-going``), so the engine goes
+    on with the other units. Worker deaths still reach the engine, which retries them."""
+
+    fn: Callable[[UnitSpec], UnitResult]
+
+    def __call__(self, spec: UnitSpec) -> UnitResult | tuple[str, str, str]:
+        try:
+            return self.fn(spec)
+        except LcprepError as exc:
+            return ("failed", spec.unit_id, str(exc))
+
+
+def _build(sources, out, config, report, t0, workers, resume, overwrite, dry_run, chunk_frames,
+           progress, engine, run, keep_going, fetches) -> BuildReport:
+    from lcprep import plan as planner
+
+    load_failed: list[tuple[Any, str, str]] = []
+    drives = load_drives(sources, config, load_failed if keep_going else None)
     plans, summary = planner.plan_drives([s.drive for s in drives], config)
-    report = BuildReport(out=out, plan_text=planner.format_plan(summary), dry_run=dry_run)
+    report.plan_text = planner.format_plan(summary)
     if dry_run:
         return report
 
-    inputs = _inputs(drives)
+    # Every drive found is an input, a dropped one too: a rerun compares the very same list.
+    every = [(s.drive.files, s.root) for s in drives] + [(files, root) for files, root, _ in load_failed]
+    every.sort(key=lambda fr: (fr[0].record, fr[0].drive, fr[0].name))
+    inputs = [mf.input_record(files, root) for files, root in every]
+    failed_inputs = {files.name: error for files, _, error in load_failed}
     state, complete = prepare_out(out, config, inputs, chunk_frames, resume, overwrite)
     if complete:
         report.already_complete = True
+        report.failed_inputs = list(mf.read_build_json(out).get("failed_inputs", []))
         report.datasets = [DatasetReport(d, mf.read_manifest(out / d)) for d in state["datasets"]]
         report.seconds = time.perf_counter() - t0
         return report
@@ -287,7 +420,9 @@ def build(
     units: list[UnitSpec] = []
     for s in drives:
         windows = [w for tte in config.ttes for w in plans[s.drive.name][tte].windows]
-        units += make_units(s.drive, windows, config, units_dir, int(state["chunk_frames"]))
+        made = make_units(s.drive, windows, config, units_dir, int(state["chunk_frames"]))
+        fetch = fetches.get(str(Path(s.drive.files.video).resolve())) if s.drive.files.video else None
+        units += [dataclasses.replace(u, video_fetch=fetch) for u in made] if fetch else made
     report.units = len(units)
 
     results: list[UnitResult] = []
@@ -301,18 +436,32 @@ def build(
     report.units_resumed = len(results)
     bars = _bars(drives, units, progress)
     spans = {u.unit_id: u.stop - u.start for u in units}
+    drive_of = {u.unit_id: u.drive.name for u in units}
     for r in results:
         if r.drive in bars:
             bars[r.drive].update(spans[r.unit_id])
     engine = engine or make_engine(workers if todo else 1)
+    unit_failures: list[tuple[str, str]] = []
     try:
-        for r in engine.map(run, todo):
+        for r in engine.map(_Attempt(run) if keep_going else run, todo):
+            if isinstance(r, tuple):
+                unit_failures.append((r[1], r[2]))
+                continue
             results.append(r)
             if r.drive in bars:
                 bars[r.drive].update(spans[r.unit_id])
+    except LcprepError as exc:
+        failures = getattr(exc, "failures", None)  # the Ray engine's UnitsFailed: dead workers
+        if not keep_going or failures is None:
+            raise
+        unit_failures += list(failures)
     finally:
         for b in bars.values():
             b.close()
+    for unit_id, error in sorted(unit_failures):
+        failed_inputs.setdefault(drive_of.get(unit_id, unit_id), f"unit {unit_id}: {error}")
+    report.failed_inputs = [{"drive": d, "error": e} for d, e in sorted(failed_inputs.items())]
+    results = [r for r in results if r.drive not in failed_inputs]
     for r in results:
         if not r.resumed:
             report.frames_decoded += r.frames
@@ -326,6 +475,7 @@ def build(
             entries[e.dataset].append(e)
         for ds, sk in r.failed:
             failed[ds].append(mf.skipped_row(sk))
+    kept_plans = {name: p for name, p in plans.items() if name not in failed_inputs}
 
     reader = BlobReader(units_dir)
     try:
@@ -333,11 +483,12 @@ def build(
             for tte in config.ttes:
                 name = mf.dataset_name(scale, tte)
                 report.datasets.append(
-                    _finish_dataset(out, name, scale, tte, config, plans, entries[name], failed[name], inputs, reader, resume)
+                    _finish_dataset(out, name, scale, tte, config, kept_plans, entries[name], failed[name], inputs,
+                                    reader, resume, failed_inputs=report.failed_inputs)
                 )
     finally:
         reader.close()
-    mf.write_build_json(out, config, inputs, state["datasets"])
+    mf.write_build_json(out, config, inputs, state["datasets"], failed_inputs=report.failed_inputs)
     shutil.rmtree(out / WORK, ignore_errors=True)
     report.seconds = time.perf_counter() - t0
     return report
@@ -355,6 +506,7 @@ def _finish_dataset(
     inputs: list[dict[str, Any]],
     reader: BlobReader,
     resume: bool,
+    failed_inputs: Sequence[Mapping[str, str]] = (),
 ) -> DatasetReport:
     folder = out / name
     folder.mkdir(parents=True, exist_ok=True)
@@ -370,7 +522,9 @@ def _finish_dataset(
     rows += failed
     for dp in plans.values():
         rows += [mf.skipped_row(s) for s in dp[tte].skipped]
-    mf.write_manifest(folder, config=config, scale=scale, tte=tte, inputs=inputs, shards=infos, rows=rows)
+    mf.write_manifest(
+        folder, config=config, scale=scale, tte=tte, inputs=inputs, shards=infos, rows=rows, failed_inputs=failed_inputs
+    )
     remove_markers(folder)
     return DatasetReport(name, mf.read_manifest(folder), kept)
 

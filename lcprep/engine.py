@@ -60,6 +60,7 @@ class UnitSpec:
     config: BuildConfig
     event_ids: tuple[tuple[int, int, int, int], ...]  # (track, fe, type, id_l) for the sample json
     units_dir: str
+    video_fetch: Any = None  # lcprep.inputs.RemoteFile when the drive was read from a URL
 
 
 @dataclass
@@ -206,6 +207,10 @@ def unit_paths(units_dir: str | Path, unit_id: str) -> tuple[Path, Path]:
 def run_unit(spec: UnitSpec) -> UnitResult:
     """Decode the unit's frames once, extract every (window, scale), write blob then marker."""
     cfg = spec.config
+    if spec.video_fetch is not None:
+        # On a node that does not share the driver's input cache, the video is fetched here; where
+        # it is shared this is a stat and a small read (never a second download).
+        importlib.import_module("lcprep.inputs").fetch_file(spec.video_fetch)
     blob_path, marker = unit_paths(spec.units_dir, spec.unit_id)
     stats = ExtractStats()
     entries: list[Entry] = []

@@ -302,11 +302,13 @@ def build_manifest(
     rows: Sequence[Mapping[str, Any]],
     samples_index: Mapping[str, Any],
     versions_: Mapping[str, str] | None = None,
+    failed_inputs: Sequence[Mapping[str, str]] = (),
 ) -> dict[str, Any]:
     """The manifest of one (scale, TTE) dataset as a dict (pure: no I/O besides ``versions()``).
 
     Class counts, skipped counts and totals come from ``rows`` (the samples.jsonl rows), and are
-    checked against ``shards`` so the manifest cannot disagree with itself.
+    checked against ``shards`` so the manifest cannot disagree with itself. ``failed_inputs``
+    (``[{drive, error}]``, drives a ``--keep-going`` build dropped) appears only when not empty.
     """
     classes, skipped = split_counts(rows)
     splits: dict[str, Any] = {}
@@ -322,7 +324,7 @@ def build_manifest(
     names = [sh.file for sh in shards]
     if len(set(names)) != len(names):
         raise IntegrityError(f"{dataset_name(scale, tte)}: a shard is listed twice")
-    return {
+    manifest = {
         "format": DATASET_FORMAT,
         "format_version": FORMAT_VERSION,
         "dataset": dataset_name(scale, tte),
@@ -343,6 +345,9 @@ def build_manifest(
         "samples_index": dict(samples_index),
         "total_samples": sum(sh.samples for sh in shards),
     }
+    if failed_inputs:
+        manifest["failed_inputs"] = plain(list(failed_inputs))
+    return manifest
 
 
 def write_manifest(
@@ -355,6 +360,7 @@ def write_manifest(
     shards: Sequence[ShardInfo],
     rows: Sequence[Mapping[str, Any]],
     versions_: Mapping[str, str] | None = None,
+    failed_inputs: Sequence[Mapping[str, str]] = (),
 ) -> Path:
     """Write samples.jsonl, then manifest.json (last, atomically). Call once all shards are final."""
     dataset_dir = Path(dataset_dir)
@@ -368,6 +374,7 @@ def write_manifest(
         rows=rows,
         samples_index=index,
         versions_=versions_,
+        failed_inputs=failed_inputs,
     )
     return atomic_write_json(dataset_dir / MANIFEST, manifest)
 
@@ -377,8 +384,9 @@ def build_record(
     inputs: Sequence[Mapping[str, Any]],
     datasets: Sequence[str],
     versions_: Mapping[str, str] | None = None,
+    failed_inputs: Sequence[Mapping[str, str]] = (),
 ) -> dict[str, Any]:
-    return {
+    record = {
         "format": BUILD_FORMAT,
         "format_version": FORMAT_VERSION,
         "config": plain(config.to_dict()),
@@ -387,6 +395,9 @@ def build_record(
         "inputs": plain(list(inputs)),
         "datasets": sorted(datasets),
     }
+    if failed_inputs:  # only then, so a build without failures keeps its bytes
+        record["failed_inputs"] = plain(list(failed_inputs))
+    return record
 
 
 def write_build_json(
@@ -395,9 +406,11 @@ def write_build_json(
     inputs: Sequence[Mapping[str, Any]],
     datasets: Sequence[str],
     versions_: Mapping[str, str] | None = None,
+    failed_inputs: Sequence[Mapping[str, str]] = (),
 ) -> Path:
     """Write OUT/build.json atomically (no timestamps, no absolute temp paths)."""
-    return atomic_write_json(Path(out) / BUILD_JSON, build_record(config, inputs, datasets, versions_))
+    record = build_record(config, inputs, datasets, versions_, failed_inputs)
+    return atomic_write_json(Path(out) / BUILD_JSON, record)
 
 
 # ----------------------------------------------------------------------------------- reading

@@ -26,6 +26,7 @@ from lcprep.sample import decode_sample
 from lcprep.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_errors
 
 BUILD_KEYS = ("format", "format_version", "config", "config_fingerprint", "versions", "inputs", "datasets")
+OPTIONAL_BUILD_KEYS = ("failed_inputs",)  # a --keep-going build that dropped drives
 MAX_PER_SHARD = 50  # findings kept per shard; one broken shard must not drown the report
 
 
@@ -50,6 +51,7 @@ class Report:
     shards: int = 0
     samples: int = 0
     findings: list[Finding] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # valid, but worth saying (dropped drives)
 
     @property
     def ok(self) -> bool:
@@ -373,7 +375,7 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
             report.findings.append(Finding("", mf.BUILD_JSON, "", str(exc)))
         else:
             missing = sorted(set(BUILD_KEYS) - set(build))
-            extra = sorted(set(build) - set(BUILD_KEYS))
+            extra = sorted(set(build) - set(BUILD_KEYS) - set(OPTIONAL_BUILD_KEYS))
             if missing or extra:
                 report.findings.append(Finding("", mf.BUILD_JSON, "", f"fields missing {missing}, unexpected {extra}"))
     for name in names:
@@ -386,9 +388,23 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
         report.findings.extend(findings)
         report.shards += shards
         report.samples += samples
+        _warn_failed_inputs(report, name, manifest)
         if build is not None:
             if name not in build.get("datasets", []):
                 report.findings.append(Finding(name, mf.BUILD_JSON, "", "dataset not listed in build.json"))
             if manifest.get("config_fingerprint") != build.get("config_fingerprint"):
                 report.findings.append(Finding(name, mf.MANIFEST, "", "config_fingerprint differs from build.json"))
     return report
+
+
+def _warn_failed_inputs(report: Report, name: str, manifest: dict) -> None:
+    """One warning line per dataset that a --keep-going build wrote without some drives."""
+    failed = (manifest or {}).get("failed_inputs") or []
+    if not isinstance(failed, list):
+        return  # the schema check has reported it
+    drives = [str(f.get("drive")) for f in failed if isinstance(f, dict)]
+    if drives:
+        report.warnings.append(
+            f"warning: {name}: built without {len(drives)} failed drive(s): {', '.join(drives)} "
+            "(failed_inputs in its manifest)"
+        )

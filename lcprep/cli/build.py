@@ -10,6 +10,7 @@ from lcprep.config import BuildConfig, FlowConfig
 from lcprep.errors import ConfigError
 
 _D = BuildConfig()
+EXIT_FAILED_INPUTS = 3  # --keep-going: datasets written, but some drives were dropped
 
 
 def _int_list(text: str, option: str, prefix: str = "") -> tuple[int, ...]:
@@ -72,6 +73,8 @@ Examples:
   lcprep build /data/prevention --out shards --roi x3 --tte 20 --resume   # after an interruption
   lcprep build /data/prevention --out shards --engine ray --ray-address auto
   lcprep build /data/prevention --out s3://my-bucket/lc --roi x3 --tte 20   # built locally, then pushed
+  lcprep build s3://fleet/prevention --out shards --roi x3 --tte 20   # drives read from a URL
+  lcprep build /data/prevention --out shards --keep-going   # drop drives that fail; exit 3 if any did
   lcprep build /data/prevention --out /shared/shards --num-tasks 8 --task-index 3 && lcprep merge /shared/shards
 """,
 )
@@ -108,16 +111,21 @@ Examples:
 @click.option("--num-tasks", type=int, default=None, help="Static split: this build is one of K tasks (then run lcprep merge OUT).")
 @click.option("--task-index", type=int, default=None, help="Static split: which task this is, 0..K-1 (e.g. $SLURM_ARRAY_TASK_ID).")
 @click.option("--staging", type=click.Path(file_okay=False), default=None, help="With --out s3://... or https://...: build here, then push (default: a folder under the system temp folder).")
+@click.option("--keep-going", is_flag=True, help="A drive that fails for good is dropped and reported; the others' datasets are written (exit code 3).")
 @click.option("--resume", is_flag=True, help="Continue an interrupted build in OUT (same options).")
 @click.option("--overwrite", is_flag=True, help="Replace a build in OUT made with other options.")
 @click.option("--dry-run", is_flag=True, help="Print the plan (windows per class, split, scale, TTE; skips) and write nothing.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bars.")
-def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, engine, ray_address, num_tasks, task_index, staging, **options) -> None:
+def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, engine, ray_address, num_tasks, task_index, staging, keep_going, **options) -> None:
     """Build WebDataset shards of ROI clips, optical flow and lane-change labels.
 
-    SRC are drive, record or root folders of PREVENTION drives. Every drive is decoded once for
-    all requested ROI scales and TTEs; OUT gets one dataset per (scale, TTE) under
+    SRC are drive, record or root folders of PREVENTION drives, local or at a URL (s3://, gs://,
+    file://; videos are fetched by the workers into OUT/.work/inputs). Every drive is decoded once
+    for all requested ROI scales and TTEs; OUT gets one dataset per (scale, TTE) under
     OUT/roi-x{k}/tte-{t}/ and OUT/build.json.
+
+    With --keep-going, a drive that fails for good is dropped, named with its error, and recorded
+    as failed_inputs in every manifest and build.json; the exit code is then 3.
     """
     from lcprep.build import build, format_summary
     from lcprep.engine import DEFAULT_CHUNK_FRAMES
@@ -142,6 +150,10 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
         out = str(staged)
     if num_tasks is not None or task_index is not None:
         from lcprep.cli.merge import run_task_command
+        from lcprep.inputs import is_remote
+
+        if keep_going or any(is_remote(s) for s in src):
+            raise ConfigError("--num-tasks/--task-index take local SRC folders and no --keep-going")
 
         run_task_command(list(src), out, config, num_tasks, task_index, workers, unit_engine, chunk_frames)
         return
@@ -156,6 +168,7 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
         chunk_frames=chunk_frames or DEFAULT_CHUNK_FRAMES,
         progress=not quiet,
         engine=unit_engine,
+        keep_going=keep_going,
     )
     if dry_run:
         click.echo(report.plan_text)
@@ -166,3 +179,12 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
 
         pushed = publish(Path(out), publish_to, remove_staging, progress=not quiet)
         click.echo(f"pushed to {publish_to}: {len(pushed.copied)} files, {len(pushed.skipped)} already there")
+    if report.failed_inputs:
+        for f in report.failed_inputs:
+            click.echo(f"lcprep: failed drive {f['drive']}: {f['error']}", err=True)
+        click.echo(
+            f"lcprep: {len(report.failed_inputs)} drive(s) failed and were left out; "
+            "the datasets hold the other drives (failed_inputs in build.json)",
+            err=True,
+        )
+        raise SystemExit(EXIT_FAILED_INPUTS)

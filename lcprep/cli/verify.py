@@ -28,6 +28,8 @@ def command(location: str, max_problems: int, progress: bool, cache: str | None)
     from lcprep.verify import verify
 
     report = verify(location, progress=progress, cache=cache)
+    for warning in report.warnings:
+        click.echo(warning, err=True)
     for finding in report.findings[:max_problems]:
         click.echo(str(finding))
     if len(report.findings) > max_problems:
