@@ -136,3 +136,30 @@ def test_cli_build_with_the_ray_engine(local_ray, mini_root: Path, tmp_path: Pat
     assert "built 2 dataset(s)" in capsys.readouterr().out
     build([mini_root], tmp_path / "local", CFG, engine=InProcessEngine(), chunk_frames=CHUNK)
     assert tree(tmp_path / "ray") == tree(tmp_path / "local")
+
+
+def run_unit_but_r1d2_kills_its_worker(spec):
+    """A unit runner whose worker process dies on drive r1d2, every time it is retried."""
+    if spec.drive.name == "r1d2":
+        os._exit(1)
+    return run_unit(spec)
+
+
+def _payload(out: Path) -> dict[str, bytes]:
+    return {k: v for k, v in tree(out).items() if k.endswith((".tar", "samples.jsonl"))}
+
+
+@pytest.mark.parametrize("runner", [run_unit_but_r1d2_breaks, run_unit_but_r1d2_kills_its_worker],
+                         ids=["error", "worker-dies"])
+def test_keep_going_on_ray_drops_the_drive_and_writes_the_others(local_ray, mini_root: Path, tmp_path: Path, runner):
+    out = tmp_path / "out"
+    report = build([mini_root], out, CFG, engine=RayEngine(max_retries=1), chunk_frames=CHUNK, run=runner,
+                   keep_going=True)
+    assert [f["drive"] for f in report.failed_inputs] == ["r1d2"]
+    assert report.failed_inputs[0]["error"].startswith("unit r1d2-000000: ")
+    good = tmp_path / "good"
+    good.mkdir()
+    (good / "RECORD1").mkdir()
+    (good / "RECORD1" / "DRIVE1").symlink_to(mini_root / "RECORD1" / "DRIVE1")
+    build([good], tmp_path / "local", CFG, engine=InProcessEngine(), chunk_frames=CHUNK)
+    assert _payload(out) and _payload(out) == _payload(tmp_path / "local")
