@@ -28,8 +28,11 @@ lcprep export-mcap "$OUT/shards/roi-x3/tte-20" --out "$OUT/samples.mcap" --limit
 KEY=$(python -c "import json,sys; print(next(json.loads(l)['key'] for l in open('$OUT/shards/roi-x3/tte-20/samples.jsonl') if json.loads(l)['status']=='written' and json.loads(l)['label']>0))")
 lcprep preview "$OUT/shards/roi-x3/tte-20" "$KEY" --out "$OUT/preview.png"
 
-step "lctrain fit (short, CPU) and its report"
-lctrain fit "$OUT/shards/roi-x3/tte-20" --model disjoint --horizon 20 --epochs 3 --out "$OUT/runs/disjoint"
+step "lctrain fit (short, CPU, quarter-width nets) and its report"
+# A few epochs on ~120 samples only shows the loop end to end: expect the report to sit at the
+# majority-class baseline it prints beside the model. benchmarks/synthetic_study.py trains for real.
+lctrain fit "$OUT/shards/roi-x3/tte-20" --model disjoint --horizon 20 --epochs 4 --width 0.25 \
+    --class-weights auto --out "$OUT/runs/disjoint"
 
 cat <<MSG
 
