@@ -16,9 +16,16 @@ Pixel conventions (also in docs/dataset-format.md):
 * ROI boxes are recorded like vehicle boxes, as inclusive pixels ``[X0, Y0, X0 + L - 1, Y0 + L - 1]``;
   they may extend past the image (negative, or >= W/H).
 * The crop is the ``L x L`` square of the frame with every pixel outside the image set to 0 (zero
-  padding, as in the paper), resized to ``S x S``: ``cv2.INTER_AREA`` (area average, no aliasing)
-  when shrinking (``L > S``), ``cv2.INTER_LINEAR`` when enlarging (``L < S``, distant vehicles).
-  When ``L == S`` the crop is copied pixel for pixel.
+  padding, as in the paper), resized to ``S x S`` (``resize_square``). Shrinking (``L > S``) is
+  an area average done in cheap steps: while ``L >= 4S`` and even, an exact 2x2 mean halves it;
+  then ``cv2.INTER_LINEAR`` to ``T = S * 2**m``, the largest such side ``<= L`` with ``m >= 1`` (a
+  resampling by less than 2x, or an enlargement when ``L < 2S``, so bilinear does not alias),
+  then ``m`` exact 2x2 means (OpenCV's integer ``INTER_AREA`` path, ``(a+b+c+d+2) >> 2``). When
+  ``L = S * 2**j`` this is exactly ``cv2.INTER_AREA``; otherwise it stays
+  within ~45 dB PSNR of it (benchmarks/bench_resize.py) at a fraction of the cost: generic
+  ``INTER_AREA`` of a 660 px square takes as long as two thirds of a Farneback field at 112 px.
+  Enlarging (``L < S``, distant vehicles) is ``cv2.INTER_LINEAR``; ``L == S`` is copied pixel for
+  pixel.
 """
 
 from __future__ import annotations
@@ -78,10 +85,33 @@ def cut(frame: np.ndarray, roi: Roi) -> np.ndarray:
     return out
 
 
+def box_side(side: int, size: int) -> int:
+    """``T = size * 2**m``, the largest with ``m >= 1`` and ``T <= side`` (``2 * size`` if none):
+    the side the bilinear step of a shrink resamples to before ``m`` 2x2 box averages."""
+    return size << max(1, (side // size).bit_length() - 1)
+
+
+def resize_square(square: np.ndarray, size: int) -> np.ndarray:
+    """A square image (L, L[, C]) resized to ``size x size``; see the module docstring."""
+    side = square.shape[0]
+    if side == size:
+        return np.ascontiguousarray(square)
+    if side < size:
+        return cv2.resize(square, (size, size), interpolation=cv2.INTER_LINEAR)
+    img = square
+    while side >= 4 * size and side % 2 == 0:
+        # An exact 2x2 mean first: the bilinear step that follows then writes 4x fewer pixels.
+        side //= 2
+        img = cv2.resize(img, (side, side), interpolation=cv2.INTER_AREA)
+    t = box_side(side, size)
+    if side != t:
+        img = cv2.resize(img, (t, t), interpolation=cv2.INTER_LINEAR)
+    while t > size:
+        t //= 2
+        img = cv2.resize(img, (t, t), interpolation=cv2.INTER_AREA)  # exact 2x2 mean, integer path
+    return img
+
+
 def crop(frame: np.ndarray, roi: Roi, size: int) -> np.ndarray:
     """The ROI of ``frame`` resized to ``size x size`` (same channels and dtype as the frame)."""
-    square = cut(frame, roi)
-    if roi.side == size:
-        return np.ascontiguousarray(square)
-    interp = cv2.INTER_AREA if roi.side > size else cv2.INTER_LINEAR
-    return cv2.resize(square, (size, size), interpolation=interp)
+    return resize_square(cut(frame, roi), size)

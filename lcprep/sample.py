@@ -60,8 +60,20 @@ def _npy_load(b: bytes) -> np.ndarray:
     return np.load(io.BytesIO(b), allow_pickle=False)
 
 
-def _imencode(ext: str, img: np.ndarray, jpeg_quality: int) -> bytes:
-    params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if ext == "jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 3]
+# Flow PNG: one fixed filter (UP: a field is smooth down its columns) and zlib's RLE strategy,
+# instead of libpng's per-row adaptive choice that tries all five filters on every row and costs
+# most of the encode time (flow strip 6 ms -> 2 ms, files no bigger; docs/performance.md "Build:
+# wall time"). Still a plain PNG that any decoder reads.
+_FLOW_PNG_PARAMS = [
+    cv2.IMWRITE_PNG_COMPRESSION, 3,
+    cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP,
+    cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE,
+]  # fmt: skip
+
+
+def _imencode(ext: str, img: np.ndarray, jpeg_quality: int, params: list[int] | None = None) -> bytes:
+    if params is None:
+        params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if ext == "jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 3]
     ok, buf = cv2.imencode("." + ext, img, params)
     if not ok:
         raise ValueError(f"cannot encode {ext} image of shape {img.shape}")
@@ -82,7 +94,8 @@ def encode_rgb(rgb: np.ndarray, codec: str, jpeg_quality: int = 90) -> tuple[str
     if codec not in RGB_CODECS:
         raise ValueError(f"unknown rgb codec {codec!r}; choose from {RGB_CODECS}")
     n, s, w, _ = rgb.shape
-    strip = np.ascontiguousarray(rgb[..., ::-1]).reshape(n * s, w, 3)  # BGR for OpenCV
+    # BGR for OpenCV; cvtColor on the strip is ~40x faster than a strided numpy channel flip.
+    strip = cv2.cvtColor(np.ascontiguousarray(rgb).reshape(n * s, w, 3), cv2.COLOR_RGB2BGR)
     return f"rgb.{codec}", _imencode(codec, strip, jpeg_quality)
 
 
@@ -95,7 +108,7 @@ def encode_flow_codes(q: np.ndarray, codec: str) -> tuple[str, bytes]:
     n, s, w, _ = q.shape
     # One grayscale strip: row block i holds field i, x on the left half and y on the right.
     strip = np.concatenate([q[..., 0], q[..., 1]], axis=2).reshape(n * s, 2 * w)
-    return "flow.png", _imencode("png", strip, 0)
+    return "flow.png", _imencode("png", strip, 0, _FLOW_PNG_PARAMS)
 
 
 def encode_sample(

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
-from lcprep.roi import Roi, crop, cut, round_half_up, square_roi
+from lcprep.roi import Roi, box_side, crop, cut, resize_square, round_half_up, square_roi
 
 
 def ramp(h: int = 60, w: int = 80) -> np.ndarray:
@@ -116,3 +117,35 @@ def test_crop_is_centred_on_the_vehicle():
         ys, xs = np.nonzero(out[..., 0] > 127)
         assert abs((xs.min() + xs.max()) / 2 - 55.5) <= 1
         assert abs((ys.min() + ys.max()) / 2 - 55.5) <= 1
+
+
+def test_power_of_two_shrinks_are_exact_area_averages():
+    # 64 -> 16 takes the 2x2-mean-first path twice; 4x4 blocks of constant value come out exactly,
+    # and equal to what plain INTER_AREA gives.
+    blocks = np.arange(16 * 16 * 3, dtype=np.uint8).reshape(16, 16, 3)
+    square = np.repeat(np.repeat(blocks, 4, axis=0), 4, axis=1)
+    out = resize_square(square, 16)
+    np.testing.assert_array_equal(out, blocks)
+    np.testing.assert_array_equal(out, cv2.resize(square, (16, 16), interpolation=cv2.INTER_AREA))
+
+
+@pytest.mark.parametrize("side", [17, 31, 33, 48, 63, 67, 100, 130])
+def test_any_shrink_keeps_a_constant_square_constant(side):
+    out = resize_square(np.full((side, side, 3), 77, np.uint8), 16)
+    assert out.shape == (16, 16, 3) and out.dtype == np.uint8 and (out == 77).all()
+
+
+def test_box_side_is_the_largest_power_of_two_multiple_not_above_the_side():
+    assert [box_side(v, 112) for v in (113, 223, 224, 447, 448, 895, 896)] == [224, 224, 224, 224, 448, 448, 896]
+
+
+@pytest.mark.parametrize("side", [150, 270, 333, 500, 661])
+def test_shrink_stays_close_to_inter_area_on_a_smooth_image(side):
+    # A smooth colour pattern (no detail finer than the output pixel): the cheap resize is an area
+    # average too, so it differs from cv2.INTER_AREA by rounding only.
+    y, x = np.mgrid[0:side, 0:side].astype(np.float32) / side
+    img = np.stack([128 + 100 * np.sin(6 * x + 2 * y), 128 + 100 * np.cos(5 * y), 255 * x * y], axis=-1)
+    img = img.astype(np.uint8)
+    ref = cv2.resize(img, (32, 32), interpolation=cv2.INTER_AREA).astype(int)
+    out = resize_square(img, 32).astype(int)
+    assert np.abs(out - ref).max() <= 2
