@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import sys
-
 import click
 
 from lcprep._version import __version__
-from lcprep.errors import LcprepError
+from lcprep.cli import run_cli
 
 from .bundle import MODELS
 
@@ -120,26 +118,8 @@ def eval_command(checkpoint, dataset, out, split, device, workers, batch_size, q
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: user errors become one line on stderr and a non-zero exit, never a traceback."""
-    try:
-        rv = cli.main(args=argv, prog_name="lctrain", standalone_mode=False)
-    except click.exceptions.Abort:
-        click.echo("lctrain: aborted", err=True)
-        sys.exit(130)
-    except click.ClickException as exc:
-        exc.show()
-        sys.exit(exc.exit_code)
-    except LcprepError as exc:
-        click.echo(f"lctrain: error: {exc}", err=True)
-        sys.exit(exc.exit_code)
-    except KeyboardInterrupt:
-        click.echo("lctrain: interrupted", err=True)
-        sys.exit(130)
-    except OSError as exc:
-        click.echo(f"lctrain: error: {exc}", err=True)
-        sys.exit(1)
-    if isinstance(rv, int) and rv:
-        sys.exit(rv)
+    """The ``lctrain`` entry point: user errors are one line and a non-zero exit, never a traceback."""
+    run_cli(cli, "lctrain", argv)
 
 
 if __name__ == "__main__":

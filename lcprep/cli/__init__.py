@@ -77,24 +77,33 @@ def cli() -> None:
     """
 
 
-def main(argv: list[str] | None = None) -> None:
-    """Entry point: user errors become one line on stderr and exit code 2, never a traceback."""
+def run_cli(group: click.Group, prog_name: str, argv: list[str] | None = None) -> None:
+    """Run a click group so that user errors become one line on stderr and a non-zero exit.
+
+    LcprepError -> its exit code (2), OSError -> 1, interrupt -> 130; never a traceback. Shared by
+    the ``lcprep`` and ``lctrain`` entry points.
+    """
     try:
-        rv = cli.main(args=argv, prog_name="lcprep", standalone_mode=False)
+        rv = group.main(args=argv, prog_name=prog_name, standalone_mode=False)
     except click.exceptions.Abort:
-        click.echo("lcprep: aborted", err=True)
+        click.echo(f"{prog_name}: aborted", err=True)
         sys.exit(130)
     except click.ClickException as exc:
         exc.show()
         sys.exit(exc.exit_code)
     except LcprepError as exc:
-        click.echo(f"lcprep: error: {exc}", err=True)
+        click.echo(f"{prog_name}: error: {exc}", err=True)
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
-        click.echo("lcprep: interrupted", err=True)
+        click.echo(f"{prog_name}: interrupted", err=True)
         sys.exit(130)
     except OSError as exc:
-        click.echo(f"lcprep: error: {exc}", err=True)
+        click.echo(f"{prog_name}: error: {exc}", err=True)
         sys.exit(1)
     if isinstance(rv, int) and rv:
         sys.exit(rv)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """The ``lcprep`` entry point."""
+    run_cli(cli, "lcprep", argv)
