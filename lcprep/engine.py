@@ -335,27 +335,58 @@ def _rebuild(module: str, name: str, message: str) -> LcprepError:
 
 
 class WorkerDied(LcprepError):
-    """A worker process ended without a result (killed, out of memory): the build stops instead of
-    waiting for it forever. Finished units are committed; ``--resume`` continues from them."""
+    """Worker processes ended without a result (killed, out of memory) for these units, even when
+    each was retried alone: the map reports them by name (``failures``: [(unit, error)]) once the
+    other units are done, instead of waiting forever. Finished units are committed; ``--resume``
+    continues from them."""
+
+    def __init__(self, failures: list[tuple[str, str]]):
+        self.failures = failures
+        names = ", ".join(name for name, _ in failures)
+        super().__init__(
+            f"a worker process died while running {names} (killed or out of memory), also when retried "
+            "alone; finished units are kept: rerun with --resume"
+        )
+
+
+DEFAULT_LOCAL_RETRIES = 2
 
 
 class ProcessEngine:
     """``--workers N``: N spawned local processes (spawn, not fork: OpenCV and threads are safe).
 
     concurrent.futures rather than multiprocessing.Pool: a Pool waits forever for the task of a
-    worker that was killed; the executor reports it (WorkerDied). At most 2N units are queued.
+    worker that was killed; the executor reports it. At most 2N units are queued.
+
+    A dead worker takes the whole pool with it, and with it every unit in flight, so which unit
+    killed it is unknown: a new pool is started and each of those units is retried *alone*; one
+    whose worker still dies after ``max_retries`` lone attempts is the culprit, and is reported
+    (:class:`WorkerDied`, after the other units finished). Innocent units are never charged.
     """
 
-    def __init__(self, workers: int):
+    def __init__(self, workers: int, max_retries: int = DEFAULT_LOCAL_RETRIES):
         self.workers = max(1, int(workers))
+        self.max_retries = max(0, int(max_retries))
 
     def map(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
         ctx = multiprocessing.get_context("spawn")
-        ex = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker)
+
+        def pool() -> ProcessPoolExecutor:
+            return ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker)
+
+        ex = pool()
         todo = iter(items)
         pending: dict[Future, Any] = {}
+        suspects: list[Any] = []  # units in flight when a worker died: rerun one at a time
+        lone_deaths: dict[int, int] = {}  # id(unit) -> deaths while it ran alone
+        died: list[tuple[str, str]] = []
 
         def fill() -> None:
+            if suspects:
+                if not pending:
+                    item = suspects.pop(0)
+                    pending[ex.submit(_guarded, (fn, item))] = item
+                return
             while len(pending) < 2 * self.workers:
                 item = next(todo, _END)
                 if item is _END:
@@ -365,24 +396,42 @@ class ProcessEngine:
         try:
             fill()
             while pending:
+                alone = len(pending) == 1
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                broken = False
                 for fut in done:
                     item = pending.pop(fut)
                     try:
                         status, value = fut.result()
                     except BrokenProcessPool:
-                        name = getattr(item, "unit_id", repr(item)[:60])
-                        raise WorkerDied(
-                            f"a worker process died while running {name} (killed or out of memory); "
-                            "finished units are kept: rerun with --resume"
-                        ) from None
+                        broken = True
+                        if not alone:
+                            suspects.append(item)
+                            continue
+                        n = lone_deaths[id(item)] = lone_deaths.get(id(item), 0) + 1
+                        if n <= self.max_retries:
+                            suspects.append(item)
+                        else:
+                            died.append((_name(item), "its worker process died (killed or out of memory)"))
+                        continue
                     if status == "error":
                         raise _rebuild(*value)
                     yield value
+                if broken:
+                    suspects.extend(pending.values())  # the pool is gone: all in flight are suspects
+                    pending.clear()
+                    ex.shutdown(wait=True, cancel_futures=True)
+                    ex = pool()
                 fill()
         finally:
             # Units already running finish and commit (useful to --resume); queued ones are dropped.
             ex.shutdown(wait=True, cancel_futures=True)
+        if died:
+            raise WorkerDied(sorted(died))
+
+
+def _name(item: Any) -> str:
+    return str(getattr(item, "unit_id", None) or repr(item)[:60])
 
 
 _END = object()

@@ -4,7 +4,9 @@ drives' datasets are exactly those of a build without it. Without the flag the b
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import signal
 from pathlib import Path
 
 import pytest
@@ -12,7 +14,7 @@ import pytest
 from lcprep.build import build
 from lcprep.cli import main
 from lcprep.config import BuildConfig
-from lcprep.engine import run_unit
+from lcprep.engine import ProcessEngine, run_unit
 from lcprep.errors import VideoError
 from lcprep.schemas_io import MANIFEST_SCHEMA, schema_errors
 
@@ -100,3 +102,31 @@ def test_a_unit_that_fails_drops_its_whole_drive(mini_root, roots, tmp_path):
     with pytest.raises(VideoError, match="frame 57"):
         build([mini_root], tmp_path / "strict", CFG, workers=1, run=_fails_on_drive2)
     assert not (tmp_path / "strict" / "build.json").exists()
+
+
+def _dies_on_drive2(spec):
+    if spec.drive.name == "r1d2":
+        os.kill(os.getpid(), signal.SIGKILL)  # as the kernel's OOM killer would
+    return run_unit(spec)
+
+
+def _dies_once(marker: str) -> str:
+    path = Path(marker)
+    if not path.exists():
+        path.write_text("died")
+        os.kill(os.getpid(), signal.SIGKILL)
+    return "survived"
+
+
+def test_the_local_engine_retries_a_unit_whose_worker_died(tmp_path):
+    items = [str(tmp_path / "a"), str(tmp_path / "b"), str(tmp_path / "c")]
+    assert list(ProcessEngine(2).map(_dies_once, items)) == ["survived"] * 3
+
+
+def test_keep_going_drops_a_drive_whose_worker_keeps_dying(mini_root, roots, tmp_path):
+    out = tmp_path / "out"
+    report = build([mini_root], out, CFG, engine=ProcessEngine(2, max_retries=1), keep_going=True,
+                   run=_dies_on_drive2)
+    assert [f["drive"] for f in report.failed_inputs] == ["r1d2"]
+    assert "worker process died" in report.failed_inputs[0]["error"]
+    assert _payload(out) == _payload(roots["ref"])
