@@ -317,7 +317,8 @@ def _init_worker() -> None:
     cv2.setNumThreads(1)
 
 
-def _guarded(call: tuple[Callable[[Any], Any], Any]) -> tuple[str, Any]:
+def guarded(call: tuple[Callable[[Any], Any], Any]) -> tuple[str, Any]:
+    """Run fn(item); a user error comes back as data (class and message) instead of raising."""
     fn, item = call
     try:
         return "ok", fn(item)
@@ -327,7 +328,8 @@ def _guarded(call: tuple[Callable[[Any], Any], Any]) -> tuple[str, Any]:
         return "error", (type(exc).__module__, type(exc).__qualname__, str(exc))
 
 
-def _rebuild(module: str, name: str, message: str) -> LcprepError:
+def rebuild_error(module: str, name: str, message: str) -> LcprepError:
+    """The LcprepError that `guarded` shipped, rebuilt on this side."""
     cls = getattr(importlib.import_module(module), name, LcprepError)
     exc = cls.__new__(cls)
     Exception.__init__(exc, message)
@@ -385,13 +387,13 @@ class ProcessEngine:
             if suspects:
                 if not pending:
                     item = suspects.pop(0)
-                    pending[ex.submit(_guarded, (fn, item))] = item
+                    pending[ex.submit(guarded, (fn, item))] = item
                 return
             while len(pending) < 2 * self.workers:
                 item = next(todo, _END)
                 if item is _END:
                     return
-                pending[ex.submit(_guarded, (fn, item))] = item
+                pending[ex.submit(guarded, (fn, item))] = item
 
         try:
             fill()
@@ -415,7 +417,7 @@ class ProcessEngine:
                             died.append((_name(item), "its worker process died (killed or out of memory)"))
                         continue
                     if status == "error":
-                        raise _rebuild(*value)
+                        raise rebuild_error(*value)
                     yield value
                 if broken:
                     suspects.extend(pending.values())  # the pool is gone: all in flight are suspects

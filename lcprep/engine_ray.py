@@ -12,11 +12,11 @@ Ray is an optional extra (``pip install 'lcprep[ray]'``); nothing else in lcprep
 
 from __future__ import annotations
 
-import importlib
 import os
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
+from lcprep.engine import guarded, rebuild_error
 from lcprep.errors import ConfigError, LcprepError
 
 T = TypeVar("T")
@@ -56,19 +56,7 @@ def _run(call: tuple[Callable[[Any], Any], Any]) -> tuple[str, Any]:
     import cv2
 
     cv2.setNumThreads(1)  # parallelism comes from tasks; OpenCV's threads would contend with them
-    fn, item = call
-    try:
-        return "ok", fn(item)
-    except LcprepError as exc:
-        # LcprepError subclasses take their own __init__ arguments and may not survive pickling.
-        return "error", (type(exc).__module__, type(exc).__qualname__, str(exc))
-
-
-def _rebuild(module: str, name: str, message: str) -> LcprepError:
-    cls = getattr(importlib.import_module(module), name, LcprepError)
-    exc = cls.__new__(cls)
-    Exception.__init__(exc, message)
-    return exc
+    return guarded(call)
 
 
 class RayEngine:
@@ -131,7 +119,7 @@ class RayEngine:
                 failures.append((unit_name(item), _describe(exc)))
                 continue
             if status == "error":
-                failures.append((unit_name(item), str(_rebuild(*value))))
+                failures.append((unit_name(item), str(rebuild_error(*value))))
                 continue
             completed += 1
             yield value
