@@ -1,7 +1,7 @@
 """The one-pass extractor: frames in order -> finished (window, scale) clips of crops and flow.
 
 The drive is read once, sequentially, by whoever supplies ``frames``. For every frame the extractor
-cuts each ROI that a pending window needs there, once per (track, scale, frame, box), for all
+cuts each ROI that a pending window needs there, once per (track, scale, frame, ROI), for all
 scales and TTEs together; it computes each flow field once per (track, scale, consecutive frame
 pair) and hands the same arrays to every window that overlaps it. A crop or flow field is freed as
 soon as the last window that needs it is finished, so memory follows the windows in flight, never
@@ -13,17 +13,18 @@ from __future__ import annotations
 
 from collections import Counter, defaultdict
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
 
 from lcprep.flow import FlowFn, quantise
-from lcprep.roi import Roi, crop, square_roi
+from lcprep.roi import Roi, crop, square_rois
 from lcprep.windows import Window
 
-# (track_id, scale, frame, box bytes): two windows share a crop only if they agree on the box.
-CropKey = tuple[int, int, int, bytes]
+# (track_id, scale, frame, roi x, roi y, roi side): a crop depends on nothing else, so windows
+# whose boxes round to the same ROI share it.
+CropKey = tuple[int, int, int, int, int, int]
 FlowKey = tuple[CropKey, CropKey]
 
 
@@ -33,7 +34,7 @@ class Extracted:
 
     window: Window
     scale: int
-    rgb: np.ndarray  # (N, S, S, 3) uint8, RGB order
+    rgb: np.ndarray  # (N, S, S, 3) uint8, RGB order; read-only from extract (shared across TTEs)
     flow_codes: np.ndarray  # (N-1, S, S, 2) uint8, lcprep.sample.quantise_flow codes
     clipped: int  # flow values with |v| > bound
     rois: list[Roi]
@@ -81,7 +82,7 @@ class _Job:
 @dataclass
 class _State:
     refs: Counter = field(default_factory=Counter)
-    crop_need: dict[int, dict[CropKey, np.ndarray]] = field(default_factory=lambda: defaultdict(dict))
+    crop_need: dict[int, dict[CropKey, Roi]] = field(default_factory=lambda: defaultdict(dict))
     flow_need: dict[int, dict[FlowKey, None]] = field(default_factory=lambda: defaultdict(dict))
     ending: dict[int, list[_Job]] = field(default_factory=lambda: defaultdict(list))
     active: list[_Job] = field(default_factory=list)
@@ -91,11 +92,10 @@ class _State:
 
 def _activate(st: _State, window: Window, scale: int) -> None:
     cks: list[CropKey] = []
-    for i, f in enumerate(window.frames):
-        box = np.ascontiguousarray(window.boxes[i], dtype=np.float32)
-        ck = (window.track_id, scale, f, box.tobytes())
+    for f, roi in zip(window.frames, square_rois(window.boxes, scale), strict=True):
+        ck = (window.track_id, scale, f, roi.x, roi.y, roi.side)
         cks.append(ck)
-        st.crop_need[f].setdefault(ck, box)
+        st.crop_need[f].setdefault(ck, roi)
         st.refs[ck] += 1
     fks: list[FlowKey] = list(zip(cks[:-1], cks[1:], strict=True))
     for fk in fks:
@@ -123,6 +123,7 @@ def _assemble(st: _State, job: _Job) -> Extracted:
     rgb = cv2.cvtColor(bgr.reshape(n * s, s, 3), cv2.COLOR_BGR2RGB).reshape(bgr.shape)
     fields = [st.flows[fk] for fk in job.flows]
     codes = np.stack([q for q, _ in fields])
+    rgb.flags.writeable = codes.flags.writeable = False  # may be shared by several windows
     return Extracted(
         window=job.window,
         scale=job.scale,
@@ -184,8 +185,7 @@ def extract(
                     job.bad_frame = f
         else:
             h, w = frame.shape[:2]
-            for ck, box in need.items():
-                roi = square_roi(box, ck[1])
+            for ck, roi in need.items():
                 bgr = crop(frame, roi, size)
                 grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
                 st.crops[ck] = _Crop(bgr, grey, roi, roi.padding_fraction(w, h))
@@ -201,12 +201,21 @@ def extract(
         if done:
             finished = {id(j) for j in done}
             st.active = [j for j in st.active if id(j) not in finished]
+        # Windows planned for several TTEs with the very same clip (NLC windows) end at the same
+        # frame: their pixels are stacked once and the read-only arrays shared.
+        same: dict[tuple[int, tuple[CropKey, ...]], Extracted] = {}
         for job in done:
             if job.bad_frame is not None:
                 yield Failed(job.window, job.scale, "unreadable-frame", f"frame {job.bad_frame} could not be decoded")
             else:
                 stats.emitted += 1
-                yield _assemble(st, job)
+                ident = (job.scale, tuple(job.crops))
+                first = same.get(ident)
+                if first is None:
+                    first = same[ident] = _assemble(st, job)
+                    yield first
+                else:
+                    yield replace(first, window=job.window)
             _release(st, job)
         if nxt >= len(todo) and not st.active:
             return

@@ -72,6 +72,20 @@ def square_roi(box: tuple[float, float, float, float] | np.ndarray, scale: float
     return Roi(round_half_up(cx - side / 2.0), round_half_up(cy - side / 2.0), side)
 
 
+def square_rois(boxes: np.ndarray, scale: float) -> list[Roi]:
+    """``square_roi`` of every row of an (N, 4) box array, the same arithmetic (float64) vectorised:
+    the extractor needs the ROIs of a whole window at once."""
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    w, h = b[:, 2] - b[:, 0] + 1.0, b[:, 3] - b[:, 1] + 1.0
+    if not (bool(np.all(w > 0)) and bool(np.all(h > 0))) or scale <= 0:
+        bad = int(np.argmin(np.minimum(w, h))) if len(b) else 0
+        raise ValueError(f"box {tuple(b[bad].tolist()) if len(b) else ()} and scale {scale} do not make a square ROI")
+    side = np.maximum(1.0, np.floor(scale * np.maximum(w, h) + 0.5))
+    x = np.floor((b[:, 0] + b[:, 2] + 1.0) / 2.0 - side / 2.0 + 0.5)
+    y = np.floor((b[:, 1] + b[:, 3] + 1.0) / 2.0 - side / 2.0 + 0.5)
+    return [Roi(int(a), int(c), int(s)) for a, c, s in zip(x.tolist(), y.tolist(), side.tolist(), strict=True)]
+
+
 def cut(frame: np.ndarray, roi: Roi) -> np.ndarray:
     """The ``side x side`` square of ``frame`` (H, W[, C]), zero where it leaves the image."""
     h, w = frame.shape[:2]

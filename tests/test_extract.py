@@ -145,3 +145,16 @@ def test_a_frame_the_source_skips_counts_as_unreadable():
     out = list(extract(source, [window(1, 10, 5), window(1, 14, 5)], (1,), S, FLOW, BOUND))
     assert [type(o).__name__ for o in out] == ["Extracted", "Failed"]
     assert out[1].reason == "unreadable-frame" and "12" in out[1].detail
+
+
+def test_windows_with_the_same_clip_share_read_only_pixels_but_keep_their_own_window():
+    frames = make_frames(20)
+    a, b = window(1, 15, 6, tte=0, label=0), window(1, 15, 6, tte=20, label=0)
+    stats = ExtractStats()
+    out = run(frames, [a, b], (2,), stats)
+    assert [o.window.tte for o in out] == [0, 20] and stats.emitted == 2
+    assert out[0].rgb is out[1].rgb and out[0].flow_codes is out[1].flow_codes
+    assert not out[0].rgb.flags.writeable and not out[0].flow_codes.flags.writeable
+    rgb, codes = reference(frames, b, 2)
+    np.testing.assert_array_equal(out[1].rgb, rgb)
+    np.testing.assert_array_equal(out[1].flow_codes, codes)

@@ -6,7 +6,16 @@ import cv2
 import numpy as np
 import pytest
 
-from lcprep.roi import Roi, box_side, crop, cut, resize_square, round_half_up, square_roi
+from lcprep.roi import (
+    Roi,
+    box_side,
+    crop,
+    cut,
+    resize_square,
+    round_half_up,
+    square_roi,
+    square_rois,
+)
 
 
 def ramp(h: int = 60, w: int = 80) -> np.ndarray:
@@ -149,3 +158,16 @@ def test_shrink_stays_close_to_inter_area_on_a_smooth_image(side):
     ref = cv2.resize(img, (32, 32), interpolation=cv2.INTER_AREA).astype(int)
     out = resize_square(img, 32).astype(int)
     assert np.abs(out - ref).max() <= 2
+
+
+def test_vectorised_rois_equal_the_scalar_rule_including_half_pixel_ties():
+    rng = np.random.default_rng(3)
+    x0 = rng.integers(-50, 1900, 400).astype(np.float32)
+    y0 = rng.integers(-50, 580, 400).astype(np.float32)
+    boxes = np.stack([x0, y0, x0 + rng.integers(0, 300, 400), y0 + rng.integers(0, 200, 400)], axis=1)
+    boxes[:200] += rng.choice([0.0, 0.25, 0.5, 0.75], (200, 4)).astype(np.float32)  # interpolated boxes
+    boxes = np.concatenate([boxes, [[10, 10, 20, 20], [10.25, 10.25, 19.75, 19.75]]]).astype(np.float32)
+    for k in (1, 2, 3, 4, 1.5):
+        assert square_rois(boxes, k) == [square_roi(b, k) for b in boxes]
+    with pytest.raises(ValueError):
+        square_rois(np.array([[0, 0, 9, 9], [10, 10, 5, 20]], np.float32), 1)
