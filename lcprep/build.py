@@ -171,7 +171,7 @@ def load_drives(
     return found
 
 
-def _inputs(sources: Sequence[Source]) -> list[dict[str, Any]]:
+def input_records(sources: Sequence[Source]) -> list[dict[str, Any]]:
     return [mf.input_record(s.drive.files, s.root) for s in sources]
 
 
@@ -483,7 +483,7 @@ def _build(sources, out, config, report, t0, workers, resume, overwrite, dry_run
             for tte in config.ttes:
                 name = mf.dataset_name(scale, tte)
                 report.datasets.append(
-                    _finish_dataset(out, name, scale, tte, config, kept_plans, entries[name], failed[name], inputs,
+                    finish_dataset(out, name, scale, tte, config, kept_plans, entries[name], failed[name], inputs,
                                     reader, resume, failed_inputs=report.failed_inputs)
                 )
     finally:
@@ -494,7 +494,7 @@ def _build(sources, out, config, report, t0, workers, resume, overwrite, dry_run
     return report
 
 
-def _finish_dataset(
+def finish_dataset(
     out: Path,
     name: str,
     scale: int,

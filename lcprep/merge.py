@@ -26,9 +26,9 @@ from lcprep.build import (
     STATE,
     WORK,
     BuildReport,
-    _finish_dataset,
-    _inputs,
     check_build_config,
+    finish_dataset,
+    input_records,
     load_drives,
 )
 from lcprep.config import BuildConfig, FlowConfig
@@ -150,7 +150,7 @@ def run_task(
     out = Path(out)
     drives = load_drives(sources, config)
     plans, _ = planner.plan_drives([s.drive for s in drives], config)
-    state = _state(config, _inputs(drives), chunk_frames)
+    state = _state(config, input_records(drives), chunk_frames)
     report = TaskReport(out, task_index, num_tasks, 0, 0)
     if _claim_out(out, state):
         report.already_complete = True
@@ -274,7 +274,7 @@ def merge(out: str | Path) -> BuildReport:
                 name = mf.dataset_name(scale, tte)
                 plans = {"*": {tte: _Skips([Skipped(**s) for s in skips[str(tte)]])}}
                 report.datasets.append(
-                    _finish_dataset(out, name, scale, tte, config, plans, entries[name], failed[name], inputs, reader, True)
+                    finish_dataset(out, name, scale, tte, config, plans, entries[name], failed[name], inputs, reader, True)
                 )
     finally:
         reader.close()
