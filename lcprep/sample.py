@@ -42,8 +42,12 @@ class Sample:
 
 def quantise_flow(flow: np.ndarray, bound: float) -> np.ndarray:
     """float flow in pixels -> uint8 codes; values beyond +-bound saturate."""
-    q = np.rint(np.asarray(flow, dtype=np.float32) * (FLOW_STEPS / bound)) + FLOW_ZERO
-    return np.clip(q, 1, 255).astype(np.uint8)
+    # In place on one float32 temporary: the same values as rint(v * k) + 128 clipped, fewer passes.
+    q = np.multiply(flow, np.float32(FLOW_STEPS / bound), dtype=np.float32)
+    np.rint(q, out=q)
+    q += FLOW_ZERO
+    np.clip(q, 1, 255, out=q)
+    return q.astype(np.uint8)
 
 
 def dequantise_flow(q: np.ndarray, bound: float) -> np.ndarray:
