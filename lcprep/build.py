@@ -12,13 +12,18 @@ Order of events, and what a crash at any point leaves behind:
 
 Nothing appears under a final name before it is complete, and the final bytes depend only on the
 inputs and the config: not on ``--workers``, chunking, or whether the build was resumed.
+
+OUT may be a URL (``s3://bucket/prefix``): everything above happens there directly, through
+:mod:`lcprep.store` (each object is written to a local temp file, then uploaded whole; markers
+after what they vouch for). Workers upload their units to ``OUT/.work/units``, the packer reads
+them back with ranged requests and uploads each shard; ``--resume`` asks the URL what is committed.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
-import os
 import shutil
 import sys
 import tempfile
@@ -47,12 +52,12 @@ from lcprep.sample import FLOW_CODECS, RGB_CODECS
 from lcprep.shards import (
     BlobReader,
     Entry,
-    atomic_write,
     layout,
     pack,
     remove_markers,
     remove_temp_files,
 )
+from lcprep.store import LocalStore, Store, local_cache_for, open_store
 
 WORK = ".work"
 STATE = "state.json"
@@ -68,7 +73,7 @@ class DatasetReport:
 
 @dataclass
 class BuildReport:
-    out: Path
+    out: Path | str  # a folder, or the URL the build was written to
     plan_text: str
     dry_run: bool = False
     already_complete: bool = False
@@ -176,7 +181,7 @@ def input_records(sources: Sequence[Source]) -> list[dict[str, Any]]:
 
 
 def _check_out_target(out: Path) -> None:
-    """Refuse a non-empty OUT that holds no build before the input cache is written into it."""
+    """Refuse a non-empty OUT folder that holds no build before the input cache is written into it."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{out} is not a folder; choose a new or empty --out folder")
     if out.exists() and any(out.iterdir()) and not (out / mf.BUILD_JSON).exists() and not (out / WORK).is_dir():
@@ -226,38 +231,30 @@ def _datasets(config: BuildConfig) -> list[str]:
     return [mf.dataset_name(s, t) for s in config.scales for t in config.ttes]
 
 
-def _write_json(path: Path, obj: Any) -> None:
-    data = mf.json_bytes(obj)
-    atomic_write(path, lambda f: f.write(data))
-
-
-def _clear(out: Path, datasets: Iterable[str]) -> None:
+def _clear(store: Store, datasets: Iterable[str]) -> None:
     for d in datasets:
-        shutil.rmtree(out / d, ignore_errors=True)
-        parent = (out / d).parent
-        if parent.exists() and not any(parent.iterdir()):
-            parent.rmdir()
-    (out / mf.BUILD_JSON).unlink(missing_ok=True)
-    _clear_work(out / WORK)
+        store.remove_tree(d, prune_parent=True)
+    store.remove(mf.BUILD_JSON)
+    _clear_work(store.child(WORK))
 
 
-def _clear_work(work: Path) -> None:
+def _clear_work(work: Store) -> None:
     # The input cache of a remote SRC survives: it holds the same objects whatever the config.
-    if not work.is_dir():
-        return
-    for p in work.iterdir():
-        if p.name == INPUTS:
-            continue
-        if p.is_dir():
-            shutil.rmtree(p, ignore_errors=True)
-        else:
-            p.unlink(missing_ok=True)
+    for name in work.names():
+        if name != INPUTS:
+            work.remove_tree(name)
+
+
+def _holds_other_than_work(store: Store) -> bool:
+    return any(n != WORK or set(store.child(WORK).names()) - {INPUTS} for n in store.names())
 
 
 def prepare_out(
-    out: Path, config: BuildConfig, inputs: list[dict[str, Any]], chunk_frames: int, resume: bool, overwrite: bool
+    out: str | Path, config: BuildConfig, inputs: list[dict[str, Any]], chunk_frames: int, resume: bool,
+    overwrite: bool,
 ) -> tuple[dict[str, Any], bool]:
-    """Check OUT against this build; returns (state, finished-and-identical)."""
+    """Check OUT (a folder or a URL) against this build; returns (state, finished-and-identical)."""
+    store = open_store(out)
     state = {
         "config": mf.plain(config.to_dict()),
         "config_fingerprint": config.fingerprint(),
@@ -265,12 +262,14 @@ def prepare_out(
         "chunk_frames": chunk_frames,
         "datasets": _datasets(config),
     }
-    work = out / WORK
-    if (out / mf.BUILD_JSON).exists():
-        done = mf.read_build_json(out)
+    state_name = f"{WORK}/{STATE}"
+    finished = store.size(mf.BUILD_JSON) is not None
+    old_state = None if finished else store.read_bytes(state_name)
+    if finished:
+        done = mf.read_build_json(store.location)
         same = done.get("config_fingerprint") == state["config_fingerprint"] and done.get("inputs") == state["inputs"]
         if same and resume:
-            shutil.rmtree(work, ignore_errors=True)  # killed between build.json and the clean-up
+            store.remove_tree(WORK)  # killed between build.json and the clean-up
             return state, True
         if not same and not overwrite:
             diff = config_difference(done.get("config", {}), state["config"])
@@ -280,9 +279,9 @@ def prepare_out(
                 f"{out} holds a finished build with a different config ({'; '.join(diff[:4])}); "
                 "pass --overwrite to replace it"
             )
-        _clear(out, done.get("datasets", []))
-    elif (work / STATE).exists():
-        old = json.loads((work / STATE).read_text())
+        _clear(store, done.get("datasets", []))
+    elif old_state is not None:
+        old = json.loads(old_state)
         same = old.get("config_fingerprint") == state["config_fingerprint"]
         if resume:
             if not same:
@@ -291,7 +290,8 @@ def prepare_out(
             if old.get("inputs") != state["inputs"]:
                 raise ConfigError(f"--resume: the inputs changed since the unfinished build in {out} started")
             state["chunk_frames"] = int(old.get("chunk_frames", chunk_frames))
-            remove_temp_files(out)
+            if not store.remote:  # an object store holds no temp objects: uploads are whole or absent
+                remove_temp_files(out)
             return state, False
         if not same and not overwrite:
             diff = config_difference(old.get("config", {}), state["config"])
@@ -299,11 +299,11 @@ def prepare_out(
                 f"{out} holds an unfinished build with a different config ({'; '.join(diff[:4])}); "
                 "pass --resume with the same options, or --overwrite"
             )
-        _clear(out, old.get("datasets", []))
-    elif out.exists() and any(p.name != WORK or set(os.listdir(p)) - {INPUTS} for p in out.iterdir()):
+        _clear(store, old.get("datasets", []))
+    elif _holds_other_than_work(store):
         raise ConfigError(f"{out} is not empty and holds no lcprep build; choose a new or empty --out folder")
-    (work / "units").mkdir(parents=True, exist_ok=True)
-    _write_json(work / STATE, state)
+    store.makedirs(f"{WORK}/units")
+    store.write_bytes(state_name, mf.json_bytes(state))
     return state, False
 
 
@@ -353,7 +353,8 @@ def build(
     from lcprep import plan as planner
 
     planner.check_config(config)
-    out = Path(out)
+    store = open_store(out)
+    out = store.root if isinstance(store, LocalStore) else store.location
     report = BuildReport(out=out, plan_text="", dry_run=dry_run)
     fetches: dict[str, Any] = {}
     scratch = None
@@ -361,6 +362,8 @@ def build(
         if dry_run:  # a plan needs the videos' frame counts: a throw-away cache
             scratch = tempfile.TemporaryDirectory(prefix="lcprep-inputs-")
             cache = Path(scratch.name)
+        elif store.remote:  # videos are decoded from local files: the cache stays on this machine
+            cache = local_cache_for(store.location) / INPUTS
         else:
             _check_out_target(out)
             cache = out / WORK / INPUTS
@@ -372,11 +375,14 @@ def build(
                 scratch.cleanup()
             raise
     try:
-        return _build(sources, out, config, report, t0, workers, resume, overwrite, dry_run,
-                      chunk_frames, progress, engine, run, keep_going, fetches)
+        report = _build(sources, store, config, report, t0, workers, resume, overwrite, dry_run,
+                        chunk_frames, progress, engine, run, keep_going, fetches)
     finally:
         if scratch is not None:
             scratch.cleanup()
+    if store.remote and not dry_run:
+        shutil.rmtree(local_cache_for(store.location), ignore_errors=True)  # the build is finished
+    return report
 
 
 @dataclass(frozen=True)
@@ -393,7 +399,7 @@ class _Attempt:
             return ("failed", spec.unit_id, str(exc))
 
 
-def _build(sources, out, config, report, t0, workers, resume, overwrite, dry_run, chunk_frames,
+def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_run, chunk_frames,
            progress, engine, run, keep_going, fetches) -> BuildReport:
     from lcprep import plan as planner
 
@@ -409,14 +415,15 @@ def _build(sources, out, config, report, t0, workers, resume, overwrite, dry_run
     every.sort(key=lambda fr: (fr[0].record, fr[0].drive, fr[0].name))
     inputs = [mf.input_record(files, root) for files, root in every]
     failed_inputs = {files.name: error for files, _, error in load_failed}
-    state, complete = prepare_out(out, config, inputs, chunk_frames, resume, overwrite)
+    state, complete = prepare_out(store.location, config, inputs, chunk_frames, resume, overwrite)
     if complete:
         report.already_complete = True
-        report.failed_inputs = list(mf.read_build_json(out).get("failed_inputs", []))
-        report.datasets = [DatasetReport(d, mf.read_manifest(out / d)) for d in state["datasets"]]
+        report.failed_inputs = list(mf.read_build_json(store.location).get("failed_inputs", []))
+        report.datasets = [DatasetReport(d, mf.read_manifest(store.child(d).location)) for d in state["datasets"]]
         report.seconds = time.perf_counter() - t0
         return report
-    units_dir = out / WORK / "units"
+    # A URL here: every worker uploads its unit blobs and markers to OUT/.work/units directly.
+    units_dir = store.child(WORK, "units").location
     units: list[UnitSpec] = []
     for s in drives:
         windows = [w for tte in config.ttes for w in plans[s.drive.name][tte].windows]
@@ -483,19 +490,21 @@ def _build(sources, out, config, report, t0, workers, resume, overwrite, dry_run
             for tte in config.ttes:
                 name = mf.dataset_name(scale, tte)
                 report.datasets.append(
-                    finish_dataset(out, name, scale, tte, config, kept_plans, entries[name], failed[name], inputs,
+                    finish_dataset(store, name, scale, tte, config, kept_plans, entries[name], failed[name], inputs,
                                     reader, resume, failed_inputs=report.failed_inputs)
                 )
     finally:
         reader.close()
-    mf.write_build_json(out, config, inputs, state["datasets"], failed_inputs=report.failed_inputs)
-    shutil.rmtree(out / WORK, ignore_errors=True)
+    # build.json after every manifest: it marks the build finished.
+    record = mf.build_record(config, inputs, state["datasets"], failed_inputs=report.failed_inputs)
+    store.write_bytes(mf.BUILD_JSON, mf.json_bytes(record))
+    store.remove_tree(WORK)
     report.seconds = time.perf_counter() - t0
     return report
 
 
 def finish_dataset(
-    out: Path,
+    out: str | Path | Store,
     name: str,
     scale: int,
     tte: int,
@@ -508,13 +517,15 @@ def finish_dataset(
     resume: bool,
     failed_inputs: Sequence[Mapping[str, str]] = (),
 ) -> DatasetReport:
-    folder = out / name
-    folder.mkdir(parents=True, exist_ok=True)
+    """Pack one dataset into ``out/name`` (a folder or a URL): shards, then samples.jsonl, then
+    manifest.json last, each committed (renamed or uploaded whole) before the next."""
+    folder = open_store(out).child(*name.split("/"))
+    folder.makedirs()
     shard_plans = layout(entries, config.seed, config.shard_max_samples, config.shard_max_bytes, config.min_shards)
     wanted = {p.file for p in shard_plans}
-    for p in folder.glob("*.tar"):
-        if p.name not in wanted:  # left by an attempt that was planned differently
-            p.unlink()
+    for file in folder.names():
+        if file.endswith(".tar") and file not in wanted:  # left by an attempt that was planned differently
+            folder.remove(file)
     infos, kept = pack(folder, shard_plans, reader, resume=resume)
     rows: list[dict[str, Any]] = []
     for p in shard_plans:
@@ -522,11 +533,16 @@ def finish_dataset(
     rows += failed
     for dp in plans.values():
         rows += [mf.skipped_row(s) for s in dp[tte].skipped]
-    mf.write_manifest(
-        folder, config=config, scale=scale, tte=tte, inputs=inputs, shards=infos, rows=rows, failed_inputs=failed_inputs
+    index_bytes = mf.samples_index_bytes(rows)
+    folder.write_bytes(mf.SAMPLES_INDEX, index_bytes)
+    index = {"file": mf.SAMPLES_INDEX, "bytes": len(index_bytes), "sha256": hashlib.sha256(index_bytes).hexdigest()}
+    manifest = mf.build_manifest(
+        config=config, scale=scale, tte=tte, inputs=inputs, shards=infos, rows=rows, samples_index=index,
+        failed_inputs=failed_inputs,
     )
+    folder.write_bytes(mf.MANIFEST, mf.json_bytes(manifest))
     remove_markers(folder)
-    return DatasetReport(name, mf.read_manifest(folder), kept)
+    return DatasetReport(name, mf.read_manifest(folder.location), kept)
 
 
 def format_summary(report: BuildReport) -> str:

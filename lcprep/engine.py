@@ -35,7 +35,8 @@ from lcprep.flow import flow_function
 from lcprep.manifest import codecs_record, dataset_name
 from lcprep.prevention.model import CLASS_NAMES, EVENT_TYPES, Drive
 from lcprep.sample import encode_sample
-from lcprep.shards import BlobWriter, Entry, atomic_write
+from lcprep.shards import BlobWriter, Entry
+from lcprep.store import open_store
 from lcprep.windows import Skipped, Window
 
 T = TypeVar("T")
@@ -199,7 +200,7 @@ def _frames(spec: UnitSpec) -> Iterator[tuple[int, Any]]:
 
 
 def unit_paths(units_dir: str | Path, unit_id: str) -> tuple[Path, Path]:
-    """(blob, commit marker) of a unit."""
+    """(blob, commit marker) of a unit in a local units folder (their names also at a URL)."""
     d = Path(units_dir)
     return d / f"{unit_id}.bin", d / f"{unit_id}.json"
 
@@ -212,6 +213,7 @@ def run_unit(spec: UnitSpec) -> UnitResult:
         # it is shared this is a stat and a small read (never a second download).
         importlib.import_module("lcprep.inputs").fetch_file(spec.video_fetch)
     blob_path, marker = unit_paths(spec.units_dir, spec.unit_id)
+    store = open_store(spec.units_dir)  # a local folder, or OUT/.work/units at a URL
     stats = ExtractStats()
     entries: list[Entry] = []
     failed: list[tuple[str, Skipped]] = []
@@ -246,7 +248,7 @@ def run_unit(spec: UnitSpec) -> UnitResult:
                 sample = reuse_pixels(first, w.key, w.label, meta)
             entries.append(writer.add(ds, w.split, w.label, sample))
 
-    atomic_write(blob_path, write)
+    store.write(blob_path.name, write)
     result = UnitResult(
         unit_id=spec.unit_id,
         drive=spec.drive.name,
@@ -256,7 +258,7 @@ def run_unit(spec: UnitSpec) -> UnitResult:
         stats=asdict(stats),
     )
     data = json.dumps(result.to_dict(), sort_keys=True).encode()
-    atomic_write(marker, lambda f: f.write(data))
+    store.write_bytes(marker.name, data)  # the commit marker, after the blob it vouches for
     return result
 
 
@@ -275,15 +277,17 @@ _EMPTY_FLOW = np.zeros((0, 1, 1, 2), np.uint8)
 
 def load_unit(units_dir: str | Path, unit_id: str) -> UnitResult | None:
     """A finished unit's result from its commit marker, or None if it has to be (re)done."""
-    blob, marker = unit_paths(units_dir, unit_id)
-    if not marker.exists() or not blob.exists():
+    store = open_store(units_dir)
+    data = store.read_bytes(f"{unit_id}.json")
+    blob_size = store.size(f"{unit_id}.bin") if data is not None else None
+    if data is None or blob_size is None:
         return None
     try:
-        result = UnitResult.from_dict(json.loads(marker.read_text()))
+        result = UnitResult.from_dict(json.loads(data))
     except (ValueError, KeyError, TypeError):
         return None
     end = max((o + n for e in result.entries for _, o, n in e.members), default=0)
-    if blob.stat().st_size < end:
+    if blob_size < end:
         return None
     result.resumed = True
     return result

@@ -13,7 +13,8 @@ dataset out over shards:
   0444: the same samples give the same bytes;
 * atomicity: every file is written to a temp name in the same folder, fsynced and ``os.replace``d.
 
-All file writes go through :func:`atomic_write`, the one helper a remote backend has to replace.
+Local writes go through :func:`atomic_write`; :mod:`lcprep.store` routes the packer's and the units'
+writes to a local folder (that helper) or to an object store (local temp file, then one upload).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import os
 import tarfile
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -140,14 +141,23 @@ class BlobWriter:
 
 class BlobReader:
     """Reads samples back from the blobs of a units folder, keeping up to ``max_open`` files open
-    (samples are read in shuffled order, from every unit; a build may have thousands of units)."""
+    (samples are read in shuffled order, from every unit; a build may have thousands of units).
+
+    A units folder at a URL (``s3://.../.work/units``) is read with one ranged request per sample:
+    a sample's members lie back to back in its blob."""
 
     def __init__(self, folder: str | Path, max_open: int = 128):
-        self.folder = Path(folder)
+        from lcprep.store import open_store
+
+        store = open_store(folder)
+        self.store = store if store.remote else None
+        self.folder = Path(folder) if self.store is None else folder
         self.max_open = max(1, max_open)
         self._open: OrderedDict[str, BinaryIO] = OrderedDict()
 
     def members(self, entry: Entry) -> list[tuple[str, bytes]]:
+        if self.store is not None:
+            return self._remote_members(entry)
         f = self._open.get(entry.blob)
         if f is None:
             if len(self._open) >= self.max_open:
@@ -163,6 +173,16 @@ class BlobReader:
                 raise OSError(f"{self.folder / entry.blob}: truncated at sample {entry.key}")
             out.append((name, data))
         return out
+
+    def _remote_members(self, entry: Entry) -> list[tuple[str, bytes]]:
+        if not entry.members:
+            return []
+        start = min(o for _, o, _ in entry.members)
+        end = max(o + n for _, o, n in entry.members)
+        data = self.store.read_range(entry.blob, start, end)
+        if len(data) != end - start:
+            raise OSError(f"{self.store.location}/{entry.blob}: truncated at sample {entry.key}")
+        return [(name, data[o - start : o - start + n]) for name, o, n in entry.members]
 
     def close(self) -> None:
         for f in self._open.values():
@@ -250,12 +270,12 @@ def write_tar(f: BinaryIO, samples: Iterable[tuple[str, Sequence[tuple[str, byte
     return n
 
 
-def _marker(folder: Path, file: str) -> Path:
-    return folder / f".{file}.done.json"
+def _marker(file: str) -> str:
+    return f".{file}.done.json"
 
 
 def pack(
-    dataset_dir: str | Path,
+    dataset_dir: str | Path | Any,
     plans: Sequence[ShardPlan],
     reader: BlobReader,
     resume: bool = False,
@@ -263,21 +283,28 @@ def pack(
 ) -> tuple[list[ShardInfo], int]:
     """Write the planned shards of one dataset; returns (shard infos, shards kept from a previous run).
 
-    With ``resume`` a shard whose done-marker matches its plan and whose bytes still hash to the
-    recorded sha256 is kept as it is.
+    ``dataset_dir`` is a folder, a URL or a :mod:`lcprep.store` store. Each shard is committed
+    (written atomically, or uploaded whole) before its done-marker. With ``resume`` a shard whose
+    done-marker matches its plan and whose bytes still match the recorded size and sha256 is kept.
     """
-    folder = Path(dataset_dir)
-    folder.mkdir(parents=True, exist_ok=True)
+    from lcprep.store import open_store
+
+    store = open_store(dataset_dir)
+    store.makedirs()
     infos: list[ShardInfo] = []
     kept = 0
     for plan in plans:
-        path = folder / plan.file
-        marker = _marker(folder, plan.file)
+        marker = _marker(plan.file)
         keys = [e.key for e in plan.entries]
-        if resume and path.exists() and marker.exists():
-            done = json.loads(marker.read_text())
+        done_bytes = store.read_bytes(marker) if resume else None
+        if done_bytes is not None:
+            done = json.loads(done_bytes)
             info = ShardInfo.from_dict(done["shard"])
-            if done.get("keys") == keys and ShardInfo.of_file(path, plan.split, len(keys)) == info:
+            if (
+                done.get("keys") == keys
+                and (info.file, info.split, info.samples) == (plan.file, plan.split, len(keys))
+                and store.matches(plan.file, info.bytes, info.sha256)
+            ):
                 infos.append(info)
                 kept += 1
                 if progress:
@@ -287,19 +314,25 @@ def pack(
         def write(f: BinaryIO, plan: ShardPlan = plan) -> None:
             write_tar(f, ((e.key, reader.members(e)) for e in plan.entries))
 
-        atomic_write(path, write)
-        info = ShardInfo.of_file(path, plan.split, len(keys))
+        def inspect(path: Path, plan: ShardPlan = plan, n: int = len(keys)) -> ShardInfo:
+            return replace(ShardInfo.of_file(path, plan.split, n), file=plan.file)
+
+        info = store.write(plan.file, write, inspect)
         blob = json.dumps({"shard": info.to_dict(), "keys": keys}, sort_keys=True).encode()
-        atomic_write(marker, lambda f, blob=blob: f.write(blob))
+        store.write_bytes(marker, blob)
         infos.append(info)
         if progress:
             progress(len(keys))
     return infos, kept
 
 
-def remove_markers(dataset_dir: str | Path) -> None:
-    for p in Path(dataset_dir).glob(".*.done.json"):
-        p.unlink(missing_ok=True)
+def remove_markers(dataset_dir: str | Path | Any) -> None:
+    from lcprep.store import open_store
+
+    store = open_store(dataset_dir)
+    for name in store.names():
+        if name.startswith(".") and name.endswith(".done.json"):
+            store.remove(name)
 
 
 def iter_tar(path: str | Path) -> Iterator[tuple[str, bytes]]:

@@ -150,7 +150,8 @@ def test_cli_help_has_examples():
         assert result.exit_code == 0 and f"lcprep {name} " in result.output
 
 
-def test_build_with_out_on_s3_builds_locally_then_pushes(mini_root: Path, s3_bucket: str, tmp_path: Path, capsys):
+def test_build_with_out_on_s3_and_staging_builds_locally_then_pushes(mini_root: Path, s3_bucket: str, tmp_path: Path,
+                                                                     capsys):
     args = ["--roi", "x2", "--tte", "10", "--horizon", "8", "--nlc-stride", "12", "--size", "32", "--min-shards", "2",
             "--workers", "1", "-q"]
     main(["build", str(mini_root), "--out", str(tmp_path / "local"), *args])
@@ -160,8 +161,10 @@ def test_build_with_out_on_s3_builds_locally_then_pushes(mini_root: Path, s3_buc
     share.pull(f"{s3_bucket}/built", tmp_path / "back", progress=False)
     assert tree_bytes(tmp_path / "back") == tree_bytes(tmp_path / "local")
 
-    # Without --staging the default folder goes once the push is done; a rerun sends nothing new.
+    # Without --staging the build is written to the URL directly (tests/test_build_remote_out.py).
     main(["build", str(mini_root), "--out", f"{s3_bucket}/built", *args])
-    assert "0 files, 7 already there" in capsys.readouterr().out
+    assert "pushed to" not in capsys.readouterr().out
     staged, _ = share.staging_for(f"{s3_bucket}/built")
     assert not staged.exists()
+    share.pull(f"{s3_bucket}/built", tmp_path / "direct", progress=False)
+    assert tree_bytes(tmp_path / "direct") == tree_bytes(tmp_path / "local")

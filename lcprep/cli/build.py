@@ -72,7 +72,8 @@ Examples:
   lcprep build /data/prevention --out shards --roi x3 --tte 20 --dry-run
   lcprep build /data/prevention --out shards --roi x3 --tte 20 --resume   # after an interruption
   lcprep build /data/prevention --out shards --engine ray --ray-address auto
-  lcprep build /data/prevention --out s3://my-bucket/lc --roi x3 --tte 20   # built locally, then pushed
+  lcprep build /data/prevention --out s3://my-bucket/lc --roi x3 --tte 20   # written there directly
+  lcprep build /data/prevention --out s3://my-bucket/lc --roi x3 --tte 20 --resume   # continue at the URL
   lcprep build s3://fleet/prevention --out shards --roi x3 --tte 20   # drives read from a URL
   lcprep build /data/prevention --out shards --keep-going   # drop drives that fail; exit 3 if any did
   lcprep build /data/prevention --out /shared/shards --num-tasks 8 --task-index 3 && lcprep merge /shared/shards
@@ -110,7 +111,7 @@ Examples:
 @click.option("--ray-address", default=None, metavar="ADDRESS", help="Ray cluster to join (auto, ray://host:10001); default: a local Ray.")
 @click.option("--num-tasks", type=int, default=None, help="Static split: this build is one of K tasks (then run lcprep merge OUT).")
 @click.option("--task-index", type=int, default=None, help="Static split: which task this is, 0..K-1 (e.g. $SLURM_ARRAY_TASK_ID).")
-@click.option("--staging", type=click.Path(file_okay=False), default=None, help="With --out s3://... or https://...: build here, then push (default: a folder under the system temp folder).")
+@click.option("--staging", type=click.Path(file_okay=False), default=None, help="With --out s3://...: build in this local folder, then push (default: write to the URL directly).")
 @click.option("--keep-going", is_flag=True, help="A drive that fails for good is dropped and reported; the others' datasets are written (exit code 3).")
 @click.option("--resume", is_flag=True, help="Continue an interrupted build in OUT (same options).")
 @click.option("--overwrite", is_flag=True, help="Replace a build in OUT made with other options.")
@@ -123,6 +124,10 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
     file://; videos are fetched by the workers into OUT/.work/inputs). Every drive is decoded once
     for all requested ROI scales and TTEs; OUT gets one dataset per (scale, TTE) under
     OUT/roi-x{k}/tte-{t}/ and OUT/build.json.
+
+    OUT may be an object store URL (s3://bucket/prefix, gs://...): workers upload their units to
+    OUT/.work/ there and the packer each finished shard, manifests and build.json last; --resume
+    continues from what is committed at the URL. --staging DIR builds locally, then pushes.
 
     With --keep-going, a drive that fails for good is dropped, named with its error, and recorded
     as failed_inputs in every manifest and build.json; the exit code is then 3.
@@ -139,15 +144,20 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
     elif ray_address:
         raise ConfigError("--ray-address needs --engine ray")
     publish_to = None
-    if "://" in out and not out.startswith("file://"):
-        # The packer writes to a folder; a URL gets the finished build pushed to it, manifests last.
-        from lcprep.share import staging_for
+    from lcprep.store import is_remote_out
 
+    if is_remote_out(out):
         if num_tasks is not None or task_index is not None:
             raise ConfigError("--num-tasks/--task-index need --out on a folder every task reaches, not a URL")
-        publish_to = out
-        staged, remove_staging = staging_for(out, staging)
-        out = str(staged)
+        if staging is not None:
+            # Explicit staging: build in that folder, then push the finished build, manifests last.
+            from lcprep.share import staging_for
+
+            publish_to = out
+            staged, remove_staging = staging_for(out, staging)
+            out = str(staged)
+    elif staging is not None:
+        raise ConfigError("--staging is for --out on an object store (s3://, gs://, ...)")
     if num_tasks is not None or task_index is not None:
         from lcprep.cli.merge import run_task_command
         from lcprep.inputs import is_remote
