@@ -9,8 +9,9 @@ floor = time to decode the drive once, sequentially (lcprep.prevention.iter_fram
 Writes the drives into a temp folder (1920x600, 10 fps): ``longdrive`` with benchmarks/longdrive.py
 (``overlap`` flat-coloured vehicles on a scrolling texture) and ``synth`` with lcprep.synth (about
 8 rendered vehicles in view, near ones large: the ROI sizes of a real drive). On each it times:
-1. the default build (--roi x3 --tte 20) and the full grid (x1..x4 x TTE 0,10,20), one worker,
-   each ``--runs`` times (the lowest wall and CPU time kept, as for the floor's two parts);
+1. ``--runs`` times, back to back: the floor's two parts, the default build (--roi x3 --tte 20)
+   and the full grid (x1..x4 x TTE 0,10,20), one worker; each run gives a ratio under the load
+   of its moment (the machine may be shared), the median run is reported with the range;
 2. the naive extractor (benchmarks/naive_extractor.py) on the full grid (longdrive only).
 One-time imports the first build would pay (fsspec, webdataset) are done before any timing.
 """
@@ -74,19 +75,12 @@ def flow_pair_seconds(root: Path, cfg: BuildConfig, pairs: int = 300) -> tuple[f
     return w / (len(crops) - 1), c / (len(crops) - 1)
 
 
-def timed_build(root: Path, out: Path, cfg: BuildConfig, runs: int):
-    """(wall, CPU) of the build, the lowest of ``runs`` fresh builds (as for the floor's parts)."""
-    times = []
-    for i in range(runs):
-        t = clocks()
-        report = build([root], out / f"run{i}", cfg, workers=1)
-        times.append(since(t))
-        shutil.rmtree(out / f"run{i}")
-    return (min(w for w, _ in times), min(c for _, c in times)), report
-
-
-def best(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
-    return min(a[0], b[0]), min(a[1], b[1])
+def timed_build(root: Path, out: Path, cfg: BuildConfig):
+    t = clocks()
+    report = build([root], out, cfg, workers=1)
+    took = since(t)
+    shutil.rmtree(out)
+    return took, report
 
 
 def write_drive(kind: str, where: Path, frames: int, overlap: int) -> Path:
@@ -108,28 +102,46 @@ def warm_up() -> None:
     import webdataset  # noqa: F401
 
 
+CONFIGS = {
+    "x3, TTE 20": BuildConfig(scales=(3,), ttes=(20,)),
+    "x1..x4 x TTE 0,10,20 (12 datasets)": BuildConfig(scales=(1, 2, 3, 4), ttes=(0, 10, 20)),
+}
+
+
 def bench_drive(kind: str, work: Path, a: argparse.Namespace) -> dict:
-    single = BuildConfig(scales=(3,), ttes=(20,))
-    grid = BuildConfig(scales=(1, 2, 3, 4), ttes=(0, 10, 20))
+    """Per run: the floor's two parts, then each build, back to back, so that every run's ratio
+    compares times taken under the same load (the machine is shared)."""
+    single = CONFIGS["x3, TTE 20"]
     root = write_drive(kind, work / kind, a.frames, a.overlap)
-    dec, n = decode_seconds(root, single)
-    pair = flow_pair_seconds(root, single)
-    builds = {}
-    for name, cfg in (("x3, TTE 20", single), ("x1..x4 x TTE 0,10,20 (12 datasets)", grid)):
-        builds[name] = timed_build(root, work / f"{kind}-{name.split()[0].replace(',', '')}", cfg, a.runs)
-        print(f"{kind} build {name}: wall {builds[name][0][0]:.1f} s, CPU {builds[name][0][1]:.1f} s", flush=True)
-    # Floor parts measured again after the builds; the lower of the two is kept (shared machine).
-    dec = best(dec, decode_seconds(root, single)[0])
-    pair = best(pair, flow_pair_seconds(root, single))
-    print(f"{kind}: {n} frames 1920x600; decode wall {dec[0]:.2f} s ({n / dec[0]:.0f} fps), CPU {dec[1]:.2f} s; "
-          f"Farneback {1000 * pair[0]:.2f} ms/pair wall, {1000 * pair[1]:.2f} ms CPU at 112x112", flush=True)
+    runs = []
+    for i in range(a.runs):
+        dec, n = decode_seconds(root, single)
+        pair = flow_pair_seconds(root, single)
+        builds = {name: timed_build(root, work / f"{kind}-{i}-{j}", cfg) for j, (name, cfg) in enumerate(CONFIGS.items())}
+        runs.append({"dec": dec, "pair": pair, "builds": builds})
+        print(f"{kind} run {i}: {n} frames 1920x600; decode wall {dec[0]:.2f} s, CPU {dec[1]:.2f} s; "
+              f"Farneback {1000 * pair[0]:.2f} ms/pair wall, {1000 * pair[1]:.2f} ms CPU at 112x112; "
+              + "; ".join(f"{name}: wall {w:.1f} s CPU {c:.1f} s" for name, ((w, c), _) in builds.items()), flush=True)
     naive = None
     if kind == "longdrive" and not a.skip_naive:
         t = clocks()
-        stats = naive_build([root], work / "naive", grid)
+        stats = naive_build([root], work / "naive", CONFIGS["x1..x4 x TTE 0,10,20 (12 datasets)"])
         naive = (since(t), stats)
         print(f"naive grid: wall {naive[0][0]:.1f} s, CPU {naive[0][1]:.1f} s, {stats}", flush=True)
-    return {"dec": dec, "pair": pair, "builds": builds, "naive": naive}
+    return {"runs": runs, "naive": naive}
+
+
+def median_run(runs: list[dict], name: str) -> dict:
+    """The run whose CPU ratio for build ``name`` is the median (the upper one of an even count)."""
+    return sorted(runs, key=lambda run: ratios(run, name)[5])[len(runs) // 2]
+
+
+def ratios(run: dict, name: str) -> tuple[float, float, float, float, float, float]:
+    """(floor wall, floor CPU, build wall, build CPU, ratio wall, ratio CPU) of one run."""
+    (w, c), rep = run["builds"][name]
+    fw = run["dec"][0] + rep.flows * run["pair"][0]
+    fc = run["dec"][1] + rep.flows * run["pair"][1]
+    return fw, fc, w, c, w / fw, c / fc
 
 
 def main() -> None:
@@ -137,7 +149,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=600)
     ap.add_argument("--overlap", type=int, default=2, help="vehicles on screen at once (longdrive)")
     ap.add_argument("--drives", default="longdrive,synth", help="comma-separated: longdrive, synth")
-    ap.add_argument("--runs", type=int, default=2, help="builds timed per config; the lowest is kept")
+    ap.add_argument("--runs", type=int, default=3, help="runs of floor + builds; the median ratio is reported")
     ap.add_argument("--skip-naive", action="store_true")
     a = ap.parse_args()
     cv2.setNumThreads(1)
@@ -149,21 +161,26 @@ def main() -> None:
     print()
     print(f"Machine: {platform.machine()}, Python {platform.python_version()}, OpenCV {cv2.__version__}, "
           "1 worker, OpenCV 1 thread")
+    print(f"Each row: the run with the median CPU ratio of {a.runs}; the range of CPU ratios over the runs last.")
     print("| drive | build | samples | frames decoded | unique flow fields | floor wall / CPU s | build wall / CPU s | "
-          "ratio wall | ratio CPU |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+          "ratio wall | ratio CPU | CPU ratio range |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---|")
     for kind, r in results.items():
-        dec, pair = r["dec"], r["pair"]
-        for name, ((w, c), rep) in r["builds"].items():
-            fw, fc = dec[0] + rep.flows * pair[0], dec[1] + rep.flows * pair[1]
+        for name in CONFIGS:
+            run = median_run(r["runs"], name)
+            fw, fc, w, c, rw, rc = ratios(run, name)
+            rep = run["builds"][name][1]
             samples = sum(d.manifest["total_samples"] for d in rep.datasets)
+            cpu = [ratios(x, name)[5] for x in r["runs"]]
+            lo, hi = min(cpu), max(cpu)
             print(f"| {kind} | {name} | {samples} | {rep.frames_decoded} | {rep.flows} | {fw:.1f} / {fc:.1f} | "
-                  f"{w:.1f} / {c:.1f} | {w / fw:.2f} | {c / fc:.2f} |")
+                  f"{w:.1f} / {c:.1f} | {rw:.2f} | {rc:.2f} | {lo:.2f}-{hi:.2f} |")
     for kind, r in results.items():
         if not r["naive"]:
             continue
         (nw, nc), stats = r["naive"]
-        (gw, gc), grep = r["builds"]["x1..x4 x TTE 0,10,20 (12 datasets)"]
+        grid = "x1..x4 x TTE 0,10,20 (12 datasets)"
+        (gw, gc), grep = median_run(r["runs"], grid)["builds"][grid]
         print()
         print(f"| grid (12 datasets), 1 worker, {kind} | wall s | CPU s | seeks | frames decoded | flow fields computed |")
         print("|---|---:|---:|---:|---:|---:|")

@@ -4,7 +4,8 @@
 
 DATASET_DIR is one (scale, TTE) folder of a build (``OUT/roi-x3/tte-20``). Every sample's flow
 member is decoded back to its uint8 strip and re-encoded with each parameter set (OpenCV on one
-thread); reports mean bytes and CPU ms per sample, and checks both decode to the same codes.
+thread); reports mean bytes, encode and decode CPU ms per sample, and checks every one decodes
+to the same codes.
 """
 
 from __future__ import annotations
@@ -51,8 +52,8 @@ def main() -> None:
     a = ap.parse_args()
     cv2.setNumThreads(1)
     print(f"Machine: {platform.machine()}, Python {platform.python_version()}, OpenCV {cv2.__version__}, 1 thread")
-    print("| dataset | samples | encoder | bytes per sample | CPU ms per sample |")
-    print("|---|---:|---|---:|---:|")
+    print("| dataset | samples | encoder | bytes per sample | encode CPU ms | decode CPU ms |")
+    print("|---|---:|---|---:|---:|---:|")
     for ds in a.datasets:
         imgs = strips(ds)
         if not imgs:
@@ -62,10 +63,13 @@ def main() -> None:
             for _ in range(a.reps):
                 bufs = [cv2.imencode(".png", im, params)[1] for im in imgs]
             ms = 1000 * (time.process_time() - t) / (a.reps * len(imgs))
-            for im, b in zip(imgs, bufs, strict=True):
-                assert np.array_equal(cv2.imdecode(b, cv2.IMREAD_UNCHANGED), im)
+            t = time.process_time()
+            for _ in range(a.reps):
+                back = [cv2.imdecode(b, cv2.IMREAD_UNCHANGED) for b in bufs]
+            dec = 1000 * (time.process_time() - t) / (a.reps * len(imgs))
+            assert all(np.array_equal(x, im) for x, im in zip(back, imgs, strict=True))
             size = sum(len(b) for b in bufs) / len(bufs)
-            print(f"| {ds} | {len(imgs)} | {name} | {size:,.0f} | {ms:.2f} |", flush=True)
+            print(f"| {ds} | {len(imgs)} | {name} | {size:,.0f} | {ms:.2f} | {dec:.2f} |", flush=True)
 
 
 if __name__ == "__main__":
