@@ -6,7 +6,7 @@ Writes the two benchmark drives of bench_build.py (longdrive and a lcprep.synth 
 decodes every ``every``-th frame and cuts each tracked vehicle's ROI at scales x1..x4 (zero padding
 included), then resizes every square to 112 px both ways. Reports, per band of ROI side L, the
 mean time of each (OpenCV on one thread, CPU time) and the PSNR of resize_square's output against
-INTER_AREA's (colour, uint8). Squares with L <= 112 are the same code in both (copy / bilinear
+INTER_AREA's (colour, uint8), and plain INTER_LINEAR to 112 px for comparison. Squares with L <= 112 are the same code in both (copy / bilinear
 enlargement) and are left out.
 """
 
@@ -67,6 +67,10 @@ def fast(img: np.ndarray) -> np.ndarray:
     return resize_square(img, S)
 
 
+def linear(img: np.ndarray) -> np.ndarray:
+    return cv2.resize(img, (S, S), interpolation=cv2.INTER_LINEAR)
+
+
 def psnr(a: np.ndarray, b: np.ndarray) -> float:
     mse = float(np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2))
     return math.inf if mse == 0 else 10 * math.log10(255.0**2 / mse)
@@ -80,8 +84,9 @@ def main() -> None:
     a = ap.parse_args()
     cv2.setNumThreads(1)
     print(f"Machine: {platform.machine()}, Python {platform.python_version()}, OpenCV {cv2.__version__}, 1 thread")
-    print("| drive | ROI side L | squares | INTER_AREA ms | resize_square ms | speed-up | PSNR dB min / p5 / median |")
-    print("|---|---|---:|---:|---:|---:|---|")
+    print("| drive | ROI side L | squares | INTER_AREA ms | resize_square ms | speed-up | PSNR dB min / p5 / median "
+          "| plain INTER_LINEAR: ms, median PSNR dB |")
+    print("|---|---|---:|---:|---:|---:|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for kind in ("longdrive", "synth"):
             root = write_drive(kind, Path(tmp) / kind, a.frames, 2)
@@ -99,8 +104,11 @@ def main() -> None:
                     if not len(finite)
                     else f"{p.min():.1f} / {np.percentile(p, 5):.1f} / {np.median(p):.1f}"
                 )
+                tl = sum(cpu_ms(linear, q, a.reps) for q in band) / len(band)
+                lin = float(np.median([psnr(linear(q), area(q)) for q in band]))
                 label = f"{lo}" if lo == hi else f"{lo}-{hi}" if hi < 10**6 else f">= {lo}"
-                print(f"| {kind} | {label} | {len(band)} | {ta:.3f} | {tf:.3f} | {ta / tf:.1f}x | {stat} |", flush=True)
+                print(f"| {kind} | {label} | {len(band)} | {ta:.3f} | {tf:.3f} | {ta / tf:.1f}x | {stat} | "
+                      f"{tl:.3f}, {lin:.1f} |", flush=True)
 
 
 if __name__ == "__main__":

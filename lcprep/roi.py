@@ -21,9 +21,9 @@ Pixel conventions (also in docs/dataset-format.md):
   then ``cv2.INTER_LINEAR`` to ``T = S * 2**m``, the largest such side ``<= L`` with ``m >= 1`` (a
   resampling by less than 2x, or an enlargement when ``L < 2S``, so bilinear does not alias),
   then ``m`` exact 2x2 means (OpenCV's integer ``INTER_AREA`` path, ``(a+b+c+d+2) >> 2``). When
-  ``L = S * 2**j`` this is exactly ``cv2.INTER_AREA``; otherwise it stays
-  within ~45 dB PSNR of it (benchmarks/bench_resize.py) at a fraction of the cost: generic
-  ``INTER_AREA`` of a 660 px square takes as long as two thirds of a Farneback field at 112 px.
+  ``L = S * 2**j`` this is exactly ``cv2.INTER_AREA``; otherwise its PSNR against it is at least
+  39 dB, median 45-50 (benchmarks/bench_resize.py), at a fifth of the cost: generic ``INTER_AREA``
+  of a 660 px square takes as long as two thirds of a Farneback field at 112 px.
   Enlarging (``L < S``, distant vehicles) is ``cv2.INTER_LINEAR``; ``L == S`` is copied pixel for
   pixel.
 """
