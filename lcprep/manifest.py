@@ -31,7 +31,7 @@ from typing import Any
 from lcprep._version import __version__
 from lcprep.config import BuildConfig
 from lcprep.errors import FormatError, IntegrityError, MissingInputError
-from lcprep.prevention.model import CLASS_NAMES, DriveFiles
+from lcprep.prevention.model import CLASS_NAMES, FILE_ROLES, DriveFiles
 from lcprep.windows import Skipped
 
 BUILD_FORMAT = "lcprep-build"
@@ -44,16 +44,6 @@ SPLITS: tuple[str, ...] = ("train", "val")
 SHARD_RE = re.compile(r"^(train|val)-(\d{6})\.tar$")
 TMP_SUFFIX = ".tmp"
 FLOW_QUANTISATION = "q = clip(round(v / bound * 127) + 128, 1, 255)"
-# Roles of a drive's input files, in the order they are recorded.
-INPUT_ROLES: tuple[str, ...] = (
-    "video",
-    "detections_tracked",
-    "lane_changes",
-    "labels",
-    "intrinsics",
-    "extrinsics",
-    "camera_log",
-)
 _CHUNK = 1 << 20
 
 
@@ -171,7 +161,7 @@ def input_record(files: DriveFiles, root: str | Path | None = None) -> dict[str,
     ``root`` is the SRC folder the drive was found under; paths inside it are recorded relative to it.
     """
     out: dict[str, Any] = {}
-    for role in INPUT_ROLES:
+    for role in FILE_ROLES:
         path = getattr(files, role, None)
         if path is None:
             continue

@@ -11,19 +11,12 @@ import re
 from pathlib import Path
 
 from lcprep.errors import ConfigError, MissingInputError
-from lcprep.prevention.model import DriveFiles
+from lcprep.prevention.model import FILE_ROLES, DriveFiles
 
 _DRIVE_RE = re.compile(r"(?i)^drive[_-]?0*(\d+)$")
 _RECORD_RE = re.compile(r"(?i)^record(?:ing)?[_-]?0*(\d+)$")
-PATH_OVERRIDES = (
-    "video",
-    "detections_tracked",
-    "lane_changes",
-    "labels",
-    "intrinsics",
-    "extrinsics",
-    "camera_log",
-)
+# Any file role can be overridden with an explicit path.
+PATH_OVERRIDES = FILE_ROLES
 _DETECTION_DIRS = ("processed_data/detection_camera1", "detection_camera1")
 _LOG_DIRS = ("processed_data/logs", "logs")
 _VIDEOS = (("video_camera1.mp4", "mp4"), ("video_camera1.raw", "raw"))

@@ -176,6 +176,18 @@ class Problem:
     count: int = 1
 
 
+# The input files of a drive, by role (DriveFiles attributes), in the order they are recorded.
+FILE_ROLES: tuple[str, ...] = (
+    "video",
+    "detections_tracked",
+    "lane_changes",
+    "labels",
+    "intrinsics",
+    "extrinsics",
+    "camera_log",
+)
+
+
 @dataclass
 class DriveFiles:
     """Where the files of one drive are. Optional files are None when absent."""
