@@ -268,8 +268,11 @@ def prepare_out(
     if finished:
         done = mf.read_build_json(store.location)
         same = done.get("config_fingerprint") == state["config_fingerprint"] and done.get("inputs") == state["inputs"]
-        if same and resume:
-            store.remove_tree(WORK)  # killed between build.json and the clean-up
+        if same and not overwrite:
+            # The same build again (with or without --resume) is a no-op, as rerunning a finished
+            # job should be; --overwrite forces the work. A build killed between build.json and
+            # its clean-up leaves .work behind: remove it.
+            store.remove_tree(WORK)
             return state, True
         if not same and not overwrite:
             diff = config_difference(done.get("config", {}), state["config"])

@@ -144,6 +144,9 @@ def test_finished_out_with_other_config_needs_overwrite(reference, mini_root, tm
     assert tree(out) == tree(reference)  # untouched
     report = build([mini_root], out, CFG, workers=1, resume=True)
     assert report.already_complete and tree(out) == tree(reference)
+    # Rerunning the same finished build without --resume does no work either.
+    report = build([mini_root], out, CFG, workers=1)
+    assert report.already_complete and report.units_resumed == 0 and tree(out) == tree(reference)
     build([mini_root], out, other, workers=1, overwrite=True)
     assert json.loads((out / "build.json").read_text())["config"]["horizon"] == 12
     assert json.loads((out / "roi-x1" / "tte-0" / "manifest.json").read_text())["horizon"] == 12
