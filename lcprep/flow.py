@@ -15,7 +15,7 @@ import numpy as np
 
 from lcprep.config import FARNEBACK_DEFAULTS, FlowConfig
 from lcprep.errors import ConfigError
-from lcprep.sample import quantise_flow
+from lcprep.sample import FLOW_STEPS, FLOW_ZERO, quantise_flow
 
 # DIS presets by name; params {"preset": 0|1|2} (OpenCV's ULTRAFAST, FAST, MEDIUM).
 DIS_DEFAULTS: dict[str, float | int] = {"preset": 1}
@@ -96,6 +96,18 @@ def flow_function(cfg: FlowConfig) -> FlowFn:
 
 
 def quantise(flow: np.ndarray, bound: float) -> tuple[np.ndarray, int]:
-    """(codes uint8, number of values with |v| > bound): what a sample stores and reports."""
-    clipped = int(np.count_nonzero(np.abs(flow) > bound))
-    return quantise_flow(flow, bound), clipped
+    """(codes uint8, number of values with |v| > bound): what a sample stores and reports.
+
+    The same codes as ``lcprep.sample.quantise_flow`` (a test pins it). Most fields stay within
+    the bound: then one min and one max replace the count, and the clip is skipped, since
+    ``|v| <= bound`` keeps ``rint(v * 127 / bound)`` within +-127 (codes 1..255) already.
+    """
+    lo, hi = flow.min(), flow.max()
+    # Compared exactly as the count below compares (a NaN fails both and takes the full path).
+    if not (lo >= -bound and hi <= bound):
+        clipped = int(np.count_nonzero(np.abs(flow) > bound))
+        return quantise_flow(flow, bound), clipped
+    q = np.multiply(flow, np.float32(FLOW_STEPS / bound), dtype=np.float32)
+    np.rint(q, out=q)
+    q += FLOW_ZERO
+    return q.astype(np.uint8), 0

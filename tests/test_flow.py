@@ -65,3 +65,30 @@ def test_quantise_counts_clipped_values_and_roundtrips_within_a_step():
     assert codes.dtype == np.uint8 and codes[0, 0, 0] == 128 and codes[0, 1, 0] == 1 and codes[0, 1, 1] == 255
     back = dequantise_flow(codes, 20.0)
     assert abs(back[0, 0, 1] - 19.9) <= 20.0 / 127 / 2 + 1e-6
+
+
+@pytest.mark.parametrize("bound", [20.0, 7.3, 0.1])
+def test_quantise_equals_the_sample_encoding_with_and_without_clipped_values(bound):
+    # quantise takes a shortcut when nothing exceeds the bound: the codes and the count must be
+    # exactly those of lcprep.sample.quantise_flow and |v| > bound, including ties and the edges.
+    from lcprep.sample import FLOW_STEPS, quantise_flow
+
+    rng = np.random.default_rng(7)
+    k = np.float32(FLOW_STEPS / bound)
+    ties = (np.arange(-127, 127, dtype=np.float32) + np.float32(0.5)) / k  # v * k lands on x.5
+    edges = np.array([bound, -bound, np.nextafter(np.float32(bound), np.float32(np.inf))], np.float32)
+    cases = []
+    for scale in (0.3, 0.999, 1.5):
+        f = (rng.uniform(-1, 1, (112, 112, 2)) * bound * scale).astype(np.float32)
+        f.reshape(-1)[: ties.size] = ties
+        cases.append(f)
+    inside = cases[0].copy()
+    inside.reshape(-1)[-2:] = edges[:2]
+    beyond = cases[0].copy()
+    beyond.reshape(-1)[-3:] = edges
+    for f in (*cases, inside, beyond):
+        codes, clipped = quantise(f, bound)
+        assert codes.dtype == np.uint8 and codes.shape == f.shape
+        np.testing.assert_array_equal(codes, quantise_flow(f, bound))
+        assert clipped == int(np.count_nonzero(np.abs(f) > bound))
+    assert quantise(inside, bound)[1] == 0 and quantise(beyond, bound)[1] == 1
