@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import io
 import json
-import struct
-import zlib
 from dataclasses import dataclass
 from typing import Any
 
@@ -77,52 +75,6 @@ _FLOW_PNG_PARAMS = [
 ]  # fmt: skip
 
 
-def _chunk(kind: bytes, data: bytes) -> bytes:
-    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(data, zlib.crc32(kind)))
-
-
-_PNG_IDAT = 8192  # libpng's compression buffer: one IDAT chunk per full buffer
-_PNG_SMALL = 16384  # filtered image bytes up to which libpng shrinks the deflate window
-
-
-def _flow_png_direct(img: np.ndarray) -> bytes:
-    """The bytes ``cv2.imencode(".png", img, _FLOW_PNG_PARAMS)`` gives for a 2-D uint8 image,
-    written here: the UP filter is one numpy subtraction and the deflate stream (level 3, RLE,
-    libpng's window and memory level) comes from Python's zlib, cheaper than OpenCV's row-by-row
-    path. Only used when it reproduces OpenCV's bytes in this process (``_DIRECT_FLOW_PNG``)."""
-    h, w = img.shape
-    rows = np.empty((h, w + 1), np.uint8)
-    rows[:, 0] = 2  # PNG filter type UP on every row
-    rows[0, 1:] = img[0]  # the row above the first is zero
-    np.subtract(img[1:], img[:-1], out=rows[1:, 1:])  # uint8 arithmetic wraps mod 256, as PNG's UP
-    z = zlib.compressobj(3, zlib.DEFLATED, 15, 8, zlib.Z_RLE)
-    data = z.compress(rows) + z.flush()
-    parts = [b"\x89PNG\r\n\x1a\n", _chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0))]
-    parts += [_chunk(b"IDAT", data[i : i + _PNG_IDAT]) for i in range(0, len(data), _PNG_IDAT)]
-    if len(data) % _PNG_IDAT == 0:
-        parts.append(_chunk(b"IDAT", b""))  # libpng flushes its emptied buffer once more at the end
-    parts.append(_chunk(b"IEND", b""))
-    return b"".join(parts)
-
-
-def _direct_flow_png_works() -> bool:
-    # Both deflate implementations (OpenCV's bundled zlib, Python's) must give the same stream;
-    # checked once on a field-like strip (smooth, noisy, saturated parts) or OpenCV writes them.
-    rng = np.random.default_rng(0)
-    y, x = np.mgrid[0:224, 0:224]
-    img = (128 + 40 * np.sin(x / 17.0) * np.cos(y / 23.0) + rng.normal(0, 3, (224, 224))).clip(1, 255)
-    img = img.astype(np.uint8)
-    img[:30, :50] = 255
-    try:
-        ok, buf = cv2.imencode(".png", img, _FLOW_PNG_PARAMS)
-        return bool(ok) and buf.tobytes() == _flow_png_direct(img)
-    except (cv2.error, ValueError):
-        return False
-
-
-_DIRECT_FLOW_PNG = _direct_flow_png_works()
-
-
 def _imencode(ext: str, img: np.ndarray, jpeg_quality: int, params: list[int] | None = None) -> bytes:
     if params is None:
         params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if ext == "jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 3]
@@ -160,9 +112,6 @@ def encode_flow_codes(q: np.ndarray, codec: str) -> tuple[str, bytes]:
     n, s, w, _ = q.shape
     # One grayscale strip: row block i holds field i, x on the left half and y on the right.
     strip = np.concatenate([q[..., 0], q[..., 1]], axis=2).reshape(n * s, 2 * w)
-    # libpng narrows the deflate window of images up to 16 KiB (other bytes): those go to OpenCV.
-    if _DIRECT_FLOW_PNG and strip.shape[0] * (strip.shape[1] + 1) > _PNG_SMALL:
-        return "flow.png", _flow_png_direct(strip)
     return "flow.png", _imencode("png", strip, 0, _FLOW_PNG_PARAMS)
 
 

@@ -92,26 +92,3 @@ def test_quantise_equals_the_sample_encoding_with_and_without_clipped_values(bou
         np.testing.assert_array_equal(codes, quantise_flow(f, bound))
         assert clipped == int(np.count_nonzero(np.abs(f) > bound))
     assert quantise(inside, bound)[1] == 0 and quantise(beyond, bound)[1] == 1
-
-
-def test_flow_png_written_directly_has_opencvs_bytes_and_decodes_back():
-    # encode_flow_codes writes flow.png itself (numpy UP filter + Python's zlib) only because the
-    # bytes are OpenCV's: a build must not change a byte whichever writer ran.
-    from lcprep import sample
-
-    assert sample._DIRECT_FLOW_PNG  # this environment's zlib gives OpenCV's stream
-    rng = np.random.default_rng(3)
-    for n, size in ((1, 112), (19, 112), (39, 112), (5, 32), (3, 7)):
-        a = texture(n, 112)
-        fields = []
-        for i in range(n):
-            b = np.roll(a, (i % 3, 1), axis=(0, 1))
-            fields.append(flow_function(FlowConfig())(a, b) * (1 + 4 * i))
-            a = b
-        flow = np.stack(fields)[:, :size, :size] + rng.normal(0, 0.2, (n, size, size, 2)).astype(np.float32)
-        codes, _ = quantise(flow, 20.0)
-        name, data = sample.encode_flow_codes(codes, "png")
-        strip = np.concatenate([codes[..., 0], codes[..., 1]], axis=2).reshape(n * size, 2 * size)
-        ok, ref = cv2.imencode(".png", strip, sample._FLOW_PNG_PARAMS)
-        assert name == "flow.png" and ok and data == ref.tobytes()
-        np.testing.assert_array_equal(sample.decode_flow_codes("png", data, n), codes)
