@@ -20,6 +20,7 @@ writes to a local folder (that helper) or to an object store (local temp file, t
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 import os
@@ -258,54 +259,14 @@ def _tarinfo(name: str, size: int) -> tarfile.TarInfo:
     return info
 
 
-def _header_template() -> bytes:
-    # tarfile's own ustar header for a placeholder member: every field but name, size and checksum
-    # is the same for all our members, so headers are patched copies of it (byte-equal, tested).
-    return _tarinfo("", 0).tobuf(tarfile.USTAR_FORMAT, tarfile.ENCODING, "surrogateescape")
-
-
-_HEADER = _header_template()
-_MAX_SIZE = 8**11  # what a ustar size field of 11 octal digits holds
-
-
-def _header(name: str, size: int) -> bytes:
-    """The ustar header tarfile writes for ``_tarinfo(name, size)``; tarfile itself for names it
-    would split into prefix + name or encode (over 100 bytes, not ASCII) and huge sizes."""
-    raw = name.encode("ascii", "replace")
-    if len(raw) > 100 or not name.isascii() or not 0 <= size < _MAX_SIZE:
-        return _tarinfo(name, size).tobuf(tarfile.USTAR_FORMAT, tarfile.ENCODING, "surrogateescape")
-    buf = bytearray(_HEADER)
-    buf[0 : len(raw)] = raw
-    buf[124:136] = b"%011o\0" % size
-    buf[148:156] = b"        "
-    buf[148:155] = b"%06o\0" % sum(buf)
-    return bytes(buf)
-
-
 def write_tar(f: BinaryIO, samples: Iterable[tuple[str, Sequence[tuple[str, bytes]]]]) -> int:
-    """Write ``(key, [(member, bytes), ...])`` samples as a deterministic ustar; returns the count.
-
-    The bytes are those of ``tarfile`` in USTAR format (headers from :func:`_header`, data padded
-    to 512-byte blocks, two zero blocks, the last record filled to 10240 bytes), written directly
-    instead of through ``TarFile.addfile`` (a TarInfo copy and a file object per member).
-    """
+    """Write ``(key, [(member, bytes), ...])`` samples as a deterministic ustar; returns the count."""
     n = 0
-    offset = f.tell()  # as tarfile: the last record is filled relative to where the file stood
-    for key, members in samples:
-        for member, data in sorted(members):
-            size = len(data)
-            f.write(_header(f"{key}.{member}", size))
-            f.write(data)
-            pad = -size % tarfile.BLOCKSIZE
-            if pad:
-                f.write(tarfile.NUL * pad)
-            offset += tarfile.BLOCKSIZE + size + pad
-        n += 1
-    f.write(tarfile.NUL * (2 * tarfile.BLOCKSIZE))
-    offset += 2 * tarfile.BLOCKSIZE
-    rest = offset % tarfile.RECORDSIZE
-    if rest:
-        f.write(tarfile.NUL * (tarfile.RECORDSIZE - rest))
+    with tarfile.open(fileobj=f, mode="w", format=tarfile.USTAR_FORMAT) as tar:
+        for key, members in samples:
+            for member, data in sorted(members):
+                tar.addfile(_tarinfo(f"{key}.{member}", len(data)), io.BytesIO(data))
+            n += 1
     return n
 
 

@@ -80,38 +80,6 @@ def test_tar_is_deterministic_and_anonymous():
     assert all(m.mtime == 0 and m.uid == 0 and m.gid == 0 and m.uname == "" and m.gname == "" for m in members)
 
 
-def _tarfile_reference(f, samples) -> None:
-    # What write_tar wrote before it stopped going through TarFile.addfile.
-    with tarfile.open(fileobj=f, mode="w", format=tarfile.USTAR_FORMAT) as tar:
-        for key, members in samples:
-            for member, data in sorted(members):
-                info = tarfile.TarInfo(f"{key}.{member}")
-                info.size, info.mtime, info.mode = len(data), 0, 0o444
-                info.uid = info.gid = 0
-                info.uname = info.gname = ""
-                tar.addfile(info, io.BytesIO(data))
-
-
-@pytest.mark.parametrize("lead", [b"", b"x" * 700])
-def test_tar_bytes_equal_tarfile_for_every_name_and_size(lead):
-    sizes = [0, 1, 511, 512, 513, 10240, 20000]
-    samples = [
-        (f"r1d1-v{i:06d}-en-f{i:06d}", [("flow.png", bytes([i]) * n), ("cls", b"1"), ("json", b"{}")])
-        for i, n in enumerate(sizes)
-    ]
-    samples.append(("k" * 95, [("json", b"{}")]))  # 100 bytes exactly: no NUL after the name
-    samples.append(("d/" * 40 + "k" * 30, [("cls", b"2")]))  # over 100: ustar prefix + name
-    samples.append(("r\u00e9", [("cls", b"0")]))  # not ASCII
-    ours, ref = io.BytesIO(lead), io.BytesIO(lead)
-    ours.seek(len(lead))
-    ref.seek(len(lead))
-    assert write_tar(ours, samples) == len(samples)
-    _tarfile_reference(ref, samples)
-    assert ours.getvalue() == ref.getvalue()
-    with pytest.raises(ValueError):  # too long for ustar and no "/" to split at: refused, as tarfile does
-        write_tar(io.BytesIO(), [("k" * 120, [("cls", b"0")])])
-
-
 def test_atomic_write_leaves_nothing_under_the_final_name_on_failure(tmp_path):
     target = tmp_path / "x.tar"
 
