@@ -34,7 +34,7 @@ from lcprep.extract import Extracted, ExtractStats, Failed, extract
 from lcprep.flow import flow_function
 from lcprep.manifest import codecs_record, dataset_name
 from lcprep.prevention.model import CLASS_NAMES, EVENT_TYPES, Drive
-from lcprep.sample import encode_sample
+from lcprep.sample import encode_sample, flow_block
 from lcprep.shards import BlobWriter, Entry
 from lcprep.store import open_store
 from lcprep.windows import Skipped, Window
@@ -222,7 +222,9 @@ def run_unit(spec: UnitSpec) -> UnitResult:
 
     def write(f) -> None:
         writer = BlobWriter(f, blob_path.name)
-        results = extract(_frames(spec), spec.windows, cfg.scales, cfg.size, flow_fn, cfg.flow.bound, stats)
+        # png flow: each field's row block is compressed once, however many windows share it.
+        encoder = flow_block if cfg.flow_codec == "png" else None
+        results = extract(_frames(spec), spec.windows, cfg.scales, cfg.size, flow_fn, cfg.flow.bound, stats, encoder)
         # The same clip (track, scale, frames, boxes) is often planned for several TTEs (NLC windows):
         # its pixels are identical, so its image members are encoded once. Such windows finish at the
         # same frame, one after another, so a small cache holds them.
@@ -239,7 +241,8 @@ def run_unit(spec: UnitSpec) -> UnitResult:
             first = pixels.get(ident)
             if first is None:
                 sample = encode_sample(
-                    w.key, item.rgb, item.flow_codes, w.label, meta, cfg.rgb_codec, cfg.flow_codec, cfg.jpeg_quality
+                    w.key, item.rgb, item.flow_codes, w.label, meta, cfg.rgb_codec, cfg.flow_codec, cfg.jpeg_quality,
+                    item.flow_encoded,
                 )
                 pixels[ident] = sample
                 if len(pixels) > 64:

@@ -12,8 +12,9 @@ with the drive.
 from __future__ import annotations
 
 from collections import Counter, defaultdict
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import cv2
 import numpy as np
@@ -39,6 +40,9 @@ class Extracted:
     clipped: int  # flow values with |v| > bound
     rois: list[Roi]
     padding: list[float]
+    # field_encoder(field) of each flow field when extract was given one, made once per field
+    # and shared by every window over it (lcprep.sample.flow_block: the flow.png row blocks).
+    flow_encoded: tuple[Any, ...] | None = None
 
 
 @dataclass
@@ -87,7 +91,8 @@ class _State:
     ending: dict[int, list[_Job]] = field(default_factory=lambda: defaultdict(list))
     active: list[_Job] = field(default_factory=list)
     crops: dict[CropKey, _Crop] = field(default_factory=dict)
-    flows: dict[FlowKey, tuple[np.ndarray, int]] = field(default_factory=dict)
+    encoder: Callable[[np.ndarray], Any] | None = None
+    flows: dict[FlowKey, tuple[np.ndarray, int, Any]] = field(default_factory=dict)
 
 
 def _activate(st: _State, window: Window, scale: int) -> None:
@@ -122,16 +127,18 @@ def _assemble(st: _State, job: _Job) -> Extracted:
     # cvtColor on the (N*S, S, 3) strip is several times faster than a strided numpy channel flip.
     rgb = cv2.cvtColor(bgr.reshape(n * s, s, 3), cv2.COLOR_BGR2RGB).reshape(bgr.shape)
     fields = [st.flows[fk] for fk in job.flows]
-    codes = np.stack([q for q, _ in fields])
+    codes = np.stack([q for q, _, _ in fields])
     rgb.flags.writeable = codes.flags.writeable = False  # may be shared by several windows
+    encoded = tuple(e for _, _, e in fields) if st.encoder is not None else None
     return Extracted(
         window=job.window,
         scale=job.scale,
         rgb=rgb,
         flow_codes=codes,
-        clipped=sum(c for _, c in fields),
+        clipped=sum(c for _, c, _ in fields),
         rois=[c.roi for c in parts],
         padding=[c.padding for c in parts],
+        flow_encoded=encoded,
     )
 
 
@@ -156,14 +163,17 @@ def extract(
     flow_fn: FlowFn,
     bound: float,
     stats: ExtractStats | None = None,
+    field_encoder: Callable[[np.ndarray], Any] | None = None,
 ) -> Iterator[Extracted | Failed]:
     """Yield every (window, scale) as soon as its last frame has been read.
 
     ``frames`` yields ``(frame index, BGR image or None when unreadable)`` in ascending order,
     starting no later than the first window's first frame. A window over an unreadable frame
     fails with ``unreadable-frame``; one the frames end before, with ``past-video-end``.
+    ``field_encoder``, if given, is applied once to each unique flow field's codes; its results
+    come with each clip as ``flow_encoded``.
     """
-    st = _State()
+    st = _State(encoder=field_encoder)
     stats = stats if stats is not None else ExtractStats()
     todo = sorted(windows, key=lambda w: (w.first, w.last, w.key))
     nxt = 0
@@ -193,7 +203,8 @@ def extract(
             for fk in pairs:
                 a, b = st.crops.get(fk[0]), st.crops.get(fk[1])
                 if a is not None and b is not None:
-                    st.flows[fk] = quantise(flow_fn(a.grey, b.grey), bound)
+                    codes, clipped = quantise(flow_fn(a.grey, b.grey), bound)
+                    st.flows[fk] = (codes, clipped, field_encoder(codes) if field_encoder is not None else None)
                     stats.flows += 1
         stats.peak_crops = max(stats.peak_crops, len(st.crops))
         stats.peak_flows = max(stats.peak_flows, len(st.flows))

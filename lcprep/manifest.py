@@ -133,6 +133,8 @@ def _dist_version(name: str) -> str:
 
 def versions() -> dict[str, str]:
     """Versions that shape the bytes of a build. Never imports webdataset (it imports torch)."""
+    import zlib
+
     import cv2
     import numpy
 
@@ -141,6 +143,7 @@ def versions() -> dict[str, str]:
         "python": platform.python_version(),
         "numpy": numpy.__version__,
         "opencv": cv2.__version__,
+        "zlib": zlib.ZLIB_RUNTIME_VERSION,  # compresses flow.png (lcprep.png)
         "webdataset": _dist_version("webdataset"),
     }
 

@@ -15,11 +15,14 @@ from __future__ import annotations
 
 import io
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import cv2
 import numpy as np
+
+from lcprep import png
 
 RGB_CODECS = ("jpg", "png", "npy")
 FLOW_CODECS = ("npy", "png")
@@ -64,20 +67,8 @@ def _npy_load(b: bytes) -> np.ndarray:
     return np.load(io.BytesIO(b), allow_pickle=False)
 
 
-# Flow PNG: one fixed filter (UP: a field is smooth down its columns) and zlib's RLE strategy,
-# instead of libpng's per-row adaptive choice that tries all five filters on every row and costs
-# most of the encode time (flow strip 6 ms -> 2 ms, files no bigger; docs/performance.md "Build:
-# wall time"). Still a plain PNG that any decoder reads.
-_FLOW_PNG_PARAMS = [
-    cv2.IMWRITE_PNG_COMPRESSION, 3,
-    cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP,
-    cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE,
-]  # fmt: skip
-
-
-def _imencode(ext: str, img: np.ndarray, jpeg_quality: int, params: list[int] | None = None) -> bytes:
-    if params is None:
-        params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if ext == "jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 3]
+def _imencode(ext: str, img: np.ndarray, jpeg_quality: int) -> bytes:
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if ext == "jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 3]
     ok, buf = cv2.imencode("." + ext, img, params)
     if not ok:
         raise ValueError(f"cannot encode {ext} image of shape {img.shape}")
@@ -103,16 +94,30 @@ def encode_rgb(rgb: np.ndarray, codec: str, jpeg_quality: int = 90) -> tuple[str
     return f"rgb.{codec}", _imencode(codec, strip, jpeg_quality)
 
 
-def encode_flow_codes(q: np.ndarray, codec: str) -> tuple[str, bytes]:
-    """(N-1, S, S, 2) uint8 codes -> (member name, bytes)."""
+def flow_block(field: np.ndarray) -> png.Block:
+    """One (S, S, 2) field of codes as its row block of the flow.png strip: x on the left half,
+    y on the right. Fields are shared by overlapping windows, so the extractor makes each block
+    once (lcprep.png)."""
+    return png.block(np.concatenate([field[..., 0], field[..., 1]], axis=1))
+
+
+def encode_flow_codes(
+    q: np.ndarray, codec: str, blocks: Sequence[png.Block] | None = None
+) -> tuple[str, bytes]:
+    """(N-1, S, S, 2) uint8 codes -> (member name, bytes).
+
+    png: one greyscale strip, row block i holding field i. ``blocks``, when given, are
+    ``flow_block`` of each field made beforehand (same bytes, no compression here).
+    """
     if codec == "npy":
         return "flow.npy", _npy_bytes(q)
     if codec != "png":
         raise ValueError(f"unknown flow codec {codec!r}; choose from {FLOW_CODECS}")
-    n, s, w, _ = q.shape
-    # One grayscale strip: row block i holds field i, x on the left half and y on the right.
-    strip = np.concatenate([q[..., 0], q[..., 1]], axis=2).reshape(n * s, 2 * w)
-    return "flow.png", _imencode("png", strip, 0, _FLOW_PNG_PARAMS)
+    if blocks is None:
+        blocks = [flow_block(f) for f in q]
+    elif len(blocks) != len(q):
+        raise ValueError(f"{len(blocks)} flow blocks for {len(q)} flow fields")
+    return "flow.png", png.assemble(blocks)
 
 
 def encode_sample(
@@ -124,12 +129,15 @@ def encode_sample(
     rgb_codec: str = "jpg",
     flow_codec: str = "npy",
     jpeg_quality: int = 90,
+    flow_blocks: Sequence[png.Block] | None = None,
 ) -> dict[str, bytes | str]:
-    """Members of one sample, ready for a WebDataset TarWriter (``__key__`` included)."""
+    """Members of one sample, ready for a WebDataset TarWriter (``__key__`` included).
+
+    ``flow_blocks``: the fields' ``flow_block``s when already made (png flow only)."""
     if "." in key:
         raise ValueError(f"sample key must not contain dots: {key!r}")
     rgb_name, rgb_bytes = encode_rgb(rgb, rgb_codec, jpeg_quality)
-    flow_name, flow_bytes = encode_flow_codes(flow_codes, flow_codec)
+    flow_name, flow_bytes = encode_flow_codes(flow_codes, flow_codec, flow_blocks if flow_codec == "png" else None)
     meta_bytes = json.dumps(meta, sort_keys=True, separators=(",", ":")).encode()
     return {
         "__key__": key,

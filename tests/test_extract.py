@@ -158,3 +158,22 @@ def test_windows_with_the_same_clip_share_read_only_pixels_but_keep_their_own_wi
     rgb, codes = reference(frames, b, 2)
     np.testing.assert_array_equal(out[1].rgb, rgb)
     np.testing.assert_array_equal(out[1].flow_codes, codes)
+
+
+def test_a_field_encoder_runs_once_per_unique_field_and_its_result_is_shared():
+    frames = make_frames(30)
+    windows = [window(1, last, 8) for last in (12, 15, 18)]  # overlapping: 7 + 3 + 3 pairs
+    calls: list[np.ndarray] = []
+
+    def encoder(codes: np.ndarray) -> bytes:
+        calls.append(codes)
+        return codes.tobytes()
+
+    stats = ExtractStats()
+    out = list(extract(enumerate(frames), windows, (2,), S, FLOW, BOUND, stats, encoder))
+    assert len(calls) == stats.flows == 13
+    for o in out:
+        assert [e == f.tobytes() for e, f in zip(o.flow_encoded, o.flow_codes, strict=True)] == [True] * 7
+    # window 15 starts 3 frames after window 12: its first 4 fields are window 12's last 4, same objects
+    assert all(a is b for a, b in zip(out[0].flow_encoded[3:], out[1].flow_encoded[:4], strict=True))
+    assert run(frames, windows[:1], (2,))[0].flow_encoded is None

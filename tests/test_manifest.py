@@ -120,7 +120,7 @@ def test_versions_and_no_torch_or_webdataset_import():
         "import sys\n"
         "import lcprep.manifest, lcprep.verify, lcprep.plan, lcprep.stats, lcprep.split, lcprep.schemas_io\n"
         "v = lcprep.manifest.versions()\n"
-        "assert set(v) == {'lcprep', 'python', 'numpy', 'opencv', 'webdataset'}, v\n"
+        "assert set(v) == {'lcprep', 'python', 'numpy', 'opencv', 'zlib', 'webdataset'}, v\n"
         "bad = [m for m in ('torch', 'webdataset') if m in sys.modules]\n"
         "assert not bad, bad\n"
     )
