@@ -45,6 +45,12 @@ def objects(url: str) -> dict[str, bytes]:
     return {key[len(root) + 1:]: fs.cat_file(key) for key in sorted(fs.find(root))}
 
 
+def keys(url: str) -> list[str]:
+    """Relative keys under ``url``, contents not read: safe while a build is writing there."""
+    root = url[len("s3://"):].rstrip("/")
+    return [key[len(root) + 1:] for key in sorted(_fs().find(root))]
+
+
 def files(root: Path) -> dict[str, bytes]:
     return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
@@ -162,7 +168,8 @@ def test_sigkill_mid_build_leaves_no_manifest_and_resume_completes(mini_root, re
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and proc.poll() is None:
-            if any(k.endswith(".json") for k in objects(url) if k.startswith(".work/units/")):
+            # Keys only: reading objects the child may be replacing at that moment races with it.
+            if any(k.endswith(".json") for k in keys(url) if k.startswith(".work/units/")):
                 break
             time.sleep(0.1)
         assert proc.poll() is None, proc.stderr.read().decode()
