@@ -307,6 +307,8 @@ def prepare_out(
         raise ConfigError(f"{out} is not empty and holds no lcprep build; choose a new or empty --out folder")
     store.makedirs(f"{WORK}/units")
     store.write_bytes(state_name, mf.json_bytes(state))
+    store.sync(WORK)
+    store.sync()
     return state, False
 
 
@@ -502,6 +504,7 @@ def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_r
     record = mf.build_record(config, inputs, state["datasets"], failed_inputs=report.failed_inputs)
     store.write_bytes(mf.BUILD_JSON, mf.json_bytes(record))
     store.remove_tree(WORK)
+    store.sync()
     report.seconds = time.perf_counter() - t0
     return report
 
@@ -545,6 +548,7 @@ def finish_dataset(
     )
     folder.write_bytes(mf.MANIFEST, mf.json_bytes(manifest))
     remove_markers(folder)
+    folder.sync()
     return DatasetReport(name, mf.read_manifest(folder.location), kept)
 
 

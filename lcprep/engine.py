@@ -262,6 +262,7 @@ def run_unit(spec: UnitSpec) -> UnitResult:
     )
     data = json.dumps(result.to_dict(), sort_keys=True).encode()
     store.write_bytes(marker.name, data)  # the commit marker, after the blob it vouches for
+    store.sync()
     return result
 
 

@@ -43,7 +43,7 @@ from lcprep.engine import (
     run_unit,
 )
 from lcprep.errors import ConfigError, FormatError, IntegrityError, MissingInputError
-from lcprep.shards import BlobReader, atomic_write
+from lcprep.shards import BlobReader, atomic_write, sync_dir
 from lcprep.windows import Skipped
 
 PARTS = "parts"
@@ -88,6 +88,7 @@ def _write_json(path: Path, obj: Any) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     data = mf.json_bytes(obj)
     atomic_write(path, lambda f: f.write(data))
+    sync_dir(path.parent)  # these are the split build's commit points (state, task parts)
 
 
 def _state(config: BuildConfig, inputs: list[dict[str, Any]], chunk_frames: int) -> dict[str, Any]:
@@ -280,5 +281,6 @@ def merge(out: str | Path) -> BuildReport:
         reader.close()
     mf.write_build_json(out, config, inputs, state["datasets"])
     shutil.rmtree(out / WORK, ignore_errors=True)
+    sync_dir(out)
     report.seconds = time.perf_counter() - t0
     return report

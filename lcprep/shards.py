@@ -11,7 +11,9 @@ dataset out over shards:
   dealt evenly (shard sizes differ by at most one sample);
 * bytes: plain ustar, members of a sample sorted by name, mtime 0, uid/gid 0, no user names, mode
   0444: the same samples give the same bytes;
-* atomicity: every file is written to a temp name in the same folder, fsynced and ``os.replace``d.
+* atomicity: every file is written to a temp name in the same folder, fsynced (done-markers
+  excepted: a resume re-hashes the shard they vouch for) and ``os.replace``d; the folder is
+  fsynced once its shards are all in place.
 
 Local writes go through :func:`atomic_write`; :mod:`lcprep.store` routes the packer's and the units'
 writes to a local folder (that helper) or to an object store (local temp file, then one upload).
@@ -36,9 +38,14 @@ from lcprep.manifest import SPLITS, ShardInfo, shard_name
 TAR_MODE = 0o444
 
 
-def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
-    """Call ``write(f)`` on a temp file beside ``path``, fsync, rename into place.
+def atomic_write(path: str | Path, write: Callable[[BinaryIO], None], durable: bool = True) -> Path:
+    """Call ``write(f)`` on a temp file beside ``path``, then rename it into place.
 
+    The rename makes the file appear whole or not at all to any reader, and to a build killed at any
+    point. ``durable`` adds an fsync of the data before the rename, so that after a power loss the
+    name holds the whole file or nothing; files a resume re-verifies anyway (shard done-markers)
+    skip it. The rename itself reaches the disk at the next :func:`sync_dir` of the folder, which
+    the build calls at its commit points (before a manifest, after it), not after every file.
     The temp name carries the pid, so a worker left running by a killed build and the build that
     resumes it never write through the same temp file.
     """
@@ -47,17 +54,18 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
     try:
         with open(tmp, "wb") as f:
             write(f)
-            f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                f.flush()
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    _fsync_dir(path.parent)
     return path
 
 
-def _fsync_dir(folder: Path) -> None:
+def sync_dir(folder: str | Path) -> None:
+    """fsync a folder: the renames and removals done in it so far survive a power loss."""
     try:
         fd = os.open(folder, os.O_RDONLY)
     except OSError:
@@ -65,7 +73,7 @@ def _fsync_dir(folder: Path) -> None:
     try:
         os.fsync(fd)
     except OSError:
-        pass  # some filesystems cannot fsync a directory; the rename is still atomic
+        pass  # some filesystems cannot fsync a directory; the renames are still atomic
     finally:
         os.close(fd)
 
@@ -319,10 +327,11 @@ def pack(
 
         info = store.write(plan.file, write, inspect)
         blob = json.dumps({"shard": info.to_dict(), "keys": keys}, sort_keys=True).encode()
-        store.write_bytes(marker, blob)
+        store.write_bytes(marker, blob, durable=False)
         infos.append(info)
         if progress:
             progress(len(keys))
+    store.sync()
     return infos, kept
 
 

@@ -4,7 +4,8 @@ The build, the units and the packer write through a store, so that each worker w
 blobs and the driver its shards to the destination *directly*. Both stores give the same
 guarantee: an object appears under its final name only when complete.
 
-* :class:`LocalStore`: temp file beside the target, fsync, ``os.replace`` (``shards.atomic_write``).
+* :class:`LocalStore`: temp file beside the target, fsync, ``os.replace`` (``shards.atomic_write``);
+  ``sync`` fsyncs the folder at the build's commit points.
 * :class:`UrlStore`: the object is written to a local temp file first, then uploaded under its
   final key. An object store makes an upload visible only once it completed, so a reader (or a
   resumed build) never sees half an object; commit markers are uploaded after what they vouch for.
@@ -53,15 +54,28 @@ class LocalStore:
     def makedirs(self, name: str = "") -> None:
         (self.root / name).mkdir(parents=True, exist_ok=True)
 
-    def write(self, name: str, write: Callable[[BinaryIO], None], inspect: Callable[[Path], T] = _no_inspect) -> T:
-        """``write(f)`` into ``name`` atomically; returns ``inspect(path of the finished file)``."""
+    def write(
+        self,
+        name: str,
+        write: Callable[[BinaryIO], None],
+        inspect: Callable[[Path], T] = _no_inspect,
+        durable: bool = True,
+    ) -> T:
+        """``write(f)`` into ``name`` atomically; returns ``inspect(path of the finished file)``.
+        ``durable``: fsync the data before the rename (``shards.atomic_write``)."""
         from lcprep.shards import atomic_write
 
-        path = atomic_write(self.root / name, write)
+        path = atomic_write(self.root / name, write, durable)
         return inspect(path)
 
-    def write_bytes(self, name: str, data: bytes) -> None:
-        self.write(name, lambda f: f.write(data))
+    def write_bytes(self, name: str, data: bytes, durable: bool = True) -> None:
+        self.write(name, lambda f: f.write(data), durable=durable)
+
+    def sync(self, name: str = "") -> None:
+        """Make the renames done in folder ``name`` so far survive a power loss."""
+        from lcprep.shards import sync_dir
+
+        sync_dir(self.root / name)
 
     def read_bytes(self, name: str) -> bytes | None:
         try:
@@ -142,9 +156,16 @@ class UrlStore:
     def makedirs(self, name: str = "") -> None:
         pass  # object stores have no folders: a key's prefix exists once an object is under it
 
-    def write(self, name: str, write: Callable[[BinaryIO], None], inspect: Callable[[Path], T] = _no_inspect) -> T:
+    def write(
+        self,
+        name: str,
+        write: Callable[[BinaryIO], None],
+        inspect: Callable[[Path], T] = _no_inspect,
+        durable: bool = True,
+    ) -> T:
         """``write(f)`` into a local temp file, ``inspect`` it, upload it as ``name``; returns what
-        ``inspect`` returned. The temp file carries the pid (several workers share a temp dir)."""
+        ``inspect`` returned. The temp file carries the pid (several workers share a temp dir).
+        ``durable`` changes nothing here: a completed upload is the object store's to keep."""
         fd, tmp = tempfile.mkstemp(prefix=f".lcprep-{os.getpid()}-", suffix=".part")
         try:
             with os.fdopen(fd, "wb") as f:
@@ -162,8 +183,11 @@ class UrlStore:
             raise IntegrityError(f"{join(self.url, name)}: {got} bytes after upload, expected {size}")
         return result
 
-    def write_bytes(self, name: str, data: bytes) -> None:
+    def write_bytes(self, name: str, data: bytes, durable: bool = True) -> None:
         self.write(name, lambda f: f.write(data))
+
+    def sync(self, name: str = "") -> None:
+        """Nothing to do: an object is durable once its upload completed."""
 
     def _info(self, name: str) -> dict[str, Any] | None:
         key = self._key(name)

@@ -256,3 +256,32 @@ def test_unreadable_frame_skips_its_windows_and_records_why(mini_root, tmp_path,
     for r in bad:  # the window covered frame 35
         last = int(r["key"].rsplit("-f", 1)[1])
         assert last - 9 <= 35 <= last
+
+
+def test_shards_and_manifests_are_fsynced_and_their_folder_after_them(mini_root, tmp_path, monkeypatch):
+    """Power-loss safety: the data of every shard, samples.jsonl and manifest reaches the disk before
+    its rename, and each dataset folder is fsynced once its manifest is in place. Done-markers are
+    not fsynced (a resume re-hashes the shard they vouch for)."""
+    synced: list[tuple[str, bool]] = []  # (path, is a folder), in order
+    real = os.fsync
+
+    def fsync(fd: int) -> None:
+        path = os.readlink(f"/proc/self/fd/{fd}")
+        synced.append((path, os.path.isdir(path)))
+        real(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    out = tmp_path / "out"
+    build([mini_root], out, CFG, workers=1)
+    files = [Path(p).name for p, d in synced if not d]
+    folders = [p for p, d in synced if d]
+    for ds in ("roi-x1/tte-0", "roi-x3/tte-10"):
+        tars = sorted(p.name for p in (out / ds).glob("*.tar"))
+        assert tars and all(any(f.startswith(f".{t}.") for f in files) for t in tars)
+        last = max(i for i, (p, d) in enumerate(synced) if d and p == str(out / ds))
+        manifest = max(i for i, (p, d) in enumerate(synced) if not d and f"/{ds}/.manifest.json." in p)
+        assert manifest < last  # the folder after its manifest
+    assert not any(".done.json" in f for f in files)
+    assert folders[-1] == str(out)  # build.json, then the out folder: the build is finished
+    # one folder sync per commit point, not one per file
+    assert len(folders) < len([f for f in files if f.endswith(".tmp")])
