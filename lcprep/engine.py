@@ -73,6 +73,8 @@ class UnitResult:
     failed: list[tuple[str, Skipped]]  # (dataset, skipped window)
     stats: dict[str, int] = field(default_factory=dict)
     resumed: bool = False  # loaded from a previous run's commit marker
+    blob_bytes: int = 0
+    blob_sha256: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -82,6 +84,7 @@ class UnitResult:
             "entries": [e.to_dict() for e in self.entries],
             "failed": [[d, asdict(s)] for d, s in self.failed],
             "stats": self.stats,
+            "blob": {"bytes": self.blob_bytes, "sha256": self.blob_sha256},
         }
 
     @classmethod
@@ -93,6 +96,8 @@ class UnitResult:
             entries=[Entry.from_dict(e) for e in d["entries"]],
             failed=[(ds, Skipped(**s)) for ds, s in d["failed"]],
             stats=dict(d["stats"]),
+            blob_bytes=int(d["blob"]["bytes"]),
+            blob_sha256=str(d["blob"]["sha256"]),
         )
 
 
@@ -220,6 +225,8 @@ def run_unit(spec: UnitSpec) -> UnitResult:
     flow_fn = flow_function(cfg.flow)
     n_fields_px = 2 * cfg.size * cfg.size
 
+    digest: list[tuple[int, str]] = []
+
     def write(f) -> None:
         writer = BlobWriter(f, blob_path.name)
         # png flow: each field's row block is compressed once, however many windows share it.
@@ -250,8 +257,11 @@ def run_unit(spec: UnitSpec) -> UnitResult:
             else:
                 sample = reuse_pixels(first, w.key, w.label, meta)
             entries.append(writer.add(ds, w.split, w.label, sample))
+        digest.append((writer.offset, writer.sha256.hexdigest()))
 
-    store.write(blob_path.name, write)
+    # Not fsynced: the marker below records the blob's size and sha256, and a resume keeps the
+    # unit only if the blob still matches them (load_unit). The marker itself is durable.
+    store.write(blob_path.name, write, durable=False)
     result = UnitResult(
         unit_id=spec.unit_id,
         drive=spec.drive.name,
@@ -259,6 +269,8 @@ def run_unit(spec: UnitSpec) -> UnitResult:
         entries=entries,
         failed=failed,
         stats=asdict(stats),
+        blob_bytes=digest[0][0],
+        blob_sha256=digest[0][1],
     )
     data = json.dumps(result.to_dict(), sort_keys=True).encode()
     store.write_bytes(marker.name, data)  # the commit marker, after the blob it vouches for
@@ -280,18 +292,18 @@ _EMPTY_FLOW = np.zeros((0, 1, 1, 2), np.uint8)
 
 
 def load_unit(units_dir: str | Path, unit_id: str) -> UnitResult | None:
-    """A finished unit's result from its commit marker, or None if it has to be (re)done."""
+    """A finished unit's result from its commit marker, or None if it has to be (re)done: no
+    marker, an unreadable one, or a blob that no longer holds the bytes the marker records (a local
+    blob is hashed again; an object store's upload is whole, so its size is checked)."""
     store = open_store(units_dir)
     data = store.read_bytes(f"{unit_id}.json")
-    blob_size = store.size(f"{unit_id}.bin") if data is not None else None
-    if data is None or blob_size is None:
+    if data is None:
         return None
     try:
         result = UnitResult.from_dict(json.loads(data))
     except (ValueError, KeyError, TypeError):
         return None
-    end = max((o + n for e in result.entries for _, o, n in e.members), default=0)
-    if blob_size < end:
+    if not store.matches(f"{unit_id}.bin", result.blob_bytes, result.blob_sha256):
         return None
     result.resumed = True
     return result

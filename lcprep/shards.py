@@ -134,6 +134,9 @@ class BlobWriter:
         self.f = f
         self.blob = blob
         self.offset = 0
+        # Hashed as written: the unit's commit marker records it, and a resume keeps the blob only
+        # if it still hashes to it (so the blob itself need not be fsynced).
+        self.sha256 = hashlib.sha256()
 
     def add(self, dataset: str, split: str, label: int, sample: Mapping[str, Any]) -> Entry:
         key = str(sample["__key__"])
@@ -142,6 +145,7 @@ class BlobWriter:
             data = sample[name]
             data = data.encode() if isinstance(data, str) else bytes(data)
             self.f.write(data)
+            self.sha256.update(data)
             members.append((name, self.offset, len(data)))
             self.offset += len(data)
         return Entry(dataset, key, split, int(label), self.blob, tuple(members))

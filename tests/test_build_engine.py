@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import numpy as np
@@ -54,15 +55,24 @@ def test_process_engine_maps_and_rebuilds_user_errors():
     assert isinstance(make_engine(1), InProcessEngine) and make_engine(3).workers == 3
 
 
-def test_a_unit_with_a_truncated_blob_is_redone(tmp_path):
+def test_a_unit_whose_blob_does_not_hold_the_recorded_bytes_is_redone(tmp_path):
     blob, marker = unit_paths(tmp_path, "r1d1-000000")
     entry = {"dataset": "roi-x3/tte-20", "key": "k", "split": "train", "label": 0, "blob": blob.name,
              "members": [["cls", 0, 100]]}
-    marker.write_text(json.dumps({"unit_id": "r1d1-000000", "drive": "r1d1", "frames": 5, "entries": [entry],
-                                  "failed": [], "stats": {}}))
-    blob.write_bytes(b"x" * 100)
+    good = b"x" * 100
+    record = {"unit_id": "r1d1-000000", "drive": "r1d1", "frames": 5, "entries": [entry], "failed": [],
+              "stats": {}, "blob": {"bytes": 100, "sha256": hashlib.sha256(good).hexdigest()}}
+    marker.write_text(json.dumps(record))
+    blob.write_bytes(good)
     assert load_unit(tmp_path, "r1d1-000000").resumed
-    blob.write_bytes(b"x" * 50)
+    blob.write_bytes(b"x" * 50)  # truncated
+    assert load_unit(tmp_path, "r1d1-000000") is None
+    blob.write_bytes(b"x" * 99 + b"\0")  # same size, other bytes (e.g. lost by a power cut)
+    assert load_unit(tmp_path, "r1d1-000000") is None
+    blob.unlink()
+    assert load_unit(tmp_path, "r1d1-000000") is None
+    blob.write_bytes(good)
+    marker.write_text(json.dumps({k: v for k, v in record.items() if k != "blob"}))  # an older marker
     assert load_unit(tmp_path, "r1d1-000000") is None
     marker.write_text("{half")
     assert load_unit(tmp_path, "r1d1-000000") is None

@@ -102,10 +102,10 @@ def test_no_manifest_until_every_shard_is_committed_then_resume(mini_root, refer
     url = f"{s3_bucket}/cut"
     real_write = store_mod.UrlStore.write
 
-    def cut_after_shards(self, name, write, inspect=store_mod._no_inspect):
+    def cut_after_shards(self, name, write, inspect=store_mod._no_inspect, durable=True):
         if name == "samples.jsonl":  # every shard of the dataset is up; the index is next
             raise Interrupted("killed after the shards")
-        return real_write(self, name, write, inspect)
+        return real_write(self, name, write, inspect, durable)
 
     monkeypatch.setattr(store_mod.UrlStore, "write", cut_after_shards)
     with pytest.raises(Interrupted):
