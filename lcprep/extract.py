@@ -27,6 +27,7 @@ from lcprep.windows import Window
 # whose boxes round to the same ROI share it.
 CropKey = tuple[int, int, int, int, int, int]
 FlowKey = tuple[CropKey, CropKey]
+FLOW_BATCH = 64  # flow fields computed in one run at most, when no window forces them earlier
 
 
 @dataclass
@@ -177,6 +178,7 @@ def extract(
     stats = stats if stats is not None else ExtractStats()
     todo = sorted(windows, key=lambda w: (w.first, w.last, w.key))
     nxt = 0
+    pending: list[FlowKey] = []  # pairs whose crops are cut, flow not yet computed
     for f, frame in _contiguous(frames):
         if nxt < len(todo) and todo[nxt].first < f:
             w = todo[nxt]
@@ -200,15 +202,21 @@ def extract(
                 grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
                 st.crops[ck] = _Crop(bgr, grey, roi, roi.padding_fraction(w, h))
                 stats.crops += 1
-            for fk in pairs:
-                a, b = st.crops.get(fk[0]), st.crops.get(fk[1])
-                if a is not None and b is not None:
-                    codes, clipped = quantise(flow_fn(a.grey, b.grey), bound)
-                    st.flows[fk] = (codes, clipped, field_encoder(codes) if field_encoder is not None else None)
-                    stats.flows += 1
+            pending.extend(pairs)
+        done = st.ending.pop(f, [])
+        if done or len(pending) >= FLOW_BATCH:
+            # Flow fields are computed in runs, only when a window needs them (it ends here) or
+            # enough are waiting: back-to-back Farneback calls keep their data in the caches that
+            # decoding and cropping in between would otherwise evict (about 10 % of its time).
+            ready = [(fk, st.crops.get(fk[0]), st.crops.get(fk[1])) for fk in pending]
+            fields = [(fk, flow_fn(a.grey, b.grey)) for fk, a, b in ready if a is not None and b is not None]
+            for fk, flow in fields:  # quantised and encoded after the run, for the same reason
+                codes, clipped = quantise(flow, bound)
+                st.flows[fk] = (codes, clipped, field_encoder(codes) if field_encoder is not None else None)
+            stats.flows += len(fields)
+            pending.clear()
         stats.peak_crops = max(stats.peak_crops, len(st.crops))
         stats.peak_flows = max(stats.peak_flows, len(st.flows))
-        done = st.ending.pop(f, [])
         if done:
             finished = {id(j) for j in done}
             st.active = [j for j in st.active if id(j) not in finished]
