@@ -126,6 +126,39 @@ def resize_square(square: np.ndarray, size: int) -> np.ndarray:
     return img
 
 
+def _halved_cut(frame: np.ndarray, roi: Roi) -> np.ndarray:
+    """``cv2.resize(cut(frame, roi), side / 2, INTER_AREA)`` for an even side, without the zeros.
+
+    A large ROI of a near vehicle is often half outside the image: its zero-padded square costs a
+    copy of mostly zeros and a 2x2 mean over them. Here only the part inside the image, widened to
+    the 2x2 grid of the square (at most one zero row or column per side), is averaged and placed in
+    a zero square of half the side: the same 2x2 means, pixel for pixel (tested).
+    """
+    h, w = frame.shape[:2]
+    side = roi.side
+    u0, u1 = max(0, -roi.x), min(side, w - roi.x)  # the image's columns, in square coordinates
+    v0, v1 = max(0, -roi.y), min(side, h - roi.y)
+    out = np.zeros((side // 2, side // 2) + frame.shape[2:], dtype=frame.dtype)
+    if u1 <= u0 or v1 <= v0:
+        return out
+    eu0, eu1, ev0, ev1 = u0 - u0 % 2, u1 + u1 % 2, v0 - v0 % 2, v1 + v1 % 2  # on the 2x2 grid
+    inside = frame[roi.y + v0 : roi.y + v1, roi.x + u0 : roi.x + u1]
+    if (eu0, eu1, ev0, ev1) == (u0, u1, v0, v1):
+        region = inside
+    else:
+        region = np.zeros((ev1 - ev0, eu1 - eu0) + frame.shape[2:], dtype=frame.dtype)
+        region[v0 - ev0 : v1 - ev0, u0 - eu0 : u1 - eu0] = inside
+    half = cv2.resize(region, ((eu1 - eu0) // 2, (ev1 - ev0) // 2), interpolation=cv2.INTER_AREA)
+    out[ev0 // 2 : ev1 // 2, eu0 // 2 : eu1 // 2] = half.reshape((ev1 - ev0) // 2, (eu1 - eu0) // 2, *frame.shape[2:])
+    return out
+
+
 def crop(frame: np.ndarray, roi: Roi, size: int) -> np.ndarray:
-    """The ROI of ``frame`` resized to ``size x size`` (same channels and dtype as the frame)."""
+    """The ROI of ``frame`` resized to ``size x size`` (same channels and dtype as the frame):
+    ``resize_square(cut(frame, roi), size)``, the first 2x2 mean of a large padded ROI done on
+    its part inside the image only."""
+    h, w = frame.shape[:2]
+    padded = roi.x < 0 or roi.y < 0 or roi.x + roi.side > w or roi.y + roi.side > h
+    if padded and roi.side >= 4 * size and roi.side % 2 == 0:
+        return resize_square(_halved_cut(frame, roi), size)
     return resize_square(cut(frame, roi), size)

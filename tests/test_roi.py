@@ -171,3 +171,20 @@ def test_vectorised_rois_equal_the_scalar_rule_including_half_pixel_ties():
         assert square_rois(boxes, k) == [square_roi(b, k) for b in boxes]
     with pytest.raises(ValueError):
         square_rois(np.array([[0, 0, 9, 9], [10, 10, 5, 20]], np.float32), 1)
+
+
+@pytest.mark.parametrize("channels", [(3,), ()])
+def test_large_padded_rois_equal_the_zero_padded_square_resized_pixel_for_pixel(channels):
+    """crop() halves a large ROI's in-image part only: it must equal resizing the whole zero-padded
+    square, at every border, for even and odd offsets, partly and wholly outside the image."""
+    rng = np.random.default_rng(7)
+    frame = rng.integers(0, 256, (60, 90) + channels, dtype=np.uint8)
+    size = 8
+    rois = [Roi(x, y, side) for side in (32, 34, 40, 64, 66, 130) for x in (-41, -20, -7, -1, 0, 3, 50, 61, 75)
+            for y in (-33, -8, -1, 0, 1, 30, 41, 59)]
+    rois += [Roi(-200, 0, 64), Roi(0, 100, 64), Roi(95, -70, 64)]  # wholly outside
+    for roi in rois:
+        want = resize_square(cut(frame, roi), size)
+        got = crop(frame, roi, size)
+        assert got.shape == want.shape and got.dtype == want.dtype
+        np.testing.assert_array_equal(got, want, err_msg=str(roi))
