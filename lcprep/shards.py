@@ -22,14 +22,13 @@ writes to a local folder (that helper) or to an object store (local temp file, t
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import math
 import os
 import tarfile
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -272,14 +271,62 @@ def _tarinfo(name: str, size: int) -> tarfile.TarInfo:
 
 
 def write_tar(f: BinaryIO, samples: Iterable[tuple[str, Sequence[tuple[str, bytes]]]]) -> int:
-    """Write ``(key, [(member, bytes), ...])`` samples as a deterministic ustar; returns the count."""
-    n = 0
-    with tarfile.open(fileobj=f, mode="w", format=tarfile.USTAR_FORMAT) as tar:
-        for key, members in samples:
-            for member, data in sorted(members):
-                tar.addfile(_tarinfo(f"{key}.{member}", len(data)), io.BytesIO(data))
-            n += 1
+    """Write ``(key, [(member, bytes), ...])`` samples as a deterministic ustar; returns the count.
+
+    The bytes are those ``tarfile`` writes for the same members (tested): its own ustar headers,
+    data padded to 512-byte blocks, two zero blocks and zeros up to a 10240-byte record at the
+    end. Members are written straight to ``f`` instead of through ``TarFile.addfile``, which
+    copies every member through a file object (a fifth of the packing time).
+    """
+    n = offset = 0
+    for key, members in samples:
+        for member, data in sorted(members):
+            header = _tarinfo(f"{key}.{member}", len(data)).tobuf(tarfile.USTAR_FORMAT, "utf-8", "surrogateescape")
+            pad = -len(data) % tarfile.BLOCKSIZE
+            f.write(header)
+            f.write(data)
+            if pad:
+                f.write(tarfile.NUL * pad)
+            offset += len(header) + len(data) + pad
+        n += 1
+    end = 2 * tarfile.BLOCKSIZE
+    end += -(offset + end) % tarfile.RECORDSIZE
+    f.write(tarfile.NUL * end)
     return n
+
+
+class HashingWriter:
+    """Passes writes on to ``f``, counting and hashing them: a shard's size and sha256 without
+    reading it back."""
+
+    def __init__(self, f: BinaryIO):
+        self.f = f
+        self.bytes = 0
+        self.sha256 = hashlib.sha256()
+
+    def write(self, data: bytes) -> int:
+        self.f.write(data)
+        self.sha256.update(data)
+        self.bytes += len(data)
+        return len(data)
+
+
+class _ShardWrite:
+    """Writes one planned shard and describes it from what was written (no second read)."""
+
+    def __init__(self, plan: ShardPlan, reader: BlobReader):
+        self.plan = plan
+        self.reader = reader
+        self.out: HashingWriter | None = None
+
+    def write(self, f: BinaryIO) -> None:
+        self.out = HashingWriter(f)
+        write_tar(self.out, ((e.key, self.reader.members(e)) for e in self.plan.entries))
+
+    def inspect(self, _path: Path) -> ShardInfo:
+        assert self.out is not None, "inspect before write"
+        p = self.plan
+        return ShardInfo(p.file, p.split, len(p.entries), self.out.bytes, self.out.sha256.hexdigest())
 
 
 def _marker(file: str) -> str:
@@ -323,13 +370,8 @@ def pack(
                     progress(len(keys))
                 continue
 
-        def write(f: BinaryIO, plan: ShardPlan = plan) -> None:
-            write_tar(f, ((e.key, reader.members(e)) for e in plan.entries))
-
-        def inspect(path: Path, plan: ShardPlan = plan, n: int = len(keys)) -> ShardInfo:
-            return replace(ShardInfo.of_file(path, plan.split, n), file=plan.file)
-
-        info = store.write(plan.file, write, inspect)
+        job = _ShardWrite(plan, reader)
+        info = store.write(plan.file, job.write, job.inspect)
         blob = json.dumps({"shard": info.to_dict(), "keys": keys}, sort_keys=True).encode()
         store.write_bytes(marker, blob, durable=False)
         infos.append(info)

@@ -80,6 +80,42 @@ def test_tar_is_deterministic_and_anonymous():
     assert all(m.mtime == 0 and m.uid == 0 and m.gid == 0 and m.uname == "" and m.gname == "" for m in members)
 
 
+def _tarfile_bytes(samples) -> bytes:
+    """What the standard library writes for the same members (the reference of write_tar)."""
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w", format=tarfile.USTAR_FORMAT) as tar:
+        for key, members in samples:
+            for member, data in sorted(members):
+                info = tarfile.TarInfo(f"{key}.{member}")
+                info.size, info.mtime, info.mode = len(data), 0, 0o444
+                info.uid = info.gid = 0
+                info.uname = info.gname = ""
+                tar.addfile(info, io.BytesIO(data))
+    return buf.getvalue()
+
+
+@pytest.mark.parametrize("sizes", [[0], [1], [511, 512, 513], [10240 - 1024], [100_000, 3]])
+def test_tar_bytes_equal_tarfiles_for_any_member_sizes(sizes):
+    samples = [(f"k{i}", [("cls", b"1"), ("rgb.jpg", bytes(range(256)) * (n // 256) + b"x" * (n % 256))])
+               for i, n in enumerate(sizes)]
+    buf = io.BytesIO()
+    assert write_tar(buf, samples) == len(samples)
+    assert buf.getvalue() == _tarfile_bytes(samples)
+    assert len(buf.getvalue()) % tarfile.RECORDSIZE == 0
+
+
+def test_tar_long_names_use_the_ustar_prefix_like_tarfile():
+    key = "d/" * 60 + "r1d1-v000001-en-f000100"  # a 143-character path: split into prefix + name
+    samples = [(key, [("json", b"{}")]), ("\u00e9t\u00e9", [("cls", b"0")])]
+    buf = io.BytesIO()
+    write_tar(buf, samples)
+    assert buf.getvalue() == _tarfile_bytes(samples)
+    with pytest.raises(ValueError):
+        write_tar(io.BytesIO(), [("x" * 200, [("cls", b"0")])])  # no ustar split can hold it
+    with pytest.raises(ValueError):
+        _tarfile_bytes([("x" * 200, [("cls", b"0")])])
+
+
 def test_atomic_write_leaves_nothing_under_the_final_name_on_failure(tmp_path):
     target = tmp_path / "x.tar"
 
