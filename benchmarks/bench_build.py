@@ -1,17 +1,18 @@
 """Build wall time against its floor, and against the naive per-window extractor.
 
 floor = time to decode the drive once, sequentially (lcprep.prevention.iter_frames, all frames)
-      + unique flow fields of the build x measured time of one Farneback pair at S x S
+      + time to compute the build's unique flow fields, alone: the very grey crop pairs the build
+        computes (captured once from an untimed build), Farneback on each in a tight loop
       (divided by workers; this script runs one worker, OpenCV on one thread throughout).
 
-Both parts of the floor are measured in isolation, outside the build, and every timing is taken
-``--runs`` times: the ratio reported is the best build over the best floor (the least disturbed
-run of each, as timeit advises; the machine may be shared), with the range of the per-run ratios
-beside it. The Farneback time spent *inside* the build (the same calls, timed where they run) is
-reported too: it is higher than the isolated figure because the rest of the build's work between
-two fields evicts Farneback's data from the caches.
+Farneback's cost depends a little on the crops (up to 7 % between tracks of one drive), so the
+floor times the build's own pairs rather than a sample of them. Both parts of the floor are
+measured outside the build, and every timing is taken ``--runs`` times: the ratio reported is
+the best build over the best floor (the least disturbed run of each, as timeit advises; the
+machine may be shared), with the range of the per-run ratios beside it. The Farneback time spent
+*inside* the build (the same calls, timed where they run) is reported beside the floor's.
 
-    python benchmarks/bench_build.py [--frames 600] [--overlap 2] [--drives longdrive,synth] [--skip-naive]
+    python benchmarks/bench_build.py [--frames 600] [--overlap 2] [--drives longdrive,synth] [--only x3|grid] [--skip-naive]
 
 Writes the drives into a temp folder (1920x600, 10 fps): ``longdrive`` with benchmarks/longdrive.py
 (``overlap`` flat-coloured vehicles on a scrolling texture) and ``synth`` with lcprep.synth (about
@@ -45,7 +46,6 @@ from lcprep.build import build, load_drives  # noqa: E402
 from lcprep.config import BuildConfig  # noqa: E402
 from lcprep.flow import flow_function  # noqa: E402
 from lcprep.prevention import iter_frames  # noqa: E402
-from lcprep.roi import crop, square_roi  # noqa: E402
 
 
 def clocks() -> tuple[float, float]:
@@ -66,23 +66,36 @@ def decode_seconds(root: Path, cfg: BuildConfig) -> tuple[tuple[float, float], i
     return since(t), n
 
 
-def flow_pair_seconds(root: Path, cfg: BuildConfig, pairs: int = 300, passes: int = 3) -> tuple[float, float]:
-    """Mean time of one flow field on real S x S grey crops of the drive's longest track (the
-    quickest of ``passes`` passes over them: a 0.6 s pass is easily disturbed)."""
-    (src,) = load_drives([root], cfg)
-    track = max(src.drive.tracks.values(), key=lambda t: (len(t), -t.track_id))
-    crops = []
-    for f, frame in iter_frames(src.drive, track.first, track.first + min(len(track), pairs + 1)):
-        i = int(np.searchsorted(track.frames, f))
-        crops.append(cv2.cvtColor(crop(frame, square_roi(track.box[i], 3), cfg.size), cv2.COLOR_BGR2GRAY))
+def unique_pairs(root: Path, cfg: BuildConfig, out: Path) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The (prev, next) grey crops of every unique flow field the build computes, in its order:
+    captured from one untimed build of the same drive and config."""
+    pairs: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def capture(flow_cfg):
+        fn = flow_function(flow_cfg)
+
+        def keep(a, b):
+            pairs.append((a.copy(), b.copy()))
+            return fn(a, b)
+
+        return keep
+
+    engine.flow_function = capture
+    try:
+        build([root], out, cfg, workers=1)
+    finally:
+        engine.flow_function = flow_function
+        shutil.rmtree(out, ignore_errors=True)
+    return pairs
+
+
+def fields_seconds(pairs: list[tuple[np.ndarray, np.ndarray]], cfg: BuildConfig) -> tuple[float, float]:
+    """Time to compute those flow fields, one after another, nothing else in between."""
     fn = flow_function(cfg.flow)
-    best = (float("inf"), float("inf"))
-    for _ in range(passes):
-        t = clocks()
-        for a, b in zip(crops[:-1], crops[1:], strict=True):
-            fn(a, b)
-        best = min(best, since(t), key=lambda x: x[1])
-    return best[0] / (len(crops) - 1), best[1] / (len(crops) - 1)
+    t = clocks()
+    for a, b in pairs:
+        fn(a, b)
+    return since(t)
 
 
 class FlowTimer:
@@ -147,18 +160,20 @@ def bench_drive(kind: str, work: Path, a: argparse.Namespace) -> dict:
     compares times taken under the same load (the machine is shared)."""
     single = CONFIGS["x3, TTE 20"]
     root = write_drive(kind, work / kind, a.frames, a.overlap)
+    pairs = {name: unique_pairs(root, cfg, work / f"{kind}-pairs") for name, cfg in CONFIGS.items() if name in a.builds}
     runs = []
     for i in range(a.runs):
         dec, n = decode_seconds(root, single)
-        pair = flow_pair_seconds(root, single)
-        builds = {name: timed_build(root, work / f"{kind}-{i}-{j}", cfg) for j, (name, cfg) in enumerate(CONFIGS.items())}
-        runs.append({"dec": dec, "pair": pair, "builds": builds})
+        fields = {name: fields_seconds(p, CONFIGS[name]) for name, p in pairs.items()}
+        builds = {name: timed_build(root, work / f"{kind}-{i}-{j}", cfg)
+                  for j, (name, cfg) in enumerate(CONFIGS.items()) if name in a.builds}
+        runs.append({"dec": dec, "fields": fields, "builds": builds})
         print(f"{kind} run {i}: {n} frames 1920x600; decode wall {dec[0]:.2f} s, CPU {dec[1]:.2f} s; "
-              f"Farneback {1000 * pair[0]:.2f} ms/pair wall, {1000 * pair[1]:.2f} ms CPU at 112x112; "
-              + "; ".join(f"{name}: wall {w:.1f} s CPU {c:.1f} s (Farneback {fc:.1f})"
+              + "; ".join(f"{name}: {len(pairs[name])} fields alone {fields[name][1]:.1f} s CPU, build wall {w:.1f} s "
+                          f"CPU {c:.1f} s (Farneback inside {fc:.1f})"
                           for name, ((w, c), _, fc) in builds.items()), flush=True)
     naive = None
-    if kind == "longdrive" and not a.skip_naive:
+    if kind == "longdrive" and not a.skip_naive and "x1..x4 x TTE 0,10,20 (12 datasets)" in a.builds:
         t = clocks()
         stats = naive_build([root], work / "naive", CONFIGS["x1..x4 x TTE 0,10,20 (12 datasets)"])
         naive = (since(t), stats)
@@ -168,21 +183,22 @@ def bench_drive(kind: str, work: Path, a: argparse.Namespace) -> dict:
 
 def ratios(run: dict, name: str) -> tuple[float, float]:
     """(wall, CPU) ratio of build ``name`` to the floor, both from one run."""
-    (w, c), rep, _ = run["builds"][name]
-    return w / (run["dec"][0] + rep.flows * run["pair"][0]), c / (run["dec"][1] + rep.flows * run["pair"][1])
+    (w, c), _, _ = run["builds"][name]
+    fw, fc = run["fields"][name]
+    return w / (run["dec"][0] + fw), c / (run["dec"][1] + fc)
 
 
 def best(runs: list[dict], name: str) -> dict:
-    """Best-of-runs figures of build ``name``: the quickest decode, pair and build of the runs."""
+    """Best-of-runs figures of build ``name``: the quickest decode, flow fields and build of the runs."""
     rep = runs[0]["builds"][name][1]
     dec = min(r["dec"][0] for r in runs), min(r["dec"][1] for r in runs)
-    pair = min(r["pair"][0] for r in runs), min(r["pair"][1] for r in runs)
-    fw, fc = dec[0] + rep.flows * pair[0], dec[1] + rep.flows * pair[1]
+    fields = min(r["fields"][name][0] for r in runs), min(r["fields"][name][1] for r in runs)
+    fw, fc = dec[0] + fields[0], dec[1] + fields[1]
     bw = min(r["builds"][name][0][0] for r in runs)
     quickest = min(runs, key=lambda r: r["builds"][name][0][1])
     (_, bc), _, inside = quickest["builds"][name]
     return {"rep": rep, "floor": (fw, fc), "build": (bw, bc), "ratio": (bw / fw, bc / fc), "inside": inside,
-            "dec_cpu": dec[1], "pair_cpu": pair[1]}
+            "fields_cpu": fields[1]}
 
 
 def main() -> None:
@@ -192,7 +208,9 @@ def main() -> None:
     ap.add_argument("--drives", default="longdrive,synth", help="comma-separated: longdrive, synth")
     ap.add_argument("--runs", type=int, default=3, help="runs of floor + builds; the best of each is reported")
     ap.add_argument("--skip-naive", action="store_true")
+    ap.add_argument("--only", choices=["x3", "grid"], help="time only this build (default: both)")
     a = ap.parse_args()
+    a.builds = [n for n in CONFIGS if a.only is None or n.startswith("x3" if a.only == "x3" else "x1..x4")]
     cv2.setNumThreads(1)
     warm_up()
     results = {}
@@ -205,10 +223,10 @@ def main() -> None:
     print(f"Each row: best of {a.runs} runs for the floor's parts and for the build; the range of the "
           "per-run CPU ratios last.")
     print("| drive | build | samples | frames decoded | unique flow fields | floor wall / CPU s | build wall / CPU s | "
-          "ratio wall | ratio CPU | per-run CPU ratios | Farneback in the build, CPU s (isolated) |")
+          "ratio wall | ratio CPU | per-run CPU ratios | Farneback CPU s: inside the build / alone |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---|---|")
     for kind, r in results.items():
-        for name in CONFIGS:
+        for name in a.builds:
             b = best(r["runs"], name)
             rep = b["rep"]
             samples = sum(d.manifest["total_samples"] for d in rep.datasets)
@@ -216,7 +234,7 @@ def main() -> None:
             print(f"| {kind} | {name} | {samples} | {rep.frames_decoded} | {rep.flows} | "
                   f"{b['floor'][0]:.1f} / {b['floor'][1]:.1f} | {b['build'][0]:.1f} / {b['build'][1]:.1f} | "
                   f"{b['ratio'][0]:.2f} | {b['ratio'][1]:.2f} | {min(cpu):.2f}-{max(cpu):.2f} | "
-                  f"{b['inside']:.1f} ({rep.flows * b['pair_cpu']:.1f}) |")
+                  f"{b['inside']:.1f} / {b['fields_cpu']:.1f} |")
     for kind, r in results.items():
         if not r["naive"]:
             continue
