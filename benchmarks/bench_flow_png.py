@@ -1,11 +1,14 @@
-"""flow.png encoding: libpng's adaptive filters (the old default) against the fixed UP filter + RLE.
+"""flow.png encoding: libpng's adaptive filters (the first default), OpenCV with a fixed UP filter +
+RLE (the second), and lcprep.png's per-field blocks (now: each field's rows filtered and deflated
+on their own, so a build compresses a field once however many windows share it).
 
     python benchmarks/bench_flow_png.py DATASET_DIR [DATASET_DIR ...]
 
 DATASET_DIR is one (scale, TTE) folder of a build (``OUT/roi-x3/tte-20``). Every sample's flow
 member is decoded back to its uint8 strip and re-encoded with each parameter set (OpenCV on one
 thread); reports mean bytes, encode and decode CPU ms per sample, and checks every one decodes
-to the same codes.
+to the same codes. The lcprep.png row compresses every block of every strip (no sharing): the
+build's saving from sharing shows in benchmarks/bench_build.py, not here.
 """
 
 from __future__ import annotations
@@ -19,18 +22,22 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from lcprep import png
+
+
+def _opencv(params: list[int]):
+    return lambda im: cv2.imencode(".png", im, params)[1].tobytes()
+
+
 CANDIDATES = {
-    "level 3, adaptive filters (before)": [cv2.IMWRITE_PNG_COMPRESSION, 3],
-    "level 3, UP filter + RLE (now)": [
+    "OpenCV level 3, adaptive filters (first)": _opencv([cv2.IMWRITE_PNG_COMPRESSION, 3]),
+    "OpenCV level 3, UP filter + RLE (second)": _opencv([
         cv2.IMWRITE_PNG_COMPRESSION, 3,
         cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP,
         cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE,
-    ],
-    "level 1, UP filter + RLE": [
-        cv2.IMWRITE_PNG_COMPRESSION, 1,
-        cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP,
-        cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE,
-    ],
+    ]),
+    # one block per field: S rows of a (N-1)*S x 2S strip
+    "lcprep.png, one block per field, RLE (now)": lambda im: png.encode_grey(im, im.shape[1] // 2),
 }  # fmt: skip
 
 
@@ -58,10 +65,10 @@ def main() -> None:
         imgs = strips(ds)
         if not imgs:
             raise SystemExit(f"{ds}: no *.flow.png members in its shards")
-        for name, params in CANDIDATES.items():
+        for name, encode in CANDIDATES.items():
             t = time.process_time()
             for _ in range(a.reps):
-                bufs = [cv2.imencode(".png", im, params)[1] for im in imgs]
+                bufs = [np.frombuffer(encode(im), np.uint8) for im in imgs]
             ms = 1000 * (time.process_time() - t) / (a.reps * len(imgs))
             t = time.process_time()
             for _ in range(a.reps):
