@@ -225,9 +225,10 @@ def run_unit(spec: UnitSpec) -> UnitResult:
     flow_fn = flow_function(cfg.flow)
     n_fields_px = 2 * cfg.size * cfg.size
 
-    digest: list[tuple[int, str]] = []
+    writer: BlobWriter | None = None
 
     def write(f) -> None:
+        nonlocal writer
         writer = BlobWriter(f, blob_path.name)
         # png flow: each field's row block is compressed once, however many windows share it.
         encoder = flow_block if cfg.flow_codec == "png" else None
@@ -257,11 +258,11 @@ def run_unit(spec: UnitSpec) -> UnitResult:
             else:
                 sample = reuse_pixels(first, w.key, w.label, meta)
             entries.append(writer.add(ds, w.split, w.label, sample))
-        digest.append((writer.offset, writer.sha256.hexdigest()))
 
     # Not fsynced: the marker below records the blob's size and sha256, and a resume keeps the
     # unit only if the blob still matches them (load_unit). The marker itself is durable.
     store.write(blob_path.name, write, durable=False)
+    assert writer is not None
     result = UnitResult(
         unit_id=spec.unit_id,
         drive=spec.drive.name,
@@ -269,8 +270,8 @@ def run_unit(spec: UnitSpec) -> UnitResult:
         entries=entries,
         failed=failed,
         stats=asdict(stats),
-        blob_bytes=digest[0][0],
-        blob_sha256=digest[0][1],
+        blob_bytes=writer.offset,
+        blob_sha256=writer.sha256.hexdigest(),
     )
     data = json.dumps(result.to_dict(), sort_keys=True).encode()
     store.write_bytes(marker.name, data)  # the commit marker, after the blob it vouches for

@@ -207,7 +207,7 @@ def extract(
         if done or len(pending) >= FLOW_BATCH:
             # Flow fields are computed in runs, only when a window needs them (it ends here) or
             # enough are waiting: back-to-back Farneback calls keep their data in the caches that
-            # decoding and cropping in between would otherwise evict (about 10 % of its time).
+            # decoding and cropping in between would otherwise evict (about 5 % of its time).
             ready = [(fk, st.crops.get(fk[0]), st.crops.get(fk[1])) for fk in pending]
             fields = [(fk, flow_fn(a.grey, b.grey)) for fk, a, b in ready if a is not None and b is not None]
             for fk, flow in fields:  # quantised and encoded after the run, for the same reason

@@ -107,7 +107,8 @@ def encode_flow_codes(
     """(N-1, S, S, 2) uint8 codes -> (member name, bytes).
 
     png: one greyscale strip, row block i holding field i. ``blocks``, when given, are
-    ``flow_block`` of each field made beforehand (same bytes, no compression here).
+    ``flow_block`` of each field made beforehand (same bytes, no compression here); npy ignores
+    them.
     """
     if codec == "npy":
         return "flow.npy", _npy_bytes(q)
@@ -137,7 +138,7 @@ def encode_sample(
     if "." in key:
         raise ValueError(f"sample key must not contain dots: {key!r}")
     rgb_name, rgb_bytes = encode_rgb(rgb, rgb_codec, jpeg_quality)
-    flow_name, flow_bytes = encode_flow_codes(flow_codes, flow_codec, flow_blocks if flow_codec == "png" else None)
+    flow_name, flow_bytes = encode_flow_codes(flow_codes, flow_codec, flow_blocks)
     meta_bytes = json.dumps(meta, sort_keys=True, separators=(",", ":")).encode()
     return {
         "__key__": key,
