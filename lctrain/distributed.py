@@ -1,6 +1,6 @@
 """Multi-process training under torchrun: gloo on CPU, nccl on GPU, one process per device.
 
-``torchrun --nproc-per-node 2 -m lctrain.cli fit ...`` sets RANK/WORLD_SIZE/LOCAL_RANK; without
+``torchrun --nproc-per-node 2 -m lctrain fit ...`` sets RANK/WORLD_SIZE/LOCAL_RANK; without
 them everything runs as a single process with no process group.
 """
 

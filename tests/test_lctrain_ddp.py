@@ -20,7 +20,7 @@ def test_two_cpu_ranks_train_and_report(tmp_path):
     ds = write_dataset(tmp_path / "ds", n_train=25, n_val=6, train_shards=3, val_shards=1, horizon=12, size=48)
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
-           "-m", "lctrain.cli", "fit", str(ds), "--model", "disjoint", "--width", "0.125", "--horizon", "12",
+           "-m", "lctrain", "fit", str(ds), "--model", "disjoint", "--width", "0.125", "--horizon", "12",
            "--flow-fields", "4", "--epochs", "2", "--batch-size", "4", "--workers", "1", "--quiet", "--out", str(out)]
     env = dict(os.environ, OMP_NUM_THREADS="1")
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)

@@ -1,13 +1,10 @@
-"""`lctrain` command line: thin click layer over lctrain.train.fit and lctrain.evaluate."""
+"""`lctrain fit`: train a model on a dataset."""
 
 from __future__ import annotations
 
 import click
 
-from lcprep._version import __version__
-from lcprep.cli import run_cli
-
-from .bundle import MODELS
+from lctrain.bundle import MODELS
 
 
 def _layers(ctx, param, value: str) -> tuple[int, ...]:
@@ -20,19 +17,7 @@ def _layers(ctx, param, value: str) -> tuple[int, ...]:
     return layers
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(__version__, prog_name="lctrain")
-def cli() -> None:
-    """Train and evaluate the paper's lane-change models on lcprep shards.
-
-    \b
-    Example:
-      lctrain fit demo/shards/roi-x3/tte-20 --model disjoint --epochs 2 --out runs/demo
-      lctrain eval runs/demo/best.pt demo/shards/roi-x3/tte-20 --out runs/demo/eval
-    """
-
-
-@cli.command("fit")
+@click.command("fit")
 @click.argument("dataset")
 @click.option("--model", type=click.Choice(MODELS), default="disjoint", show_default=True,
               help="disjoint two-stream CNN-M, ST multiplier ResNet-50, or one stream alone.")
@@ -66,17 +51,17 @@ def cli() -> None:
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 @click.option("--cache", type=click.Path(file_okay=False), default=None,
               help="For a dataset URL (s3://, https://): fetch shards here, kept between runs (default: a temp folder).")
-def fit_command(dataset, **opts) -> None:
+def command(dataset, **opts) -> None:
     """Train a model on DATASET (a folder or URL holding manifest.json and shards).
 
     \b
     Example:
       lctrain fit shards/roi-x3/tte-20 --model disjoint --horizon 20 --epochs 30 --out runs/disjoint
       lctrain fit s3://bucket/lc/roi-x3/tte-20 --cache ~/.cache/lcprep --out runs/disjoint
-      torchrun --nproc-per-node 2 -m lctrain.cli fit shards/roi-x3/tte-20 --model multiplier --out runs/st
+      torchrun --nproc-per-node 2 -m lctrain fit shards/roi-x3/tte-20 --model multiplier --out runs/st
     """
-    from .config import FitConfig
-    from .train import fit
+    from lctrain.config import FitConfig
+    from lctrain.train import fit
 
     cfg = FitConfig(
         dataset=dataset, out=opts["out"], model=opts["model"], horizon=opts["horizon"], epochs=opts["epochs"],
@@ -90,37 +75,3 @@ def fit_command(dataset, **opts) -> None:
         progress=not opts["quiet"], cache=opts["cache"],
     )
     fit(cfg)
-
-
-@cli.command("eval")
-@click.argument("checkpoint", type=click.Path(dir_okay=False))
-@click.argument("dataset")
-@click.option("--out", required=True, help="Folder for report.json and confusion.png.")
-@click.option("--split", default="val", show_default=True)
-@click.option("--device", default="auto", show_default=True)
-@click.option("--workers", type=int, default=2, show_default=True)
-@click.option("--batch-size", type=int, default=None, help="Defaults to the training batch size.")
-@click.option("--quiet", is_flag=True)
-@click.option("--cache", type=click.Path(file_okay=False), default=None, help="For a dataset URL: fetch shards here.")
-def eval_command(checkpoint, dataset, out, split, device, workers, batch_size, quiet, cache) -> None:
-    """Evaluate CHECKPOINT (a run's best.pt or last.pt) on a split of DATASET.
-
-    \b
-    Example:
-      lctrain eval runs/disjoint/best.pt shards/roi-x3/tte-10 --out runs/disjoint/eval-tte10
-    """
-    from .evaluate import evaluate_checkpoint
-    from .report import format_table
-
-    rep = evaluate_checkpoint(checkpoint, dataset, out, split, device, workers, batch_size, progress=not quiet,
-                              cache=cache)
-    click.echo(format_table(rep))
-
-
-def main(argv: list[str] | None = None) -> None:
-    """The ``lctrain`` entry point: user errors are one line and a non-zero exit, never a traceback."""
-    run_cli(cli, "lctrain", argv)
-
-
-if __name__ == "__main__":
-    main()
