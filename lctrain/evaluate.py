@@ -10,7 +10,7 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from lcprep.errors import ConfigError
+from lcprep.errors import ConfigError, IntegrityError
 
 from . import checkpoint, report
 from .bundle import build_parts, fused_probs, part_logits
@@ -85,10 +85,15 @@ def confusion(
 
 
 def parts_from_checkpoint(state: dict, device: torch.device) -> tuple[FitConfig, dict[str, nn.Module]]:
-    cfg = FitConfig.from_dict(state["config"])
-    parts = build_parts(cfg.model_config(len(state["classes"]), int(state.get("input_size", 112))))
+    try:
+        cfg = FitConfig.from_dict(state["config"])
+    except ConfigError as exc:
+        raise IntegrityError(f"checkpoint records an invalid fit config: {exc}") from None
+    mcfg = cfg.model_config(len(state["classes"]), int(state.get("input_size", 112)))
+    checkpoint.check_model_size(build_parts, mcfg, state)
+    parts = build_parts(mcfg)
     for name, m in parts.items():
-        m.load_state_dict(state["parts"][name])
+        checkpoint.restore_into(m, state["parts"].get(name), f"model part {name!r}")
         m.to(device)
     return cfg, parts
 

@@ -129,9 +129,9 @@ class Trainer:
                 f"this dataset's is {self.info.sha256[:12]}...: resume on the same dataset"
             )
         for n, m in self.parts.items():
-            m.load_state_dict(state["parts"][n])
-            self.optimizers[n].load_state_dict(state["optimizers"][n])
-            self.scalers[n].load_state_dict(state["scalers"][n])
+            checkpoint.restore_into(m, state["parts"].get(n), f"model part {n!r}")
+            checkpoint.restore_into(self.optimizers[n], state["optimizers"].get(n), f"the {n!r} optimiser")
+            checkpoint.restore_into(self.scalers[n], state["scalers"].get(n), f"the {n!r} AMP scaler")
         self.history = list(state["history"])
         self.best = float(state["best_macro_f1"])
         self.start_epoch = int(state["epoch"])
