@@ -41,10 +41,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from longdrive import write_long_drive  # noqa: E402
 from naive_extractor import naive_build  # noqa: E402
 
-from lcprep import engine  # noqa: E402
 from lcprep.build import build, load_drives  # noqa: E402
 from lcprep.config import BuildConfig  # noqa: E402
-from lcprep.flow import flow_function  # noqa: E402
+from lcprep.pipeline import units  # noqa: E402
+from lcprep.pipeline.flow import flow_function  # noqa: E402
 from lcprep.prevention import iter_frames  # noqa: E402
 
 
@@ -80,11 +80,11 @@ def unique_pairs(root: Path, cfg: BuildConfig, out: Path) -> list[tuple[np.ndarr
 
         return keep
 
-    engine.flow_function = capture
+    units.flow_function = capture
     try:
         build([root], out, cfg, workers=1)
     finally:
-        engine.flow_function = flow_function
+        units.flow_function = flow_function
         shutil.rmtree(out, ignore_errors=True)
     return pairs
 
@@ -99,7 +99,7 @@ def fields_seconds(pairs: list[tuple[np.ndarray, np.ndarray]], cfg: BuildConfig)
 
 
 class FlowTimer:
-    """Wraps lcprep.engine's flow_function so that the build's own Farneback calls are timed."""
+    """Wraps lcprep.pipeline.units' flow_function so that the build's own Farneback calls are timed."""
 
     def __init__(self) -> None:
         self.cpu = 0.0
@@ -119,13 +119,13 @@ class FlowTimer:
 def timed_build(root: Path, out: Path, cfg: BuildConfig):
     """((wall, CPU), report, CPU seconds inside the build's Farneback calls)."""
     timer = FlowTimer()
-    engine.flow_function = timer
+    units.flow_function = timer
     try:
         t = clocks()
         report = build([root], out, cfg, workers=1)
         took = since(t)
     finally:
-        engine.flow_function = flow_function
+        units.flow_function = flow_function
     shutil.rmtree(out)
     return took, report, timer.cpu
 

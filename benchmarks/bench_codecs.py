@@ -2,7 +2,7 @@
 
 Builds one lossless dataset (rgb.npy, flow.npy) of a synthetic drive with ``lcprep.build``, decodes
 its samples back to arrays, then re-encodes each sample with every candidate and times decoding
-it back to arrays the way a trainer does (``lcprep.sample``, OpenCV):
+it back to arrays the way a trainer does (``lcprep.format.sample``, OpenCV):
 
     rgb:  npy | per-frame JPEG (measured only: N members) | JPEG filmstrip | PNG filmstrip
     flow: npy (uint8 codes) | PNG filmstrip (uint8 codes)
@@ -32,7 +32,7 @@ from longdrive import write_long_drive  # noqa: E402
 
 from lcprep.build import build  # noqa: E402
 from lcprep.config import BuildConfig  # noqa: E402
-from lcprep.sample import (  # noqa: E402
+from lcprep.format.sample import (
     decode_flow_codes,
     decode_rgb,
     decode_sample,

@@ -5,7 +5,7 @@
    workers (a local Ray started for each, its start-up timed apart), and checks that every build's
    files are byte-identical.
 2. Pushes the result to a moto S3 server on 127.0.0.1 and reads every sample of the dataset through
-   ``lcprep.remote.open_dataset`` (fetch + sha256 + safe tar reading) from S3 and from local disk.
+   ``lcprep.format.dataset.open_dataset`` (fetch + sha256 + safe tar reading) from S3 and from local disk.
 
     python benchmarks/bench_distributed.py [--drives 4 --frames 400 --repeat 2] [--json OUT.json]
 
@@ -93,8 +93,8 @@ def free_port() -> int:
 
 
 def read_all(url: str, cache: Path | None) -> dict:
-    from lcprep.remote import open_dataset
-    from lcprep.sample import decode_sample
+    from lcprep.format.dataset import open_dataset
+    from lcprep.format.sample import decode_sample
 
     t0 = time.perf_counter()
     n = 0
@@ -113,7 +113,7 @@ def bench_reads(dataset: Path, work: Path) -> list[dict]:
 
     from moto.server import ThreadedMotoServer
 
-    from lcprep.share import push
+    from lcprep.io.share import push
 
     logging.getLogger("werkzeug").setLevel(logging.ERROR)
     port = free_port()

@@ -1,5 +1,5 @@
 """flow.png encoding: libpng's adaptive filters (the first default), OpenCV with a fixed UP filter +
-RLE (the second), and lcprep.png's per-field blocks (now: each field's rows filtered and deflated
+RLE (the second), and lcprep.format.png's per-field blocks (now: each field's rows filtered and deflated
 on their own, so a build compresses a field once however many windows share it).
 
     python benchmarks/bench_flow_png.py DATASET_DIR [DATASET_DIR ...]
@@ -7,7 +7,7 @@ on their own, so a build compresses a field once however many windows share it).
 DATASET_DIR is one (scale, TTE) folder of a build (``OUT/roi-x3/tte-20``). Every sample's flow
 member is decoded back to its uint8 strip and re-encoded with each parameter set (OpenCV on one
 thread); reports mean bytes, encode and decode CPU ms per sample, and checks every one decodes
-to the same codes. The lcprep.png row compresses every block of every strip (no sharing): the
+to the same codes. The lcprep.format.png row compresses every block of every strip (no sharing): the
 build's saving from sharing shows in benchmarks/bench_build.py, not here.
 """
 
@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lcprep import png
+from lcprep.format import png
 
 
 def _opencv(params: list[int]):
@@ -37,7 +37,7 @@ CANDIDATES = {
         cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE,
     ]),
     # one block per field: S rows of a (N-1)*S x 2S strip
-    "lcprep.png, one block per field, RLE (now)": lambda im: png.encode_grey(im, im.shape[1] // 2),
+    "lcprep.format.png, one block per field, RLE (now)": lambda im: png.encode_grey(im, im.shape[1] // 2),
 }  # fmt: skip
 
 

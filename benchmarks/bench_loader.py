@@ -5,7 +5,7 @@ given, then times, over one epoch of the training split:
 
   raw tar      tarfile iteration reading every member's bytes (the floor of any reader)
   wds samples  webdataset tarfile_samples grouping (no decoding)
-  decode       + lcprep.sample.decode_sample (the one decoder)
+  decode       + lcprep.format.sample.decode_sample (the one decoder)
   loader       lctrain ShardStream + ModelInputs + DataLoader, per model and worker count
 
     .venv/bin/python benchmarks/bench_loader.py --samples 256 --shards 8 --workers 0,1,2
@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import torch  # noqa: E402
 from webdataset.tariterators import tarfile_samples  # noqa: E402
 
-from lcprep.sample import decode_sample  # noqa: E402
+from lcprep.format.sample import decode_sample  # noqa: E402
 from lctrain.data import ShardStream, make_loader  # noqa: E402
 from lctrain.manifest import load_manifest  # noqa: E402
 from lctrain.transforms import InputSpec, ModelInputs  # noqa: E402

@@ -74,12 +74,12 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
 
+    from lcprep.format.sample import decode_sample
     from lcprep.mcap.dataset import iter_raw, open_dataset, select
     from lcprep.mcap.drive import export_drive, resolve_range
     from lcprep.mcap.samples import export_samples
     from lcprep.prevention import iter_frames, open_drive
     from lcprep.preview import sample_sheet
-    from lcprep.sample import decode_sample
 
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)

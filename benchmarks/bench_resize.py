@@ -1,4 +1,4 @@
-"""ROI resizing: lcprep.roi.resize_square against plain cv2.INTER_AREA, time and quality.
+"""ROI resizing: lcprep.pipeline.roi.resize_square against plain cv2.INTER_AREA, time and quality.
 
     python benchmarks/bench_resize.py [--frames 300] [--every 5]
 
@@ -29,8 +29,8 @@ from bench_build import write_drive  # noqa: E402
 
 from lcprep.build import load_drives  # noqa: E402
 from lcprep.config import BuildConfig  # noqa: E402
+from lcprep.pipeline.roi import cut, resize_square, square_roi  # noqa: E402
 from lcprep.prevention import iter_frames  # noqa: E402
-from lcprep.roi import cut, resize_square, square_roi  # noqa: E402
 
 S = 112
 BANDS = [(113, 223), (224, 224), (225, 447), (448, 895), (896, 10**6)]

@@ -21,14 +21,15 @@ import numpy as np
 
 from lcprep.build import load_drives
 from lcprep.config import BuildConfig
-from lcprep.engine import UnitSpec, sample_meta
-from lcprep.extract import Extracted
-from lcprep.flow import flow_function, quantise
-from lcprep.manifest import dataset_name
-from lcprep.plan import plan_drives
-from lcprep.roi import crop, square_roi
-from lcprep.sample import encode_sample
-from lcprep.shards import write_tar
+from lcprep.format.manifest import dataset_name
+from lcprep.format.meta import sample_meta
+from lcprep.format.sample import encode_sample
+from lcprep.pipeline.extract import Extracted
+from lcprep.pipeline.flow import flow_function, quantise
+from lcprep.pipeline.pack import write_tar
+from lcprep.pipeline.plan import plan_drives
+from lcprep.pipeline.roi import crop, square_roi
+from lcprep.pipeline.units import UnitSpec
 
 
 def naive_build(sources: list[Path], out: Path, config: BuildConfig) -> dict:
@@ -66,7 +67,7 @@ def naive_build(sources: list[Path], out: Path, config: BuildConfig) -> dict:
                     ex = Extracted(w, scale, np.ascontiguousarray(np.stack(bgr)[..., ::-1]),
                                    np.stack([q for q, _ in fields]), sum(c for _, c in fields), rois, pads)
                     n_values = (len(w.frames) - 1) * 2 * config.size**2
-                    meta = sample_meta(ex, spec, ex.clipped / n_values)
+                    meta = sample_meta(ex, spec.config, spec.drive.files, spec.event_ids, ex.clipped / n_values)
                     enc = encode_sample(w.key, ex.rgb, ex.flow_codes, w.label, meta,
                                         config.rgb_codec, config.flow_codec, config.jpeg_quality)
                     samples.append((w.key, [(k, v) for k, v in enc.items() if k != "__key__"]))

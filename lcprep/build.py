@@ -14,7 +14,7 @@ Nothing appears under a final name before it is complete, and the final bytes de
 inputs and the config: not on ``--workers``, chunking, or whether the build was resumed.
 
 OUT may be a URL (``s3://bucket/prefix``): everything above happens there directly, through
-:mod:`lcprep.store` (each object is written to a local temp file, then uploaded whole; markers
+:mod:`lcprep.io.store` (each object is written to a local temp file, then uploaded whole; markers
 after what they vouch for). Workers upload their units to ``OUT/.work/units``, the packer reads
 them back with ranged requests and uploads each shard; ``--resume`` asks the URL what is committed.
 """
@@ -33,31 +33,24 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from lcprep import manifest as mf
 from lcprep.config import BuildConfig
-from lcprep.engine import (
+from lcprep.engine import Engine, make_engine
+from lcprep.errors import ConfigError, LcprepError, MissingInputError
+from lcprep.format import manifest as mf
+from lcprep.format.sample import FLOW_CODECS, RGB_CODECS
+from lcprep.io.store import LocalStore, Store, local_cache_for, open_store, remove_temp_files
+from lcprep.pipeline.blobs import BlobReader, Entry
+from lcprep.pipeline.flow import default_params
+from lcprep.pipeline.pack import layout, pack, remove_markers
+from lcprep.pipeline.units import (
     DEFAULT_CHUNK_FRAMES,
-    Engine,
     UnitResult,
     UnitSpec,
     load_unit,
-    make_engine,
     make_units,
     run_unit,
 )
-from lcprep.errors import ConfigError, LcprepError, MissingInputError
-from lcprep.flow import default_params
 from lcprep.prevention.model import Drive
-from lcprep.sample import FLOW_CODECS, RGB_CODECS
-from lcprep.shards import (
-    BlobReader,
-    Entry,
-    layout,
-    pack,
-    remove_markers,
-    remove_temp_files,
-)
-from lcprep.store import LocalStore, Store, local_cache_for, open_store
 
 WORK = ".work"
 STATE = "state.json"
@@ -195,7 +188,7 @@ def _materialise(
     workers). Returns the SRC list with each URL replaced by its local mirror, and cached video
     path -> RemoteFile, so that a unit re-checks (if need be refetches) its video on the worker
     that decodes it: a stat where the cache is shared with the driver."""
-    from lcprep import inputs as remote_inputs
+    from lcprep.io import inputs as remote_inputs
 
     local: list[str] = []
     remote: list[remote_inputs.RemoteSource] = []
@@ -346,16 +339,16 @@ def build(
 ) -> BuildReport:
     """Build every (scale, TTE) dataset of ``config`` from the drives under ``sources`` into ``out``.
 
-    ``sources`` may be fsspec URLs (``s3://bucket/prevention``): see :mod:`lcprep.inputs`.
+    ``sources`` may be fsspec URLs (``s3://bucket/prevention``): see :mod:`lcprep.io.inputs`.
     ``keep_going``: a drive that fails for good (at opening, or in any of its units after the
     engine's retries) is dropped and reported in ``BuildReport.failed_inputs`` (and in every
     manifest and build.json as ``failed_inputs``); the datasets are written from the other drives.
     """
-    from lcprep import inputs as remote_inputs
+    from lcprep.io import inputs as remote_inputs
 
     t0 = time.perf_counter()
     check_build_config(config)
-    from lcprep import plan as planner
+    from lcprep.pipeline import plan as planner
 
     planner.check_config(config)
     store = open_store(out)
@@ -406,7 +399,7 @@ class _Attempt:
 
 def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_run, chunk_frames,
            progress, engine, run, keep_going, fetches) -> BuildReport:
-    from lcprep import plan as planner
+    from lcprep.pipeline import plan as planner
 
     load_failed: list[tuple[Any, str, str]] = []
     drives = load_drives(sources, config, load_failed if keep_going else None)

@@ -21,7 +21,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from lcprep import manifest as mf
 from lcprep.build import (
     STATE,
     WORK,
@@ -32,19 +31,20 @@ from lcprep.build import (
     load_drives,
 )
 from lcprep.config import BuildConfig, FlowConfig
-from lcprep.engine import (
+from lcprep.engine import Engine, make_engine
+from lcprep.errors import ConfigError, FormatError, IntegrityError, MissingInputError
+from lcprep.format import manifest as mf
+from lcprep.io.store import atomic_write, sync_dir
+from lcprep.pipeline.blobs import BlobReader
+from lcprep.pipeline.units import (
     DEFAULT_CHUNK_FRAMES,
-    Engine,
     UnitResult,
     UnitSpec,
     load_unit,
-    make_engine,
     make_units,
     run_unit,
 )
-from lcprep.errors import ConfigError, FormatError, IntegrityError, MissingInputError
-from lcprep.shards import BlobReader, atomic_write, sync_dir
-from lcprep.windows import Skipped
+from lcprep.pipeline.windows import Skipped
 
 PARTS = "parts"
 PART_FORMAT = "lcprep-build-part"
@@ -142,7 +142,7 @@ def run_task(
     run: Callable[[UnitSpec], UnitResult] = run_unit,
 ) -> TaskReport:
     """Run task ``task_index`` of ``num_tasks`` of the build of ``sources`` into ``out``."""
-    from lcprep import plan as planner
+    from lcprep.pipeline import plan as planner
 
     t0 = time.perf_counter()
     check_task(num_tasks, task_index)

@@ -14,9 +14,9 @@ import cv2
 import numpy as np
 
 from lcprep.flowviz import DEFAULT_MAX_MAGNITUDE, colour_wheel, flow_to_rgb
+from lcprep.format.sample import Sample
 from lcprep.mcap.overlay import LANE_CHANGE, VEHICLE, DriveOverlays, Overlay, sample_overlay
 from lcprep.prevention.model import CLASS_NAMES, Drive
-from lcprep.sample import Sample
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 BACKGROUND = (24, 24, 24)

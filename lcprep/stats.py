@@ -6,8 +6,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from lcprep import manifest as mf
 from lcprep.errors import MissingInputError
+from lcprep.format import manifest as mf
 from lcprep.prevention.model import CLASS_NAMES
 
 

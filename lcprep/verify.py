@@ -3,10 +3,10 @@
 For each dataset folder: manifest.json against its schema; samples.jsonl against the manifest's
 fingerprint and counts; every shard's byte size, sha256 and sample count (one streaming pass per
 shard); every member name (no '/', no '..'), every sample's members, its json against the sample
-schema, its decoding with ``lcprep.sample.decode_sample``, and that shapes and labels agree with
+schema, its decoding with ``lcprep.format.sample.decode_sample``, and that shapes and labels agree with
 the json, the manifest and samples.jsonl. Files on disk that the manifest does not list (stray
 shards, leftover ``*.tmp``) are problems too. A build root is checked dataset by dataset, plus
-build.json. Files are read through ``lcprep.manifest.filesystem``, so URLs work where fsspec does.
+build.json. Files are read through ``lcprep.format.manifest.filesystem``, so URLs work where fsspec does.
 """
 
 from __future__ import annotations
@@ -19,11 +19,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from lcprep import manifest as mf
 from lcprep.errors import LcprepError, MissingInputError
+from lcprep.format import manifest as mf
+from lcprep.format.sample import decode_sample
+from lcprep.format.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_errors
 from lcprep.prevention.model import CLASS_NAMES, NLC
-from lcprep.sample import decode_sample
-from lcprep.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_errors
 
 BUILD_KEYS = ("format", "format_version", "config", "config_fingerprint", "versions", "inputs", "datasets")
 OPTIONAL_BUILD_KEYS = ("failed_inputs",)  # a --keep-going build that dropped drives
@@ -349,13 +349,13 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
     """Check a build root (every dataset under it, and build.json) or one dataset folder.
 
     A remote ``root`` (``s3://``, ``https://``, ...) is first copied, manifest first, into
-    ``cache`` (a temporary folder when None) by :func:`lcprep.share.local_copy`; the copy is checked.
+    ``cache`` (a temporary folder when None) by :func:`lcprep.io.share.local_copy`; the copy is checked.
     """
     root = str(root)
-    from lcprep.remote import filesystem, is_local_fs, is_url
+    from lcprep.io.urls import filesystem, is_local_fs, is_url
 
     if is_url(root) and not is_local_fs(filesystem(root)[0]):
-        from lcprep.share import local_copy
+        from lcprep.io.share import local_copy
 
         with local_copy(root, cache, progress=progress) as local:
             report = verify(local, progress)

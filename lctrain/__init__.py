@@ -1,6 +1,6 @@
 """lctrain: stream lcprep shards into the paper's two-stream and spatiotemporal multiplier models.
 
-Imports lcprep's sample decoding (``lcprep.sample``) and error classes, nothing else of lcprep.
+Imports lcprep's sample decoding (``lcprep.format.sample``) and error classes, nothing else of lcprep.
 """
 
 CLASSES = ("NLC", "LLC", "RLC")

@@ -19,8 +19,10 @@ import torch
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from lcprep.errors import ConfigError
-from lcprep.remote import safe_tarfile_to_samples as tarfile_samples  # no pickle, bounded members
-from lcprep.sample import Sample, decode_sample
+from lcprep.format.sample import Sample, decode_sample
+from lcprep.format.tar import (
+    safe_tarfile_to_samples as tarfile_samples,  # no pickle, bounded members
+)
 
 from .manifest import DatasetInfo, ShardInfo
 

@@ -81,13 +81,14 @@ def load_verified(root: str | os.PathLike, cache: str | os.PathLike | None = Non
     """Like :func:`load_manifest`, for a folder or an ``s3://``, ``https://``, ... URL, with every
     shard checked against the manifest's size and sha256 before training reads it.
 
-    Remote shards are fetched into ``cache`` (a temporary folder when None) by lcprep.remote; a
+    Remote shards are fetched into ``cache`` (a temporary folder when None) by lcprep.format.dataset; a
     mismatch is an IntegrityError naming the shard. The shard URLs of the result are the verified
     local files; ``root`` stays what the user gave.
     """
     from dataclasses import replace
 
-    from lcprep.remote import is_url, open_dataset
+    from lcprep.format.dataset import open_dataset
+    from lcprep.io.urls import is_url
 
     root = str(root)
     if root.endswith("manifest.json"):

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from lcprep.errors import ConfigError
-from lcprep.sample import Sample
+from lcprep.format.sample import Sample
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)

@@ -1,4 +1,4 @@
-"""Tiny lcprep-format datasets for lctrain tests, written with lcprep.sample.encode_sample.
+"""Tiny lcprep-format datasets for lctrain tests, written with lcprep.format.sample.encode_sample.
 
 Classes carry a visible, flip-consistent signal, so a model can learn them and a horizontal flip
 of an LLC sample is exactly an RLC sample:
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import webdataset as wds
 
-from lcprep.sample import encode_sample, quantise_flow
+from lcprep.format.sample import encode_sample, quantise_flow
 
 CLASSES = ["NLC", "LLC", "RLC"]
 BOUND = 20.0

@@ -6,7 +6,7 @@
 - ``http_server``: a plain ``http.server`` serving a temporary folder on 127.0.0.1.
 
 Also: :func:`write_tiny_dataset`, a few real samples packed per the dataset contract (shards,
-samples.jsonl, manifest.json, build.json) through lcprep.sample and lcprep.manifest, small enough
+samples.jsonl, manifest.json, build.json) through lcprep.format.sample and lcprep.format.manifest, small enough
 to push and pull in milliseconds.
 
 Use with ``from servers import http_server, s3_bucket, s3_server`` (fixtures by name).
@@ -30,9 +30,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lcprep import manifest as mf
 from lcprep.config import BuildConfig
-from lcprep.sample import encode_sample, quantise_flow
+from lcprep.format import manifest as mf
+from lcprep.format.sample import encode_sample, quantise_flow
 
 
 def free_port() -> int:

@@ -16,8 +16,8 @@ import lcprep.prevention as prevention
 from lcprep.build import build, prepare_out
 from lcprep.config import BuildConfig
 from lcprep.errors import ConfigError, FormatError, MissingInputError
-from lcprep.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_errors
-from lcprep.shards import iter_tar
+from lcprep.format.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_errors
+from lcprep.pipeline.pack import iter_tar
 
 pytestmark = pytest.mark.slow
 
@@ -217,7 +217,7 @@ def test_verify_passes_on_the_build(reference):
 
 
 def test_lcprep_build_never_imports_torch():
-    code = "import sys, lcprep.build, lcprep.engine, lcprep.cli.build; assert 'torch' not in sys.modules"
+    code = "import sys, lcprep.build, lcprep.engine, lcprep.pipeline.units, lcprep.cli.build; assert 'torch' not in sys.modules"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 

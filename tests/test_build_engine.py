@@ -1,4 +1,4 @@
-"""Work units and engines (lcprep.engine)."""
+"""Work units and engines (lcprep.pipeline.units, lcprep.engine)."""
 
 from __future__ import annotations
 
@@ -9,17 +9,11 @@ import numpy as np
 import pytest
 
 from lcprep.config import BuildConfig
-from lcprep.engine import (
-    InProcessEngine,
-    ProcessEngine,
-    load_unit,
-    make_engine,
-    make_units,
-    unit_paths,
-)
+from lcprep.engine import InProcessEngine, ProcessEngine, make_engine
 from lcprep.errors import FormatError
+from lcprep.pipeline.units import load_unit, make_units, unit_paths
+from lcprep.pipeline.windows import Window, sample_key
 from lcprep.prevention.model import Drive, DriveFiles, LaneChange
-from lcprep.windows import Window, sample_key
 
 
 def _drive() -> Drive:

@@ -14,8 +14,8 @@ from servers import s3_bucket, s3_server, tree_bytes  # noqa: F401
 from lcprep.build import build
 from lcprep.cli import main
 from lcprep.config import BuildConfig
-from lcprep.engine import run_unit
 from lcprep.errors import MissingInputError
+from lcprep.pipeline.units import run_unit
 
 CFG = BuildConfig(scales=(3,), ttes=(10,), horizon=10, nlc_stride=10, size=32)
 ARGS = ["--roi", "x3", "--tte", "10", "--horizon", "10", "--nlc-stride", "10", "--size", "32", "-q"]

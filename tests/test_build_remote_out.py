@@ -18,12 +18,12 @@ from pathlib import Path
 import pytest
 from servers import s3_bucket, s3_server  # noqa: F401
 
-from lcprep import store as store_mod
 from lcprep.build import build
 from lcprep.cli import main
 from lcprep.config import BuildConfig
-from lcprep.engine import run_unit
 from lcprep.errors import ConfigError
+from lcprep.io import store as store_mod
+from lcprep.pipeline.units import run_unit
 
 CFG = BuildConfig(scales=(3,), ttes=(10,), horizon=10, nlc_stride=10, size=32, min_shards=2)
 ARGS = ["--roi", "x3", "--tte", "10", "--horizon", "10", "--nlc-stride", "10", "--size", "32", "--min-shards", "2", "-q"]
@@ -148,7 +148,7 @@ def test_resume_at_the_url_redoes_only_uncommitted_units(mini_root, reference, s
 
 _CHILD = """
 import sys, time
-from lcprep import store
+from lcprep.io import store
 real = store.UrlStore.write_bytes
 def slow(self, name, data):
     real(self, name, data)

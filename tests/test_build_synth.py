@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from lcprep.schemas_io import MANIFEST_SCHEMA, schema_errors
+from lcprep.format.schemas_io import MANIFEST_SCHEMA, schema_errors
 
 pytestmark = pytest.mark.slow
 

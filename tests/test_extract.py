@@ -1,4 +1,4 @@
-"""The one-pass extractor on hand-made frames and windows (lcprep.extract)."""
+"""The one-pass extractor on hand-made frames and windows (lcprep.pipeline.extract)."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from lcprep.config import FlowConfig
-from lcprep.extract import Extracted, ExtractStats, Failed, extract
-from lcprep.flow import flow_function, quantise
-from lcprep.roi import crop, square_roi
-from lcprep.windows import Window, sample_key
+from lcprep.pipeline.extract import Extracted, ExtractStats, Failed, extract
+from lcprep.pipeline.flow import flow_function, quantise
+from lcprep.pipeline.roi import crop, square_roi
+from lcprep.pipeline.windows import Window, sample_key
 
 S = 32
 BOUND = 4.0

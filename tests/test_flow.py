@@ -1,4 +1,4 @@
-"""Flow computation, parameters and quantisation (lcprep.flow)."""
+"""Flow computation, parameters and quantisation (lcprep.pipeline.flow)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import pytest
 
 from lcprep.config import FARNEBACK_DEFAULTS, FlowConfig
 from lcprep.errors import ConfigError
-from lcprep.flow import flow_function, parse_flow_params, quantise
-from lcprep.sample import dequantise_flow
+from lcprep.format.sample import dequantise_flow
+from lcprep.pipeline.flow import flow_function, parse_flow_params, quantise
 
 
 def texture(seed: int = 0, size: int = 112) -> np.ndarray:
@@ -70,8 +70,8 @@ def test_quantise_counts_clipped_values_and_roundtrips_within_a_step():
 @pytest.mark.parametrize("bound", [20.0, 7.3, 0.1])
 def test_quantise_equals_the_sample_encoding_with_and_without_clipped_values(bound):
     # quantise takes a shortcut when nothing exceeds the bound: the codes and the count must be
-    # exactly those of lcprep.sample.quantise_flow and |v| > bound, including ties and the edges.
-    from lcprep.sample import FLOW_STEPS, quantise_flow
+    # exactly those of lcprep.format.sample.quantise_flow and |v| > bound, including ties and the edges.
+    from lcprep.format.sample import FLOW_STEPS, quantise_flow
 
     rng = np.random.default_rng(7)
     k = np.float32(FLOW_STEPS / bound)

@@ -14,9 +14,10 @@ import pytest
 from lcprep.build import build
 from lcprep.cli import main
 from lcprep.config import BuildConfig
-from lcprep.engine import ProcessEngine, run_unit
+from lcprep.engine import ProcessEngine
 from lcprep.errors import VideoError
-from lcprep.schemas_io import MANIFEST_SCHEMA, schema_errors
+from lcprep.format.schemas_io import MANIFEST_SCHEMA, schema_errors
+from lcprep.pipeline.units import run_unit
 
 CFG = BuildConfig(scales=(3,), ttes=(10,), horizon=10, nlc_stride=10, size=32)
 ARGS = ["--roi", "x3", "--tte", "10", "--horizon", "10", "--nlc-stride", "10", "--size", "32", "--workers", "1", "-q"]

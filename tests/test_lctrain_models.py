@@ -168,7 +168,7 @@ def test_every_model_runs_on_its_inputs_at_each_paper_horizon(horizon):
     import numpy as np
     from lctrain_fixtures import pattern
 
-    from lcprep.sample import Sample
+    from lcprep.format.sample import Sample
     from lctrain.bundle import ModelConfig, build_parts, fused_probs, part_logits
     from lctrain.transforms import InputSpec, ModelInputs
 

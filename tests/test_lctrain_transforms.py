@@ -7,7 +7,7 @@ import pytest
 import torch
 from lctrain_fixtures import pattern
 
-from lcprep.sample import Sample
+from lcprep.format.sample import Sample
 from lctrain.transforms import (
     IMAGENET_MEAN,
     IMAGENET_STD,

@@ -11,12 +11,12 @@ from pathlib import Path
 
 import pytest
 
-from lcprep import manifest as mf
 from lcprep.config import BuildConfig
 from lcprep.errors import FormatError, IntegrityError, MissingInputError
+from lcprep.format import manifest as mf
+from lcprep.format.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_errors, validator
+from lcprep.pipeline.windows import Skipped
 from lcprep.prevention.model import DriveFiles
-from lcprep.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_errors, validator
-from lcprep.windows import Skipped
 
 H = hashlib.sha256(b"x").hexdigest()
 VERSIONS = {"lcprep": "0.1.0", "python": "3.11", "numpy": "2", "opencv": "5", "webdataset": "1.0.2"}
@@ -118,8 +118,8 @@ def test_fingerprints_inputs_and_build_json(tmp_path):
 def test_versions_and_no_torch_or_webdataset_import():
     code = (
         "import sys\n"
-        "import lcprep.manifest, lcprep.verify, lcprep.plan, lcprep.stats, lcprep.split, lcprep.schemas_io\n"
-        "v = lcprep.manifest.versions()\n"
+        "import lcprep.format.manifest, lcprep.verify, lcprep.pipeline.plan, lcprep.stats, lcprep.pipeline.split, lcprep.format.schemas_io\n"
+        "v = lcprep.format.manifest.versions()\n"
         "assert set(v) == {'lcprep', 'python', 'numpy', 'opencv', 'zlib', 'webdataset'}, v\n"
         "bad = [m for m in ('torch', 'webdataset') if m in sys.modules]\n"
         "assert not bad, bad\n"

@@ -13,8 +13,8 @@ from lcprep.mcap.drive import export_drive
 from lcprep.mcap.readback import read_mcap
 from lcprep.mcap.schemas import EVENT_SCHEMA
 from lcprep.mcap.timeline import choose_clock
+from lcprep.pipeline.roi import square_roi
 from lcprep.prevention.model import CameraLogEntry, Drive, DriveFiles, LaneChange, Track
-from lcprep.roi import square_roi
 
 W, H, N = 160, 96, 20
 BACKGROUND = (80, 80, 80)  # BGR

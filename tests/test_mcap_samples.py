@@ -12,12 +12,12 @@ import pytest
 
 from lcprep.errors import ConfigError, MissingInputError
 from lcprep.flowviz import flow_to_rgb
+from lcprep.format.sample import decode_sample, encode_sample, quantise_flow
 from lcprep.mcap.dataset import open_dataset, select
 from lcprep.mcap.readback import read_mcap
 from lcprep.mcap.samples import export_samples
-from lcprep.roi import square_roi
-from lcprep.sample import decode_sample, encode_sample, quantise_flow
-from lcprep.shards import write_tar
+from lcprep.pipeline.pack import write_tar
+from lcprep.pipeline.roi import square_roi
 
 N, S, BOUND = 6, 32, 20.0
 BOX = (100.0, 50.0, 119.0, 69.0)  # 20 x 20 vehicle; its x3 ROI is the 60 px square at (80, 30)

@@ -10,9 +10,16 @@ import pytest
 
 from lcprep.config import BuildConfig
 from lcprep.errors import ConfigError, FormatError, LcprepError
-from lcprep.plan import check_unique_keys, format_plan, plan_drive, plan_drives, spread, summarise
+from lcprep.pipeline.plan import (
+    check_unique_keys,
+    format_plan,
+    plan_drive,
+    plan_drives,
+    spread,
+    summarise,
+)
+from lcprep.pipeline.windows import sample_key
 from lcprep.prevention.model import LLC, NLC, RLC, Drive, DriveFiles, LaneChange, Track
-from lcprep.windows import sample_key
 
 
 def box_at(f: int) -> tuple[float, float, float, float]:

@@ -1,4 +1,4 @@
-"""The block-assembled PNG writer (lcprep.png) and the flow member built on it (lcprep.sample)."""
+"""The block-assembled PNG writer (lcprep.format.png) and the flow member built on it (lcprep.format.sample)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from lcprep import png
-from lcprep.sample import decode_flow_codes, encode_flow_codes, encode_sample, flow_block
+from lcprep.format import png
+from lcprep.format.sample import decode_flow_codes, encode_flow_codes, encode_sample, flow_block
 
 
 def chunks(data: bytes) -> list[tuple[bytes, bytes]]:

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from lcprep.flowviz import flow_to_rgb
+from lcprep.format.sample import Sample
 from lcprep.mcap.overlay import VEHICLE
+from lcprep.pipeline.roi import square_roi
 from lcprep.prevention.model import Drive, DriveFiles, LaneChange, Track
 from lcprep.preview import BACKGROUND, drive_frame_image, sample_sheet, write_png
-from lcprep.roi import square_roi
-from lcprep.sample import Sample
 
 N, S = 5, 24
 

@@ -1,4 +1,4 @@
-"""lcprep.remote: datasets at s3:// and http:// URLs (real loopback servers) and local paths,
+"""lcprep.format.dataset: datasets at s3:// and http:// URLs (real loopback servers) and local paths,
 verified against their manifest, and read safely whatever a stranger put in the tars."""
 
 # ruff: noqa: F811  (the loopback server fixtures are imported, then requested by name)
@@ -14,10 +14,10 @@ from pathlib import Path
 import pytest
 from servers import http_server, s3_bucket, s3_server, tar_bytes, write_tiny_dataset  # noqa: F401
 
-from lcprep import remote
+import lcprep.format as remote
 from lcprep.errors import FormatError, IntegrityError, MissingInputError
-from lcprep.sample import decode_sample
-from lcprep.share import push
+from lcprep.format.sample import decode_sample
+from lcprep.io.share import push
 
 
 @pytest.fixture

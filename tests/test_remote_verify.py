@@ -10,13 +10,13 @@ from pathlib import Path
 import pytest
 from servers import http_server, s3_bucket, s3_server  # noqa: F401
 
-from lcprep import remote
+import lcprep.format as remote
 from lcprep.build import build
 from lcprep.cli import main
 from lcprep.config import BuildConfig
 from lcprep.engine import InProcessEngine
-from lcprep.sample import decode_sample
-from lcprep.share import push
+from lcprep.format.sample import decode_sample
+from lcprep.io.share import push
 from lcprep.verify import verify
 
 pytestmark = pytest.mark.slow

@@ -1,4 +1,4 @@
-"""ROI geometry and crops, pixel-exact on hand-made frames (lcprep.roi)."""
+"""ROI geometry and crops, pixel-exact on hand-made frames (lcprep.pipeline.roi)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from lcprep.roi import (
+from lcprep.pipeline.roi import (
     Roi,
     box_side,
     crop,

@@ -1,4 +1,4 @@
-"""The packer: blobs, shard layout, deterministic tars, atomic writes, resume (lcprep.shards)."""
+"""The packer: blobs, shard layout, deterministic tars, atomic writes, resume (lcprep.pipeline.pack)."""
 
 from __future__ import annotations
 
@@ -8,18 +8,9 @@ import tarfile
 
 import pytest
 
-from lcprep.shards import (
-    BlobReader,
-    BlobWriter,
-    Entry,
-    atomic_write,
-    layout,
-    order_key,
-    pack,
-    remove_temp_files,
-    shard_count,
-    write_tar,
-)
+from lcprep.io.store import atomic_write, remove_temp_files
+from lcprep.pipeline.blobs import BlobReader, BlobWriter, Entry
+from lcprep.pipeline.pack import layout, order_key, pack, shard_count, write_tar
 
 
 def entries(n: int, split: str = "train", nbytes: int = 10) -> list[Entry]:

@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 from servers import http_server, s3_bucket, s3_server, tree_bytes, write_tiny_dataset  # noqa: F401
 
-from lcprep import share
 from lcprep.cli import main
 from lcprep.errors import ConfigError, IntegrityError, MissingInputError
+from lcprep.io import share
 
 
 @pytest.fixture

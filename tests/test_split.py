@@ -11,8 +11,8 @@ from test_plan import ev, make_drive, make_track
 
 from lcprep.config import BuildConfig
 from lcprep.errors import ConfigError
-from lcprep.plan import plan_drive, plan_drives
-from lcprep.split import assign, group_of, split_of, unit_hash
+from lcprep.pipeline.plan import plan_drive, plan_drives
+from lcprep.pipeline.split import assign, group_of, split_of, unit_hash
 
 
 def test_groups_are_named_by_track_or_drive():
@@ -40,7 +40,7 @@ def test_same_split_in_another_process_with_another_hash_seed():
     groups = [f"r1d1/v{t:06d}" for t in range(200)]
     here = "".join("v" if split_of(g) == "val" else "t" for g in groups)
     code = (
-        "from lcprep.split import split_of\n"
+        "from lcprep.pipeline.split import split_of\n"
         f"print(''.join('v' if split_of(g) == 'val' else 't' for g in {groups!r}))"
     )
     for seed in ("1", "12345"):

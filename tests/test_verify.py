@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from lcprep import manifest as mf
 from lcprep.cli import cli
 from lcprep.config import BuildConfig
+from lcprep.format import manifest as mf
+from lcprep.format.sample import encode_sample, quantise_flow
+from lcprep.pipeline.windows import Skipped, sample_key
 from lcprep.prevention.model import CLASS_NAMES
-from lcprep.sample import encode_sample, quantise_flow
 from lcprep.verify import verify
-from lcprep.windows import Skipped, sample_key
 
 N, S = 4, 16
 CONFIG = BuildConfig(scales=(3,), ttes=(20,), horizon=N, size=S, shard_max_samples=2)

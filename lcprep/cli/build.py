@@ -29,7 +29,7 @@ def _int_list(text: str, option: str, prefix: str = "") -> tuple[int, ...]:
 
 def config_from_options(o: dict) -> BuildConfig:
     """The BuildConfig of the command-line options (the library takes only the config)."""
-    from lcprep.flow import parse_flow_params
+    from lcprep.pipeline.flow import parse_flow_params
 
     params = parse_flow_params(o["flow_param"], o["flow"])
     return BuildConfig(
@@ -133,7 +133,7 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
     as failed_inputs in every manifest and build.json; the exit code is then 3.
     """
     from lcprep.build import build, format_summary
-    from lcprep.engine import DEFAULT_CHUNK_FRAMES
+    from lcprep.pipeline.units import DEFAULT_CHUNK_FRAMES
 
     config = config_from_options(options)
     unit_engine = None
@@ -144,14 +144,14 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
     elif ray_address:
         raise ConfigError("--ray-address needs --engine ray")
     publish_to = None
-    from lcprep.store import is_remote_out
+    from lcprep.io.store import is_remote_out
 
     if is_remote_out(out):
         if num_tasks is not None or task_index is not None:
             raise ConfigError("--num-tasks/--task-index need --out on a folder every task reaches, not a URL")
         if staging is not None:
             # Explicit staging: build in that folder, then push the finished build, manifests last.
-            from lcprep.share import staging_for
+            from lcprep.io.share import staging_for
 
             publish_to = out
             staged, remove_staging = staging_for(out, staging)
@@ -160,7 +160,7 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
         raise ConfigError("--staging is for --out on an object store (s3://, gs://, ...)")
     if num_tasks is not None or task_index is not None:
         from lcprep.cli.merge import run_task_command
-        from lcprep.inputs import is_remote
+        from lcprep.io.inputs import is_remote
 
         if keep_going or any(is_remote(s) for s in src):
             raise ConfigError("--num-tasks/--task-index take local SRC folders and no --keep-going")
@@ -185,7 +185,7 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
         return
     click.echo(format_summary(report))
     if publish_to is not None:
-        from lcprep.share import publish
+        from lcprep.io.share import publish
 
         pushed = publish(Path(out), publish_to, remove_staging, progress=not quiet)
         click.echo(f"pushed to {publish_to}: {len(pushed.copied)} files, {len(pushed.skipped)} already there")

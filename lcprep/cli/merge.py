@@ -9,8 +9,8 @@ from lcprep.errors import ConfigError
 
 def run_task_command(src, out, config, num_tasks, task_index, workers, engine, chunk_frames) -> None:
     """`lcprep build ... --num-tasks K --task-index i`: run one task's units, say what comes next."""
-    from lcprep.engine import DEFAULT_CHUNK_FRAMES
     from lcprep.merge import run_task
+    from lcprep.pipeline.units import DEFAULT_CHUNK_FRAMES
 
     if num_tasks is None or task_index is None:
         raise ConfigError("--num-tasks and --task-index go together (e.g. --num-tasks 8 --task-index 3)")

@@ -43,9 +43,9 @@ def command(source: Path, key, out: Path, frame, roi, frame_offset, columns, til
             raise ConfigError(f"{source} is a dataset: give the KEY of the sample to preview")
         if frame is not None:
             raise ConfigError("--frame applies to drives; give a drive folder")
+        from lcprep.format.sample import decode_sample
         from lcprep.mcap.dataset import iter_raw, open_dataset, select
         from lcprep.preview import sample_sheet
-        from lcprep.sample import decode_sample
 
         ds = open_dataset(source)
         ((_, raw),) = list(iter_raw(ds, select(ds, keys=[key])))

@@ -2,7 +2,7 @@
 
 Selection works from ``samples.jsonl`` (every planned window, sorted by key, with its shard), so a
 few keys cost reading only their shards, never a scan of the dataset. Decoding is left to
-``lcprep.sample.decode_sample``, the only function that knows the member encoding.
+``lcprep.format.sample.decode_sample``, the only function that knows the member encoding.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from lcprep.errors import ConfigError, FormatError, MissingInputError
-from lcprep.manifest import (
+from lcprep.format.manifest import (
     BUILD_JSON,
     MANIFEST,
     SAMPLES_INDEX,

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lcprep.pipeline.roi import square_roi
 from lcprep.prevention.model import CATEGORY_NAMES, CLASS_NAMES, Drive, LaneChange
-from lcprep.roi import square_roi
 
 RGBA = tuple[float, float, float, float]
 
@@ -76,7 +76,7 @@ def box_edges(box: Sequence[float]) -> tuple[float, float, float, float]:
 
 
 def roi_square(box: Sequence[float], scale: int) -> tuple[float, float, float, float]:
-    """Edge coordinates of the paper's ROI square, exactly the one the build crops (lcprep.roi)."""
+    """Edge coordinates of the paper's ROI square, exactly the one the build crops (lcprep.pipeline.roi)."""
     roi = square_roi(tuple(float(v) for v in box), scale)
     return float(roi.x), float(roi.y), float(roi.x + roi.side), float(roi.y + roi.side)
 

@@ -18,13 +18,13 @@ from tqdm import tqdm
 from lcprep._version import __version__
 from lcprep.errors import FormatError
 from lcprep.flowviz import DEFAULT_MAX_MAGNITUDE, flow_to_rgb
+from lcprep.format.sample import Sample, decode_sample
 from lcprep.mcap import schemas
 from lcprep.mcap.dataset import Dataset, Entry, iter_raw
 from lcprep.mcap.overlay import LANE_CHANGE, VEHICLE, sample_overlay
 from lcprep.mcap.timeline import DEFAULT_FPS
 from lcprep.mcap.writer import McapFile
 from lcprep.prevention.model import CLASS_NAMES
-from lcprep.sample import Sample, decode_sample
 
 RGB_TOPIC = "/sample/rgb"
 ANNOTATIONS_TOPIC = "/sample/annotations"

@@ -22,7 +22,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from lcprep import png
+from lcprep.format import png
 
 RGB_CODECS = ("jpg", "png", "npy")
 FLOW_CODECS = ("npy", "png")
@@ -97,7 +97,7 @@ def encode_rgb(rgb: np.ndarray, codec: str, jpeg_quality: int = 90) -> tuple[str
 def flow_block(field: np.ndarray) -> png.Block:
     """One (S, S, 2) field of codes as its row block of the flow.png strip: x on the left half,
     y on the right. Fields are shared by overlapping windows, so the extractor makes each block
-    once (lcprep.png)."""
+    once (lcprep.format.png)."""
     return png.block(np.concatenate([field[..., 0], field[..., 1]], axis=1))
 
 

@@ -1,6 +1,6 @@
 """The packer: unit outputs -> deterministic, atomically written WebDataset shards.
 
-Work units (lcprep.engine) append encoded samples to a *unit blob* (members back to back) and an
+Work units (lcprep.pipeline.units) append encoded samples to a *unit blob* (members back to back) and an
 index (key, split, label, member offsets). The packer then lays the samples of one (scale, TTE)
 dataset out over shards:
 
@@ -15,8 +15,8 @@ dataset out over shards:
   excepted: a resume re-hashes the shard they vouch for) and ``os.replace``d; the folder is
   fsynced once its shards are all in place.
 
-Local writes go through :func:`atomic_write`; :mod:`lcprep.store` routes the packer's and the units'
-writes to a local folder (that helper) or to an object store (local temp file, then one upload).
+Writes go through :mod:`lcprep.io.store`, to a local folder (its ``atomic_write``) or to an object
+store (local temp file, then one upload). The unit blobs themselves are :mod:`lcprep.pipeline.blobs`.
 """
 
 from __future__ import annotations
@@ -24,181 +24,17 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import tarfile
-from collections import OrderedDict
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from lcprep.manifest import SPLITS, ShardInfo, shard_name
+from lcprep.format.manifest import SPLITS, ShardInfo, shard_name
+from lcprep.io.store import open_store
+from lcprep.pipeline.blobs import BlobReader, Entry
 
 TAR_MODE = 0o444
-
-
-def atomic_write(path: str | Path, write: Callable[[BinaryIO], None], durable: bool = True) -> Path:
-    """Call ``write(f)`` on a temp file beside ``path``, then rename it into place.
-
-    The rename makes the file appear whole or not at all to any reader, and to a build killed at any
-    point. ``durable`` adds an fsync of the data before the rename, so that after a power loss the
-    name holds the whole file or nothing; files a resume re-verifies anyway (shard done-markers)
-    skip it. The rename itself reaches the disk at the next :func:`sync_dir` of the folder, which
-    the build calls at its commit points (before a manifest, after it), not after every file.
-    The temp name carries the pid, so a worker left running by a killed build and the build that
-    resumes it never write through the same temp file.
-    """
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            write(f)
-            if durable:
-                f.flush()
-                os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
-
-
-def sync_dir(folder: str | Path) -> None:
-    """fsync a folder: the renames and removals done in it so far survive a power loss."""
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass  # some filesystems cannot fsync a directory; the renames are still atomic
-    finally:
-        os.close(fd)
-
-
-def remove_temp_files(folder: str | Path) -> int:
-    """Delete temp files left by an interrupted build under ``folder``; returns how many."""
-    n = 0
-    for p in Path(folder).rglob(".*.tmp"):
-        p.unlink(missing_ok=True)
-        n += 1
-    return n
-
-
-# ------------------------------------------------------------------------------ unit blobs
-
-
-@dataclass(frozen=True)
-class Entry:
-    """One encoded sample inside a unit blob."""
-
-    dataset: str  # "roi-x3/tte-20"
-    key: str
-    split: str
-    label: int
-    blob: str  # blob file name, relative to the units folder
-    members: tuple[tuple[str, int, int], ...]  # (member name, offset, length), sorted by name
-
-    @property
-    def nbytes(self) -> int:
-        return sum(n for _, _, n in self.members)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "dataset": self.dataset,
-            "key": self.key,
-            "split": self.split,
-            "label": self.label,
-            "blob": self.blob,
-            "members": [list(m) for m in self.members],
-        }
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> Entry:
-        return cls(
-            str(d["dataset"]),
-            str(d["key"]),
-            str(d["split"]),
-            int(d["label"]),
-            str(d["blob"]),
-            tuple((str(m[0]), int(m[1]), int(m[2])) for m in d["members"]),
-        )
-
-
-class BlobWriter:
-    """Appends samples (member dicts from ``lcprep.sample.encode_sample``) to an open binary file."""
-
-    def __init__(self, f: BinaryIO, blob: str):
-        self.f = f
-        self.blob = blob
-        self.offset = 0
-        # Hashed as written: the unit's commit marker records it, and a resume keeps the blob only
-        # if it still hashes to it (so the blob itself need not be fsynced).
-        self.sha256 = hashlib.sha256()
-
-    def add(self, dataset: str, split: str, label: int, sample: Mapping[str, Any]) -> Entry:
-        key = str(sample["__key__"])
-        members = []
-        for name in sorted(n for n in sample if n != "__key__"):
-            data = sample[name]
-            data = data.encode() if isinstance(data, str) else bytes(data)
-            self.f.write(data)
-            self.sha256.update(data)
-            members.append((name, self.offset, len(data)))
-            self.offset += len(data)
-        return Entry(dataset, key, split, int(label), self.blob, tuple(members))
-
-
-class BlobReader:
-    """Reads samples back from the blobs of a units folder, keeping up to ``max_open`` files open
-    (samples are read in shuffled order, from every unit; a build may have thousands of units).
-
-    A units folder at a URL (``s3://.../.work/units``) is read with one ranged request per sample:
-    a sample's members lie back to back in its blob."""
-
-    def __init__(self, folder: str | Path, max_open: int = 128):
-        from lcprep.store import open_store
-
-        store = open_store(folder)
-        self.store = store if store.remote else None
-        self.folder = Path(folder) if self.store is None else folder
-        self.max_open = max(1, max_open)
-        self._open: OrderedDict[str, BinaryIO] = OrderedDict()
-
-    def members(self, entry: Entry) -> list[tuple[str, bytes]]:
-        if self.store is not None:
-            return self._remote_members(entry)
-        f = self._open.get(entry.blob)
-        if f is None:
-            if len(self._open) >= self.max_open:
-                self._open.popitem(last=False)[1].close()
-            f = self._open[entry.blob] = open(self.folder / entry.blob, "rb")  # noqa: SIM115 (closed in close())
-        else:
-            self._open.move_to_end(entry.blob)
-        out = []
-        for name, offset, length in entry.members:
-            f.seek(offset)
-            data = f.read(length)
-            if len(data) != length:
-                raise OSError(f"{self.folder / entry.blob}: truncated at sample {entry.key}")
-            out.append((name, data))
-        return out
-
-    def _remote_members(self, entry: Entry) -> list[tuple[str, bytes]]:
-        if not entry.members:
-            return []
-        start = min(o for _, o, _ in entry.members)
-        end = max(o + n for _, o, n in entry.members)
-        data = self.store.read_range(entry.blob, start, end)
-        if len(data) != end - start:
-            raise OSError(f"{self.store.location}/{entry.blob}: truncated at sample {entry.key}")
-        return [(name, data[o - start : o - start + n]) for name, o, n in entry.members]
-
-    def close(self) -> None:
-        for f in self._open.values():
-            f.close()
-        self._open.clear()
 
 
 # ------------------------------------------------------------------------------ layout
@@ -342,12 +178,10 @@ def pack(
 ) -> tuple[list[ShardInfo], int]:
     """Write the planned shards of one dataset; returns (shard infos, shards kept from a previous run).
 
-    ``dataset_dir`` is a folder, a URL or a :mod:`lcprep.store` store. Each shard is committed
+    ``dataset_dir`` is a folder, a URL or a :mod:`lcprep.io.store` store. Each shard is committed
     (written atomically, or uploaded whole) before its done-marker. With ``resume`` a shard whose
     done-marker matches its plan and whose bytes still match the recorded size and sha256 is kept.
     """
-    from lcprep.store import open_store
-
     store = open_store(dataset_dir)
     store.makedirs()
     infos: list[ShardInfo] = []
@@ -382,8 +216,6 @@ def pack(
 
 
 def remove_markers(dataset_dir: str | Path | Any) -> None:
-    from lcprep.store import open_store
-
     store = open_store(dataset_dir)
     for name in store.names():
         if name.startswith(".") and name.endswith(".done.json"):

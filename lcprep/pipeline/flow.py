@@ -2,7 +2,7 @@
 
 Flow is computed on the resized ``S x S`` grey crops of one track and scale (so its pixels are at
 the stored scale). The default is Farneback with ``config.FARNEBACK_DEFAULTS``; ``dis`` (OpenCV's
-DIS, roughly 10x cheaper) is offered for quick builds. Quantisation is ``lcprep.sample.quantise_flow``
+DIS, roughly 10x cheaper) is offered for quick builds. Quantisation is ``lcprep.format.sample.quantise_flow``
 at a recorded bound; a value counts as *clipped* when ``|v| > bound`` (it saturates to code 1/255).
 """
 
@@ -15,7 +15,7 @@ import numpy as np
 
 from lcprep.config import FARNEBACK_DEFAULTS, FlowConfig
 from lcprep.errors import ConfigError
-from lcprep.sample import FLOW_STEPS, FLOW_ZERO, quantise_flow
+from lcprep.format.sample import FLOW_STEPS, FLOW_ZERO, quantise_flow
 
 # DIS presets by name; params {"preset": 0|1|2} (OpenCV's ULTRAFAST, FAST, MEDIUM).
 DIS_DEFAULTS: dict[str, float | int] = {"preset": 1}
@@ -98,7 +98,7 @@ def flow_function(cfg: FlowConfig) -> FlowFn:
 def quantise(flow: np.ndarray, bound: float) -> tuple[np.ndarray, int]:
     """(codes uint8, number of values with |v| > bound): what a sample stores and reports.
 
-    The same codes as ``lcprep.sample.quantise_flow`` (a test pins it). Most fields stay within
+    The same codes as ``lcprep.format.sample.quantise_flow`` (a test pins it). Most fields stay within
     the bound: then one min and one max replace the count, and the clip is skipped, since
     ``|v| <= bound`` keeps ``rint(v * 127 / bound)`` within +-127 (codes 1..255) already.
     """

@@ -38,9 +38,9 @@ import numpy as np
 
 from lcprep.config import BuildConfig
 from lcprep.errors import ConfigError, FormatError, LcprepError
+from lcprep.pipeline.split import SPLIT_BY, assign
+from lcprep.pipeline.windows import Skipped, Window, sample_key
 from lcprep.prevention.model import CLASS_NAMES, NLC, Drive, LaneChange, Track
-from lcprep.split import SPLIT_BY, assign
-from lcprep.windows import Skipped, Window, sample_key
 
 T = TypeVar("T")
 POSITIVE_TYPES = {3: 1, 4: 2}  # event type -> class (LLC, RLC)

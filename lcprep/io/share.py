@@ -23,9 +23,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from lcprep.errors import ConfigError, IntegrityError, MissingInputError
-from lcprep.remote import (
-    BUILD_JSON,
-    MANIFEST,
+from lcprep.format.dataset import BUILD_JSON, MANIFEST, listed_files, read_build, read_manifest
+from lcprep.io.urls import (
     as_lcprep_error,
     exists,
     fetch,
@@ -34,10 +33,7 @@ from lcprep.remote import (
     is_http_fs,
     is_local_fs,
     join,
-    listed_files,
-    read_build,
     read_bytes,
-    read_manifest,
     remote_size,
     url_digest,
 )

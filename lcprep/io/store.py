@@ -4,7 +4,7 @@ The build, the units and the packer write through a store, so that each worker w
 blobs and the driver its shards to the destination *directly*. Both stores give the same
 guarantee: an object appears under its final name only when complete.
 
-* :class:`LocalStore`: temp file beside the target, fsync, ``os.replace`` (``shards.atomic_write``);
+* :class:`LocalStore`: temp file beside the target, fsync, ``os.replace`` (:func:`atomic_write`);
   ``sync`` fsyncs the folder at the build's commit points.
 * :class:`UrlStore`: the object is written to a local temp file first, then uploaded under its
   final key. An object store makes an upload visible only once it completed, so a reader (or a
@@ -24,9 +24,59 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, BinaryIO, TypeVar
 
-from lcprep.remote import as_lcprep_error, filesystem, is_url, join
+from lcprep.errors import IntegrityError
+from lcprep.io.urls import as_lcprep_error, file_digest, filesystem, is_url, join
 
 T = TypeVar("T")
+
+
+def atomic_write(path: str | Path, write: Callable[[BinaryIO], None], durable: bool = True) -> Path:
+    """Call ``write(f)`` on a temp file beside ``path``, then rename it into place.
+
+    The rename makes the file appear whole or not at all to any reader, and to a build killed at any
+    point. ``durable`` adds an fsync of the data before the rename, so that after a power loss the
+    name holds the whole file or nothing; files a resume re-verifies anyway (shard done-markers)
+    skip it. The rename itself reaches the disk at the next :func:`sync_dir` of the folder, which
+    the build calls at its commit points (before a manifest, after it), not after every file.
+    The temp name carries the pid, so a worker left running by a killed build and the build that
+    resumes it never write through the same temp file.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+            if durable:
+                f.flush()
+                os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def sync_dir(folder: str | Path) -> None:
+    """fsync a folder: the renames and removals done in it so far survive a power loss."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass  # some filesystems cannot fsync a directory; the renames are still atomic
+    finally:
+        os.close(fd)
+
+
+def remove_temp_files(folder: str | Path) -> int:
+    """Delete temp files left by an interrupted build under ``folder``; returns how many."""
+    n = 0
+    for p in Path(folder).rglob(".*.tmp"):
+        p.unlink(missing_ok=True)
+        n += 1
+    return n
 
 
 def _no_inspect(_path: Path) -> None:
@@ -34,7 +84,7 @@ def _no_inspect(_path: Path) -> None:
 
 
 class LocalStore:
-    """A local folder; every write is ``shards.atomic_write`` (tmp + fsync + rename)."""
+    """A local folder; every write is ``atomic_write`` (tmp + fsync + rename)."""
 
     remote = False
 
@@ -62,9 +112,7 @@ class LocalStore:
         durable: bool = True,
     ) -> T:
         """``write(f)`` into ``name`` atomically; returns ``inspect(path of the finished file)``.
-        ``durable``: fsync the data before the rename (``shards.atomic_write``)."""
-        from lcprep.shards import atomic_write
-
+        ``durable``: fsync the data before the rename (:func:`atomic_write`)."""
         path = atomic_write(self.root / name, write, durable)
         return inspect(path)
 
@@ -73,8 +121,6 @@ class LocalStore:
 
     def sync(self, name: str = "") -> None:
         """Make the renames done in folder ``name`` so far survive a power loss."""
-        from lcprep.shards import sync_dir
-
         sync_dir(self.root / name)
 
     def read_bytes(self, name: str) -> bytes | None:
@@ -94,8 +140,6 @@ class LocalStore:
 
     def matches(self, name: str, size: int, sha256: str) -> bool:
         """Whether ``name`` holds exactly these bytes (hashed again: a local file can be edited)."""
-        from lcprep.remote import file_digest
-
         path = self.root / name
         return path.is_file() and file_digest(path) == (size, sha256)
 
@@ -178,8 +222,6 @@ class UrlStore:
             Path(tmp).unlink(missing_ok=True)
         got = self.size(name)
         if got != size:
-            from lcprep.errors import IntegrityError
-
             raise IntegrityError(f"{join(self.url, name)}: {got} bytes after upload, expected {size}")
         return result
 

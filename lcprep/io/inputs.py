@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from lcprep.errors import IntegrityError, MissingInputError
-from lcprep.remote import CHUNK, as_lcprep_error, filesystem, is_local_fs, is_url, open_url
+from lcprep.io.urls import CHUNK, as_lcprep_error, filesystem, is_local_fs, is_url, open_url
 
 VIDEO_FILES = frozenset({"video_camera1.mp4", "video_camera1.raw"})
 SMALL_FILES = frozenset(

@@ -31,8 +31,8 @@ from typing import Any
 from lcprep._version import __version__
 from lcprep.config import BuildConfig
 from lcprep.errors import FormatError, IntegrityError, MissingInputError
+from lcprep.pipeline.windows import Skipped
 from lcprep.prevention.model import CLASS_NAMES, FILE_ROLES, DriveFiles
-from lcprep.windows import Skipped
 
 BUILD_FORMAT = "lcprep-build"
 DATASET_FORMAT = "lcprep-dataset"
@@ -143,7 +143,7 @@ def versions() -> dict[str, str]:
         "python": platform.python_version(),
         "numpy": numpy.__version__,
         "opencv": cv2.__version__,
-        "zlib": zlib.ZLIB_RUNTIME_VERSION,  # compresses flow.png (lcprep.png)
+        "zlib": zlib.ZLIB_RUNTIME_VERSION,  # compresses flow.png (lcprep.format.png)
         "webdataset": _dist_version("webdataset"),
     }
 

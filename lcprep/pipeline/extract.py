@@ -19,9 +19,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from lcprep.flow import FlowFn, quantise
-from lcprep.roi import Roi, crop, square_rois
-from lcprep.windows import Window
+from lcprep.pipeline.flow import FlowFn, quantise
+from lcprep.pipeline.roi import Roi, crop, square_rois
+from lcprep.pipeline.windows import Window
 
 # (track_id, scale, frame, roi x, roi y, roi side): a crop depends on nothing else, so windows
 # whose boxes round to the same ROI share it.
@@ -37,12 +37,12 @@ class Extracted:
     window: Window
     scale: int
     rgb: np.ndarray  # (N, S, S, 3) uint8, RGB order; read-only from extract (shared across TTEs)
-    flow_codes: np.ndarray  # (N-1, S, S, 2) uint8, lcprep.sample.quantise_flow codes
+    flow_codes: np.ndarray  # (N-1, S, S, 2) uint8, lcprep.format.sample.quantise_flow codes
     clipped: int  # flow values with |v| > bound
     rois: list[Roi]
     padding: list[float]
     # field_encoder(field) of each flow field when extract was given one, made once per field
-    # and shared by every window over it (lcprep.sample.flow_block: the flow.png row blocks).
+    # and shared by every window over it (lcprep.format.sample.flow_block: the flow.png row blocks).
     flow_encoded: tuple[Any, ...] | None = None
 
 

@@ -1,0 +1,239 @@
+"""Locations: s3://, gs://, https://, file://, ``pipe:`` or a plain path, read through fsspec.
+
+URL helpers (is_url, join, filesystem, open_url), sizes and digests, and :func:`fetch`, which
+copies an object to a local file and checks its size and sha256 before it appears under its name.
+Datasets at a URL are read by :mod:`lcprep.format.dataset`.
+
+S3-compatible stores are configured the usual way (``AWS_ACCESS_KEY_ID``, ``AWS_SECRET_ACCESS_KEY``,
+``AWS_ENDPOINT_URL`` for MinIO/Ceph/...), or with ``storage_options`` passed to fsspec.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from fsspec.core import url_to_fs
+
+from lcprep.errors import IntegrityError, LcprepError, MissingInputError
+
+MAX_JSON_BYTES = 64 * 1024 * 1024  # a manifest of a million shards is ~150 MB; ours are far smaller
+CHUNK = 1 << 20
+
+class RemoteError(LcprepError):
+    """A URL cannot be read or written (not found, refused, no permission)."""
+
+
+def is_url(location: str | os.PathLike) -> bool:
+    return "://" in str(location) or is_pipe(location)
+
+
+def is_pipe(location: str | os.PathLike) -> bool:
+    """``pipe:CMD``: WebDataset's convention for "the bytes a shell command prints" (the user's own
+    command, e.g. ``pipe:curl -sf https://host/ds``; file names appended to it are checked safe)."""
+    return str(location).startswith("pipe:")
+
+
+def join(base: str | os.PathLike, *names: str) -> str:
+    """Child of a URL or a path; URLs keep their scheme and always use ``/``."""
+    if not is_url(base):
+        return str(Path(base, *names))
+    return "/".join([str(base).rstrip("/"), *[n.strip("/") for n in names]])
+
+
+def filesystem(location: str | os.PathLike, storage_options: dict | None = None):
+    """(fsspec filesystem, path inside it) for a URL or a local path."""
+    try:
+        return url_to_fs(str(location), **(storage_options or {}))
+    except (ImportError, ValueError) as exc:
+        # fsspec raises ImportError for a scheme whose package (s3fs, gcsfs, aiohttp) is missing.
+        raise RemoteError(f"{location}: cannot open this kind of location: {exc}") from exc
+
+
+def is_local_fs(fs) -> bool:
+    protocol = fs.protocol if isinstance(fs.protocol, tuple) else (fs.protocol,)
+    return "file" in protocol or "local" in protocol
+
+
+def is_http_fs(fs) -> bool:
+    protocol = fs.protocol if isinstance(fs.protocol, tuple) else (fs.protocol,)
+    return "http" in protocol or "https" in protocol
+
+
+def _open_read(fs, path: str) -> BinaryIO:
+    # Plain web servers often ignore Range; a streaming file (block_size=0) never needs it.
+    kwargs: dict[str, Any] = {"block_size": 0} if is_http_fs(fs) else {}
+    return fs.open(path, "rb", **kwargs)
+
+
+class _PipeReader:
+    """Read the standard output of a ``pipe:`` command; a failed command is an error on close."""
+
+    def __init__(self, url: str):
+        self.url = url
+        self.proc = subprocess.Popen(url[len("pipe:"):], shell=True, stdout=subprocess.PIPE)
+
+    def read(self, n: int = -1) -> bytes:
+        return self.proc.stdout.read(n)
+
+    def close(self, failed: bool = False) -> None:
+        if self.proc.poll() is None and not failed:
+            self.proc.stdout.read(1 << 20)  # tar padding a reader left; lets the command finish
+        self.proc.stdout.close()
+        if failed and self.proc.poll() is None:
+            self.proc.kill()
+        rc = self.proc.wait()
+        if rc != 0 and not failed:
+            raise RemoteError(f"{self.url}: the command exited with status {rc}")
+
+    def __enter__(self) -> _PipeReader:
+        return self
+
+    def __exit__(self, exc_type, *exc) -> None:
+        self.close(failed=exc_type is not None)
+
+
+def open_url(url: str, storage_options: dict | None = None) -> BinaryIO:
+    """A binary stream of the object at ``url`` (fsspec URL, local path or ``pipe:`` command)."""
+    if is_pipe(url):
+        return _PipeReader(str(url))  # type: ignore[return-value]
+    fs, path = filesystem(url, storage_options)
+    return _open_read(fs, path)
+
+
+def as_lcprep_error(url: str, exc: Exception) -> LcprepError:
+    if isinstance(exc, LcprepError):
+        return exc
+    if isinstance(exc, FileNotFoundError):
+        return MissingInputError(f"{url}: not found")
+    if isinstance(exc, PermissionError):
+        return RemoteError(f"{url}: permission denied ({exc})")
+    return RemoteError(f"{url}: {type(exc).__name__}: {exc}")
+
+
+def exists(url: str, storage_options: dict | None = None) -> bool:
+    fs, path = filesystem(url, storage_options)
+    try:
+        if not is_local_fs(fs):
+            fs.invalidate_cache(path)
+        return bool(fs.exists(path))
+    except FileNotFoundError:
+        return False
+    except Exception as exc:  # network errors of any client library
+        raise as_lcprep_error(url, exc) from exc
+
+
+def remote_size(url: str, storage_options: dict | None = None) -> int | None:
+    """Size in bytes of the object at ``url``, or None when it does not exist."""
+    fs, path = filesystem(url, storage_options)
+    try:
+        if not is_local_fs(fs):
+            fs.invalidate_cache(path)
+        info = fs.info(path)
+    except FileNotFoundError:
+        return None
+    except Exception as exc:
+        raise as_lcprep_error(url, exc) from exc
+    size = info.get("size")
+    return None if size is None else int(size)
+
+
+def read_bytes(url: str, max_bytes: int = MAX_JSON_BYTES, storage_options: dict | None = None) -> bytes:
+    """The whole object at ``url``; more than ``max_bytes`` is an error, not a memory blow-up."""
+    try:
+        with open_url(url, storage_options) as f:
+            data = f.read(max_bytes + 1)
+    except Exception as exc:
+        raise as_lcprep_error(url, exc) from exc
+    if len(data) > max_bytes:
+        raise IntegrityError(f"{url}: larger than the {max_bytes} bytes allowed for this file")
+    return data
+
+
+def file_digest(path: str | os.PathLike) -> tuple[int, str]:
+    """(size, sha256 hex) of a local file."""
+    h = hashlib.sha256()
+    size = 0
+    with open(path, "rb") as f:
+        while chunk := f.read(CHUNK):
+            h.update(chunk)
+            size += len(chunk)
+    return size, h.hexdigest()
+
+
+def url_digest(url: str, storage_options: dict | None = None) -> tuple[int, str]:
+    """(size, sha256 hex) of the object at ``url``, streamed."""
+    h = hashlib.sha256()
+    size = 0
+    try:
+        with open_url(url, storage_options) as f:
+            while chunk := f.read(CHUNK):
+                h.update(chunk)
+                size += len(chunk)
+    except Exception as exc:
+        raise as_lcprep_error(url, exc) from exc
+    return size, h.hexdigest()
+
+
+def fetch(
+    url: str,
+    dest: str | os.PathLike,
+    *,
+    sha256: str,
+    size: int,
+    storage_options: dict | None = None,
+    progress=None,
+    check: bool = True,
+) -> Path:
+    """Copy ``url`` to ``dest`` and check it is exactly ``size`` bytes with digest ``sha256``.
+
+    The copy goes to a temporary name beside ``dest`` and is renamed only once verified, so a
+    half-fetched or tampered file never appears under the final name. ``progress`` (a tqdm bar or
+    anything with ``update(n)``) is advanced by the bytes read. ``check=False`` keeps a file that
+    does not match (at most ``size + 1`` bytes of it) for a checker that reports the difference.
+    """
+    dest = Path(dest)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".part", dir=dest.parent)
+    h = hashlib.sha256()
+    got = 0
+    try:
+        with os.fdopen(fd, "wb") as out:
+            try:
+                with open_url(url, storage_options) as f:
+                    while chunk := f.read(CHUNK):
+                        got += len(chunk)
+                        if got > size and not check:
+                            chunk = chunk[: len(chunk) - (got - size - 1)]
+                            got = size + 1
+                            h.update(chunk)
+                            out.write(chunk)
+                            break
+                        if got > size:
+                            raise IntegrityError(
+                                f"{url}: longer than the {size} bytes the manifest lists; refusing to use it"
+                            )
+                        h.update(chunk)
+                        out.write(chunk)
+                        if progress is not None:
+                            progress.update(len(chunk))
+            except LcprepError:
+                raise
+            except Exception as exc:
+                raise as_lcprep_error(url, exc) from exc
+        if got != size and check:
+            raise IntegrityError(f"{url}: {got} bytes, the manifest lists {size}; refusing to use it")
+        digest = h.hexdigest()
+        if digest != sha256 and check:
+            raise IntegrityError(
+                f"{url}: sha256 {digest} does not match the manifest's {sha256}; refusing to use it"
+            )
+        os.replace(tmp, dest)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return dest
