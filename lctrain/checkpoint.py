@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from lcprep.errors import ConfigError, IntegrityError
-from lcprep.shards import atomic_write
+from lcprep.io.store import atomic_write
 
 FORMAT = "lctrain-checkpoint"
 VERSION = 2  # 1 was torch.save (pickle); no longer read
