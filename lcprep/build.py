@@ -39,6 +39,7 @@ from lcprep.errors import ConfigError, LcprepError, MissingInputError
 from lcprep.format import manifest as mf
 from lcprep.format.sample import FLOW_CODECS, RGB_CODECS
 from lcprep.io.store import LocalStore, Store, local_cache_for, open_store, remove_temp_files
+from lcprep.lock import LOCK_NAMES, out_lock
 from lcprep.pipeline.blobs import BlobReader, Entry
 from lcprep.pipeline.flow import default_params
 from lcprep.pipeline.pack import layout, pack, remove_markers
@@ -177,7 +178,12 @@ def _check_out_target(out: Path) -> None:
     """Refuse a non-empty OUT folder that holds no build before the input cache is written into it."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{out} is not a folder; choose a new or empty --out folder")
-    if out.exists() and any(out.iterdir()) and not (out / mf.BUILD_JSON).exists() and not (out / WORK).is_dir():
+    if (
+        out.exists()
+        and any(p.name not in LOCK_NAMES for p in out.iterdir())
+        and not (out / mf.BUILD_JSON).exists()
+        and not (out / WORK).is_dir()
+    ):
         raise ConfigError(f"{out} is not empty and holds no lcprep build; choose a new or empty --out folder")
 
 
@@ -239,7 +245,9 @@ def _clear_work(work: Store) -> None:
 
 
 def _holds_other_than_work(store: Store) -> bool:
-    return any(n != WORK or set(store.child(WORK).names()) - {INPUTS} for n in store.names())
+    return any(
+        n != WORK or set(store.child(WORK).names()) - {INPUTS} for n in store.names() if n not in LOCK_NAMES
+    )
 
 
 def prepare_out(
@@ -344,8 +352,6 @@ def build(
     engine's retries) is dropped and reported in ``BuildReport.failed_inputs`` (and in every
     manifest and build.json as ``failed_inputs``); the datasets are written from the other drives.
     """
-    from lcprep.io import inputs as remote_inputs
-
     t0 = time.perf_counter()
     check_build_config(config)
     from lcprep.pipeline import plan as planner
@@ -356,14 +362,29 @@ def build(
     report = BuildReport(out=out, plan_text="", dry_run=dry_run)
     fetches: dict[str, Any] = {}
     scratch = None
+    # OUT is held from the first write there (the input cache, else prepare_out) to the end.
+    lock = out_lock(store)
+    try:
+        return _locked_build(sources, store, out, config, report, t0, workers, resume, overwrite, dry_run,
+                             chunk_frames, progress, engine, run, keep_going, fetches, scratch, lock)
+    finally:
+        lock.release()
+
+
+def _locked_build(sources, store, out, config, report, t0, workers, resume, overwrite, dry_run, chunk_frames,
+                  progress, engine, run, keep_going, fetches, scratch, lock) -> BuildReport:
+    from lcprep.io import inputs as remote_inputs
+
     if any(remote_inputs.is_remote(s) for s in sources):
         if dry_run:  # a plan needs the videos' frame counts: a throw-away cache
             scratch = tempfile.TemporaryDirectory(prefix="lcprep-inputs-")
             cache = Path(scratch.name)
         elif store.remote:  # videos are decoded from local files: the cache stays on this machine
+            lock.acquire()  # the cache is this OUT's too
             cache = local_cache_for(store.location) / INPUTS
         else:
             _check_out_target(out)
+            lock.acquire()
             cache = out / WORK / INPUTS
         engine = engine or make_engine(workers)
         try:
@@ -374,7 +395,7 @@ def build(
             raise
     try:
         report = _build(sources, store, config, report, t0, workers, resume, overwrite, dry_run,
-                        chunk_frames, progress, engine, run, keep_going, fetches)
+                        chunk_frames, progress, engine, run, keep_going, fetches, lock)
     finally:
         if scratch is not None:
             scratch.cleanup()
@@ -398,7 +419,7 @@ class _Attempt:
 
 
 def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_run, chunk_frames,
-           progress, engine, run, keep_going, fetches) -> BuildReport:
+           progress, engine, run, keep_going, fetches, lock) -> BuildReport:
     from lcprep.pipeline import plan as planner
 
     load_failed: list[tuple[Any, str, str]] = []
@@ -413,6 +434,7 @@ def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_r
     every.sort(key=lambda fr: (fr[0].record, fr[0].drive, fr[0].name))
     inputs = [mf.input_record(files, root) for files, root in every]
     failed_inputs = {files.name: error for files, _, error in load_failed}
+    lock.acquire()  # a second build into this OUT is refused here, naming this one
     state, complete = prepare_out(store.location, config, inputs, chunk_frames, resume, overwrite)
     if complete:
         report.already_complete = True
