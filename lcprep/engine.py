@@ -7,9 +7,14 @@ default), or a distributed engine offering the same ``map`` (lcprep.engine_ray).
 
 from __future__ import annotations
 
+import ctypes
 import importlib
 import multiprocessing
 import os
+import signal
+import sys
+import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -38,7 +43,42 @@ class InProcessEngine:
             yield fn(item)
 
 
-def _init_worker() -> None:
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+WATCHDOG_SECONDS = 0.5
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """End this worker process as soon as ``parent_pid`` (the build) is gone, however it died.
+
+    A SIGKILLed build cannot stop its pool, and its workers would go on committing units into an
+    OUT that a resumed build is now writing. On Linux the kernel sends the worker SIGKILL when its
+    parent ends (``PR_SET_PDEATHSIG``); everywhere a watchdog thread also checks every
+    ``WATCHDOG_SECONDS`` that the parent is still this process's parent (an orphan is adopted by
+    another). The check right after ``prctl`` covers a parent that died before it was called.
+    The resource tracker of multiprocessing ends by itself once the build and its workers are gone
+    (it exits when the last holder of its pipe does).
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # the watchdog below still ends the worker
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(WATCHDOG_SECONDS)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="lcprep-parent-watchdog", daemon=True).start()
+
+
+def _init_worker(parent_pid: int | None = None) -> None:
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     # Parallelism comes from processes; OpenCV's own threads would only contend with them.
     import cv2
 
@@ -102,7 +142,7 @@ class ProcessEngine:
         ctx = multiprocessing.get_context("spawn")
 
         def pool() -> ProcessPoolExecutor:
-            return ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker)
+            return ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(),))
 
         ex = pool()
         todo = iter(items)

@@ -1,0 +1,153 @@
+"""A SIGKILLed build leaves nothing running: its workers die with it (lcprep.engine.die_with_parent),
+in the unit phase and in the packing phase; a resume then gives the uninterrupted build's bytes."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from lcprep.build import build
+from lcprep.config import BuildConfig
+
+pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to list processes")
+
+CFG = BuildConfig(scales=(1, 3), ttes=(10,), horizon=10, nlc_stride=10, size=32)
+ARGS = ["--roi", "x1,x3", "--tte", "10", "--horizon", "10", "--nlc-stride", "10", "--size", "32", "-q"]
+
+# The build, with its packer paused before the second dataset (until killed): a kill that
+# certainly lands in the packing phase, after one dataset is complete.
+_PAUSE_IN_PACKING = """
+import sys, time
+from pathlib import Path
+import lcprep.build as b
+gate = Path(sys.argv[1])
+pack = b.pack
+calls = []
+def paused(*args, **kwargs):
+    calls.append(1)
+    if len(calls) == 2:
+        (gate / "packing").touch()
+        time.sleep(60)
+    return pack(*args, **kwargs)
+b.pack = paused
+from lcprep.cli import main
+main(sys.argv[2:])
+"""
+
+
+def session_pids(sid: int) -> set[int]:
+    """Processes of session ``sid`` (the killed build and whatever it started)."""
+    pids = set()
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm) "
+        if fields[0] != "Z" and int(fields[3]) == sid:
+            pids.add(int(d.name))
+    return pids
+
+
+def wait_until(cond, seconds: float = 60) -> bool:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def tree(out: Path) -> dict[str, bytes]:
+    return {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def reference(mini_root, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("ref") / "out"
+    build([mini_root], out, CFG, workers=1)
+    return out
+
+
+def _kill_and_check_nothing_runs(proc: subprocess.Popen) -> None:
+    before = session_pids(proc.pid)
+    assert len(before) >= 3, f"expected the build, 2 workers and more; found {before}"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert wait_until(lambda: not session_pids(proc.pid), 10), f"still running: {session_pids(proc.pid)}"
+
+
+def _resume(mini_root: Path, out: Path) -> None:
+    r = subprocess.run([sys.executable, "-m", "lcprep", "build", str(mini_root), "--out", str(out), *ARGS,
+                        "--workers", "2", "--chunk-frames", "4", "--resume"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+
+
+def test_sigkill_in_the_unit_phase_leaves_no_worker_running(mini_root, reference, tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "lcprep", "build", str(mini_root), "--out", str(out), *ARGS,
+                             "--workers", "2", "--chunk-frames", "4"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        units = out / ".work" / "units"
+        assert wait_until(lambda: len(list(units.glob("*.json"))) >= 2 or proc.poll() is not None)
+        assert proc.poll() is None, "the build finished before it could be killed"
+        _kill_and_check_nothing_runs(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    committed = sorted(p.name for p in units.glob("*.json"))
+    time.sleep(0.5)  # a worker left running would commit more units meanwhile
+    assert sorted(p.name for p in units.glob("*.json")) == committed
+    assert not (out / "build.json").exists()
+    _resume(mini_root, out)
+    assert tree(out) == tree(reference)
+
+
+def test_sigkill_in_the_packing_phase_leaves_nothing_running(mini_root, reference, tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-c", _PAUSE_IN_PACKING, str(tmp_path), "build", str(mini_root),
+                             "--out", str(out), *ARGS, "--workers", "2", "--chunk-frames", "4"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        assert wait_until(lambda: (tmp_path / "packing").exists() or proc.poll() is not None, 120)
+        assert proc.poll() is None, "the build ended before its packing phase"
+        # The pool is shut down once the units are done: the resource tracker may remain.
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        assert wait_until(lambda: not session_pids(proc.pid), 10), f"still running: {session_pids(proc.pid)}"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert len(list(out.glob("roi-x*/tte-*/manifest.json"))) == 1  # one dataset done, one not
+    assert not (out / "build.json").exists()
+    _resume(mini_root, out)
+    assert tree(out) == tree(reference)
+
+
+def test_a_worker_ends_when_its_parent_is_killed_before_the_pool_is_shut_down():
+    # The engine alone, its parent a short-lived process that starts a pool and is SIGKILLed.
+    code = (
+        "import time\n"
+        "from lcprep.engine import ProcessEngine\n"
+        "for _ in ProcessEngine(2).map(time.sleep, [60] * 4):\n"
+        "    pass\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
+    try:
+        assert wait_until(lambda: len(session_pids(proc.pid)) >= 3)
+        _kill_and_check_nothing_runs(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
