@@ -35,7 +35,7 @@ from typing import Any
 
 from lcprep.config import BuildConfig
 from lcprep.engine import Engine, make_engine
-from lcprep.errors import ConfigError, LcprepError, MissingInputError
+from lcprep.errors import ConfigError, DriveError, LcprepError, MissingInputError
 from lcprep.format import manifest as mf
 from lcprep.format.sample import FLOW_CODECS, RGB_CODECS
 from lcprep.io.store import LocalStore, Store, local_cache_for, open_store, remove_temp_files
@@ -72,6 +72,7 @@ class BuildReport:
     dry_run: bool = False
     already_complete: bool = False
     failed_inputs: list[dict[str, str]] = field(default_factory=list)  # drives dropped (--keep-going)
+    warnings: list[str] = field(default_factory=list)  # drives' warning-level problems, one line each
     videos_fetched: int = 0  # remote SRC: videos copied into the input cache by this run
     units: int = 0
     units_resumed: int = 0
@@ -150,6 +151,10 @@ def load_drives(
 
     With ``failed`` (a list, ``--keep-going``), a drive that cannot be opened (corrupt video, bad
     label file) is appended to it as ``(DriveFiles, root, error)`` instead of stopping the build.
+
+    A drive with a problem that ``lcprep info`` calls an error (events on unknown tracks, event
+    frames out of order or outside the video) is refused like a malformed file (:func:`check_drive`):
+    its windows would be silently wrong or missing. Warnings go into the build's report.
     """
     from lcprep import prevention
 
@@ -160,6 +165,7 @@ def load_drives(
         for files in prevention.find_drives(src):
             try:
                 drive = prevention.open_drive(files, frame_offset=config.frame_offset)
+                check_drive(drive)
             except LcprepError as exc:
                 if failed is None:
                     raise
@@ -168,6 +174,22 @@ def load_drives(
             found.append(Source(drive, str(src)))
     found.sort(key=lambda s: (s.drive.files.record, s.drive.files.drive, s.drive.name))
     return found
+
+
+def check_drive(drive: Drive) -> None:
+    """DriveError (one line) when the drive has error-level problems, as ``lcprep info`` shows them."""
+    errors = [p for p in drive.problems if p.level == "error"]
+    if errors:
+        listed = "; ".join(f"{p.code}: {p.message}" for p in errors)
+        raise DriveError(
+            f"{drive.files.drive_dir}: {listed} (lcprep info lists the drive's problems; fix the label files, "
+            "or pass --keep-going to build without this drive)"
+        )
+
+
+def drive_warnings(sources: Sequence[Source]) -> list[str]:
+    """One line per warning-level problem of each drive (``lcprep info`` has the details)."""
+    return [f"{s.drive.name}: {p.code}: {p.message}" for s in sources for p in s.drive.problems if p.level == "warning"]
 
 
 def input_records(sources: Sequence[Source]) -> list[dict[str, Any]]:
@@ -426,6 +448,7 @@ def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_r
     drives = load_drives(sources, config, load_failed if keep_going else None)
     plans, summary = planner.plan_drives([s.drive for s in drives], config)
     report.plan_text = planner.format_plan(summary)
+    report.warnings = drive_warnings(drives)
     if dry_run:
         return report
 

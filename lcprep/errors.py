@@ -38,3 +38,11 @@ class ConfigError(LcprepError):
 
 class IntegrityError(LcprepError):
     """A dataset does not match its manifest (checksum, count, schema)."""
+
+
+class DriveError(LcprepError):
+    """A drive's files parse, but contradict each other (``lcprep info`` lists it as an error)."""
+
+
+class OutputError(LcprepError):
+    """An output cannot be written (disk full, quota, read-only): names the file."""

@@ -172,6 +172,15 @@ def test_unreadable_frames_are_reported_not_shifted():
         for i, f in video._read_mp4(_FakeCapture(8, {2, 3, 6}), 0, 8)
     ]
     assert got == [(0, 0), (1, 1), (2, None), (3, None), (4, 4), (5, 5), (6, None), (7, 7)]
-    # Failures at the end are the end of the video, not unreadable frames.
+    # Failures at the end are the end of the video, not unreadable frames, unless the container
+    # declares more frames: frames it declares and that fail are damaged (unreadable-frame).
     got = [i for i, _ in video._read_mp4(_FakeCapture(5, {3, 4}), 0, 10)]
     assert got == [0, 1, 2]
+    got = [(i, f is None) for i, f in video._read_mp4(_FakeCapture(5, {3, 4}), 0, 5, declared=True)]
+    assert got == [(0, False), (1, False), (2, False), (3, True), (4, True)]
+    # More than MAX_CONSECUTIVE_FAILURES damaged frames in a row are still damaged frames, and
+    # the good frames after them are read.
+    bad = set(range(10, 10 + video.MAX_CONSECUTIVE_FAILURES + 5))
+    got = [(i, f is None) for i, f in video._read_mp4(_FakeCapture(60, bad), 0, 60, declared=True)]
+    assert [i for i, _ in got] == list(range(60))
+    assert {i for i, none in got if none} == bad

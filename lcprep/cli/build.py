@@ -180,6 +180,8 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
         engine=unit_engine,
         keep_going=keep_going,
     )
+    for line in report.warnings:
+        click.echo(f"lcprep: warning: {line}", err=True)
     if dry_run:
         click.echo(report.plan_text)
         return

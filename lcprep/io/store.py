@@ -16,6 +16,7 @@ guarantee: an object appears under its final name only when complete.
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import os
 import shutil
@@ -24,7 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, BinaryIO, TypeVar
 
-from lcprep.errors import IntegrityError
+from lcprep.errors import IntegrityError, OutputError
 from lcprep.io.urls import as_lcprep_error, file_digest, filesystem, is_url, join
 
 T = TypeVar("T")
@@ -50,10 +51,27 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None], durable: b
                 f.flush()
                 os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        if exc.errno in _FULL:
+            # A write() that fails for lack of space names no file: say which one, and how full.
+            raise OutputError(f"{path}: cannot write it: {os.strerror(exc.errno)} ({_free(path.parent)})") from exc
+        raise
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+_FULL = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS}
+
+
+def _free(folder: Path) -> str:
+    try:
+        st = os.statvfs(folder)
+    except OSError:
+        return "free space unknown"
+    return f"{st.f_bavail * st.f_frsize} bytes free on its file system"
 
 
 def sync_dir(folder: str | Path) -> None:

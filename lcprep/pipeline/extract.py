@@ -28,6 +28,15 @@ from lcprep.pipeline.windows import Window
 CropKey = tuple[int, int, int, int, int, int]
 FlowKey = tuple[CropKey, CropKey]
 FLOW_BATCH = 64  # flow fields computed in one run at most, when no window forces them earlier
+# A window whose ROI side exceeds this multiple of the image's longer side is skipped
+# (``roi-too-large``) instead of cut. A box inside the image gives at most 4x (scale x4); only a
+# box made from hostile coordinates goes beyond, and its square could take any memory.
+MAX_ROI_FACTOR = 4
+
+
+def max_roi_side(width: int, height: int) -> int:
+    """The largest ROI side the extractor cuts for a ``width x height`` video."""
+    return MAX_ROI_FACTOR * max(int(width), int(height), 1)
 
 
 @dataclass
@@ -94,6 +103,20 @@ class _State:
     crops: dict[CropKey, _Crop] = field(default_factory=dict)
     encoder: Callable[[np.ndarray], Any] | None = None
     flows: dict[FlowKey, tuple[np.ndarray, int, Any]] = field(default_factory=dict)
+
+
+def _too_large(window: Window, scale: int, limit: int | None) -> Failed | None:
+    """A ``roi-too-large`` failure when an ROI of the window is over ``limit`` pixels a side."""
+    if limit is None:
+        return None
+    rois = square_rois(window.boxes, scale)
+    worst = max(range(len(rois)), key=lambda i: rois[i].side)
+    if rois[worst].side <= limit:
+        return None
+    frame = window.first + worst
+    return Failed(window, scale, "roi-too-large",
+                  f"ROI of {rois[worst].side} px at frame {frame} (box {[float(v) for v in window.boxes[worst]]}) "
+                  f"is over the {limit} px bound ({MAX_ROI_FACTOR}x the image's longer side)")
 
 
 def _activate(st: _State, window: Window, scale: int) -> None:
@@ -165,6 +188,7 @@ def extract(
     bound: float,
     stats: ExtractStats | None = None,
     field_encoder: Callable[[np.ndarray], Any] | None = None,
+    max_side: int | None = None,
 ) -> Iterator[Extracted | Failed]:
     """Yield every (window, scale) as soon as its last frame has been read.
 
@@ -172,7 +196,8 @@ def extract(
     starting no later than the first window's first frame. A window over an unreadable frame
     fails with ``unreadable-frame``; one the frames end before, with ``past-video-end``.
     ``field_encoder``, if given, is applied once to each unique flow field's codes; its results
-    come with each clip as ``flow_encoded``.
+    come with each clip as ``flow_encoded``. ``max_side`` (see :func:`max_roi_side`): a window
+    with a larger ROI fails with ``roi-too-large`` before any pixel of it is cut.
     """
     st = _State(encoder=field_encoder)
     stats = stats if stats is not None else ExtractStats()
@@ -185,7 +210,11 @@ def extract(
             raise ValueError(f"frames start at {f}, after the first frame {w.first} of window {w.key}")
         while nxt < len(todo) and todo[nxt].first == f:
             for s in scales:
-                _activate(st, todo[nxt], s)
+                refused = _too_large(todo[nxt], s, max_side)
+                if refused is not None:
+                    yield refused
+                else:
+                    _activate(st, todo[nxt], s)
             nxt += 1
         stats.frames += 1
         need = st.crop_need.pop(f, {})

@@ -28,7 +28,7 @@ from lcprep.format.meta import sample_meta
 from lcprep.format.sample import encode_sample, flow_block
 from lcprep.io.store import open_store
 from lcprep.pipeline.blobs import BlobWriter, Entry
-from lcprep.pipeline.extract import ExtractStats, Failed, extract
+from lcprep.pipeline.extract import ExtractStats, Failed, extract, max_roi_side
 from lcprep.pipeline.flow import flow_function
 from lcprep.pipeline.windows import Skipped, Window
 from lcprep.prevention.model import Drive
@@ -163,7 +163,8 @@ def run_unit(spec: UnitSpec) -> UnitResult:
         writer = BlobWriter(f, blob_path.name)
         # png flow: each field's row block is compressed once, however many windows share it.
         encoder = flow_block if cfg.flow_codec == "png" else None
-        results = extract(_frames(spec), spec.windows, cfg.scales, cfg.size, flow_fn, cfg.flow.bound, stats, encoder)
+        results = extract(_frames(spec), spec.windows, cfg.scales, cfg.size, flow_fn, cfg.flow.bound, stats, encoder,
+                          max_roi_side(spec.drive.width, spec.drive.height))
         # The same clip (track, scale, frames, boxes) is often planned for several TTEs (NLC windows):
         # its pixels are identical, so its image members are encoded once. Such windows finish at the
         # same frame, one after another, so a small cache holds them.

@@ -227,15 +227,30 @@ def apply_negative_id_policy(det: Detections, policy: str) -> Detections:
     )
 
 
-def contour_boxes(det: Detections) -> np.ndarray:
+def contour_boxes(det: Detections, width: int | None = None, height: int | None = None) -> np.ndarray:
     """(n, 4) float32 bounding box of each row's contour (x0, y0, x1, y1, inclusive extremes);
-    rows without contour points fall back to the detector's box."""
+    rows without contour points fall back to the detector's box.
+
+    Given the image size, contour points outside the image (x outside 0..width-1 or y outside
+    0..height-1) are left out: a contour is traced on the image, so such a point is an error of
+    the file, and one point at x = 99999 would otherwise stretch the box, and the ROI made from
+    it, over a hundred thousand pixels. A row left with no point falls back to its detector box,
+    clipped to the image. ``lcprep info`` and the build report such rows (``contour-outside-image``).
+    """
     boxes = det.box.copy()
     n_points = np.diff(det.offsets)
+    xs, ys = det.points[:, 0], det.points[:, 1]
+    if width is not None and height is not None:
+        inside = (xs >= 0) & (xs < width) & (ys >= 0) & (ys < height)
+        if not inside.all():
+            row_of_point = np.repeat(np.arange(len(det)), n_points)
+            n_points = np.bincount(row_of_point[inside], minlength=len(det)).astype(np.int64)
+            xs, ys = xs[inside], ys[inside]
+        np.clip(boxes[:, 0::2], 0, width - 1, out=boxes[:, 0::2])
+        np.clip(boxes[:, 1::2], 0, height - 1, out=boxes[:, 1::2])
     has = n_points > 0
     if has.any():
-        starts = det.offsets[:-1][has]
-        xs, ys = det.points[:, 0], det.points[:, 1]
+        starts = np.concatenate(([0], np.cumsum(n_points)[:-1]))[has]
         boxes[has, 0] = np.minimum.reduceat(xs, starts)
         boxes[has, 1] = np.minimum.reduceat(ys, starts)
         boxes[has, 2] = np.maximum.reduceat(xs, starts)

@@ -42,6 +42,9 @@ def _resolve(
     return files
 
 
+MIN_VIDEO_SIDE = 16  # pixels; PREVENTION's camera gives 1920x600
+
+
 def open_drive(
     path_or_files: str | Path | DriveFiles,
     *,
@@ -65,7 +68,6 @@ def open_drive(
     categories = None if categories is None else frozenset(int(c) for c in categories)
     events, skipped = read_lane_changes(files.lane_changes)
     det = read_detections(files.detections_tracked, negative_ids=negative_ids)
-    tracks = build_tracks(det, categories)
     intrinsics = read_intrinsics(files.intrinsics) if files.intrinsics else None
     extrinsics = read_extrinsics(files.extrinsics) if files.extrinsics else None
     camera_log = read_camera_log(files.camera_log) if files.camera_log else None
@@ -83,6 +85,16 @@ def open_drive(
             info.height,
             info.exact,
         )
+        if width < MIN_VIDEO_SIDE or height < MIN_VIDEO_SIDE or n_frames < 2:
+            # An image, or a stub, under the video's name: no window can be cut from it.
+            problems.append(
+                Problem(
+                    "error",
+                    "video-too-small",
+                    f"{files.video} is {width}x{height} with {n_frames} frame(s): not a camera video "
+                    f"(at least {MIN_VIDEO_SIDE}x{MIN_VIDEO_SIDE} and 2 frames)",
+                )
+            )
         if intrinsics and (intrinsics.width, intrinsics.height) != (width, height):
             problems.append(
                 Problem(
@@ -95,6 +107,8 @@ def open_drive(
     else:
         width, height = raw_size(intrinsics)
         n_frames, fps, exact = 0, DATASET_FPS, False
+    # Boxes are taken from contour points inside the image only (contour_boxes), so the size first.
+    tracks = build_tracks(det, categories, width, height)
     known_frames = n_frames if probe_video else None
     all_ids = set(map(int, set(det.track_id.tolist())))
     problems += check_events(events, tracks, all_ids, known_frames, frame_offset)

@@ -27,19 +27,23 @@ def track_order(
 
 
 def build_tracks(
-    det: Detections, categories: Iterable[int] | None = VEHICLE_CATEGORIES
+    det: Detections,
+    categories: Iterable[int] | None = VEHICLE_CATEGORIES,
+    width: int | None = None,
+    height: int | None = None,
 ) -> dict[int, Track]:
     """One Track per track id among detections whose category is in ``categories`` (None: all).
 
     Frames are sorted and unique: when a (frame, id) pair repeats, the first line wins (the drive's
     consistency check counts the repeats). A track's category is its most frequent one (ties go to
-    the lower code). Dict order is ascending track id.
+    the lower code). Dict order is ascending track id. Given the image size, boxes leave out
+    contour points outside the image (``contour_boxes``).
     """
     order, dup = track_order(det, categories)
     order = order[~dup]
     if order.size == 0:
         return {}
-    boxes = contour_boxes(det)
+    boxes = contour_boxes(det, width, height)
     tid = det.track_id[order]
     bounds = np.flatnonzero(np.diff(tid)) + 1
     starts = np.concatenate(([0], bounds)).tolist()

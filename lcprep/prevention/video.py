@@ -86,10 +86,16 @@ def _open_mp4(path: Path) -> cv2.VideoCapture:
 
 
 def _read_mp4(
-    cap: cv2.VideoCapture, first: int, hint: int, *, decode: bool = True
+    cap: cv2.VideoCapture, first: int, hint: int, *, decode: bool = True, declared: bool = False
 ) -> Iterator[tuple[int, np.ndarray | None]]:
     """(video index, frame or None) from the capture's current position. Failed reads are held
-    back until a later read succeeds, so a video that simply ends yields no trailing Nones."""
+    back until a later read succeeds, so a video that simply ends yields no trailing Nones.
+
+    ``declared``: ``hint`` is the container's own frame count. Frames before it exist, so a read
+    that fails there is a damaged frame, yielded as None at once (the build records it as
+    ``unreadable-frame``), not the end of the video (``past-video-end``), however many fail in a
+    row; reading goes on while the consumer asks (it stops at its last frame).
+    """
     index, pending = first, 0
     while True:
         ok = cap.grab()
@@ -102,6 +108,8 @@ def _read_mp4(
                 yield k, None
             pending = 0
             yield index, frame
+        elif declared and index < hint:
+            yield index, None
         else:
             pending += 1
             if pending >= MAX_CONSECUTIVE_FAILURES or index >= hint:
@@ -155,10 +163,11 @@ def _iter_mp4_range(
 ) -> Iterator[tuple[int, np.ndarray | None]]:
     cap = _open_mp4(Path(path))
     try:
-        hint = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) or 2**31
+        declared = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        hint = declared if declared > 0 else 2**31
         if v_start > 0:
             cap.set(cv2.CAP_PROP_POS_FRAMES, v_start)
-        for index, frame in _read_mp4(cap, v_start, hint):
+        for index, frame in _read_mp4(cap, v_start, hint, declared=declared > 0):
             if v_stop is not None and index >= v_stop:
                 return
             yield index, frame
