@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import os
 import tarfile
 
 import pytest
@@ -119,6 +120,33 @@ def test_atomic_write_leaves_nothing_under_the_final_name_on_failure(tmp_path):
     assert list(tmp_path.iterdir()) == []
     atomic_write(target, lambda f: f.write(b"whole"))
     assert target.read_bytes() == b"whole"
+
+
+def test_atomic_write_never_touches_the_final_name_before_the_rename(tmp_path, monkeypatch):
+    # An older file under the final name must hold its bytes while the new one is written, and
+    # after a crash between the write and the rename: a helper that wrote straight to the final
+    # name (and unlinked it on error) fails both checks.
+    target = tmp_path / "x.tar"
+    target.write_bytes(b"old")
+    seen = []
+
+    def write(f):
+        f.write(b"new bytes")
+        f.flush()
+        seen.append(target.read_bytes())
+
+    def crash(src, dst):
+        raise OSError("killed between write and rename")
+
+    monkeypatch.setattr(os, "replace", crash)
+    with pytest.raises(OSError, match="between write and rename"):
+        atomic_write(target, write)
+    assert seen == [b"old"]
+    assert target.read_bytes() == b"old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.tar"]  # and no temp file left
+    monkeypatch.undo()
+    atomic_write(target, write)
+    assert target.read_bytes() == b"new bytes" and seen == [b"old", b"old"]
 
 
 def test_remove_temp_files(tmp_path):
