@@ -63,6 +63,7 @@ class DatasetReport:
     name: str
     manifest: dict[str, Any]
     shards_kept: int = 0
+    manifest_bytes: bytes = b""  # exactly as written: build.json pins their sha256
 
 
 @dataclass
@@ -539,7 +540,8 @@ def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_r
     finally:
         reader.close()
     # build.json after every manifest: it marks the build finished.
-    record = mf.build_record(config, inputs, state["datasets"], failed_inputs=report.failed_inputs)
+    record = mf.build_record(config, inputs, state["datasets"], failed_inputs=report.failed_inputs,
+                             manifests={d.name: d.manifest_bytes for d in report.datasets})
     store.write_bytes(mf.BUILD_JSON, mf.json_bytes(record))
     store.remove_tree(WORK)
     store.sync()
@@ -584,10 +586,11 @@ def finish_dataset(
         config=config, scale=scale, tte=tte, inputs=inputs, shards=infos, rows=rows, samples_index=index,
         failed_inputs=failed_inputs,
     )
-    folder.write_bytes(mf.MANIFEST, mf.json_bytes(manifest))
+    manifest_bytes = mf.json_bytes(manifest)
+    folder.write_bytes(mf.MANIFEST, manifest_bytes)
     remove_markers(folder)
     folder.sync()
-    return DatasetReport(name, mf.read_manifest(folder.location), kept)
+    return DatasetReport(name, mf.read_manifest(folder.location), kept, manifest_bytes)
 
 
 def format_summary(report: BuildReport) -> str:

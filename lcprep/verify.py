@@ -26,7 +26,7 @@ from lcprep.format.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_erro
 from lcprep.prevention.model import CLASS_NAMES, NLC
 
 BUILD_KEYS = ("format", "format_version", "config", "config_fingerprint", "versions", "inputs", "datasets")
-OPTIONAL_BUILD_KEYS = ("failed_inputs",)  # a --keep-going build that dropped drives
+OPTIONAL_BUILD_KEYS = ("failed_inputs", "manifests")  # drives a --keep-going build dropped; manifest pins
 MAX_PER_SHARD = 50  # findings kept per shard; one broken shard must not drown the report
 
 
@@ -300,8 +300,14 @@ def _check_manifest_totals(manifest, report) -> None:
             report(mf.MANIFEST, "", f"{s} shards are not numbered 0..{len(names) - 1}: {names[:4]}...")
 
 
-def verify_dataset(loc: str, name: str, progress: bool = False) -> tuple[list[Finding], int, int, dict]:
-    """Findings, shards and samples checked, and the parsed manifest ({} when unreadable)."""
+def verify_dataset(
+    loc: str, name: str, progress: bool = False, shards: bool = True
+) -> tuple[list[Finding], int, int, dict]:
+    """Findings, shards and samples checked, and the parsed manifest ({} when unreadable).
+
+    ``shards=False``: the manifest, samples.jsonl and the folder's listing only, no shard opened
+    (``lcprep push`` refuses a dataset whose manifest this rejects before uploading anything).
+    """
     findings: list[Finding] = []
     per_file: dict[str, int] = {}
 
@@ -324,10 +330,13 @@ def verify_dataset(loc: str, name: str, progress: bool = False) -> tuple[list[Fi
         report(mf.MANIFEST, "", err)
     if name != "." and manifest.get("dataset") != name:
         report(mf.MANIFEST, "", f"dataset {manifest.get('dataset')!r} but the folder is {name}")
+    check_shards = shards
     shards = [sh for sh in manifest.get("shards", []) if isinstance(sh, dict) and "file" in sh and "split" in sh]
     _check_manifest_totals(manifest, report)
     index = _check_index(loc, manifest, report)
     _check_listing(loc, manifest, report)
+    if not check_shards:
+        return findings, 0, 0, manifest
     seen: dict[str, str] = {}
     samples = 0
     shard_iter = shards
@@ -394,7 +403,31 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
                 report.findings.append(Finding(name, mf.BUILD_JSON, "", "dataset not listed in build.json"))
             if manifest.get("config_fingerprint") != build.get("config_fingerprint"):
                 report.findings.append(Finding(name, mf.MANIFEST, "", "config_fingerprint differs from build.json"))
+            _check_pin(report, build, name, loc)
     return report
+
+
+def _check_pin(report: Report, build: dict, name: str, loc: str) -> None:
+    """The dataset's manifest.json against the size and sha256 build.json pins for it: a manifest
+    replaced after the build (re-signed to match changed shards) is caught at the root."""
+    pins = build.get("manifests")
+    if pins is None:
+        old = f"warning: {mf.BUILD_JSON} pins no manifest hashes (written by an older lcprep)"
+        if old not in report.warnings:
+            report.warnings.append(old)
+        return
+    pin = pins.get(name) if isinstance(pins, dict) else None
+    if not isinstance(pin, dict) or not isinstance(pin.get("sha256"), str):
+        report.findings.append(Finding(name, mf.BUILD_JSON, "", f"no manifest pin (bytes, sha256) for {name}"))
+        return
+    data = mf.read_bytes(mf.join(loc, mf.MANIFEST))
+    got = mf.manifest_pin(data)
+    if got != {"bytes": pin.get("bytes"), "sha256": pin["sha256"]}:
+        report.findings.append(Finding(
+            name, mf.MANIFEST, "",
+            f"{got['bytes']} bytes with sha256 {got['sha256']}, but {mf.BUILD_JSON} pins {pin.get('bytes')} bytes "
+            f"with sha256 {pin['sha256']}: the manifest changed after the build",
+        ))
 
 
 def _warn_failed_inputs(report: Report, name: str, manifest: dict) -> None:

@@ -109,7 +109,9 @@ def test_fingerprints_inputs_and_build_json(tmp_path):
     p = mf.write_build_json(tmp_path / "out", cfg, [rec], ["roi-x3/tte-20", "roi-x1/tte-20"], versions_=VERSIONS)
     b = json.loads(p.read_text())
     assert b == mf.read_build_json(tmp_path / "out")
-    assert set(b) == {"format", "format_version", "config", "config_fingerprint", "versions", "inputs", "datasets"}
+    assert set(b) == {"format", "format_version", "config", "config_fingerprint", "versions", "inputs", "datasets",
+                      "manifests"}
+    assert b["manifests"] == {}  # no dataset manifest written yet: nothing to pin
     assert b["format"] == "lcprep-build" and b["datasets"] == ["roi-x1/tte-20", "roi-x3/tte-20"]
     assert str(tmp_path) not in p.read_text()
     assert mf.find_datasets(tmp_path / "out") == ["roi-x1/tte-20", "roi-x3/tte-20"]

@@ -378,7 +378,11 @@ def build_record(
     datasets: Sequence[str],
     versions_: Mapping[str, str] | None = None,
     failed_inputs: Sequence[Mapping[str, str]] = (),
+    manifests: Mapping[str, bytes] | None = None,
 ) -> dict[str, Any]:
+    """build.json. ``manifests`` (dataset -> the exact bytes of its manifest.json) are pinned by
+    size and sha256, so that a dataset manifest changed (and re-signed) after the build is caught
+    at the root (``lcprep verify``, ``pull``)."""
     record = {
         "format": BUILD_FORMAT,
         "format_version": FORMAT_VERSION,
@@ -390,7 +394,14 @@ def build_record(
     }
     if failed_inputs:  # only then, so a build without failures keeps its bytes
         record["failed_inputs"] = plain(list(failed_inputs))
+    if manifests is not None:
+        record["manifests"] = {name: manifest_pin(data) for name, data in sorted(manifests.items())}
     return record
+
+
+def manifest_pin(data: bytes) -> dict[str, Any]:
+    """How build.json pins one dataset manifest: its size and sha256."""
+    return {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
 
 
 def write_build_json(
@@ -401,8 +412,10 @@ def write_build_json(
     versions_: Mapping[str, str] | None = None,
     failed_inputs: Sequence[Mapping[str, str]] = (),
 ) -> Path:
-    """Write OUT/build.json atomically (no timestamps, no absolute temp paths)."""
-    record = build_record(config, inputs, datasets, versions_, failed_inputs)
+    """Write OUT/build.json atomically (no timestamps, no absolute temp paths), pinning the
+    manifest of every dataset already written under OUT."""
+    manifests = {d: (Path(out) / d / MANIFEST).read_bytes() for d in datasets if (Path(out) / d / MANIFEST).is_file()}
+    record = build_record(config, inputs, datasets, versions_, failed_inputs, manifests)
     return atomic_write_json(Path(out) / BUILD_JSON, record)
 
 

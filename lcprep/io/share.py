@@ -119,8 +119,39 @@ def _retire_stale(url: str, data: bytes, storage_options: dict | None) -> bool:
 # ----------------------------------------------------------------------------- push
 
 
-def _local_dataset(src: Path) -> tuple[dict, bytes]:
+def _verifiable(src: Path, name: str) -> None:
+    """Refuse to publish a dataset whose manifest ``lcprep verify`` would reject (schema, totals,
+    samples.jsonl, stray files); the shards are hashed against it by the caller."""
+    from lcprep.verify import verify_dataset
+
+    findings, _, _, _ = verify_dataset(str(src), name, shards=False)
+    if findings:
+        first = findings[0]
+        where = f"{src / first.file}" + (f" [{first.key}]" if first.key else "")
+        more = f" (and {len(findings) - 1} more; run lcprep verify {src})" if len(findings) > 1 else ""
+        raise IntegrityError(f"{where}: {first.message}{more}; lcprep verify would reject it, so it is not pushed")
+
+
+def _check_pins(src: Path, build: dict) -> None:
+    """Each dataset manifest against the size and sha256 build.json pins for it."""
+    pins = build.get("manifests")
+    if pins is None:
+        return  # an older build: nothing pinned
+    for name in build["datasets"]:
+        from lcprep.manifest import manifest_pin
+
+        pin = pins.get(name) if isinstance(pins, dict) else None
+        got = manifest_pin((src / name / MANIFEST).read_bytes())
+        if not isinstance(pin, dict) or got != {"bytes": pin.get("bytes"), "sha256": pin.get("sha256")}:
+            raise IntegrityError(
+                f"{src / name / MANIFEST}: sha256 {got['sha256']} is not the one {src / BUILD_JSON} pins; "
+                "the manifest changed after the build, refusing to push"
+            )
+
+
+def _local_dataset(src: Path, name: str = ".") -> tuple[dict, bytes]:
     manifest, data = read_manifest(str(src))
+    _verifiable(src, name)
     for entry in listed_files(manifest, str(src / MANIFEST)):
         path = src / entry["file"]
         if not path.is_file():
@@ -135,10 +166,10 @@ def _local_dataset(src: Path) -> tuple[dict, bytes]:
 
 
 def push_dataset(src: str | os.PathLike, url: str, storage_options: dict | None = None,
-                 progress: bool = True) -> TransferReport:
-    """Push one dataset folder (``OUT/roi-x3/tte-20``) to the folder ``url``."""
+                 progress: bool = True, name: str = ".") -> TransferReport:
+    """Push one dataset folder (``OUT/roi-x3/tte-20``, called ``name`` in its build) to ``url``."""
     src = Path(src)
-    manifest, data = _local_dataset(src)
+    manifest, data = _local_dataset(src, name)
     report = TransferReport()
     manifest_url = join(url, MANIFEST)
     # An identical manifest there still has its files checked: a previous push may have been cut.
@@ -178,11 +209,13 @@ def push(src: str | os.PathLike, url: str, storage_options: dict | None = None,
     for name in build["datasets"]:
         if not (src / name / MANIFEST).is_file():
             raise MissingInputError(f"{src / name}: no {MANIFEST}; finish the build (or run lcprep merge) before pushing")
+        _local_dataset(src / name, name)  # every dataset checked before anything is uploaded
+    _check_pins(src, build)
     report = TransferReport()
     build_url = join(url, BUILD_JSON)
     already = _retire_stale(build_url, data, storage_options)
     for name in build["datasets"]:
-        report.add(push_dataset(src / name, join(url, *name.split("/")), storage_options, progress))
+        report.add(push_dataset(src / name, join(url, *name.split("/")), storage_options, progress, name))
     if already:
         report.skipped.append(build_url)
     else:
@@ -217,7 +250,7 @@ def _retire_stale_local(path: Path, data: bytes) -> bool:
 
 
 def pull_dataset(url: str, dest: str | os.PathLike, storage_options: dict | None = None,
-                 progress: bool = True, strict: bool = True) -> TransferReport:
+                 progress: bool = True, strict: bool = True, pin: dict | None = None) -> TransferReport:
     """Pull the dataset folder at ``url`` into the local folder ``dest``.
 
     ``strict=False`` keeps files that do not match the manifest instead of refusing them (for
@@ -225,6 +258,15 @@ def pull_dataset(url: str, dest: str | os.PathLike, storage_options: dict | None
     """
     dest = Path(dest)
     manifest, data = read_manifest(url, storage_options)
+    if pin is not None and strict:
+        from lcprep.manifest import manifest_pin
+
+        got = manifest_pin(data)
+        if got != {"bytes": pin.get("bytes"), "sha256": pin.get("sha256")}:
+            raise IntegrityError(
+                f"{join(url, MANIFEST)}: sha256 {got['sha256']} is not the one the build root's {BUILD_JSON} pins "
+                f"({pin.get('sha256')}); the manifest changed after the build, refusing to pull it"
+            )
     report = TransferReport()
     already = _retire_stale_local(dest / MANIFEST, data)
     entries = listed_files(manifest, join(url, MANIFEST))
@@ -260,8 +302,10 @@ def pull(url: str, dest: str | os.PathLike, storage_options: dict | None = None,
     build, data = read_build(url, storage_options)
     report = TransferReport()
     already = _retire_stale_local(dest / BUILD_JSON, data)
+    pins = build.get("manifests") if isinstance(build.get("manifests"), dict) else {}
     for name in build["datasets"]:
-        report.add(pull_dataset(join(url, *name.split("/")), dest / name, storage_options, progress, strict))
+        pin = pins.get(name) if isinstance(pins.get(name), dict) else None
+        report.add(pull_dataset(join(url, *name.split("/")), dest / name, storage_options, progress, strict, pin))
     if already:
         report.skipped.append(str(dest / BUILD_JSON))
     else:
