@@ -423,10 +423,11 @@ def write_build_json(
 
 
 def filesystem(location: str | Path):
-    """(fsspec filesystem, path inside it) for a local folder or a URL: the one place that opens files."""
-    import fsspec
+    """(fsspec filesystem, path inside it) for a local folder or a URL: the one place that opens files
+    (through :func:`lcprep.io.urls.filesystem`, so with its time-outs and retries)."""
+    from lcprep.io.urls import filesystem as fs_of
 
-    return fsspec.core.url_to_fs(str(location))
+    return fs_of(location)
 
 
 def join(location: str | Path, *names: str) -> str:

@@ -151,7 +151,6 @@ def _check_pins(src: Path, build: dict) -> None:
 
 def _local_dataset(src: Path, name: str = ".") -> tuple[dict, bytes]:
     manifest, data = read_manifest(str(src))
-    _verifiable(src, name)
     for entry in listed_files(manifest, str(src / MANIFEST)):
         path = src / entry["file"]
         if not path.is_file():
@@ -162,6 +161,7 @@ def _local_dataset(src: Path, name: str = ".") -> tuple[dict, bytes]:
                 f"{path}: {size} bytes with sha256 {digest}, the manifest lists {entry['bytes']} "
                 f"bytes with sha256 {entry['sha256']}; refusing to push it"
             )
+    _verifiable(src, name)
     return manifest, data
 
 

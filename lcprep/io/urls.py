@@ -45,10 +45,75 @@ def join(base: str | os.PathLike, *names: str) -> str:
     return "/".join([str(base).rstrip("/"), *[n.strip("/") for n in names]])
 
 
-def filesystem(location: str | os.PathLike, storage_options: dict | None = None):
-    """(fsspec filesystem, path inside it) for a URL or a local path."""
+# Every request to a store has a time limit and is retried with backoff, so that a store that
+# stops answering ends a command with one line naming the object instead of hanging it. Set by
+# environment (the CLI has no storage options); a caller's storage_options win over them.
+IO_TIMEOUT_ENV = "LCPREP_IO_TIMEOUT"  # seconds to connect, and to wait for each read
+IO_RETRIES_ENV = "LCPREP_IO_RETRIES"  # retries after the first attempt
+DEFAULT_IO_TIMEOUT = 60.0
+DEFAULT_IO_RETRIES = 4
+
+
+def io_limits() -> tuple[float, int]:
+    """(time-out in seconds, retries) for requests to a store, from the environment."""
+    from lcprep.errors import ConfigError
+
     try:
-        return url_to_fs(str(location), **(storage_options or {}))
+        timeout = float(os.environ.get(IO_TIMEOUT_ENV, DEFAULT_IO_TIMEOUT))
+        retries = int(os.environ.get(IO_RETRIES_ENV, DEFAULT_IO_RETRIES))
+    except ValueError:
+        raise ConfigError(f"{IO_TIMEOUT_ENV} must be seconds and {IO_RETRIES_ENV} a whole number") from None
+    if not timeout > 0 or retries < 0:
+        raise ConfigError(f"{IO_TIMEOUT_ENV} must be > 0 and {IO_RETRIES_ENV} >= 0, got {timeout} and {retries}")
+    return timeout, retries
+
+
+def io_options(protocol: str) -> dict[str, Any]:
+    """The time-out and retry options of an fsspec filesystem for ``protocol``.
+
+    S3 (s3fs over aiobotocore): botocore's connect and read time-outs, and its ``standard`` retry
+    mode (exponential backoff with jitter, on time-outs, dropped connections and throttling);
+    s3fs's own retry loop (a class attribute, set on the instance by :func:`filesystem`) is set to
+    one attempt so that the two do not multiply. HTTP (aiohttp):
+    connect and read time-outs (fsspec's HTTP filesystem does not retry). Others: their defaults.
+    """
+    timeout, retries = io_limits()
+    if protocol in ("s3", "s3a"):
+        return {
+            "config_kwargs": {
+                "connect_timeout": timeout,
+                "read_timeout": timeout,
+                "retries": {"mode": "standard", "max_attempts": retries + 1},
+            },
+        }
+    if protocol in ("http", "https"):
+        import aiohttp
+
+        return {"client_kwargs": {"timeout": aiohttp.ClientTimeout(total=None, sock_connect=timeout, sock_read=timeout)}}
+    return {}
+
+
+def _with_io_options(location: str, storage_options: dict | None) -> dict[str, Any]:
+    from fsspec.core import split_protocol
+
+    protocol = split_protocol(location)[0] or "file"
+    options = io_options(protocol) if "::" not in location else {}
+    for key, value in (storage_options or {}).items():
+        if isinstance(value, dict) and isinstance(options.get(key), dict):
+            options[key] = {**options[key], **value}
+        else:
+            options[key] = value
+    return options
+
+
+def filesystem(location: str | os.PathLike, storage_options: dict | None = None):
+    """(fsspec filesystem, path inside it) for a URL or a local path, with time-outs and retries
+    (:func:`io_options`)."""
+    try:
+        fs, path = url_to_fs(str(location), **_with_io_options(str(location), storage_options))
+        if type(fs).__name__ == "S3FileSystem":
+            fs.retries = 1  # botocore retries (io_options); s3fs's loop on top would multiply them
+        return fs, path
     except (ImportError, ValueError) as exc:
         # fsspec raises ImportError for a scheme whose package (s3fs, gcsfs, aiohttp) is missing.
         raise RemoteError(f"{location}: cannot open this kind of location: {exc}") from exc
@@ -105,14 +170,29 @@ def open_url(url: str, storage_options: dict | None = None) -> BinaryIO:
     return _open_read(fs, path)
 
 
-def as_lcprep_error(url: str, exc: Exception) -> LcprepError:
+_UNANSWERED = {
+    "ReadTimeoutError", "ConnectTimeoutError", "FSTimeoutError", "ServerTimeoutError", "TimeoutError",
+    "EndpointConnectionError", "ConnectionClosedError", "ClientConnectorError", "ServerDisconnectedError",
+    "ClientOSError", "ConnectionRefusedError", "ConnectionResetError",
+}
+
+
+def as_lcprep_error(url: str, exc: BaseException) -> LcprepError:
+    """One line naming ``url`` for an error of any client library."""
     if isinstance(exc, LcprepError):
         return exc
     if isinstance(exc, FileNotFoundError):
         return MissingInputError(f"{url}: not found")
     if isinstance(exc, PermissionError):
         return RemoteError(f"{url}: permission denied ({exc})")
-    return RemoteError(f"{url}: {type(exc).__name__}: {exc}")
+    first = (str(exc).strip().splitlines() or [""])[0][:200]
+    if type(exc).__name__ in _UNANSWERED or isinstance(exc, TimeoutError | ConnectionError):
+        timeout, retries = io_limits()
+        return RemoteError(
+            f"{url}: the store did not answer ({type(exc).__name__}: {first}) within {timeout:g} s, "
+            f"{retries + 1} attempt(s) with backoff (set {IO_TIMEOUT_ENV}, {IO_RETRIES_ENV})"
+        )
+    return RemoteError(f"{url}: {type(exc).__name__}: {first}")
 
 
 def exists(url: str, storage_options: dict | None = None) -> bool:
