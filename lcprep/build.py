@@ -38,8 +38,8 @@ from lcprep.engine import Engine, make_engine
 from lcprep.errors import ConfigError, DriveError, LcprepError, MissingInputError
 from lcprep.format import manifest as mf
 from lcprep.format.sample import FLOW_CODECS, RGB_CODECS
+from lcprep.io.lock import LOCK_NAMES, out_lock
 from lcprep.io.store import LocalStore, Store, local_cache_for, open_store, remove_temp_files
-from lcprep.lock import LOCK_NAMES, out_lock
 from lcprep.pipeline.blobs import BlobReader, Entry
 from lcprep.pipeline.flow import default_params
 from lcprep.pipeline.pack import layout, pack, remove_markers

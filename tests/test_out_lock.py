@@ -17,8 +17,8 @@ from servers import s3_bucket, s3_server  # noqa: F401
 
 from lcprep.build import build
 from lcprep.config import BuildConfig
+from lcprep.io.lock import LEASE_OBJECT, LOCK_FILE, FolderLock, Holder, LeaseLock, OutLocked
 from lcprep.io.store import open_store
-from lcprep.lock import LEASE_OBJECT, LOCK_FILE, FolderLock, Holder, LeaseLock, OutLocked
 
 CFG = BuildConfig(scales=(3,), ttes=(10,), horizon=10, nlc_stride=10, size=32)
 ARGS = ["--roi", "x3", "--tte", "10", "--horizon", "10", "--nlc-stride", "10", "--size", "32"]
@@ -82,7 +82,7 @@ def test_a_killed_builds_lock_is_released_by_the_kernel(tmp_path):
     out = tmp_path / "out"
     code = (
         "import sys, os, time\n"
-        "from lcprep.lock import FolderLock\n"
+        "from lcprep.io.lock import FolderLock\n"
         "FolderLock(sys.argv[1]).acquire()\n"
         "print('held', flush=True)\n"
         "time.sleep(60)\n"

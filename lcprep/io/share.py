@@ -138,7 +138,7 @@ def _check_pins(src: Path, build: dict) -> None:
     if pins is None:
         return  # an older build: nothing pinned
     for name in build["datasets"]:
-        from lcprep.manifest import manifest_pin
+        from lcprep.format.manifest import manifest_pin
 
         pin = pins.get(name) if isinstance(pins, dict) else None
         got = manifest_pin((src / name / MANIFEST).read_bytes())
@@ -259,7 +259,7 @@ def pull_dataset(url: str, dest: str | os.PathLike, storage_options: dict | None
     dest = Path(dest)
     manifest, data = read_manifest(url, storage_options)
     if pin is not None and strict:
-        from lcprep.manifest import manifest_pin
+        from lcprep.format.manifest import manifest_pin
 
         got = manifest_pin(data)
         if got != {"bytes": pin.get("bytes"), "sha256": pin.get("sha256")}:
