@@ -134,17 +134,19 @@ def test_a_drive_with_info_errors_is_refused_in_one_line(clean, tmp_path):
     assert [f["drive"] for f in json.loads((out / "build.json").read_text())["failed_inputs"]] == ["r1d1"]
 
 
-@pytest.mark.parametrize("order", ["unordered", "outside-video"])
-def test_other_event_errors_are_refused_too(clean, tmp_path, order):
+def test_unordered_event_frames_are_refused_and_events_outside_the_video_warned(clean, tmp_path):
     root, _ = clean
     src, drive = _copy(root, tmp_path)
     lc = drive / DET / "lane_changes.txt"
-    bad = "-00001 000002 000004 000095 000090 000100 000000\n" if order == "unordered" else (
-        "-00001 000003 000003 000100 000110 000130 000000\n")
-    lc.write_text(lc.read_text() + bad)
+    good = lc.read_text()
+    lc.write_text(good + "-00001 000002 000004 000095 000090 000100 000000\n")  # fe < f0
     r = cli("build", str(src), "--out", str(tmp_path / "out"), *ARGS)
-    code = "event-frames-unordered" if order == "unordered" else "event-outside-video"
-    assert r.returncode == 2 and r.stderr.count("\n") == 1 and code in r.stderr, r.stderr
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "event-frames-unordered" in r.stderr, r.stderr
+    # An event past the video end (info: a warning): built, its windows skipped, the warning printed.
+    lc.write_text(good + "-00001 000003 000003 000100 000110 000130 000000\n")
+    r = cli("build", str(src), "--out", str(tmp_path / "out2"), *ARGS)
+    assert r.returncode == 0, r.stderr
+    assert [line for line in r.stderr.splitlines() if "event-outside-video" in line][0].startswith("lcprep: warning: r1d1")
 
 
 def test_a_one_pixel_image_named_as_the_video_is_a_clear_error(clean, tmp_path):

@@ -160,7 +160,7 @@ def test_consistency_problems_are_counted(tmp_path):
         "event-unknown-track": ("error", 1),
         "event-track-filtered": ("warning", 1),
         "event-outside-track": ("warning", 1),  # track 7 starts at frame 3
-        "event-outside-video": ("error", 1),
+        "event-outside-video": ("warning", 1),
         "detection-outside-video": ("warning", 1),
         "contour-outside-image": ("warning", 1),
         "empty-contour": ("warning", 1),
@@ -183,7 +183,7 @@ def test_frame_offset_moves_the_video_window(tmp_path):
     d = make_drive(tmp_path, lane_changes=lc_line(-1, 5, 3, 0, 8, 12, 1))
     assert "event-outside-video" not in _codes(open_drive(d))
     late = open_drive(d, frame_offset=-1)  # label frame 0 would be video frame -1
-    assert _codes(late)["event-outside-video"] == ("error", 1)
+    assert _codes(late)["event-outside-video"] == ("warning", 1)
     assert _codes(late)["detection-outside-video"] == ("warning", 1)
 
 

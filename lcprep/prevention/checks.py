@@ -87,9 +87,12 @@ def check_events(
             if not all(0 <= f + frame_offset < n_frames for f in (e.f0, e.fe, e.ff))
         ]
         if past:
+            # A warning, not an error: the planner skips each window of such an event that
+            # leaves the video (before-video-start / past-video-end, recorded in samples.jsonl),
+            # so the datasets stay right; a video cut shorter than its labels is common enough.
             problems.append(
                 Problem(
-                    "error",
+                    "warning",
                     "event-outside-video",
                     f"{len(past)} events have frames outside the video (video frames 0..{n_frames - 1}, "
                     f"label frame offset {frame_offset:+d}): "
