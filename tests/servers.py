@@ -4,6 +4,9 @@
   through s3fs with dummy keys and ``AWS_ENDPOINT_URL`` set for the session.
 - ``s3_bucket``: a fresh bucket per test, as ``s3://name``.
 - ``http_server``: a plain ``http.server`` serving a temporary folder on 127.0.0.1.
+- :class:`FaultyProxy`: a TCP proxy on 127.0.0.1 in front of another loopback server that, at
+  the N-th PUT request, stops answering (connections stay open, nothing comes back) or dies
+  (every connection closed, new ones refused): a stalled or killed object store.
 
 Also: :func:`write_tiny_dataset`, a few real samples packed per the dataset contract (shards,
 samples.jsonl, manifest.json, build.json) through lcprep.format.sample and lcprep.format.manifest, small enough
@@ -14,6 +17,7 @@ Use with ``from servers import http_server, s3_bucket, s3_server`` (fixtures by 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import itertools
@@ -107,6 +111,92 @@ def http_server(tmp_path: Path) -> Iterator[HttpServer]:
         server.shutdown()
         server.server_close()
         thread.join(timeout=5)
+
+
+class FaultyProxy:
+    """Forwards 127.0.0.1:port to 127.0.0.1:upstream until the ``fault_at``-th request that starts
+    with ``PUT``; that request is never forwarded, and from then on the proxy either holds every
+    connection open without a byte of answer (``mode="stall"``) or closes them all and stops
+    listening (``mode="die"``). Threads are daemons, every wait is bounded, ``close`` ends it all.
+    """
+
+    def __init__(self, upstream: int, fault_at: int = 1, mode: str = "stall"):
+        assert mode in ("stall", "die")
+        self.upstream, self.fault_at, self.mode = upstream, fault_at, mode
+        self.puts = 0
+        self.faulty = threading.Event()
+        self.closed = threading.Event()
+        self._lock = threading.Lock()
+        self._socks: list[socket.socket] = []
+        self._listener = socket.create_server(("127.0.0.1", 0))
+        self._listener.settimeout(0.05)
+        self.port = self._listener.getsockname()[1]
+        self.url = f"http://127.0.0.1:{self.port}"
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _keep(self, sock: socket.socket) -> None:
+        with self._lock:
+            self._socks.append(sock)
+
+    def _accept(self) -> None:
+        while not self.closed.is_set():
+            if self.faulty.is_set() and self.mode == "die":
+                self._listener.close()
+                return
+            try:
+                client, _ = self._listener.accept()
+            except (TimeoutError, OSError):
+                continue
+            self._keep(client)
+            if self.faulty.is_set():
+                continue  # stalled: accepted, never answered
+            upstream = socket.create_connection(("127.0.0.1", self.upstream), timeout=10)
+            self._keep(upstream)
+            threading.Thread(target=self._pipe, args=(client, upstream, True), daemon=True).start()
+            threading.Thread(target=self._pipe, args=(upstream, client, False), daemon=True).start()
+
+    def _pipe(self, src: socket.socket, dst: socket.socket, requests: bool) -> None:
+        try:
+            src.settimeout(0.1)
+        except OSError:
+            return  # closed by a fault already
+        while not self.closed.is_set():
+            if self.faulty.is_set():
+                if self.mode == "die":
+                    self._kill_all()
+                return  # stall: stop forwarding, keep the sockets open
+            try:
+                data = src.recv(65536)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            if not data:
+                return
+            if requests and data.startswith(b"PUT "):
+                with self._lock:
+                    self.puts += 1
+                    hit = self.puts >= self.fault_at
+                if hit:
+                    self.faulty.set()
+                    continue
+            try:
+                dst.sendall(data)
+            except OSError:
+                return
+
+    def _kill_all(self) -> None:
+        with self._lock:
+            socks, self._socks = self._socks, []
+        for sock in socks:
+            with contextlib.suppress(OSError):
+                sock.close()
+
+    def close(self) -> None:
+        self.closed.set()
+        self._kill_all()
+        with contextlib.suppress(OSError):
+            self._listener.close()
 
 
 # ----------------------------------------------------------------------------- tiny datasets

@@ -106,6 +106,20 @@ def _with_io_options(location: str, storage_options: dict | None) -> dict[str, A
     return options
 
 
+def _no_expect_continue(fs) -> None:
+    """Uploads without ``Expect: 100-continue``: botocore adds it to every PUT with a file body,
+    and aiohttp then waits for the store's "100 Continue" outside its read time-out, so a store
+    that stops answering hung a push forever. Without it the body is sent at once and the wait for
+    the answer is a read like any other (time-out, retry). The cost: a refused upload is refused
+    after its body was sent rather than before."""
+    try:
+        from botocore.handlers import add_expect_header
+
+        fs.s3.meta.events.unregister("before-call.s3", add_expect_header)  # fs.s3 makes the client, no request
+    except Exception:  # noqa: BLE001 - another s3fs or botocore: keep its behaviour, time-outs still apply elsewhere
+        pass
+
+
 def filesystem(location: str | os.PathLike, storage_options: dict | None = None):
     """(fsspec filesystem, path inside it) for a URL or a local path, with time-outs and retries
     (:func:`io_options`)."""
@@ -113,6 +127,7 @@ def filesystem(location: str | os.PathLike, storage_options: dict | None = None)
         fs, path = url_to_fs(str(location), **_with_io_options(str(location), storage_options))
         if type(fs).__name__ == "S3FileSystem":
             fs.retries = 1  # botocore retries (io_options); s3fs's loop on top would multiply them
+            _no_expect_continue(fs)
         return fs, path
     except (ImportError, ValueError) as exc:
         # fsspec raises ImportError for a scheme whose package (s3fs, gcsfs, aiohttp) is missing.
