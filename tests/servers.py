@@ -116,7 +116,8 @@ def http_server(tmp_path: Path) -> Iterator[HttpServer]:
 class FaultyProxy:
     """Forwards 127.0.0.1:port to 127.0.0.1:upstream until the ``fault_at``-th request that starts
     with ``PUT``; that request is never forwarded, and from then on the proxy either holds every
-    connection open without a byte of answer (``mode="stall"``) or closes them all and stops
+    connection open without a byte of answer (``mode="stall"``: requests are still read, and PUTs
+    counted in ``puts``, so a test can count the client's attempts) or closes them all and stops
     listening (``mode="die"``). Threads are daemons, every wait is bounded, ``close`` ends it all.
     """
 
@@ -148,14 +149,15 @@ class FaultyProxy:
             except (TimeoutError, OSError):
                 continue
             self._keep(client)
-            if self.faulty.is_set():
-                continue  # stalled: accepted, never answered
+            if self.faulty.is_set():  # stalled: accepted, read, never answered
+                threading.Thread(target=self._pipe, args=(client, None, True), daemon=True).start()
+                continue
             upstream = socket.create_connection(("127.0.0.1", self.upstream), timeout=10)
             self._keep(upstream)
             threading.Thread(target=self._pipe, args=(client, upstream, True), daemon=True).start()
             threading.Thread(target=self._pipe, args=(upstream, client, False), daemon=True).start()
 
-    def _pipe(self, src: socket.socket, dst: socket.socket, requests: bool) -> None:
+    def _pipe(self, src: socket.socket, dst: socket.socket | None, requests: bool) -> None:
         try:
             src.settimeout(0.1)
         except OSError:
@@ -164,7 +166,9 @@ class FaultyProxy:
             if self.faulty.is_set():
                 if self.mode == "die":
                     self._kill_all()
-                return  # stall: stop forwarding, keep the sockets open
+                    return
+                if not requests:
+                    return  # stall: no byte of answer ever again; the sockets stay open
             try:
                 data = src.recv(65536)
             except TimeoutError:
@@ -179,7 +183,8 @@ class FaultyProxy:
                     hit = self.puts >= self.fault_at
                 if hit:
                     self.faulty.set()
-                    continue
+            if self.faulty.is_set() or dst is None:
+                continue  # read and dropped
             try:
                 dst.sendall(data)
             except OSError:

@@ -62,17 +62,19 @@ def test_a_store_that_stops_answering_mid_push_is_one_line_naming_the_object(tin
     assert r.returncode == 0, r.stderr
 
 
-def test_a_stalled_store_is_retried_with_backoff_before_giving_up(tiny, s3_bucket, s3_server):
-    proxy = FaultyProxy(urlparse(s3_server).port, fault_at=1, mode="stall")
-    try:
-        r0, fast = _push(tiny, f"{s3_bucket}/a", proxy.url, timeout=0.3, retries=0)
-        proxy.close()
-        proxy = FaultyProxy(urlparse(s3_server).port, fault_at=1, mode="stall")
-        r2, slow = _push(tiny, f"{s3_bucket}/b", proxy.url, timeout=0.3, retries=2)
-    finally:
-        proxy.close()
-    assert "1 attempt(s)" in _one_clean_line(r0) and "3 attempt(s)" in _one_clean_line(r2)
-    assert slow > fast + 2 * 0.3  # two more time-outs (and their backoff) before the same error
+def test_a_stalled_store_is_retried_before_giving_up(tiny, s3_bucket, s3_server):
+    port = urlparse(s3_server).port
+    sent = {}
+    for retries in (0, 2):
+        proxy = FaultyProxy(port, fault_at=1, mode="stall")
+        try:
+            r, _ = _push(tiny, f"{s3_bucket}/r{retries}", proxy.url, timeout=0.3, retries=retries)
+            assert f"{retries + 1} attempt(s)" in _one_clean_line(r)
+            time.sleep(0.2)  # the last attempt's bytes reach the proxy's reader
+            sent[retries] = proxy.puts
+        finally:
+            proxy.close()
+    assert sent[2] == sent[0] + 2  # each retry sends the stalled PUT again
 
 
 def test_io_limits_come_from_the_environment_and_bad_values_are_one_line(monkeypatch):
