@@ -154,8 +154,9 @@ def load_drives(
     label file) is appended to it as ``(DriveFiles, root, error)`` instead of stopping the build.
 
     A drive with a problem that ``lcprep info`` calls an error (events on unknown tracks, event
-    frames out of order or outside the video) is refused like a malformed file (:func:`check_drive`):
-    its windows would be silently wrong or missing. Warnings go into the build's report.
+    frames out of order, a video too small to be one) is refused like a malformed file
+    (:func:`check_drive`): its windows would be silently wrong or missing. Warnings go into the
+    build's report (``drive_warnings``), which the CLI prints.
     """
     from lcprep import prevention
 
@@ -183,7 +184,7 @@ def check_drive(drive: Drive) -> None:
     if errors:
         listed = "; ".join(f"{p.code}: {p.message}" for p in errors)
         raise DriveError(
-            f"{drive.files.drive_dir}: {listed} (lcprep info lists the drive's problems; fix the label files, "
+            f"{drive.files.drive_dir}: {listed} (lcprep info lists the drive's problems; fix the drive's files, "
             "or pass --keep-going to build without this drive)"
         )
 
