@@ -25,7 +25,7 @@ Skip reasons: ``event-track-missing`` (event of a vehicle without a track), ``ca
 checked against ``drive.n_frames``), ``track-too-short`` (the track spans fewer frames than the
 horizon), ``outside-track`` (long enough, but the window runs past its first or last detection),
 ``gap`` (a run of missing detections longer than ``max_gap``). The extractor adds
-``unreadable-frame`` later.
+``unreadable-frame`` and ``roi-too-large`` later.
 """
 
 from __future__ import annotations
