@@ -34,6 +34,7 @@ from lcprep.config import BuildConfig, FlowConfig
 from lcprep.engine import Engine, make_engine
 from lcprep.errors import ConfigError, FormatError, IntegrityError, MissingInputError
 from lcprep.format import manifest as mf
+from lcprep.io.lock import LOCK_NAMES, FolderLock
 from lcprep.io.store import atomic_write, sync_dir
 from lcprep.pipeline.blobs import BlobReader
 from lcprep.pipeline.units import (
@@ -121,7 +122,7 @@ def _claim_out(out: Path, state: dict[str, Any]) -> bool:
         if old.get("inputs") != state["inputs"]:
             raise ConfigError(f"{out}: the inputs differ from those of the build's other tasks (drives or file contents)")
         state["chunk_frames"] = int(old.get("chunk_frames", state["chunk_frames"]))
-    elif out.exists() and any(p.name != WORK for p in out.iterdir()):
+    elif out.exists() and any(p.name != WORK and p.name not in LOCK_NAMES for p in out.iterdir()):
         raise ConfigError(f"{out} is not empty and holds no lcprep build; choose a new or empty --out folder")
     else:
         _write_json(path, state)
@@ -152,6 +153,17 @@ def run_task(
     drives = load_drives(sources, config)
     plans, _ = planner.plan_drives([s.drive for s in drives], config)
     state = _state(config, input_records(drives), chunk_frames)
+    # Tasks share OUT with each other, not with a build or a merge (lcprep.io.lock).
+    lock = FolderLock(out, shared=True)
+    lock.acquire()
+    try:
+        return _run_task(out, config, drives, plans, state, num_tasks, task_index, workers, engine, chunk_frames, run, t0)
+    finally:
+        lock.release()
+
+
+def _run_task(out, config, drives, plans, state, num_tasks, task_index, workers, engine, chunk_frames, run,
+              t0) -> TaskReport:
     report = TaskReport(out, task_index, num_tasks, 0, 0)
     if _claim_out(out, state):
         report.already_complete = True
@@ -224,9 +236,21 @@ def _read_parts(out: Path, fingerprint: str) -> list[dict[str, Any]]:
 
 
 def merge(out: str | Path) -> BuildReport:
-    """Pack the datasets of a split build once all its tasks are done; writes manifests, build.json."""
-    t0 = time.perf_counter()
+    """Pack the datasets of a split build once all its tasks are done; writes manifests, build.json.
+    Refused while a task (or a build) holds OUT."""
     out = Path(out)
+    lock = FolderLock(out)
+    if not out.is_dir():
+        raise MissingInputError(f"{out}: no split build here ({WORK}/{STATE} missing)")
+    lock.acquire()
+    try:
+        return _merge(out)
+    finally:
+        lock.release()
+
+
+def _merge(out: Path) -> BuildReport:
+    t0 = time.perf_counter()
     state_path = out / WORK / STATE
     if (out / mf.BUILD_JSON).exists() and not state_path.exists():
         done = mf.read_build_json(out)

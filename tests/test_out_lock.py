@@ -168,3 +168,50 @@ def test_build_to_a_url_held_by_another_build_is_refused(mini_root, s3_bucket):
     with pytest.raises(OutLocked, match="host elsewhere, pid 42"):
         build([mini_root], url, CFG, workers=1)
     assert store.names() == [LEASE_OBJECT]  # nothing else written
+
+
+# A split-build task paused once it holds OUT (shared), until the test lets it go.
+_PAUSED_TASK = """
+import sys, time
+from pathlib import Path
+import lcprep.merge as m
+gate = Path(sys.argv[1])
+claim = m._claim_out
+def paused(*args, **kwargs):
+    result = claim(*args, **kwargs)
+    (gate / "ready").touch()
+    deadline = time.monotonic() + 60
+    while not (gate / "go").exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return result
+m._claim_out = paused
+from lcprep.cli import main
+main(sys.argv[2:])
+"""
+
+
+def test_split_build_tasks_share_out_but_a_build_or_a_merge_is_refused_meanwhile(mini_root, tmp_path):
+    ref = tmp_path / "ref"
+    build([mini_root], ref, CFG, workers=1)
+    out = tmp_path / "out"
+    task = ["build", str(mini_root), "--out", str(out), *ARGS, "--workers", "1", "-q", "--num-tasks", "2"]
+    first = subprocess.Popen([sys.executable, "-c", _PAUSED_TASK, str(tmp_path), *task, "--task-index", "0"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (tmp_path / "ready").exists() and first.poll() is None:
+            time.sleep(0.01)
+        assert first.poll() is None, first.stderr.read()
+        r = cli(*task, "--task-index", "1")  # the other task runs beside it
+        assert r.returncode == 0, r.stderr
+        for argv in (["build", str(mini_root), "--out", str(out), *ARGS, "--workers", "1", "-q", "--overwrite"],
+                     ["merge", str(out)]):
+            r = cli(*argv)
+            assert r.returncode == 2 and r.stderr.count("\n") == 1 and "in use by another lcprep build" in r.stderr, r.stderr
+    finally:
+        (tmp_path / "go").touch()
+        _, err = first.communicate(timeout=120)
+    assert first.returncode == 0, err
+    r = cli("merge", str(out))
+    assert r.returncode == 0, r.stderr
+    assert tree(out) == tree(ref)  # the lock file went with the merge

@@ -96,16 +96,23 @@ class Holder:
 
 
 def _refusal(out: str, holder: Holder | None) -> OutLocked:
-    who = holder.describe() if holder is not None else "a process that has not written its name yet"
+    who = holder.describe() if holder is not None else "a process that has not written its name yet, or tasks of a split build"
     return OutLocked(f"{out} is in use by another lcprep build ({who}); wait for it to finish, or stop it and rerun with --resume")
 
 
 class FolderLock:
-    """``flock`` on ``OUT/.lcprep.lock``; the kernel releases it when the process ends."""
+    """``flock`` on ``OUT/.lcprep.lock``; the kernel releases it when the process ends.
 
-    def __init__(self, out: str | os.PathLike):
+    ``shared``: the tasks of a split build (``--num-tasks``) write one OUT together on purpose;
+    each holds the lock shared, so they run side by side while a build or a merge (exclusive)
+    is refused, and the other way round. A shared holder leaves the file in place (another task
+    may hold it); the merge, exclusive, removes it with the rest of ``.work``.
+    """
+
+    def __init__(self, out: str | os.PathLike, shared: bool = False):
         self.out = Path(out)
         self.path = self.out / LOCK_FILE
+        self.shared = shared
         self._fd: int | None = None
         self._made_out = False
 
@@ -124,7 +131,7 @@ class FolderLock:
         for _ in range(10):  # bounded: another build may remove the file between our open and lock
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
             try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(fd, (fcntl.LOCK_SH if self.shared else fcntl.LOCK_EX) | fcntl.LOCK_NB)
             except BlockingIOError:
                 data = os.pread(fd, 4096, 0)
                 os.close(fd)
@@ -140,8 +147,11 @@ class FolderLock:
             if not same:  # we locked a file its last holder had just removed: try the new one
                 os.close(fd)
                 continue
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, Holder.me().to_bytes(), 0)
+            if not self.shared:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, Holder.me().to_bytes(), 0)
+            elif os.fstat(fd).st_size == 0:
+                os.pwrite(fd, Holder.me().to_bytes(), 0)  # one task named; a garbled race names none
             self._fd = fd
             return
         raise OutLocked(f"{self.path}: could not take the lock (it keeps being replaced)")
@@ -149,8 +159,9 @@ class FolderLock:
     def release(self) -> None:
         if self._fd is None:
             return
-        with contextlib.suppress(FileNotFoundError):
-            self.path.unlink()  # while still held, so nobody locks the file we remove
+        if not self.shared:
+            with contextlib.suppress(FileNotFoundError):
+                self.path.unlink()  # while still held, so nobody locks the file we remove
         os.close(self._fd)
         self._fd = None
         self._forget_out()
@@ -158,7 +169,7 @@ class FolderLock:
     def _forget_out(self) -> None:
         # An OUT this lock created and nothing else wrote into goes again (a refused build, or
         # one that failed before writing, leaves nothing behind).
-        if self._made_out:
+        if self._made_out and not self.shared:
             with contextlib.suppress(OSError):
                 self.out.rmdir()
 
