@@ -6,14 +6,16 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: demo test lint bench clean
 
-$(STAMP): pyproject.toml
+# CONSTRAINTS pins this machine's torch (the CPU build of 2.13.0 lying on this disk); the package
+# itself asks only a range. On a GPU machine: install your CUDA torch into $(VENV) first, then
+# `make CONSTRAINTS=` keeps it (any torch in the [train] range is accepted, CPU or CUDA).
+CONSTRAINTS ?= constraints/cpu.txt
+
+$(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	# torch first, alone: pip then takes the CPU build of 2.13.0 and the project's pin
-	# (torch==2.13.0 in [train]) is already satisfied, so no multi-GB CUDA wheel is pulled.
-	$(BIN)/pip install --quiet 'torch==2.13.0'
-	$(BIN)/python -c "import torch, sys; sys.exit(0 if not torch.version.cuda else 'CUDA torch installed; expected the CPU build')"
-	$(BIN)/pip install --quiet -e '.[train,dev,ray]'
+	$(BIN)/pip install --quiet $(if $(CONSTRAINTS),-c $(CONSTRAINTS)) -e '.[train,dev,ray]'
+	$(BIN)/python -c "import torch; print('torch', torch.__version__, 'CUDA ' + torch.version.cuda if torch.version.cuda else 'CPU build')"
 	touch $(STAMP)
 
 demo: $(STAMP)
