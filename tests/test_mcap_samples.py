@@ -122,11 +122,28 @@ def test_every_sample_on_its_own_stretch(dataset, tmp_path: Path) -> None:
     for ann in c.topic("/sample/annotations"):
         assert ns(ann.value.timestamp) == ns(rgb[ann.log_time].value.timestamp) == ann.log_time
         assert all(ns(p.timestamp) == ann.log_time for p in ann.value.points)
-    md = [m for name, m in c.metadata if name == "lcprep.sample"]
+    md = [m for name, m in c.metadata if name.startswith("lcprep.sample/")]
     assert [m["key"] for m in md] == res.keys
+    names = [name for name, _ in c.metadata]
+    assert len(names) == len(set(names))  # each sample's record named by its key: no duplicate names
+    assert [n for n in names if n.startswith("lcprep.sample/")] == [f"lcprep.sample/{k}" for k in res.keys]
+    assert c.data_crc != 0  # data-section CRC written (and checked by read_mcap)
     assert json.loads(md[1]["start_time"]) == {"sec": 2, "nsec": 0}
     ds_md = dict(c.metadata)["lcprep.dataset"]
     assert ds_md["dataset"] == "roi-x3/tte-20" and ds_md["flow_colour_scale_px"] == "8.0"
+
+
+def test_data_section_crc_catches_a_change_outside_chunks(dataset, tmp_path: Path) -> None:
+    out = tmp_path / "samples.mcap"
+    export_samples(dataset, select(dataset, limit=2), out)
+    data = bytearray(out.read_bytes())
+    # Metadata records lie outside chunks: no chunk CRC covers them, the data-section CRC does.
+    at = data.index(b"lcprep.sample/") + len("lcprep.sample/")
+    data[at] ^= 0x01
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="data section CRC"):
+        read_mcap(bad)
 
 
 def test_label_messages(dataset, tmp_path: Path) -> None:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import struct
+import zlib
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +39,7 @@ class Contents:
     schemas: dict[str, tuple[str, str]] = field(default_factory=dict)  # topic -> (name, encoding)
     compression: set[str] = field(default_factory=set)
     metadata: list[tuple[str, dict[str, str]]] = field(default_factory=list)
+    data_crc: int = 0  # the DataEnd record's data-section CRC (checked when not 0)
 
     def topic(self, name: str) -> list[Message]:
         return [m for m in self.messages if m.topic == name]
@@ -45,13 +48,41 @@ class Contents:
         return {m.log_time: m for m in self.topic(name)}
 
 
+_MAGIC = b"\x89MCAP0\r\n"
+_FOOTER = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, summary_crc
+_DATA_END = 1 + 8 + 4  # opcode, length, data_section_crc
+_OP_DATA_END, _OP_FOOTER = 0x0F, 0x02
+
+
+def data_section_crc(path: str | Path) -> tuple[int, int]:
+    """(CRC recorded in the DataEnd record, CRC32 of the data section's bytes as they are).
+
+    The mcap reader checks chunk and summary CRCs but not this one, so it is recomputed here:
+    it covers every byte from the start of the file (leading magic included) up to the DataEnd
+    record, which sits just before the summary section (or the footer when there is no summary)."""
+    data = Path(path).read_bytes()
+    end = len(data) - len(_MAGIC) - _FOOTER
+    if data[: len(_MAGIC)] != _MAGIC or data[end] != _OP_FOOTER or data[-len(_MAGIC):] != _MAGIC:
+        raise ValueError(f"{path}: not a complete MCAP file (magic or footer missing)")
+    summary_start = struct.unpack_from("<Q", data, end + 9)[0]
+    data_end = (summary_start or end) - _DATA_END
+    if data_end < len(_MAGIC) or data[data_end] != _OP_DATA_END:
+        raise ValueError(f"{path}: no DataEnd record before the summary section")
+    recorded = struct.unpack_from("<I", data, data_end + 9)[0]
+    return recorded, zlib.crc32(data[:data_end]) & 0xFFFFFFFF
+
+
 def read_mcap(path: str | Path) -> Contents:
-    """Every message of the file, in log-time order, decoded; raises on any CRC mismatch."""
+    """Every message of the file, in log-time order, decoded; raises on any CRC mismatch
+    (chunks, summary, and the data section when the file records its CRC)."""
+    recorded, actual = data_section_crc(path)
+    if recorded and recorded != actual:
+        raise ValueError(f"{path}: data section CRC {actual:#010x} does not match the recorded {recorded:#010x}")
     with open(path, "rb") as f:
         reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory(), JsonDecoderFactory()])
         header = reader.get_header()
         summary = reader.get_summary()
-        out = Contents(library=header.library, profile=header.profile)
+        out = Contents(library=header.library, profile=header.profile, data_crc=recorded)
         if summary is not None:
             topics = {cid: ch.topic for cid, ch in summary.channels.items()}
             if summary.statistics is not None:

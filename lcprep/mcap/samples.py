@@ -43,6 +43,9 @@ class SamplesExport:
     counts: dict[str, int] = field(default_factory=dict)
 
 
+SAMPLE_METADATA_PREFIX = "lcprep.sample/"
+
+
 def class_name(label: int) -> str:
     return CLASS_NAMES[label] if 0 <= label < len(CLASS_NAMES) else str(label)
 
@@ -113,7 +116,9 @@ def write_sample(out: McapFile, sample: Sample, index: int, start_ns: int, shard
                 frame_id), ns)
         out.json(LABEL_TOPIC, schemas.LABEL_SCHEMA, _label_record(sample, index, j, period_ns), ns)
     end_ns = start_ns + (n - 1) * period_ns
-    out.metadata("lcprep.sample", schemas.drop_none({
+    # One metadata record per sample, named by its key (unique in the file, so tools that index
+    # metadata by name keep every sample); the prefix keeps them apart from lcprep.dataset.
+    out.metadata(f"{SAMPLE_METADATA_PREFIX}{sample.key}", schemas.drop_none({
         "key": sample.key, "index": str(index), "shard": shard,
         "start_time": schemas.time_dict(start_ns), "end_time": schemas.time_dict(end_ns),
         "class_name": class_name(sample.label), "label": str(sample.label), "tte": m.get("tte"),

@@ -39,7 +39,10 @@ class McapFile:
     def __enter__(self) -> McapFile:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fh = open(self._tmp, "wb")  # noqa: SIM115 - closed in __exit__
-        self._writer = Writer(self._fh, chunk_size=self._chunk_size, compression=CompressionType.ZSTD)
+        # Data-section CRC on (the library leaves it 0 by default): a reader can check the whole
+        # data section, not only each chunk, and CRC-checking tools report no unchecked section.
+        self._writer = Writer(self._fh, chunk_size=self._chunk_size, compression=CompressionType.ZSTD,
+                              enable_crcs=True, enable_data_crcs=True)
         self._writer.start(profile="", library=LIBRARY)
         return self
 
