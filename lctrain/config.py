@@ -10,7 +10,7 @@ from .bundle import MODELS, ModelConfig, PretrainedSpec
 from .transforms import InputSpec
 
 # Fields that may change on --resume without changing what the run computes.
-RESUME_MAY_CHANGE = frozenset({"dataset", "out", "epochs", "device", "resume", "progress", "cache"})
+RESUME_MAY_CHANGE = frozenset({"dataset", "out", "epochs", "device", "resume", "progress", "cache", "tensorboard"})
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,7 @@ class FitConfig:
     resume: bool = False
     progress: bool = True
     cache: str | None = None  # where shards of a dataset URL are fetched to (None: a temp folder)
+    tensorboard: bool = False  # also log each epoch's scalars to OUT/tensorboard/
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:

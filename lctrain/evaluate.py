@@ -13,7 +13,7 @@ from tqdm import tqdm
 from lcprep.errors import ConfigError, IntegrityError
 
 from . import checkpoint, report
-from .bundle import build_parts, fused_probs, part_logits
+from .bundle import build_parts, fused_probs, part_logits, part_loss
 from .config import FitConfig
 from .data import ShardStream, batches_per_epoch, make_loader
 from .distributed import Dist, all_sum
@@ -54,7 +54,6 @@ def _transform(cfg: FitConfig):
     return ModelInputs(cfg.input_spec(train=False))
 
 
-@torch.no_grad()
 def confusion(
     parts: dict[str, nn.Module],
     stream: ShardStream | None,
@@ -66,7 +65,25 @@ def confusion(
     desc: str = "eval",
 ) -> np.ndarray:
     """Confusion matrix of the fused prediction over the split, summed over ranks."""
+    return confusion_and_loss(parts, stream, workers, cfg, device, d, n_classes, desc)[0]
+
+
+@torch.no_grad()
+def confusion_and_loss(
+    parts: dict[str, nn.Module],
+    stream: ShardStream | None,
+    workers: int,
+    cfg: FitConfig,
+    device: torch.device,
+    d: Dist,
+    n_classes: int,
+    desc: str = "eval",
+    loss_weight: torch.Tensor | None = None,
+) -> tuple[np.ndarray, float]:
+    """The confusion matrix of the fused prediction and the mean loss per sample (the training
+    loss: every part's loss summed, with ``loss_weight`` as in training), summed over ranks."""
     cm = torch.zeros((n_classes, n_classes), dtype=torch.int64)
+    sums = torch.zeros(2, dtype=torch.float64)  # loss * samples, samples
     if stream is not None:
         for m in parts.values():
             m.eval()
@@ -75,13 +92,20 @@ def confusion(
         bar = tqdm(loader, total=total, desc=desc, leave=False, disable=not (cfg.progress and d.is_main))
         for batch in bar:
             batch = to_device(batch, device)
+            labels = batch["label"]
             logits: list[torch.Tensor] = []
             with autocast(device, cfg.amp):
                 for name, m in parts.items():
-                    logits += part_logits(name, m, batch)
+                    out = part_logits(name, m, batch)
+                    sums[0] += float(part_loss(name, out, labels, loss_weight)) * labels.shape[0]
+                    logits += out
+            sums[1] += labels.shape[0]
             pred = fused_probs(logits).argmax(dim=1).cpu().numpy()
-            cm += torch.from_numpy(confusion_matrix(batch["label"].cpu().numpy(), pred, n_classes))
-    return all_sum(cm.to(device if d.enabled and device.type == "cuda" else "cpu"), d).cpu().numpy()
+            cm += torch.from_numpy(confusion_matrix(labels.cpu().numpy(), pred, n_classes))
+    where = device if d.enabled and device.type == "cuda" else "cpu"
+    cm = all_sum(cm.to(where), d).cpu().numpy()
+    sums = all_sum(sums.to(where), d).cpu()
+    return cm, float(sums[0] / max(float(sums[1]), 1.0))
 
 
 def parts_from_checkpoint(state: dict, device: torch.device) -> tuple[FitConfig, dict[str, nn.Module]]:
@@ -101,7 +125,7 @@ def parts_from_checkpoint(state: dict, device: torch.device) -> tuple[FitConfig,
 def evaluate_checkpoint(
     ckpt: str | Path,
     dataset: str,
-    out: str | Path,
+    out: str | Path | None = None,
     split: str = "val",
     device: str = "auto",
     workers: int = 2,
@@ -109,7 +133,9 @@ def evaluate_checkpoint(
     progress: bool = True,
     cache: str | None = None,
 ) -> dict:
-    """`lctrain eval`: the fit report (metrics, majority baseline, confusion PNG) for any dataset."""
+    """`lctrain eval`: the fit report (metrics, majority baseline, confusion PNG) for any dataset.
+
+    ``out`` None writes to ``default_eval_dir`` (``eval-<dataset>-<split>/`` beside the checkpoint)."""
     from .train import resolve_device
 
     dev = resolve_device(device)
@@ -128,5 +154,12 @@ def evaluate_checkpoint(
         cm, classes, state.get("train_counts") or info.counts("train") or info.counts(split), cfg,
         dataset=info, split=split, checkpoint=str(ckpt), epoch=int(state["epoch"]),
     )
-    report.write(rep, out)
+    report.write(rep, out if out is not None else default_eval_dir(ckpt, info.name, split))
     return rep
+
+
+def default_eval_dir(ckpt: str | Path, dataset_name: str, split: str) -> Path:
+    """``RUN/eval-roi-x3-tte-20-val`` for ``RUN/best.pt``: beside the run's own report, one folder
+    per (dataset, split), so evaluating several datasets never overwrites the run's report.json."""
+    safe = "".join(c if c.isalnum() or c in "-_." else "-" for c in dataset_name).strip("-.") or "dataset"
+    return Path(ckpt).parent / f"eval-{safe}-{split}"

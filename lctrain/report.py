@@ -1,11 +1,14 @@
 """Reports: report.json, the printed table, a confusion-matrix PNG and a training-curve PNG.
 
-PNGs are drawn with OpenCV (already a dependency) so no plotting library is needed.
+The PNGs are drawn with matplotlib (in the ``[train]`` extra, imported only when drawing); without
+it the JSON files are still written and a warning says what is missing.
 """
 
 from __future__ import annotations
 
+import io
 import json
+import logging
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -13,7 +16,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from lcprep.shards import atomic_write
+
 from .metrics import majority_baseline, summarise
+
+log = logging.getLogger(__name__)
 
 FORMAT = "lctrain-report"
 
@@ -48,32 +55,38 @@ def versions() -> dict[str, str]:
 
     from lcprep._version import __version__
 
-    return {"lctrain": __version__, "torch": torch.__version__, "numpy": np.__version__,
-            "opencv": cv2.__version__, "python": platform.python_version()}
+    out = {"lctrain": __version__, "torch": torch.__version__, "numpy": np.__version__,
+           "opencv": cv2.__version__, "python": platform.python_version()}
+    if plots_available():
+        import matplotlib
+
+        out["matplotlib"] = matplotlib.__version__
+    return out
 
 
 def write_json(obj, path: str | Path) -> None:
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    data = (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode()
+    atomic_write(path, lambda f: f.write(data))
 
 
-def write_png(img: np.ndarray, path: str | Path) -> None:
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise OSError(f"cannot encode {path}")
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(buf.tobytes())
-    os.replace(tmp, path)
+def write_png(png: bytes, path: str | Path) -> None:
+    atomic_write(path, lambda f: f.write(png))
 
 
 def write(rep: dict, out: str | Path) -> None:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_json(rep, out / "report.json")
-    write_png(confusion_png(np.asarray(rep["metrics"]["confusion_matrix"]), rep["classes"]), out / "confusion.png")
+    if plots_available():
+        title = f"{rep['model']} on {rep['dataset']} [{rep['split']}], epoch {rep['epoch']}"
+        write_png(confusion_png(np.asarray(rep["metrics"]["confusion_matrix"]), rep["classes"], title),
+                  out / "confusion.png")
+    else:
+        warn_no_plots()
+
+
+def warn_no_plots() -> None:
+    log.warning("matplotlib is not installed: no confusion.png / curves.png (pip install 'lcprep[train]')")
 
 
 def format_table(rep: dict) -> str:
@@ -94,63 +107,99 @@ def format_table(rep: dict) -> str:
     return "\n".join(lines)
 
 
-def _text(img, s, org, scale=0.5, color=(0, 0, 0), thick=1):
-    cv2.putText(img, s, org, cv2.FONT_HERSHEY_SIMPLEX, scale, color, thick, cv2.LINE_AA)
+# -- pictures (matplotlib, an optional dependency of the [train] extra) ---------------------------
+
+def _figure(width_in: float, height_in: float):
+    """A matplotlib Figure on the Agg canvas, without pyplot (no global state, no display)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width_in, height_in), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
 
 
-def confusion_png(cm: np.ndarray, classes: Sequence[str], cell: int = 90) -> np.ndarray:
-    """Row-normalised heat map (white -> blue) with counts and row percentages in each cell."""
+def _png_bytes(fig) -> bytes:
+    buf = io.BytesIO()
+    # No Software/timestamp chunks: the same history gives the same bytes (same matplotlib).
+    fig.savefig(buf, format="png", metadata={"Software": None})
+    return buf.getvalue()
+
+
+def plots_available() -> bool:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def confusion_png(cm: np.ndarray, classes: Sequence[str], title: str | None = None) -> bytes:
+    """PNG of the row-normalised confusion matrix: colour = share of the true class, each cell
+    labelled with its count and row percentage, true classes down, predicted across."""
+    cm = np.asarray(cm)
     k = len(classes)
-    margin = 80
-    img = np.full((margin + k * cell + 30, margin + k * cell + 20, 3), 255, np.uint8)
     rows = cm.sum(axis=1, keepdims=True)
     frac = np.divide(cm, rows, out=np.zeros(cm.shape, float), where=rows > 0)
+    side = 1.5 + 0.9 * k
+    fig = _figure(side + 1.6, side)
+    ax = fig.add_subplot()
+    im = ax.imshow(frac, cmap="Blues", vmin=0.0, vmax=1.0)
     for i in range(k):
         for j in range(k):
-            v = frac[i, j]
-            color = (255, int(255 - 180 * v), int(255 - 220 * v))  # BGR
-            x0, y0 = margin + j * cell, margin + i * cell
-            cv2.rectangle(img, (x0, y0), (x0 + cell, y0 + cell), color, -1)
-            cv2.rectangle(img, (x0, y0), (x0 + cell, y0 + cell), (120, 120, 120), 1)
-            ink = (255, 255, 255) if v > 0.55 else (0, 0, 0)
-            _text(img, str(int(cm[i, j])), (x0 + 10, y0 + cell // 2 - 4), 0.6, ink, 2)
-            _text(img, f"{v * 100:.0f}%", (x0 + 10, y0 + cell // 2 + 22), 0.5, ink)
-        _text(img, classes[i], (10, margin + i * cell + cell // 2 + 5), 0.55)
-        _text(img, classes[i], (margin + i * cell + 20, margin - 12), 0.55)
-    _text(img, "true \\ predicted", (8, 22), 0.5)
-    _text(img, "rows: true class", (margin, margin + k * cell + 20), 0.45, (90, 90, 90))
-    return img
+            ink = "white" if frac[i, j] > 0.55 else "black"
+            ax.text(j, i, f"{int(cm[i, j])}\n{frac[i, j] * 100:.0f}%", ha="center", va="center", color=ink, fontsize=10)
+    ax.set_xticks(range(k), labels=list(classes))
+    ax.set_yticks(range(k), labels=[f"{c} ({int(n)})" for c, n in zip(classes, rows[:, 0], strict=True)])
+    ax.set_xlabel("predicted class")
+    ax.set_ylabel("true class (samples)")
+    ax.set_title(title or "confusion matrix (rows sum to 100 %)", fontsize=10)
+    fig.colorbar(im, ax=ax, shrink=0.8, label="share of the true class")
+    return _png_bytes(fig)
 
 
-def curves_png(history: Sequence[dict], width: int = 640, height: int = 360) -> np.ndarray:
-    """Training loss (left axis scale) and validation macro-F1 / balanced accuracy (0..1) per epoch."""
-    img = np.full((height, width, 3), 255, np.uint8)
-    left, r, t, b = 60, 20, 30, 50
-    cv2.rectangle(img, (left, t), (width - r, height - b), (0, 0, 0), 1)
-    epochs = [h["epoch"] for h in history]
-    if not epochs:
-        return img
-    e0, e1 = min(epochs), max(max(epochs), min(epochs) + 1)
+def _series(history: Sequence[dict], part: str, key: str) -> list[float | None]:
+    return [(h.get(part) or {}).get(key) for h in history]
 
-    def px(e, v, vmax):
-        x = left + (e - e0) / (e1 - e0) * (width - left - r)
-        y = height - b - (v / vmax if vmax > 0 else 0) * (height - t - b)
-        return int(round(x)), int(round(y))
 
-    losses = [h["train"]["loss"] for h in history]
-    lmax = max(losses) * 1.1 if losses and max(losses) > 0 else 1.0
-    series = [("train loss", losses, lmax, (200, 60, 0))]
-    for key, name, color in (("macro_f1", "val macro-F1", (0, 140, 0)), ("balanced_accuracy", "val bal. acc.", (0, 0, 200))):
-        vals = [h["val"][key] if h.get("val") else None for h in history]
-        if any(v is not None for v in vals):
-            series.append((name, vals, 1.0, color))
-    for i, (name, vals, vmax, color) in enumerate(series):
-        pts = [px(e, v, vmax) for e, v in zip(epochs, vals, strict=True) if v is not None]
-        for p, q in zip(pts, pts[1:], strict=False):
-            cv2.line(img, p, q, color, 2, cv2.LINE_AA)
-        for p in pts:
-            cv2.circle(img, p, 3, color, -1)
-        _text(img, name, (left + 10 + 170 * i, 20), 0.45, color)
-    _text(img, f"epoch {e0}..{max(epochs)}", (left, height - 18), 0.45)
-    _text(img, f"loss max {lmax:.3g}; scores 0..1", (width // 2, height - 18), 0.45, (90, 90, 90))
-    return img
+def curves_png(history: Sequence[dict]) -> bytes:
+    """PNG of the training curves per epoch, one panel each for loss (train, val), accuracy
+    (train, val, val balanced accuracy) and macro-F1 (train, val); the best epoch (highest val
+    macro-F1, as best.pt) is marked. Train scores come from the training pass (augmented, with
+    dropout), val scores from the evaluation of the fused prediction."""
+    from matplotlib.ticker import MaxNLocator
+
+    epochs = [int(h["epoch"]) for h in history]
+    fig = _figure(12.0, 3.6)
+    axes = fig.subplots(1, 3)
+    panels = (
+        ("loss", "loss per sample", [("train", "loss", "train"), ("val", "loss", "val")], None),
+        ("accuracy", "accuracy", [("train", "accuracy", "train"), ("val", "accuracy", "val"),
+                                  ("val", "balanced_accuracy", "val balanced")], (0.0, 1.02)),
+        ("macro-F1", "macro-F1", [("train", "macro_f1", "train"), ("val", "macro_f1", "val")], (0.0, 1.02)),
+    )
+    styles = {"train": ("tab:blue", "-", "o"), "val": ("tab:orange", "-", "s"), "val balanced": ("tab:green", "--", "^")}
+    f1 = _series(history, "val", "macro_f1")
+    best = epochs[max((i for i, v in enumerate(f1) if v is not None), key=lambda i: f1[i])] if any(
+        v is not None for v in f1) else None
+    for ax, (title, ylabel, lines, ylim) in zip(axes, panels, strict=True):
+        for part, key, label in lines:
+            pts = [(e, v) for e, v in zip(epochs, _series(history, part, key), strict=True) if v is not None]
+            if pts:
+                color, ls, marker = styles[label]
+                ax.plot([e for e, _ in pts], [v for _, v in pts], color=color, linestyle=ls, marker=marker,
+                        markersize=4, label=label)
+        if best is not None:
+            ax.axvline(best, color="grey", linestyle=":", linewidth=1, label=f"best (epoch {best})")
+        ax.set_title(title)
+        ax.set_xlabel("epoch")
+        ax.set_ylabel(ylabel)
+        if ylim:
+            ax.set_ylim(*ylim)
+        else:
+            ax.set_ylim(bottom=0)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.grid(True, alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+    return _png_bytes(fig)

@@ -13,6 +13,7 @@ same weights as an uninterrupted run (same device, same --workers and number of 
 from __future__ import annotations
 
 import json
+import logging
 import os
 import random
 import sys
@@ -26,15 +27,17 @@ from tqdm import tqdm
 
 from lcprep.errors import ConfigError, IntegrityError
 
-from . import checkpoint, report
+from . import checkpoint, report, tblog
 from .bundle import build_parts, fused_probs, load_weights, part_logits, part_loss
 from .config import FitConfig, resume_conflicts
 from .data import ShardStream, batches_per_epoch, make_loader
 from .distributed import Dist, all_sum, barrier, setup, teardown
-from .evaluate import autocast, confusion, eval_stream, to_device
+from .evaluate import autocast, confusion, confusion_and_loss, eval_stream, to_device
 from .manifest import DatasetInfo, load_verified
 from .metrics import confusion_matrix, summarise
 from .transforms import ModelInputs
+
+log = logging.getLogger(__name__)
 
 
 def resolve_device(name: str) -> torch.device:
@@ -203,11 +206,11 @@ class Trainer:
     def validate(self) -> dict | None:
         if self.val_stream is None and not self.info.has_split("val"):
             return None
-        cm = confusion(self.parts, self.val_stream, self.val_workers, self.cfg, self.device, self.d,
-                       len(self.classes), desc="val")
+        cm, loss = confusion_and_loss(self.parts, self.val_stream, self.val_workers, self.cfg, self.device,
+                                      self.d, len(self.classes), desc="val", loss_weight=self.loss_weight)
         s = summarise(cm, self.classes)
         return {key: s[key] for key in ("samples", "accuracy", "balanced_accuracy", "macro_f1")} | {
-            "confusion_matrix": s["confusion_matrix"]
+            "loss": loss, "confusion_matrix": s["confusion_matrix"]
         }
 
 
@@ -226,6 +229,8 @@ def fit(cfg: FitConfig) -> dict:
 
 def _fit(cfg: FitConfig, device: torch.device, d: Dist) -> dict:
     out = Path(cfg.out)
+    if cfg.tensorboard:
+        tblog.require()
     info = load_verified(cfg.dataset, cfg.cache)
     if not info.has_split("train"):
         raise ConfigError(f"{cfg.dataset}: the manifest lists no training samples")
@@ -246,7 +251,17 @@ def _fit(cfg: FitConfig, device: torch.device, d: Dist) -> dict:
     if saved is not None:
         trainer.restore(saved)
         if trainer.start_epoch >= cfg.epochs and d.is_main:
-            print(f"lctrain: {last} already finished epoch {trainer.start_epoch}; raise --epochs to train more", file=sys.stderr)
+            log.warning("%s already finished epoch %d; raise --epochs to train more", last, trainer.start_epoch)
+    tb = tblog.open_writer(out) if cfg.tensorboard and d.is_main else None
+    try:
+        _epochs(cfg, trainer, d, out, last, tb)
+    finally:
+        if tb is not None:
+            tb.close()
+    return final_report(cfg, info, device, d, out)
+
+
+def _epochs(cfg: FitConfig, trainer: Trainer, d: Dist, out: Path, last: Path, tb) -> None:
     for epoch in range(trainer.start_epoch, cfg.epochs):
         record = {"epoch": epoch + 1, "train": trainer.train_epoch(epoch), "val": trainer.validate(),
                   "lr": cfg.lr}
@@ -261,14 +276,16 @@ def _fit(cfg: FitConfig, device: torch.device, d: Dist) -> dict:
             if improved:
                 checkpoint.keep_as(last, out / "best.pt")
             _write_history(trainer.history, out / "metrics.jsonl")
-            report.write_png(report.curves_png(trainer.history), out / "curves.png")
+            if report.plots_available():
+                report.write_png(report.curves_png(trainer.history), out / "curves.png")
             v = record["val"]
             msg = f"epoch {epoch + 1}: train loss {record['train']['loss']:.4f}"
             if v:
                 msg += f", val acc {v['accuracy']:.3f} bal.acc {v['balanced_accuracy']:.3f} macro-F1 {v['macro_f1']:.3f}"
-            print(msg + (" (best)" if improved else ""), file=sys.stderr)
+            log.info(msg + (" (best)" if improved else ""))
+            if tb is not None:
+                tblog.log_epoch(tb, record)
         barrier(d)
-    return final_report(cfg, info, device, d, out)
 
 
 def final_report(cfg: FitConfig, info: DatasetInfo, device: torch.device, d: Dist, out: Path) -> dict:

@@ -13,6 +13,7 @@ import click
 
 from lcprep._version import __version__
 from lcprep.errors import LcprepError
+from lcprep.logs import options as log_options
 
 # command name -> module under lcprep.cli
 COMMANDS: dict[str, str] = {
@@ -66,6 +67,7 @@ class LazyGroup(click.Group):
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="lcprep")
+@log_options("lcprep")
 def cli() -> None:
     """Turn PREVENTION drives into verified WebDataset shards of lane-change samples.
 
@@ -80,16 +82,22 @@ def cli() -> None:
 def run_cli(group: click.Group, prog_name: str, argv: list[str] | None = None) -> None:
     """Run a click group so that user errors become one line on stderr and a non-zero exit.
 
-    LcprepError -> its exit code (2), OSError -> 1, interrupt -> 130; never a traceback. Shared by
-    the ``lcprep`` and ``lctrain`` entry points.
+    LcprepError -> its exit code (2), OSError -> 1, interrupt -> 130; never a traceback. click's
+    usage errors (a bad option value, a missing argument) get the same ``PROG: error: ...`` line.
+    Shared by the ``lcprep`` and ``lctrain`` entry points.
     """
     try:
         rv = group.main(args=argv, prog_name=prog_name, standalone_mode=False)
     except click.exceptions.Abort:
         click.echo(f"{prog_name}: aborted", err=True)
         sys.exit(130)
+    except click.UsageError as exc:
+        # Same one-line form as lcprep's own errors, with where to read more.
+        hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
+        click.echo(f"{prog_name}: error: {exc.format_message()}{hint}", err=True)
+        sys.exit(exc.exit_code)
     except click.ClickException as exc:
-        exc.show()
+        click.echo(f"{prog_name}: error: {exc.format_message()}", err=True)
         sys.exit(exc.exit_code)
     except LcprepError as exc:
         click.echo(f"{prog_name}: error: {exc}", err=True)

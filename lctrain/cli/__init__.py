@@ -12,6 +12,7 @@ import click
 
 from lcprep._version import __version__
 from lcprep.cli import run_cli
+from lcprep.logs import options as log_options
 
 # modules under lctrain.cli, one command each, in --help order
 COMMANDS: tuple[str, ...] = ("fit", "evaluate")
@@ -19,13 +20,15 @@ COMMANDS: tuple[str, ...] = ("fit", "evaluate")
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="lctrain")
+@log_options("lctrain")
 def cli() -> None:
     """Train and evaluate the paper's lane-change models on lcprep shards.
 
     \b
     Example:
       lctrain fit demo/shards/roi-x3/tte-20 --model disjoint --epochs 2 --out runs/demo
-      lctrain eval runs/demo/best.pt demo/shards/roi-x3/tte-20 --out runs/demo/eval
+      lctrain eval runs/demo/best.pt demo/shards/roi-x3/tte-20
+      torchrun --nproc-per-node 2 -m lctrain fit demo/shards/roi-x3/tte-20 --out runs/ddp
     """
 
 

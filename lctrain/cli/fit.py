@@ -21,34 +21,36 @@ def _layers(ctx, param, value: str) -> tuple[int, ...]:
 @click.argument("dataset")
 @click.option("--model", type=click.Choice(MODELS), default="disjoint", show_default=True,
               help="disjoint two-stream CNN-M, ST multiplier ResNet-50, or one stream alone.")
-@click.option("--horizon", type=int, default=20, show_default=True, help="Observation horizon: the last N frames of each stored window.")
-@click.option("--epochs", type=int, default=10, show_default=True)
-@click.option("--batch-size", type=int, default=16, show_default=True)
-@click.option("--lr", type=float, default=1e-2, show_default=True)
-@click.option("--optimizer", type=click.Choice(["sgd", "adamw"]), default="sgd", show_default=True)
-@click.option("--weight-decay", type=float, default=5e-4, show_default=True)
+@click.option("--horizon", type=click.IntRange(min=2), default=20, show_default=True, help="Observation horizon: the last N frames of each stored window.")
+@click.option("--epochs", type=click.IntRange(min=1), default=10, show_default=True, help="Passes over the training split.")
+@click.option("--batch-size", type=click.IntRange(min=1), default=16, show_default=True, help="Samples per optimiser step, per process.")
+@click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=1e-2, show_default=True, help="Learning rate (constant).")
+@click.option("--optimizer", type=click.Choice(["sgd", "adamw"]), default="sgd", show_default=True, help="sgd: momentum 0.9; adamw: decoupled weight decay.")
+@click.option("--weight-decay", type=click.FloatRange(min=0), default=5e-4, show_default=True, help="L2 weight decay (0 = none).")
 @click.option("--device", default="auto", show_default=True, help="auto (CUDA if present), cpu, cuda, cuda:N.")
-@click.option("--workers", type=int, default=2, show_default=True, help="DataLoader workers per process (each reads whole shards).")
+@click.option("--workers", type=click.IntRange(min=0), default=2, show_default=True, help="DataLoader workers per process (each reads whole shards).")
 @click.option("--out", required=True, help="Run folder: checkpoints, metrics.jsonl, report.json, PNGs.")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last.pt.")
 @click.option("--class-weights", type=click.Choice(["none", "auto"]), default="none", show_default=True,
               help="auto: inverse class frequency of the training split in the loss.")
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--width", type=float, default=1.0, show_default=True, help="Scale every layer's width (1.0 = the paper's nets).")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seeds weights, sample order, augmentation and dropout.")
+@click.option("--width", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True, help="Scale every layer's width (1.0 = the paper's nets).")
 @click.option("--resnet-layers", default="3,4,6,3", show_default=True, callback=_layers, help="Units per ResNet stage (multiplier).")
-@click.option("--flow-fields", type=int, default=10, show_default=True, help="L: flow fields per stack (2L channels).")
-@click.option("--frames", type=int, default=5, show_default=True, help="T: frames per clip for the multiplier net.")
-@click.option("--dropout", type=float, default=0.5, show_default=True)
+@click.option("--flow-fields", type=click.IntRange(min=1), default=10, show_default=True, help="L: flow fields per stack (2L channels).")
+@click.option("--frames", type=click.IntRange(min=1), default=5, show_default=True, help="T: frames per clip for the multiplier net.")
+@click.option("--dropout", type=click.FloatRange(min=0, max=1, max_open=True), default=0.5, show_default=True, help="Dropout probability before the classifiers, in [0, 1).")
 @click.option("--spatial-frame", type=click.Choice(["last", "random"]), default="last", show_default=True,
               help="Spatial stream frame while training (evaluation always uses the last).")
-@click.option("--flow-scale", type=float, default=1.0, show_default=True, help="Divide mean-subtracted flow (pixels) by this.")
+@click.option("--flow-scale", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True, help="Divide mean-subtracted flow (pixels) by this.")
 @click.option("--no-augment", is_flag=True, help="Disable random crop/scale and flip.")
-@click.option("--shuffle-buffer", type=int, default=64, show_default=True, help="Encoded samples held per reader for shuffling.")
+@click.option("--shuffle-buffer", type=click.IntRange(min=1), default=64, show_default=True, help="Encoded samples held per reader for shuffling (1 = shards shuffled, samples not).")
 @click.option("--pretrained-rgb", type=click.Path(dir_okay=False), help="torchvision-style ResNet-50 state_dict for the appearance stream.")
 @click.option("--pretrained-flow", type=click.Path(dir_okay=False), help="ResNet-50 state_dict with a 2L-channel conv1 for the motion stream.")
 @click.option("--flow-from-rgb", is_flag=True, help="Cross-modality init: motion conv1 = mean of the RGB conv1 filters, replicated.")
 @click.option("--no-amp", is_flag=True, help="Full precision on CUDA (AMP is never used on CPU).")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
+@click.option("--tensorboard", is_flag=True,
+              help="Also log each epoch's scalars to OUT/tensorboard/ (needs: pip install 'lcprep[tensorboard]').")
 @click.option("--cache", type=click.Path(file_okay=False), default=None,
               help="For a dataset URL (s3://, https://): fetch shards here, kept between runs (default: a temp folder).")
 def command(dataset, **opts) -> None:
@@ -72,6 +74,6 @@ def command(dataset, **opts) -> None:
         flow_scale=opts["flow_scale"], augment=not opts["no_augment"], shuffle_buffer=opts["shuffle_buffer"],
         pretrained_rgb=opts["pretrained_rgb"], pretrained_flow=opts["pretrained_flow"],
         flow_from_rgb=opts["flow_from_rgb"], amp=not opts["no_amp"], resume=opts["resume"],
-        progress=not opts["quiet"], cache=opts["cache"],
+        progress=not opts["quiet"], cache=opts["cache"], tensorboard=opts["tensorboard"],
     )
     fit(cfg)
