@@ -55,6 +55,8 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=8, help="Epochs of the example run.")
     args = ap.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="lcprep-docimg-"))
+    for sub in ("one", "many", "run"):  # a rerun with the same --work starts from scratch
+        shutil.rmtree(work / sub, ignore_errors=True)
     work.mkdir(parents=True, exist_ok=True)
     args.out.mkdir(parents=True, exist_ok=True)
     try:
@@ -74,7 +76,6 @@ def main() -> None:
         run("-m", "lcprep", "build", str(many / "drives"), "--out", str(many / "shards"), "--roi", "x3", "--tte", "20",
             "--horizon", "20", "-q")
         runs = work / "run"
-        shutil.rmtree(runs, ignore_errors=True)
         run("-m", "lctrain", "fit", str(many / "shards" / "roi-x3" / "tte-20"), "--model", "disjoint",
             "--width", "0.25", "--epochs", str(args.epochs), "--optimizer", "adamw", "--lr", "1e-3",
             "--class-weights", "auto", "--device", "cpu", "--workers", "2", "--quiet", "--out", str(runs))

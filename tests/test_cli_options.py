@@ -81,3 +81,12 @@ def test_log_level_routes_library_diagnostics(capsys):
     err = capsys.readouterr().err
     assert "hidden" not in err and "lctrain: warning: shown" in err and "lctrain: debug: lctrain.test: detail" in err
     configure("lctrain", logging.INFO)
+
+
+@pytest.mark.parametrize("main", [lcprep_main, lctrain_main])
+def test_group_help_lists_every_command_without_cuts(main, capsys, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "80")
+    main(["--help"])  # returns (exit 0) without SystemExit
+    out = capsys.readouterr().out
+    commands = out.split("Commands:", 1)[1].strip().splitlines()
+    assert commands and all("..." not in line and "…" not in line for line in commands), out

@@ -36,7 +36,7 @@ SHORT_HELP: dict[str, str] = {
     "verify": "Recheck a dataset against its manifest and schemas.",
     "stats": "Print the class / split / scale table of a dataset.",
     "export-mcap": "Export a drive or dataset samples to MCAP for Foxglove.",
-    "preview": "Write a contact-sheet PNG of one sample.",
+    "preview": "Write a PNG of one sample (contact sheet) or one drive frame.",
     "push": "Copy a built dataset to an object store or web server.",
     "pull": "Copy a dataset from a URL to a local folder.",
     "merge": "Join the manifests of a statically split build.",
@@ -62,7 +62,12 @@ class LazyGroup(click.Group):
         if module is None:
             return None
         attr = "command" if COMMANDS[name] != "share" else name.replace("-", "_")
-        return getattr(module, attr)
+        cmd = getattr(module, attr)
+        # `lcprep --help` lists these one-liners; click would otherwise cut each docstring's
+        # first sentence with "..." at the terminal width.
+        if cmd.short_help is None and name in SHORT_HELP:
+            cmd.short_help = SHORT_HELP[name]
+        return cmd
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

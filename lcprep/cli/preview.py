@@ -17,7 +17,7 @@ Examples:
 """
 
 
-@click.command(epilog=EPILOG, short_help="Write a contact-sheet PNG of one sample.")
+@click.command(epilog=EPILOG, short_help="Write a PNG of one sample (contact sheet) or one drive frame.")
 @click.argument("source", type=click.Path(path_type=Path))
 @click.argument("key", required=False)
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),

@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 
 
-@click.command("eval")
+@click.command("eval", short_help="Evaluate a checkpoint on a split of a dataset.")
 @click.argument("checkpoint", type=click.Path(dir_okay=False))
 @click.argument("dataset")
 @click.option("--out", default=None, type=click.Path(file_okay=False),

@@ -17,7 +17,7 @@ def _layers(ctx, param, value: str) -> tuple[int, ...]:
     return layers
 
 
-@click.command("fit")
+@click.command("fit", short_help="Train a model on a dataset.")
 @click.argument("dataset")
 @click.option("--model", type=click.Choice(MODELS), default="disjoint", show_default=True,
               help="disjoint two-stream CNN-M, ST multiplier ResNet-50, or one stream alone.")
