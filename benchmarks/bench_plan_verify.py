@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from lcprep.config import BuildConfig  # noqa: E402
 from lcprep.format import manifest as mf  # noqa: E402
-from lcprep.format.sample import decode_sample, encode_sample, quantise_flow  # noqa: E402
+from lcprep.format.sample import NO_EVENT, decode_sample, encode_sample, quantise_flow  # noqa: E402
 from lcprep.pipeline.plan import plan_drive  # noqa: E402
 from lcprep.pipeline.windows import sample_key  # noqa: E402
 from lcprep.prevention.model import CLASS_NAMES, Drive, DriveFiles, LaneChange, Track  # noqa: E402
@@ -103,9 +103,9 @@ def write_dataset(d: Path, n: int, per_shard: int = 64) -> None:
                     "source": {"drive": "r1d1", "record": 1, "drive_index": 1, "video": "v.mp4"},
                     "track_id": i, "category": 3, "label": 0, "class_name": CLASS_NAMES[0], "tte": 20,
                     "horizon": N, "first_frame": 100 + i - N + 1, "last_frame": 100 + i,
-                    "frames_to_event": None, "event": None, "split": "train", "roi_scale": 3, "size": S,
+                    "frames_to_event": -1, "event": dict(NO_EVENT), "split": "train", "roi_scale": 3, "size": S,
                     "boxes": [[1.0, 2.0, 3.0, 4.0]] * N, "roi_boxes": [[0.0, 0.0, 9.0, 9.0]] * N,
-                    "padding_fraction": [0.0] * N, "interpolated_frames": [], "n_frames": N,
+                    "padding_fraction": [0.0] * N, "interpolated": [False] * N, "n_frames": N,
                     "flow": {"algorithm": "farneback", "params": dict(cfg.flow.params), "bound": 20.0,
                              "clipped_fraction": 0.0},
                     "codecs": mf.codecs_record(cfg), "jitter": 0,

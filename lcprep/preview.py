@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from lcprep.flowviz import DEFAULT_MAX_MAGNITUDE, colour_wheel, flow_to_rgb
-from lcprep.format.sample import Sample
+from lcprep.format.sample import Sample, event_of, frames_to_event_of
 from lcprep.mcap.overlay import LANE_CHANGE, VEHICLE, DriveOverlays, Overlay, sample_overlay
 from lcprep.prevention.model import CLASS_NAMES, Drive
 
@@ -114,8 +114,8 @@ def sample_sheet(
     flow_grid = _grid(flow_tiles, columns, tile, gap)
     width = rgb_grid.shape[1]
 
-    fte = m.get("frames_to_event")
-    ev = m.get("event") or {}
+    fte = frames_to_event_of(m)
+    ev = event_of(m) or {}
     lines = [
         f"{sample.key}",
         f"class {label_name}   TTE {m.get('tte')}   frames to event "

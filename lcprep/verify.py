@@ -21,7 +21,7 @@ from typing import Any
 
 from lcprep.errors import LcprepError, MissingInputError
 from lcprep.format import manifest as mf
-from lcprep.format.sample import decode_sample
+from lcprep.format.sample import NO_FRAMES_TO_EVENT, decode_sample, event_of
 from lcprep.format.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_errors
 from lcprep.prevention.model import CLASS_NAMES, NLC
 
@@ -184,11 +184,11 @@ def _agree(key, sample, meta, shard, manifest, row, report) -> None:
     bound = manifest.get("flow", {}).get("bound")
     if meta.get("flow", {}).get("bound") != bound:
         report(key, f"json flow bound {meta.get('flow', {}).get('bound')!r}, manifest says {bound!r}")
-    event, fte = meta.get("event"), meta.get("frames_to_event")
-    if label == NLC and (event is not None or fte is not None):
-        report(key, "an NLC sample carries an event / frames_to_event")
+    event, fte = event_of(meta), meta.get("frames_to_event")
+    if label == NLC and (event is not None or fte != NO_FRAMES_TO_EVENT):
+        report(key, "an NLC sample carries an event / frames_to_event (expected event type 0, frames_to_event -1)")
     if label != NLC:
-        if not isinstance(event, dict):
+        if event is None:
             report(key, "a lane-change sample has no event")
         elif isinstance(last, int) and fte != event.get("fe", 0) - last:
             report(key, f"frames_to_event {fte} is not event fe {event.get('fe')} - last_frame {last}")

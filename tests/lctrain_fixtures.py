@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import webdataset as wds
 
-from lcprep.format.sample import encode_sample, quantise_flow
+from lcprep.format.sample import NO_EVENT, encode_sample, quantise_flow
 
 CLASSES = ["NLC", "LLC", "RLC"]
 BOUND = 20.0
@@ -51,16 +51,16 @@ def pattern(label: int, n_frames: int, size: int, rng: np.random.Generator, nois
 def sample_meta(key: str, label: int, split: str, n_frames: int, size: int, last: int, tte: int = 20) -> dict:
     first = last - n_frames + 1
     box = [40.0, 40.0, 80.0, 80.0]
-    event = None if label == 0 else {"type": 2 + label, "type_name": CLASSES[label], "f0": last, "fe": last + tte,
+    event = NO_EVENT if label == 0 else {"type": 2 + label, "type_name": CLASSES[label], "f0": last, "fe": last + tte,
                                      "ff": last + tte + 10, "blinker": 0, "id_l": 0}
     return {
         "key": key, "lcprep_version": "test", "source": {"drive": "r1d1", "record": 1, "drive_index": 1,
                                                          "video": "video_camera1.mp4"},
         "track_id": int(key.split("-v")[1][:6]), "category": 3, "label": label, "class_name": CLASSES[label],
         "tte": tte, "horizon": n_frames, "first_frame": first, "last_frame": last,
-        "frames_to_event": None if label == 0 else tte, "event": event, "split": split, "roi_scale": 3,
+        "frames_to_event": -1 if label == 0 else tte, "event": event, "split": split, "roi_scale": 3,
         "size": size, "boxes": [box] * n_frames, "roi_boxes": [[0.0, 0.0, 120.0, 120.0]] * n_frames,
-        "padding_fraction": [0.0] * n_frames, "interpolated_frames": [], "n_frames": n_frames,
+        "padding_fraction": [0.0] * n_frames, "interpolated": [False] * n_frames, "n_frames": n_frames,
         "flow": {"algorithm": "farneback", "params": {}, "bound": BOUND, "clipped_fraction": 0.0},
         "codecs": {"rgb": "jpg", "flow": "npy"}, "jitter": 0,  # informational only
     }

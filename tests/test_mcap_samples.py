@@ -12,7 +12,7 @@ import pytest
 
 from lcprep.errors import ConfigError, MissingInputError
 from lcprep.flowviz import flow_to_rgb
-from lcprep.format.sample import decode_sample, encode_sample, quantise_flow
+from lcprep.format.sample import NO_EVENT, decode_sample, encode_sample, quantise_flow
 from lcprep.mcap.dataset import open_dataset, select
 from lcprep.mcap.readback import read_mcap
 from lcprep.mcap.samples import export_samples
@@ -42,10 +42,10 @@ def meta_for(key: str, label: int, split: str, event: dict | None) -> dict:
         "class_name": ["NLC", "LLC", "RLC"][label], "tte": 20, "horizon": N,
         "source": {"drive": "r1d1", "record": 1, "drive_index": 1, "video": "video_camera1.mp4"},
         "first_frame": last - N + 1, "last_frame": last,
-        "frames_to_event": None if event is None else event["fe"] - last, "event": event,
+        "frames_to_event": -1 if event is None else event["fe"] - last, "event": event or NO_EVENT,
         "split": split, "roi_scale": 3, "size": S, "boxes": [list(BOX)] * N,
         "roi_boxes": [list(roi.box)] * N, "padding_fraction": [0.0] * N,
-        "interpolated_frames": [27], "n_frames": N,
+        "interpolated": [f == 27 for f in range(last - N + 1, last + 1)], "n_frames": N,
         "flow": {"algorithm": "farneback", "params": {}, "bound": BOUND, "clipped_fraction": 0.0},
         "codecs": {}, "jitter": 0,
     }

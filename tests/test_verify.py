@@ -16,7 +16,7 @@ from click.testing import CliRunner
 from lcprep.cli import cli
 from lcprep.config import BuildConfig
 from lcprep.format import manifest as mf
-from lcprep.format.sample import encode_sample, quantise_flow
+from lcprep.format.sample import NO_EVENT, encode_sample, quantise_flow
 from lcprep.pipeline.windows import Skipped, sample_key
 from lcprep.prevention.model import CLASS_NAMES
 from lcprep.verify import verify
@@ -41,8 +41,8 @@ def sample_meta(key: str, label: int, split: str, track: int, last: int, tte: in
         "horizon": N,
         "first_frame": first,
         "last_frame": last,
-        "frames_to_event": None if fe is None else fe - last,
-        "event": None if fe is None else {
+        "frames_to_event": -1 if fe is None else fe - last,
+        "event": NO_EVENT if fe is None else {
             "type": 2 + label, "type_name": "left-lc" if label == 1 else "right-lc",
             "f0": fe - 10, "fe": fe, "ff": fe + 10, "blinker": 1, "id_l": -1,
         },
@@ -52,7 +52,7 @@ def sample_meta(key: str, label: int, split: str, track: int, last: int, tte: in
         "boxes": [[10.0 + i, 20.0, 50.0 + i, 60.0] for i in range(N)],
         "roi_boxes": [[-30.0 + i, -20.0, 90.0 + i, 100.0] for i in range(N)],
         "padding_fraction": [0.2] * N,
-        "interpolated_frames": [],
+        "interpolated": [False] * N,
         "n_frames": N,
         "flow": {"algorithm": "farneback", "params": dict(CONFIG.flow.params), "bound": CONFIG.flow.bound,
                  "clipped_fraction": 0.0},

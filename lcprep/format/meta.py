@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 from lcprep._version import __version__
 from lcprep.config import BuildConfig
 from lcprep.format.manifest import codecs_record
+from lcprep.format.sample import NO_EVENT, NO_FRAMES_TO_EVENT
 from lcprep.prevention.model import CLASS_NAMES, EVENT_TYPES, DriveFiles
 
 if TYPE_CHECKING:  # the extractor's output type, for the signature only
@@ -28,7 +29,7 @@ def sample_meta(
     """The sample json (schemas/sample.schema.json) of one extracted clip. ``event_ids``:
     (track, fe, type, id_l) of the drive's events, for the event's lane id."""
     w = ex.window
-    event = None
+    event = dict(NO_EVENT)  # typed json: an NLC sample carries "no event", never null
     if w.event_fe is not None:
         id_l = next(
             (e[3] for e in event_ids if e[0] == w.track_id and e[1] == w.event_fe and e[2] == w.event_type),
@@ -44,6 +45,7 @@ def sample_meta(
             "id_l": int(id_l),
         }
     n = len(w.frames)
+    interpolated = {int(f) for f in w.interpolated}
     return {
         "key": w.key,
         "lcprep_version": __version__,
@@ -61,7 +63,7 @@ def sample_meta(
         "horizon": n,
         "first_frame": int(w.first),
         "last_frame": int(w.last),
-        "frames_to_event": w.frames_to_event,
+        "frames_to_event": NO_FRAMES_TO_EVENT if w.frames_to_event is None else int(w.frames_to_event),
         "event": event,
         "split": w.split,
         "roi_scale": int(ex.scale),
@@ -69,13 +71,13 @@ def sample_meta(
         "boxes": [[float(v) for v in b] for b in w.boxes],
         "roi_boxes": [list(r.box) for r in ex.rois],
         "padding_fraction": [float(p) for p in ex.padding],
-        "interpolated_frames": [int(f) for f in w.interpolated],
+        "interpolated": [int(f) in interpolated for f in w.frames],
         "n_frames": n,
         "flow": {
             "algorithm": cfg.flow.algorithm,
             "params": dict(cfg.flow.params),
             "bound": float(cfg.flow.bound),
-            "clipped_fraction": clipped_fraction,
+            "clipped_fraction": float(clipped_fraction),
         },
         "codecs": codecs_record(cfg),
         "jitter": int(w.jitter),

@@ -197,3 +197,32 @@ def _member_exact(raw: dict[str, Any], name: str) -> bytes:
     if value is None:
         raise ValueError(f"sample {raw.get('__key__')!r} has no {name} member")
     return bytes(value)
+
+
+# -- typed metadata ------------------------------------------------------------------------------
+# Every json field has one JSON type in every sample, so column-typed readers (Hugging Face
+# `datasets`, Arrow, pandas) infer the same schema from any sample: an NLC sample carries
+# NO_EVENT and frames_to_event -1 instead of nulls, and the interpolated frames are a per-frame
+# boolean list (never an empty list, whose element type cannot be inferred). The helpers below
+# turn these back into None / frame lists for code that wants them.
+NO_EVENT: dict[str, Any] = {"type": 0, "type_name": "none", "f0": -1, "fe": -1, "ff": -1, "blinker": 0, "id_l": -1}
+NO_FRAMES_TO_EVENT = -1
+
+
+def event_of(meta: dict[str, Any]) -> dict[str, Any] | None:
+    """The sample's lane-change event, or None for an NLC sample (type 0)."""
+    ev = meta.get("event")
+    return ev if isinstance(ev, dict) and ev.get("type", 0) != 0 else None
+
+
+def frames_to_event_of(meta: dict[str, Any]) -> int | None:
+    """Frames from the window's last frame to the event frame, or None for an NLC sample."""
+    fte = meta.get("frames_to_event")
+    return fte if isinstance(fte, int) and fte >= 0 else None
+
+
+def interpolated_frames_of(meta: dict[str, Any]) -> list[int]:
+    """Label frames whose box was interpolated over a detection gap."""
+    mask = meta.get("interpolated") or []
+    first = int(meta.get("first_frame", 0))
+    return [first + i for i, v in enumerate(mask) if v]

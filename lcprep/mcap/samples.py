@@ -18,7 +18,13 @@ from tqdm import tqdm
 from lcprep._version import __version__
 from lcprep.errors import FormatError
 from lcprep.flowviz import DEFAULT_MAX_MAGNITUDE, flow_to_rgb
-from lcprep.format.sample import Sample, decode_sample
+from lcprep.format.sample import (
+    Sample,
+    decode_sample,
+    event_of,
+    frames_to_event_of,
+    interpolated_frames_of,
+)
 from lcprep.mcap import schemas
 from lcprep.mcap.dataset import Dataset, Entry, iter_raw
 from lcprep.mcap.overlay import LANE_CHANGE, VEHICLE, sample_overlay
@@ -52,26 +58,26 @@ def class_name(label: int) -> str:
 
 def caption(sample: Sample) -> str:
     m = sample.meta
-    fte = m.get("frames_to_event")
+    fte = frames_to_event_of(m)
     return f"{class_name(sample.label)} tte={m.get('tte')}" + ("" if fte is None else f" fte={fte}")
 
 
 def _label_record(sample: Sample, index: int, step: int, period_ns: int) -> dict[str, Any]:
     m = sample.meta
     frame = int(m["first_frame"]) + step
-    event = m.get("event") or None
+    event = event_of(m)
     here = None if event is None else int(event["fe"]) - frame
     pad = m.get("padding_fraction") or []
     return schemas.drop_none({
         "key": sample.key, "sample_index": index, "label": sample.label,
         "class_name": class_name(sample.label), "tte": m.get("tte"),
-        "frames_to_event": m.get("frames_to_event"), "frame": frame, "step": step,
+        "frames_to_event": frames_to_event_of(m), "frame": frame, "step": step,
         "frames_to_event_here": here,
         "time_to_event_s": None if here is None else here * period_ns / SECOND,
         "drive": (m.get("source") or {}).get("drive"), "track_id": m.get("track_id"),
         "split": m.get("split"), "roi_scale": m.get("roi_scale"),
         "padding_fraction": float(pad[step]) if step < len(pad) else None,
-        "interpolated": frame in set(m.get("interpolated_frames") or ()),
+        "interpolated": frame in set(interpolated_frames_of(m)),
         "event_type": None if event is None else event.get("type_name"),
         "source_time": schemas.time_dict(frame * period_ns),
     })
@@ -99,7 +105,7 @@ def write_sample(out: McapFile, sample: Sample, index: int, start_ns: int, shard
     text = caption(sample)
     size = int(m.get("size", sample.rgb.shape[1]))
     frame_id = f"roi_{sample.key}"
-    fte = m.get("frames_to_event")
+    fte = frames_to_event_of(m)
     out.proto(EVENTS_TOPIC, schemas.log(
         start_ns, f"sample {sample.key}: {text} drive {(m.get('source') or {}).get('drive')} track "
         f"{m.get('track_id')} frames {m['first_frame']}..{m['last_frame']} split {m.get('split')}",
@@ -125,7 +131,7 @@ def write_sample(out: McapFile, sample: Sample, index: int, start_ns: int, shard
         "frames_to_event": fte, "drive": (m.get("source") or {}).get("drive"),
         "track_id": m.get("track_id"), "first_frame": m.get("first_frame"),
         "last_frame": m.get("last_frame"), "split": m.get("split"), "roi_scale": m.get("roi_scale"),
-        "size": m.get("size"), "event": m.get("event"), "source": m.get("source"),
+        "size": m.get("size"), "event": event_of(m), "source": m.get("source"),
     }))
     return end_ns
 
