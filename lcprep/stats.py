@@ -19,6 +19,7 @@ def dataset_record(manifest: Mapping[str, Any]) -> dict[str, Any]:
         "tte": manifest["tte"],
         "splits": {
             s: {"samples": v["samples"], "shards": v.get("shards"), "classes": dict(v["classes"])}
+            | ({"pattern": v["pattern"]} if v.get("pattern") else {})
             for s, v in manifest["splits"].items()
         },
         "skipped": dict(manifest["skipped"]),
@@ -65,4 +66,14 @@ def render(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 
 
 def format_table(records: Sequence[Mapping[str, Any]]) -> str:
-    return render(*table(records))
+    return render(*table(records)) + patterns_text(records)
+
+
+def patterns_text(records: Sequence[Mapping[str, Any]]) -> str:
+    """The shards of each split as the brace pattern WebDataset users paste, one line per dataset."""
+    lines = []
+    for rec in records:
+        parts = [f"{s}: {rec['splits'][s]['pattern']}" for s in mf.SPLITS if rec["splits"].get(s, {}).get("pattern")]
+        if parts:
+            lines.append(f"  {rec['dataset']}/  " + "  ".join(parts))
+    return ("\nshards (brace patterns, relative to each dataset folder):\n" + "\n".join(lines)) if lines else ""

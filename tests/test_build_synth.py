@@ -30,6 +30,18 @@ def test_verify_and_stats_pass(built_dataset):
     assert v.returncode == 0, v.stdout + v.stderr
     s = subprocess.run([sys.executable, "-m", "lcprep", "stats", str(built_dataset)], capture_output=True, text=True)
     assert s.returncode == 0 and "roi-x3/tte-20" in s.stdout
+    manifest = json.loads((built_dataset / "roi-x3" / "tte-20" / "manifest.json").read_text())
+    for split, info in manifest["splits"].items():
+        assert f"{split}: {info['pattern']}" in s.stdout  # the brace pattern, printed as pasted
+
+
+def test_each_split_has_the_brace_pattern_of_its_shards(built_dataset):
+    from braceexpand import braceexpand
+
+    manifest = json.loads((built_dataset / "roi-x3" / "tte-20" / "manifest.json").read_text())
+    for split, info in manifest["splits"].items():
+        files = [s["file"] for s in manifest["shards"] if s["split"] == split]
+        assert list(braceexpand(info["pattern"])) == files and len(files) == info["shards"] > 1
 
 
 def test_stock_webdataset_reads_every_sample(built_dataset):

@@ -314,6 +314,9 @@ def build_manifest(
                 f"{sum(classes[s].values())} written"
             )
         splits[s] = {"samples": n, "shards": len(mine), "classes": classes[s]}
+        pattern = brace_pattern([sh.file for sh in mine])
+        if pattern is not None:  # what WebDataset users paste: train-{000000..000007}.tar
+            splits[s]["pattern"] = pattern
     names = [sh.file for sh in shards]
     if len(set(names)) != len(names):
         raise IntegrityError(f"{dataset_name(scale, tte)}: a shard is listed twice")
