@@ -6,6 +6,7 @@ from __future__ import annotations
 import click
 import pytest
 
+from lcprep.cli import cli as lcprep_cli
 from lcprep.cli import main as lcprep_main
 from lctrain.cli import cli as lctrain_cli
 from lctrain.cli import main as lctrain_main
@@ -17,7 +18,7 @@ def _commands(group: click.Group):
         yield name, group.get_command(ctx, name)
 
 
-GROUPS = {"lctrain": lctrain_cli}
+GROUPS = {"lctrain": lctrain_cli, "lcprep": lcprep_cli}
 
 
 @pytest.mark.parametrize("prog", list(GROUPS))
@@ -52,6 +53,34 @@ def test_lctrain_bad_values_are_one_line(argv, expect, capsys):
     err = capsys.readouterr().err
     assert exc.value.code == 2 and len(err.strip().splitlines()) == 1, err
     assert err.startswith("lctrain: error: ") and expect in err and "--help" in err
+
+
+@pytest.mark.parametrize("argv, expect", [
+    (["build", "SRC", "--out", "O", "--workers", "-4"], "'--workers' / '-j': -4 is not in the range x>=0"),
+    (["build", "SRC", "--out", "O", "--max-gap", "-1"], "'--max-gap': -1 is not in the range x>=0"),
+    (["build", "SRC", "--out", "O", "--val-fraction", "1.5"], "'--val-fraction': 1.5 is not in the range 0.0<=x<=1.0"),
+    (["build", "SRC", "--out", "O", "--jpeg-quality", "0"], "'--jpeg-quality': 0 is not in the range 1<=x<=100"),
+    (["preview", "DS", "KEY", "--out", "x.png", "--tile", "4"], "'--tile': 4 is not in the range x>=8"),
+    (["export-mcap", "DS", "--out", "x.mcap", "--limit", "0"], "'--limit': 0 is not in the range x>=1"),
+])
+def test_lcprep_bad_values_are_one_line(argv, expect, capsys):
+    with pytest.raises(SystemExit) as exc:
+        lcprep_main(argv)
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and len(err.strip().splitlines()) == 1, err
+    assert err.startswith("lcprep: error: ") and expect in err
+
+
+def test_library_config_errors_name_the_flag():
+    from lcprep.config import BuildConfig
+    from lcprep.errors import ConfigError
+    from lcprep.pipeline.plan import check_config
+
+    with pytest.raises(ConfigError) as exc:
+        check_config(BuildConfig(max_gap=-1, nlc_stride=0, val_fraction=2.0))
+    msg = str(exc.value)
+    assert "--max-gap" in msg and "--nlc-stride" in msg and "--val-fraction" in msg
+    assert "max_gap" not in msg and "nlc_stride" not in msg
 
 
 def test_both_clis_share_one_error_style(capsys, tmp_path):

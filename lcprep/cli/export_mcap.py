@@ -37,18 +37,18 @@ def _keys(values: tuple[str, ...]) -> list[str]:
 @click.argument("source", type=click.Path(path_type=Path))
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="MCAP file to write (appears only when complete).")
-@click.option("--start", type=int, help="Drive: first label frame (default: first of the video).")
-@click.option("--end", type=int, help="Drive: last label frame, inclusive (default: last).")
+@click.option("--start", type=click.IntRange(min=0), help="Drive: first label frame (default: first of the video).")
+@click.option("--end", type=click.IntRange(min=0), help="Drive: last label frame, inclusive (default: last).")
 @click.option("--roi", "roi", default="x3", show_default=True,
               help="Drive: ROI scale drawn around each vehicle.")
 @click.option("--clock", type=click.Choice(CLOCKS), default="auto", show_default=True,
               help="Drive: log times from the frame index at 10 Hz, or the camera log's t_0.")
-@click.option("--frame-offset", type=int, default=0, show_default=True,
+@click.option("--frame-offset", type=click.IntRange(-100_000, 100_000), default=0, show_default=True,
               help="Drive: video frame = label frame + offset.")
 @click.option("--keys", multiple=True, help="Dataset: sample keys (repeat, or comma-separated).")
-@click.option("--limit", type=int, help="Dataset: the first N samples (in key order).")
+@click.option("--limit", type=click.IntRange(min=1), help="Dataset: the first N samples (in key order).")
 @click.option("--class", "class_name", help="Dataset: only samples of this class (NLC/LLC/RLC).")
-@click.option("--flow-scale", type=float, default=DEFAULT_MAX_MAGNITUDE, show_default=True,
+@click.option("--flow-scale", type=click.FloatRange(min=0.0, min_open=True), default=DEFAULT_MAX_MAGNITUDE, show_default=True,
               help="Dataset: flow magnitude (px/frame) shown at full brightness, for every frame.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def command(source: Path, out: Path, start, end, roi, clock, frame_offset, keys, limit, class_name,

@@ -17,7 +17,7 @@ from lcprep.prevention.summary import format_summary, summarize
 @click.option("--json", "as_json", is_flag=True, help="Print one stable JSON document.")
 @click.option(
     "--frame-offset",
-    type=int,
+    type=click.IntRange(-100_000, 100_000),
     default=0,
     show_default=True,
     help="Video frame = label frame + offset.",

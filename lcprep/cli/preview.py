@@ -22,13 +22,13 @@ Examples:
 @click.argument("key", required=False)
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="PNG file to write.")
-@click.option("--frame", type=int, help="Drive: the label frame to draw.")
+@click.option("--frame", type=click.IntRange(min=0), help="Drive: the label frame to draw.")
 @click.option("--roi", "roi", default="x3", show_default=True, help="Drive: ROI scale drawn.")
-@click.option("--frame-offset", type=int, default=0, show_default=True,
+@click.option("--frame-offset", type=click.IntRange(-100_000, 100_000), default=0, show_default=True,
               help="Drive: video frame = label frame + offset.")
-@click.option("--columns", type=int, default=10, show_default=True, help="Sample: tiles per row.")
-@click.option("--tile", type=int, help="Sample: tile side in pixels (default: the stored size).")
-@click.option("--flow-scale", type=float, default=DEFAULT_MAX_MAGNITUDE, show_default=True,
+@click.option("--columns", type=click.IntRange(min=1), default=10, show_default=True, help="Sample: tiles per row.")
+@click.option("--tile", type=click.IntRange(min=8), help="Sample: tile side in pixels (default: the stored size).")
+@click.option("--flow-scale", type=click.FloatRange(min=0.0, min_open=True), default=DEFAULT_MAX_MAGNITUDE, show_default=True,
               help="Sample: flow magnitude (px/frame) shown at full brightness.")
 def command(source: Path, key, out: Path, frame, roi, frame_offset, columns, tile, flow_scale) -> None:
     """Draw KEY of the dataset SOURCE (RGB frames over their flow, with a header), or, when SOURCE

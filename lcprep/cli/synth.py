@@ -17,7 +17,7 @@ from lcprep.prevention.model import LLC_TYPE, RLC_TYPE
               help="Drives per record (DRIVE1..D).")
 @click.option("--frames", type=click.IntRange(min=1), default=400, show_default=True,
               help="Frames per drive (10 fps).")
-@click.option("--seed", type=int, default=0, show_default=True,
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Same seed and options give byte-identical files.")
 @click.option("--raw", is_flag=True,
               help="Also write the toolkit layout: video_camera1.raw (8-bit BayerBG) and "

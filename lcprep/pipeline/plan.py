@@ -55,33 +55,33 @@ DrivePlan = dict[int, TtePlan]  # tte -> plan of that TTE
 
 
 def check_config(config: BuildConfig) -> None:
-    """Reject configs the planner cannot honour, with the option named."""
+    """Reject configs the planner cannot honour, naming the command-line flag of each field."""
     problems = []
     if config.horizon < 2:
-        problems.append(f"horizon must be >= 2 (flow needs two frames), got {config.horizon}")
+        problems.append(f"--horizon must be >= 2 (flow needs two frames), got {config.horizon}")
     if not config.ttes or any(t < 0 for t in config.ttes):
-        problems.append(f"tte values must be >= 0, got {list(config.ttes)}")
+        problems.append(f"--tte values must be >= 0, got {list(config.ttes)}")
     if len(set(config.ttes)) != len(config.ttes):
-        problems.append(f"tte values repeat: {list(config.ttes)}")
+        problems.append(f"--tte values repeat: {list(config.ttes)}")
     if config.jitter < 0:
-        problems.append(f"jitter must be >= 0, got {config.jitter}")
+        problems.append(f"--jitter must be >= 0, got {config.jitter}")
     if config.max_gap < 0:
-        problems.append(f"max_gap must be >= 0, got {config.max_gap}")
+        problems.append(f"--max-gap must be >= 0, got {config.max_gap}")
     if config.nlc_stride < 1:
-        problems.append(f"nlc_stride must be >= 1, got {config.nlc_stride}")
+        problems.append(f"--nlc-stride must be >= 1, got {config.nlc_stride}")
     if config.nlc_per_track < 0:
-        problems.append(f"nlc_per_track must be >= 0 (0 = no cap), got {config.nlc_per_track}")
+        problems.append(f"--nlc-per-track must be >= 0 (0 = no cap), got {config.nlc_per_track}")
     if config.nlc_margin < 0:
-        problems.append(f"nlc_margin must be >= 0, got {config.nlc_margin}")
+        problems.append(f"--nlc-margin must be >= 0, got {config.nlc_margin}")
     bad = sorted(set(config.event_types) - set(POSITIVE_TYPES))
     if bad:
         problems.append(
-            f"event_types {bad} have no class; only 3 (LLC) and 4 (RLC) make positives"
+            f"--event-types {bad} have no class; only 3 (LLC) and 4 (RLC) make positives"
         )
     if config.split_by not in SPLIT_BY:
-        problems.append(f"split_by must be one of {SPLIT_BY}, got {config.split_by!r}")
+        problems.append(f"--split-by must be one of {SPLIT_BY}, got {config.split_by!r}")
     if not 0.0 <= config.val_fraction <= 1.0:
-        problems.append(f"val_fraction must be within 0..1, got {config.val_fraction}")
+        problems.append(f"--val-fraction must be within 0..1, got {config.val_fraction}")
     if problems:
         raise ConfigError("; ".join(problems))
 
@@ -121,7 +121,7 @@ def cut_window(track: Track, first: int, last: int, max_gap: int) -> Cut:
             (),
             "gap",
             f"{int(runs[j])} missing frames {int(sub[j]) + 1}..{int(sub[j + 1]) - 1} "
-            f"(max_gap {max_gap})",
+            f"(--max-gap {max_gap})",
         )
     if hi - lo == last - first and frames[lo] == first and frames[hi] == last:
         # every frame detected (the common case): no interpolation

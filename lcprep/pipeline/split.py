@@ -21,7 +21,7 @@ def group_of(drive: str, track_id: int, split_by: str = "track") -> str:
         return f"{drive}/v{int(track_id):06d}"
     if split_by == "drive":
         return drive
-    raise ConfigError(f"split_by must be one of {SPLIT_BY}, got {split_by!r}")
+    raise ConfigError(f"--split-by must be one of {SPLIT_BY}, got {split_by!r}")
 
 
 def unit_hash(seed: int, group: str) -> float:
@@ -33,7 +33,7 @@ def unit_hash(seed: int, group: str) -> float:
 def split_of(group: str, seed: int = 0, val_fraction: float = 0.15) -> str:
     """``"val"`` for about ``val_fraction`` of groups, ``"train"`` for the rest."""
     if not 0.0 <= val_fraction <= 1.0:
-        raise ConfigError(f"val_fraction must be within 0..1, got {val_fraction}")
+        raise ConfigError(f"--val-fraction must be within 0..1, got {val_fraction}")
     return "val" if unit_hash(seed, group) < val_fraction else "train"
 
 

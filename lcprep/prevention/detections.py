@@ -43,7 +43,7 @@ def read_detections(path: str | Path, negative_ids: str = "abs") -> Detections:
     """
     if negative_ids not in NEGATIVE_ID_POLICIES:
         raise ConfigError(
-            f"negative_ids must be one of {', '.join(NEGATIVE_ID_POLICIES)}, not {negative_ids!r}"
+            f"--negative-ids must be one of {', '.join(NEGATIVE_ID_POLICIES)}, not {negative_ids!r}"
         )
     data = read_bytes(path, "detections_tracked.txt")
     if not data.strip():
