@@ -88,6 +88,28 @@ class BuildReport:
 
         return [dataset_record(d.manifest) for d in self.datasets]
 
+    def empty_datasets(self) -> list[str]:
+        """Datasets with no sample at all (the CLI exits non-zero unless --allow-empty)."""
+        return [d.name for d in self.datasets if not d.manifest.get("total_samples")]
+
+    def warnings(self) -> list[str]:
+        """What a user should not miss: an empty dataset, a split with no samples or with no
+        lane change (a model trained or scored there learns or says nothing about LLC/RLC)."""
+        out = []
+        for rec in self.records():
+            name = rec["dataset"]
+            if not rec["total_samples"]:
+                out.append(f"{name}: no samples written (every window skipped or none planned; see skip columns)")
+                continue
+            for split in mf.SPLITS:
+                info = rec["splits"].get(split, {})
+                classes = info.get("classes", {})
+                if not info.get("samples"):
+                    out.append(f"{name}: the {split} split has no samples")
+                elif not (classes.get("LLC", 0) + classes.get("RLC", 0)):
+                    out.append(f"{name}: the {split} split has no lane changes (NLC only)")
+        return out
+
 
 # ------------------------------------------------------------------------------ checks
 
@@ -235,7 +257,7 @@ def _materialise(
     if progress and videos:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(videos), desc="fetch videos", unit="video", file=sys.stderr, leave=False)
+        bar = tqdm(total=len(videos), desc="fetch videos", unit="video", file=sys.stderr, leave=False, disable=None)
     try:
         for _url, fetched in engine.map(remote_inputs.fetch_video, videos):
             report.videos_fetched += int(fetched)
@@ -340,18 +362,14 @@ def prepare_out(
 # ------------------------------------------------------------------------------ build
 
 
-def _bars(sources: Sequence[Source], units: Sequence[UnitSpec], enabled: bool):
+def _bar(enabled: bool, total: int, desc: str, unit: str):
+    """A tqdm bar on stderr, or None. tqdm's disable=None turns it off when stderr is not a
+    terminal (a log file, CI), so only people watching see bars."""
     if not enabled:
-        return {}
+        return None
     from tqdm import tqdm
 
-    totals: dict[str, int] = {}
-    for u in units:
-        totals[u.drive.name] = totals.get(u.drive.name, 0) + (u.stop - u.start)
-    return {
-        name: tqdm(total=n, desc=name, unit="frame", position=i, leave=True, file=sys.stderr, dynamic_ncols=True)
-        for i, (name, n) in enumerate(sorted(totals.items()))
-    }
+    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True, disable=None)
 
 
 def build(
@@ -486,12 +504,13 @@ def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_r
         else:
             todo.append(u)
     report.units_resumed = len(results)
-    bars = _bars(drives, units, progress)
     spans = {u.unit_id: u.stop - u.start for u in units}
     drive_of = {u.unit_id: u.drive.name for u in units}
-    for r in results:
-        if r.drive in bars:
-            bars[r.drive].update(spans[r.unit_id])
+    # One bar over every unit of every drive (frames, so the ETA weighs long units right); units
+    # kept from an earlier run count as done from the start.
+    bar = _bar(progress, sum(spans.values()), f"build ({len(drives)} drive(s), {len(units)} unit(s))", "frame")
+    if bar is not None:
+        bar.update(sum(spans[r.unit_id] for r in results))
     engine = engine or make_engine(workers if todo else 1)
     unit_failures: list[tuple[str, str]] = []
     try:
@@ -500,16 +519,16 @@ def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_r
                 unit_failures.append((r[1], r[2]))
                 continue
             results.append(r)
-            if r.drive in bars:
-                bars[r.drive].update(spans[r.unit_id])
+            if bar is not None:
+                bar.update(spans[r.unit_id])
     except LcprepError as exc:
         failures = getattr(exc, "failures", None)  # the Ray engine's UnitsFailed: dead workers
         if not keep_going or failures is None:
             raise
         unit_failures += list(failures)
     finally:
-        for b in bars.values():
-            b.close()
+        if bar is not None:
+            bar.close()
     for unit_id, error in sorted(unit_failures):
         failed_inputs.setdefault(drive_of.get(unit_id, unit_id), f"unit {unit_id}: {error}")
     report.failed_inputs = [{"drive": d, "error": e} for d, e in sorted(failed_inputs.items())]
@@ -530,16 +549,20 @@ def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_r
     kept_plans = {name: p for name, p in plans.items() if name not in failed_inputs}
 
     reader = BlobReader(units_dir)
+    packing = _bar(progress, sum(len(v) for v in entries.values()), f"pack ({len(entries)} dataset(s))", "sample")
     try:
         for scale in config.scales:
             for tte in config.ttes:
                 name = mf.dataset_name(scale, tte)
                 report.datasets.append(
                     finish_dataset(store, name, scale, tte, config, kept_plans, entries[name], failed[name], inputs,
-                                    reader, resume, failed_inputs=report.failed_inputs)
+                                    reader, resume, failed_inputs=report.failed_inputs,
+                                    progress=packing.update if packing is not None else None)
                 )
     finally:
         reader.close()
+        if packing is not None:
+            packing.close()
     # build.json after every manifest: it marks the build finished.
     record = mf.build_record(config, inputs, state["datasets"], failed_inputs=report.failed_inputs,
                              manifests={d.name: d.manifest_bytes for d in report.datasets})
@@ -563,9 +586,11 @@ def finish_dataset(
     reader: BlobReader,
     resume: bool,
     failed_inputs: Sequence[Mapping[str, str]] = (),
+    progress: Callable[[int], None] | None = None,
 ) -> DatasetReport:
     """Pack one dataset into ``out/name`` (a folder or a URL): shards, then samples.jsonl, then
-    manifest.json last, each committed (renamed or uploaded whole) before the next."""
+    manifest.json last, each committed (renamed or uploaded whole) before the next.
+    ``progress(n)`` is called with the samples of each shard packed (or kept)."""
     folder = open_store(out).child(*name.split("/"))
     folder.makedirs()
     shard_plans = layout(entries, config.seed, config.shard_max_samples, config.shard_max_bytes, config.min_shards)
@@ -573,7 +598,7 @@ def finish_dataset(
     for file in folder.names():
         if file.endswith(".tar") and file not in wanted:  # left by an attempt that was planned differently
             folder.remove(file)
-    infos, kept = pack(folder, shard_plans, reader, resume=resume)
+    infos, kept = pack(folder, shard_plans, reader, resume=resume, progress=progress)
     rows: list[dict[str, Any]] = []
     for p in shard_plans:
         rows += [mf.written_row(e.key, e.split, e.label, p.file) for e in p.entries]
@@ -602,6 +627,7 @@ def format_summary(report: BuildReport) -> str:
     if report.already_complete:
         head = f"{report.out} already holds this build; nothing to do"
     lines = [head, format_table(report.records())]
+    lines += [f"warning: {w}" for w in report.warnings()]
     lines.append(
         f"units: {report.units} ({report.units_resumed} kept from an earlier run); "
         f"frames decoded: {report.frames_decoded}; crops: {report.crops}; flow fields: {report.flows}; "

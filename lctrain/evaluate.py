@@ -89,7 +89,7 @@ def confusion_and_loss(
             m.eval()
         loader = make_loader(stream, cfg.batch_size, workers)
         total = batches_per_epoch(stream, cfg.batch_size, workers)
-        bar = tqdm(loader, total=total, desc=desc, leave=False, disable=not (cfg.progress and d.is_main))
+        bar = tqdm(loader, total=total, desc=desc, leave=False, disable=None if (cfg.progress and d.is_main) else True)
         for batch in bar:
             batch = to_device(batch, device)
             labels = batch["label"]

@@ -158,7 +158,7 @@ class Trainer:
         seen = torch.zeros((), dtype=torch.float64)
         cm = np.zeros((k, k), dtype=np.int64)
         bar = tqdm(loader, total=total, desc=f"epoch {epoch + 1}/{cfg.epochs}", file=sys.stderr,
-                   disable=not (cfg.progress and self.d.is_main))
+                   disable=None if (cfg.progress and self.d.is_main) else True)
         with self._join():
             for batch in bar:
                 batch = to_device(batch, dev)

@@ -11,6 +11,7 @@ from lcprep.errors import ConfigError
 
 _D = BuildConfig()
 EXIT_FAILED_INPUTS = 3  # --keep-going: datasets written, but some drives were dropped
+EXIT_EMPTY = 4  # a dataset holds no sample (written, but useless); --allow-empty accepts it
 
 
 def _int_list(text: str, option: str, prefix: str = "") -> tuple[int, ...]:
@@ -116,8 +117,9 @@ Examples:
 @click.option("--resume", is_flag=True, help="Continue an interrupted build in OUT (same options).")
 @click.option("--overwrite", is_flag=True, help="Replace a build in OUT made with other options.")
 @click.option("--dry-run", is_flag=True, help="Print the plan (windows per class, split, scale, TTE; skips) and write nothing.")
-@click.option("--quiet", "-q", is_flag=True, help="No progress bars.")
-def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, engine, ray_address, num_tasks, task_index, staging, keep_going, **options) -> None:
+@click.option("--quiet", "-q", is_flag=True, help="No progress bars (they are off anyway when stderr is not a terminal).")
+@click.option("--allow-empty", is_flag=True, help=f"Exit 0 when a dataset has no samples (default: exit {EXIT_EMPTY}).")
+def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, engine, ray_address, num_tasks, task_index, staging, keep_going, allow_empty, **options) -> None:
     """Build WebDataset shards of ROI clips, optical flow and lane-change labels.
 
     SRC are drive, record or root folders of PREVENTION drives, local or at a URL (s3://, gs://,
@@ -131,6 +133,9 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
 
     With --keep-going, a drive that fails for good is dropped, named with its error, and recorded
     as failed_inputs in every manifest and build.json; the exit code is then 3.
+
+    The summary warns about a dataset or split without samples and a split without lane changes;
+    a dataset without any sample makes the exit code 4 (--allow-empty: 0).
     """
     from lcprep.build import build, format_summary
     from lcprep.pipeline.units import DEFAULT_CHUNK_FRAMES
@@ -191,6 +196,11 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
 
         pushed = publish(Path(out), publish_to, remove_staging, progress=not quiet)
         click.echo(f"pushed to {publish_to}: {len(pushed.copied)} files, {len(pushed.skipped)} already there")
+    empty = report.empty_datasets()
+    if empty and not allow_empty:
+        click.echo(f"lcprep: error: {', '.join(empty)}: no samples written; check --tte, --horizon and the "
+                   "skip columns above, or pass --allow-empty", err=True)
+        raise SystemExit(EXIT_EMPTY)
     if report.failed_inputs:
         for f in report.failed_inputs:
             click.echo(f"lcprep: failed drive {f['drive']}: {f['error']}", err=True)

@@ -60,7 +60,7 @@ def command(
     """
     files = find_drives(drive, require_video=not no_video)
     summaries = []
-    for f in tqdm(files, desc="drives", unit="drive", file=sys.stderr, disable=len(files) < 2):
+    for f in tqdm(files, desc="drives", unit="drive", file=sys.stderr, disable=True if len(files) < 2 else None):
         d = open_drive(
             f,
             frame_offset=frame_offset,

@@ -55,7 +55,7 @@ class TransferReport:
 
 def _bar(total: int, desc: str, progress: bool) -> tqdm:
     return tqdm(total=total, desc=desc, unit="B", unit_scale=True, file=sys.stderr,
-                disable=not progress, leave=False)
+                disable=None if progress else True, leave=False)
 
 
 # ----------------------------------------------------------------------------- writing to a URL

@@ -158,7 +158,7 @@ def export_drive(
             "coordinates": "pixels, origin at the top-left corner of the top-left pixel",
         })
         bar = tqdm(total=len(span), desc=f"export {drive.name}", unit="frame", file=sys.stderr,
-                   disable=not progress)
+                   disable=None if progress else True)
         seen = _sequential(frames, span)
         for frame, image in seen:
             ns = clk.ns(frame)

@@ -162,7 +162,7 @@ def export_samples(
         }))
         cursor = 0
         bar = tqdm(total=len(entries), desc=f"export {ds.name}", unit="sample", file=sys.stderr,
-                   disable=not progress)
+                   disable=None if progress else True)
         for index, (entry, raw) in enumerate(iter_raw(ds, entries)):
             try:
                 sample = decode_sample(raw)

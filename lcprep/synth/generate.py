@@ -98,7 +98,7 @@ def _write_drive(stage: Path, scn: Scenario, truth: Truth, raw: bool, progress: 
     renderer = Renderer(scn)
     try:
         for i in tqdm(range(scn.n_frames), desc=f"r{scn.record}d{scn.drive}", unit="frame",
-                      disable=not progress, leave=False):
+                      disable=None if progress else True, leave=False):
             sink.write(renderer.frame(i))
     except BaseException:
         sink.abort()
