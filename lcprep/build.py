@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import shutil
 import sys
 import tempfile
@@ -56,6 +57,8 @@ from lcprep.prevention.model import Drive
 WORK = ".work"
 STATE = "state.json"
 INPUTS = "inputs"  # OUT/.work/inputs: local cache of drives read from a URL
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -494,6 +497,7 @@ def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_r
         fetch = fetches.get(str(Path(s.drive.files.video).resolve())) if s.drive.files.video else None
         units += [dataclasses.replace(u, video_fetch=fetch) for u in made] if fetch else made
     report.units = len(units)
+    log.debug("%d drive(s), %d work unit(s) of up to %d frames", len(drives), len(units), int(state["chunk_frames"]))
 
     results: list[UnitResult] = []
     todo: list[UnitSpec] = []
@@ -504,6 +508,8 @@ def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_r
         else:
             todo.append(u)
     report.units_resumed = len(results)
+    if resume:
+        log.debug("resume: %d unit(s) kept from an earlier run, %d to run", len(results), len(units) - len(results))
     spans = {u.unit_id: u.stop - u.start for u in units}
     drive_of = {u.unit_id: u.drive.name for u in units}
     # One bar over every unit of every drive (frames, so the ETA weighs long units right); units
@@ -517,8 +523,10 @@ def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_r
         for r in engine.map(_Attempt(run) if keep_going else run, todo):
             if isinstance(r, tuple):
                 unit_failures.append((r[1], r[2]))
+                log.warning("unit %s failed: %s", r[1], r[2])
                 continue
             results.append(r)
+            log.debug("unit %s done: %d frames decoded, %d samples", r.unit_id, r.frames, len(r.entries))
             if bar is not None:
                 bar.update(spans[r.unit_id])
     except LcprepError as exc:

@@ -232,6 +232,8 @@ def _fit(cfg: FitConfig, device: torch.device, d: Dist) -> dict:
     if cfg.tensorboard:
         tblog.require()
     info = load_verified(cfg.dataset, cfg.cache)
+    log.debug("dataset %s: %d train / %d val samples in %d shards; device %s, %d process(es)", info.name,
+              info.split_samples("train"), info.split_samples("val"), len(info.shards), device, d.world_size)
     if not info.has_split("train"):
         raise ConfigError(f"{cfg.dataset}: the manifest lists no training samples")
     cfg.input_spec(True).validate(info.horizon)
