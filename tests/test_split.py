@@ -18,7 +18,7 @@ from lcprep.pipeline.split import assign, group_of, split_of, unit_hash
 def test_groups_are_named_by_track_or_drive():
     assert group_of("r1d1", 12) == "r1d1/v000012"
     assert group_of("r1d1", 12, "drive") == "r1d1"
-    with pytest.raises(ConfigError, match="split_by"):
+    with pytest.raises(ConfigError, match="--split-by"):
         group_of("r1d1", 12, "window")
 
 
