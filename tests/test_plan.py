@@ -283,9 +283,9 @@ def test_nlc_cap_and_stride_steer_the_class_balance():
 
 def test_bad_config_is_rejected_with_the_option_named():
     drive = make_drive([make_track(1, range(100))])
-    for bad, word in [({"horizon": 1}, "horizon"), ({"event_types": (1, 3)}, "event_types"),
-                      ({"nlc_stride": 0}, "nlc_stride"), ({"ttes": (-5,)}, "tte"),
-                      ({"split_by": "frame"}, "split_by"), ({"max_gap": -1}, "max_gap")]:
+    for bad, word in [({"horizon": 1}, "--horizon"), ({"event_types": (1, 3)}, "--event-types"),
+                      ({"nlc_stride": 0}, "--nlc-stride"), ({"ttes": (-5,)}, "--tte"),
+                      ({"split_by": "frame"}, "--split-by"), ({"max_gap": -1}, "--max-gap")]:
         with pytest.raises(ConfigError, match=word):
             plan_drive(drive, replace(CFG, **bad))
 

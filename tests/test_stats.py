@@ -36,8 +36,9 @@ def test_table_text_and_json_from_the_cli(grid):
     res = CliRunner().invoke(cli, ["stats", str(grid)])
     assert res.exit_code == 0, res.output
     lines = res.output.splitlines()
-    assert lines[0].split()[0] == "dataset" and len(lines) == 4
+    assert lines[0].split()[0] == "dataset" and len(lines) == 4 + 1 + 3  # table, then a brace pattern per dataset
     assert lines == format_table(collect(grid)).splitlines()
+    assert "  roi-x1/tte-0/  train: train-{000000..000001}.tar  val: val-000000.tar" in lines
     res = CliRunner().invoke(cli, ["stats", str(grid), "--json"])
     data = json.loads(res.output)
     assert data[2]["splits"]["val"]["classes"] == {"NLC": 1, "LLC": 1, "RLC": 0}
