@@ -101,6 +101,7 @@ def test_cli_fit_eval_and_one_line_errors(ds, tmp_path, capsys):
     assert "macro-F1" in printed and "majority (NLC)" in printed
     main(["eval", str(out / "best.pt"), str(ds), "--out", str(tmp_path / "ev"), "--workers", "0", "--quiet"])
     assert json.loads((tmp_path / "ev" / "report.json").read_text())["split"] == "val"
+    assert f"written to {tmp_path / 'ev'}" in capsys.readouterr().err
     for bad, expect in (
         (["fit", str(tmp_path / "nope"), "--out", str(tmp_path / "x")], "no such file"),
         (["fit", str(ds), "--out", str(tmp_path / "y"), "--workers", "5", "--width", "0.125"], "readers"),

@@ -60,8 +60,10 @@ def test_manifest_is_schema_valid_deterministic_and_counts_from_rows(tmp_path):
     m = mf.read_manifest(tmp_path / "a")
     assert schema_errors(m, MANIFEST_SCHEMA) == []
     assert m["dataset"] == "roi-x3/tte-20" and m["roi_scale"] == 3 and m["tte"] == 20
-    assert m["splits"]["train"] == {"samples": 2, "shards": 1, "classes": {"NLC": 1, "LLC": 1, "RLC": 0}}
-    assert m["splits"]["val"] == {"samples": 1, "shards": 1, "classes": {"NLC": 0, "LLC": 0, "RLC": 1}}
+    assert m["splits"]["train"] == {"samples": 2, "shards": 1, "classes": {"NLC": 1, "LLC": 1, "RLC": 0},
+                                    "pattern": "train-000000.tar"}
+    assert m["splits"]["val"] == {"samples": 1, "shards": 1, "classes": {"NLC": 0, "LLC": 0, "RLC": 1},
+                                  "pattern": "val-000000.tar"}
     assert m["skipped"] == {"before-video-start": 1, "gap": 1} and m["total_samples"] == 3
     assert [s["file"] for s in m["shards"]] == ["train-000000.tar", "val-000000.tar"]
     assert m["config"]["scales"] == [1, 3] and m["config_fingerprint"] == cfg.fingerprint()
