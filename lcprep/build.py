@@ -95,7 +95,7 @@ class BuildReport:
         """Datasets with no sample at all (the CLI exits non-zero unless --allow-empty)."""
         return [d.name for d in self.datasets if not d.manifest.get("total_samples")]
 
-    def warnings(self) -> list[str]:
+    def dataset_warnings(self) -> list[str]:
         """What a user should not miss: an empty dataset, a split with no samples or with no
         lane change (a model trained or scored there learns or says nothing about LLC/RLC)."""
         out = []
@@ -635,7 +635,7 @@ def format_summary(report: BuildReport) -> str:
     if report.already_complete:
         head = f"{report.out} already holds this build; nothing to do"
     lines = [head, format_table(report.records())]
-    lines += [f"warning: {w}" for w in report.warnings()]
+    lines += [f"warning: {w}" for w in report.dataset_warnings()]
     lines.append(
         f"units: {report.units} ({report.units_resumed} kept from an earlier run); "
         f"frames decoded: {report.frames_decoded}; crops: {report.crops}; flow fields: {report.flows}; "
