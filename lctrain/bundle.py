@@ -3,7 +3,8 @@
 - disjoint: parts "spatial" and "temporal" (CNN-M each), trained separately, fused by averaging
   softmax scores;
 - spatial / temporal: one CNN-M part (the ablation baselines);
-- multiplier: one part holding both ResNet streams; loss 0.75 CE(appearance) + CE(motion).
+- multiplier: one part holding both ResNet streams; loss w CE(appearance) + CE(motion), w = 1 by
+  default (the official st-resnet sums the two streams' losses; Biparva's port uses w = 0.75).
 """
 
 from __future__ import annotations
@@ -25,7 +26,9 @@ from .models import (
 )
 
 MODELS = ("disjoint", "multiplier", "spatial", "temporal")
-APPEARANCE_LOSS_WEIGHT = 0.75
+# Dropout before the classifier(s) when --dropout is not given: CNN-M as Simonyan & Zisserman's
+# spatial net, the multiplier as the official st-resnet (STMulNet.m: dropout 0.8).
+DEFAULT_DROPOUT = {"disjoint": 0.5, "spatial": 0.5, "temporal": 0.5, "multiplier": 0.8}
 
 
 @dataclass(frozen=True)
@@ -39,6 +42,9 @@ class ModelConfig:
     gating: bool = True
     temporal_conv: bool = True
     input_size: int = 112
+    cnn_init: str = "kaiming"  # kaiming | pytorch (CNN-M only)
+    st_pool: str = "time-first"  # time-first | space-first (multiplier only)
+    appearance_loss_weight: float = 1.0  # multiplier only
 
     def to_dict(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in self.__dict__.items()}
@@ -65,14 +71,15 @@ def build_parts(cfg: ModelConfig) -> dict[str, nn.Module]:
     parts: dict[str, nn.Module] = {}
     for name in part_names(cfg.model):
         if name == "spatial":
-            parts[name] = spatial_stream(cfg.num_classes, cfg.width, cfg.dropout, cfg.input_size)
+            parts[name] = spatial_stream(cfg.num_classes, cfg.width, cfg.dropout, cfg.input_size, cfg.cnn_init)
         elif name == "temporal":
-            parts[name] = temporal_stream(flow_channels, cfg.num_classes, cfg.width, cfg.dropout, cfg.input_size)
+            parts[name] = temporal_stream(flow_channels, cfg.num_classes, cfg.width, cfg.dropout, cfg.input_size,
+                                          cfg.cnn_init)
         else:
             width = max(1, int(round(64 * cfg.width)))
             parts[name] = SpatioTemporalMultiplier(
                 cfg.num_classes, flow_channels, cfg.resnet_layers, width,
-                dropout=cfg.dropout, gating=cfg.gating, temporal_conv=cfg.temporal_conv,
+                dropout=cfg.dropout, gating=cfg.gating, temporal_conv=cfg.temporal_conv, pool=cfg.st_pool,
             )
     return parts
 
@@ -119,10 +126,13 @@ def part_logits(name: str, module: nn.Module, batch: dict) -> list[torch.Tensor]
     return [a, m]
 
 
-def part_loss(name: str, logits: list[torch.Tensor], labels: torch.Tensor, weight: torch.Tensor | None) -> torch.Tensor:
+def part_loss(
+    name: str, logits: list[torch.Tensor], labels: torch.Tensor, weight: torch.Tensor | None,
+    appearance_loss_weight: float = 1.0,
+) -> torch.Tensor:
     if name == "multiplier":
         a, m = logits
-        return APPEARANCE_LOSS_WEIGHT * F.cross_entropy(a.float(), labels, weight=weight) + F.cross_entropy(
+        return appearance_loss_weight * F.cross_entropy(a.float(), labels, weight=weight) + F.cross_entropy(
             m.float(), labels, weight=weight
         )
     return F.cross_entropy(logits[0].float(), labels, weight=weight)

@@ -6,7 +6,9 @@ from dataclasses import asdict, dataclass, fields, replace
 
 from lcprep.errors import ConfigError
 
-from .bundle import MODELS, ModelConfig, PretrainedSpec
+from .bundle import DEFAULT_DROPOUT, MODELS, ModelConfig, PretrainedSpec
+from .models.cnn_m import INITS
+from .models.multiplier import POOLS
 from .transforms import InputSpec
 
 # Fields that may change on --resume without changing what the run computes.
@@ -33,11 +35,15 @@ class FitConfig:
     resnet_layers: tuple[int, ...] = (3, 4, 6, 3)
     flow_fields: int = 10
     frames: int = 5
-    dropout: float = 0.5
+    dropout: float | None = None  # None: the model's default (DEFAULT_DROPOUT), recorded resolved
+    cnn_init: str = "kaiming"  # kaiming | pytorch: CNN-M's weight initialisation
+    st_pool: str = "time-first"  # time-first (official st-resnet) | space-first (Biparva's port)
+    appearance_loss_weight: float = 1.0  # multiplier: w CE(appearance) + CE(motion)
     spatial_frame: str = "last"
     flow_scale: float = 1.0
     augment: bool = True
-    crop_scale_min: float = 0.66
+    crop_scale_min: float = 0.8
+    max_shift: int = 4
     flip: bool = True
     shuffle_buffer: int = 64
     pretrained_rgb: str | None = None
@@ -60,10 +66,27 @@ class FitConfig:
             raise ConfigError("--epochs and --batch-size must be at least 1, --workers at least 0")
         if not 0 < self.crop_scale_min <= 1:
             raise ConfigError(f"--crop-scale-min {self.crop_scale_min}: choose a value in (0, 1]")
+        if self.max_shift < 0:
+            raise ConfigError(f"--max-shift {self.max_shift}: choose 0 or more pixels")
+        if self.cnn_init not in INITS:
+            raise ConfigError(f"--cnn-init {self.cnn_init!r}: choose from {', '.join(INITS)}")
+        if self.st_pool not in POOLS:
+            raise ConfigError(f"--st-pool {self.st_pool!r}: choose from {', '.join(POOLS)}")
+        if self.appearance_loss_weight < 0:
+            raise ConfigError(f"--appearance-loss-weight {self.appearance_loss_weight}: choose 0 or more")
+        if self.dropout is not None and not 0 <= self.dropout < 1:
+            raise ConfigError(f"--dropout {self.dropout}: choose a value in [0, 1)")
+
+    @property
+    def dropout_used(self) -> float:
+        """--dropout, or the model's default when it was not given (kept None in the config, so
+        ``with_(model=...)`` picks the new model's default)."""
+        return DEFAULT_DROPOUT[self.model] if self.dropout is None else self.dropout
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["resnet_layers"] = list(self.resnet_layers)
+        d["dropout_used"] = self.dropout_used  # recorded for readers; from_dict ignores it
         return d
 
     @classmethod
@@ -79,8 +102,9 @@ class FitConfig:
 
     def model_config(self, num_classes: int = 3, input_size: int = 112) -> ModelConfig:
         return ModelConfig(
-            self.model, num_classes, self.flow_fields, self.width, tuple(self.resnet_layers), self.dropout,
-            input_size=input_size,
+            self.model, num_classes, self.flow_fields, self.width, tuple(self.resnet_layers), self.dropout_used,
+            input_size=input_size, cnn_init=self.cnn_init, st_pool=self.st_pool,
+            appearance_loss_weight=self.appearance_loss_weight,
         )
 
     def input_spec(self, train: bool) -> InputSpec:
@@ -93,6 +117,7 @@ class FitConfig:
             flow_scale=self.flow_scale,
             augment=train and self.augment,
             crop_scale=(self.crop_scale_min, 1.0),
+            max_shift=self.max_shift,
             flip=self.flip,
         )
 

@@ -167,7 +167,7 @@ class Trainer:
                 for n, m in self.wrapped.items():
                     with autocast(dev, cfg.amp):
                         logits = part_logits(n, m, batch)
-                    loss = part_loss(n, logits, labels, self.loss_weight)
+                    loss = part_loss(n, logits, labels, self.loss_weight, cfg.appearance_loss_weight)
                     opt = self.optimizers[n]
                     opt.zero_grad(set_to_none=True)
                     self.scalers[n].scale(loss).backward()

@@ -11,10 +11,15 @@ Inputs (all at the stored size S, 112 by default):
 - multiplier net: T anchor frames spread evenly over the horizon; for each, its RGB frame and the
   stack of the L consecutive flow fields that end at it: (T, 3, S, S) and (T, 2L, S, S).
 
-Training-only augmentation, one draw per sample applied to every frame and field alike: a random
-square crop (side = scale x S, scale uniform in ``crop_scale``) resized back to S (flow values are
-rescaled with the image), then a horizontal flip with probability 1/2 that mirrors frames and
-fields, negates flow x and swaps LLC <-> RLC.
+Training-only augmentation, one draw per sample applied to every frame and field alike. The ROIs
+are cut around the vehicle, so the vehicle is at the centre of every stored crop (the paper's
+"canonical view"), and the augmentation keeps it there: a square crop of side scale x S (scale
+uniform in ``crop_scale``) centred on the image centre, moved by at most ``max_shift`` pixels in
+x and y (never outside the image), resized back to S (flow values are rescaled with the image);
+then a horizontal flip with probability 1/2 that mirrors frames and fields, negates flow x and
+swaps LLC <-> RLC. A crop placed anywhere (Simonyan & Zisserman's, for whole frames) would move
+the vehicle off centre by up to (1 - scale) S / 2 pixels and make where the vehicle is a nuisance
+the nets have to learn; ``max_shift >= S`` gives that crop back.
 """
 
 from __future__ import annotations
@@ -42,7 +47,8 @@ class InputSpec:
     spatial_frame: str = "last"  # last | random (random only while training)
     flow_scale: float = 1.0
     augment: bool = False
-    crop_scale: tuple[float, float] = (0.66, 1.0)
+    crop_scale: tuple[float, float] = (0.8, 1.0)
+    max_shift: int = 4  # pixels (at the stored size) the crop's centre may move from the image centre
     flip: bool = True
 
     def validate(self, stored_horizon: int) -> None:
@@ -108,16 +114,25 @@ def hflip(rgb: np.ndarray, flow: np.ndarray, label: int) -> tuple[np.ndarray, np
     return np.ascontiguousarray(rgb), flow, FLIP_LABEL[label]
 
 
+def crop_box(size: int, scale: float, max_shift: int, rng: np.random.Generator) -> tuple[int, int, int]:
+    """(x0, y0, side) of a square of side ~scale x size centred on the image centre, its origin
+    moved by at most ``max_shift`` pixels in x and y and kept inside the image."""
+    side = min(size, max(8, int(round(size * scale))))
+    centre = (size - side) // 2  # the centred origin
+    lo, hi = max(-max_shift, -centre), min(max_shift, size - side - centre)
+    x0 = centre + int(rng.integers(lo, hi + 1))
+    y0 = centre + int(rng.integers(lo, hi + 1))
+    return x0, y0, side
+
+
 def augment(
     rgb: np.ndarray, flow: np.ndarray, label: int, spec: InputSpec, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, int]:
-    """Random crop/scale then random flip of selected frames (N, S, S, 3) and fields (M, S, S, 2)."""
+    """Centred scale jitter (plus a small shift), then a random flip, of selected frames
+    (N, S, S, 3) and fields (M, S, S, 2)."""
     size = rgb.shape[1]
     lo, hi = spec.crop_scale
-    side = int(round(size * rng.uniform(lo, hi)))
-    side = min(size, max(8, side))
-    x0 = int(rng.integers(0, size - side + 1))
-    y0 = int(rng.integers(0, size - side + 1))
+    x0, y0, side = crop_box(size, rng.uniform(lo, hi), spec.max_shift, rng)
     do_flip = spec.flip and rng.random() < 0.5
     if side < size:
         rgb = crop_resize(rgb, x0, y0, side, size)

@@ -182,3 +182,169 @@ def test_every_model_runs_on_its_inputs_at_each_paper_horizon(horizon):
             logits = [x for n, m in parts.items() for x in part_logits(n, m.eval(), batch)]
         assert all(x.shape == (1, 3) for x in logits)
         assert fused_probs(logits).sum().item() == pytest.approx(1.0, abs=1e-5)
+
+
+# -- the published gate, against a hand-built reference ---------------------------------------------
+
+
+def _bn(x: torch.Tensor, bn: torch.nn.BatchNorm2d) -> torch.Tensor:
+    return (x - bn.running_mean[None, :, None, None]) / torch.sqrt(bn.running_var[None, :, None, None] + bn.eps) \
+        * bn.weight[None, :, None, None] + bn.bias[None, :, None, None]
+
+
+def _unit_sum(blk: Bottleneck, shortcut_in: torch.Tensor, branch_in: torch.Tensor, tconv, frames: int) -> torch.Tensor:
+    """One bottleneck written out with functional ops: shortcut(shortcut_in) + F(branch_in), pre-ReLU."""
+    import torch.nn.functional as F
+
+    out = torch.relu(_bn(F.conv2d(branch_in, blk.conv1.weight), blk.bn1))
+    out = torch.relu(_bn(F.conv2d(out, blk.conv2.weight, stride=blk.conv2.stride, padding=1), blk.bn2))
+    if tconv is not None:  # (B*T, C, H, W) -> (B, C, T, H, W), 3x1x1 conv over T, back
+        bt, c, h, w = out.shape
+        y = out.reshape(bt // frames, frames, c, h, w).permute(0, 2, 1, 3, 4)
+        y = F.conv3d(y, tconv.conv.weight, padding=(1, 0, 0))
+        out = y.permute(0, 2, 1, 3, 4).reshape(bt, c, h, w)
+    out = _bn(F.conv2d(out, blk.conv3.weight), blk.bn3)
+    sc = shortcut_in
+    if blk.downsample is not None:
+        sc = _bn(F.conv2d(shortcut_in, blk.downsample[0].weight, stride=blk.downsample[0].stride), blk.downsample[1])
+    return out + sc
+
+
+def _reference(net: SpatioTemporalMultiplier, rgb, flow, post_relu_gate: bool = False, pool: str = "time-first"):
+    """The seed paper's Eq. 1 on two-unit stages (unit a, unit b), written out by hand:
+    a_sum = shortcut(x) + F_a(x);  x_b = relu(a_sum);  m_b = relu(motion unit a)
+    out  = relu(x_b + F_b(a_sum * m_b))   (the shortcut of b carries the ungated x_b)."""
+    b, t = rgb.shape[:2]
+    A, M = net.appearance, net.motion
+    xa = torch.nn.functional.max_pool2d(torch.relu(_bn(torch.nn.functional.conv2d(rgb.flatten(0, 1), A.conv1.weight, stride=2, padding=3), A.bn1)), 3, 2, 1)
+    xm = torch.nn.functional.max_pool2d(torch.relu(_bn(torch.nn.functional.conv2d(flow.flatten(0, 1), M.conv1.weight, stride=2, padding=3), M.bn1)), 3, 2, 1)
+    for s in range(4):
+        (a0, a1), (m0, m1) = A.stages[s], M.stages[s]
+        ta, tm = net.appearance_temporal[s], net.motion_temporal[s]
+        a_sum = _unit_sum(a0, xa, xa, None, t)
+        m_b = torch.relu(_unit_sum(m0, xm, xm, None, t))
+        x_b = torch.relu(a_sum)
+        gate_in = (x_b if post_relu_gate else a_sum) * m_b
+        xa = torch.relu(_unit_sum(a1, x_b, gate_in, ta, t))
+        xm = torch.relu(_unit_sum(m1, m_b, m_b, tm, t))
+
+    def head(net_, x):
+        x = x.reshape(b, t, *x.shape[1:])
+        pooled = x.amax(dim=1).mean(dim=(2, 3)) if pool == "time-first" else x.mean(dim=(3, 4)).amax(dim=1)
+        return pooled @ net_.fc.weight.T + net_.fc.bias
+
+    return head(A, xa), head(M, xm)
+
+
+def _randomised(net: SpatioTemporalMultiplier) -> SpatioTemporalMultiplier:
+    """BN statistics and temporal convs away from their identity-like init, so every term counts."""
+    g = torch.Generator().manual_seed(3)
+    with torch.no_grad():
+        for m in net.modules():
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.running_mean.copy_(torch.randn(m.num_features, generator=g) * 0.3)
+                m.running_var.copy_(torch.rand(m.num_features, generator=g) + 0.5)
+                m.weight.copy_(torch.rand(m.num_features, generator=g) + 0.5)
+                m.bias.copy_(torch.randn(m.num_features, generator=g) * 0.3)
+        for tc in [*net.appearance_temporal, *net.motion_temporal]:
+            tc.conv.weight.add_(torch.randn(tc.conv.weight.shape, generator=g) * 0.05)
+    return net.eval()
+
+
+@pytest.mark.parametrize("pool", ["time-first", "space-first"])
+def test_multiplier_matches_the_hand_built_two_unit_reference(pool):
+    net = _randomised(_small(pool=pool))
+    rgb, flow = torch.randn(2, 3, 3, 32, 32), torch.randn(2, 3, 4, 32, 32)
+    with torch.no_grad():
+        got = net(rgb, flow)
+        want = _reference(net, rgb, flow, pool=pool)
+        wrong = _reference(net, rgb, flow, post_relu_gate=True, pool=pool)  # the former post-ReLU gate
+    for g_, w_ in zip(got, want, strict=True):
+        assert torch.allclose(g_, w_, atol=1e-4, rtol=1e-4)
+    # The reference tells the published gate from the post-ReLU one (so this test can fail).
+    assert not torch.allclose(got[0], wrong[0], atol=1e-3)
+    assert torch.allclose(got[1], wrong[1], atol=1e-4)  # the motion stream is not gated
+
+
+def test_pool_order_is_max_over_time_first_by_default():
+    net = _small().eval()
+    assert net.pool == "time-first"
+    x = torch.randn(2 * 3, 256, 4, 4)
+    t_first = net._head(net.appearance, torch.relu(x), 2, 3)
+    s_first = _small(pool="space-first").eval()._head(net.appearance, torch.relu(x), 2, 3)
+    feats = torch.relu(x).reshape(2, 3, 256, 4, 4)
+    assert torch.allclose(t_first, net.appearance.fc(feats.amax(1).mean((2, 3))), atol=1e-6)
+    assert torch.allclose(s_first, net.appearance.fc(feats.mean((3, 4)).amax(1)), atol=1e-6)
+    assert not torch.allclose(t_first, s_first, atol=1e-4)
+    with pytest.raises(ValueError, match="pool"):
+        _small(pool="avg")
+
+
+def test_multiplier_loss_weights_and_dropout_default():
+    import torch.nn.functional as F
+
+    from lctrain.bundle import DEFAULT_DROPOUT, part_loss
+
+    a, m = torch.randn(4, 3), torch.randn(4, 3)
+    y = torch.tensor([0, 1, 2, 1])
+    equal = part_loss("multiplier", [a, m], y, None)
+    assert torch.allclose(equal, F.cross_entropy(a, y) + F.cross_entropy(m, y))  # official: equal weights
+    assert torch.allclose(part_loss("multiplier", [a, m], y, None, 0.75), 0.75 * F.cross_entropy(a, y) + F.cross_entropy(m, y))
+    assert DEFAULT_DROPOUT["multiplier"] == 0.8 and SpatioTemporalMultiplier().appearance.dropout.p == 0.8
+
+
+# -- CNN-M: LRN constants and initialisation ------------------------------------------------------
+
+
+def test_cnn_m_lrn_uses_krizhevskys_effective_constants():
+    net = cnn_m_2048(3, width=0.25)
+    lrn = [m for m in net.features if isinstance(m, torch.nn.LocalResponseNorm)]
+    assert len(lrn) == 2
+    torch.manual_seed(0)
+    a = torch.rand(1, 24, 3, 3) * 200  # large activations, where alpha matters
+    sq = torch.nn.functional.pad(a**2, (0, 0, 0, 0, 2, 2))
+    window = torch.stack([sq[:, c : c + 5].sum(1) for c in range(24)], 1)  # channels c-2..c+2
+    want = a / (2.0 + 1e-4 * window) ** 0.75  # Krizhevsky et al. 2012, section 3.3
+    assert torch.allclose(lrn[0](a), want, rtol=1e-5)
+    weak = a / (2.0 + 1e-4 / 5 * window) ** 0.75  # PyTorch's alpha=1e-4: 5x weaker
+    assert not torch.allclose(lrn[0](a), weak, rtol=1e-2)
+
+
+def test_cnn_m_kaiming_init_keeps_the_signal_through_depth():
+    torch.manual_seed(0)
+    x = torch.randn(8, 3, 112, 112)
+    scales = {}
+    for init in ("kaiming", "pytorch"):
+        net = cnn_m_2048(3, width=0.25, init=init, dropout=0.0)
+        h = net.features(x)
+        scales[init] = h.pow(2).mean().sqrt().item()
+    assert 0.3 < scales["kaiming"] < 10  # He-normal: RMS of pool5 features near the input's
+    assert scales["pytorch"] < 0.1  # PyTorch's default shrinks it ~2.4x per layer
+    net = cnn_m_2048(20, width=0.25)
+    convs = [m for m in net.modules() if isinstance(m, (torch.nn.Conv2d, torch.nn.Linear))]
+    for m in convs[:-1]:
+        fan_in = m.weight[0].numel()
+        assert m.weight.std().item() == pytest.approx((2 / fan_in) ** 0.5, rel=0.15)
+        assert torch.count_nonzero(m.bias) == 0
+    assert convs[-1].weight.std().item() == pytest.approx(0.01, rel=0.2)
+    with pytest.raises(ValueError, match="init"):
+        cnn_m_2048(3, init="xavier")
+
+
+def test_cnn_m_default_init_fits_where_pytorchs_stalls():
+    """Full-batch SGD on 12 fixed random images with random labels: the net has to memorise."""
+    g = torch.Generator().manual_seed(0)
+    x, y = torch.randn(12, 3, 48, 48, generator=g), torch.randint(0, 3, (12,), generator=g)
+    final = {}
+    for init in ("kaiming", "pytorch"):
+        torch.manual_seed(0)
+        net = cnn_m_2048(3, width=0.125, init=init, dropout=0.0, input_size=48)
+        opt = torch.optim.SGD(net.parameters(), lr=1e-2, momentum=0.9)
+        for _ in range(28):
+            loss = torch.nn.functional.cross_entropy(net(x), y)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        final[init] = loss.item()
+    assert final["kaiming"] < 0.5  # about 0.1 (measured)
+    assert final["pytorch"] > 1.0  # stays near ln 3 = 1.099 (1.08 measured)

@@ -38,11 +38,22 @@ def _layers(ctx, param, value: str) -> tuple[int, ...]:
 @click.option("--resnet-layers", default="3,4,6,3", show_default=True, callback=_layers, help="Units per ResNet stage (multiplier).")
 @click.option("--flow-fields", type=click.IntRange(min=1), default=10, show_default=True, help="L: flow fields per stack (2L channels).")
 @click.option("--frames", type=click.IntRange(min=1), default=5, show_default=True, help="T: frames per clip for the multiplier net.")
-@click.option("--dropout", type=click.FloatRange(min=0, max=1, max_open=True), default=0.5, show_default=True, help="Dropout probability before the classifiers, in [0, 1).")
+@click.option("--dropout", type=click.FloatRange(0, 1, max_open=True), default=None,
+              help="Dropout before the classifier(s) [default: 0.5 for CNN-M, 0.8 for the multiplier (official st-resnet)].")
+@click.option("--cnn-init", type=click.Choice(["kaiming", "pytorch"]), default="kaiming", show_default=True,
+              help="CNN-M weights: He/Kaiming-normal (fan-in, ReLU), or PyTorch's default (too small for a deep net without batch norm).")
+@click.option("--st-pool", type=click.Choice(["time-first", "space-first"]), default="time-first", show_default=True,
+              help="Multiplier head: max over time then spatial average (official st-resnet), or the reverse (Biparva's port).")
+@click.option("--appearance-loss-weight", type=click.FloatRange(0, None), default=1.0, show_default=True,
+              help="Multiplier loss: W x CE(appearance) + CE(motion); 1 as the official st-resnet, 0.75 as Biparva's port.")
+@click.option("--crop-scale-min", type=click.FloatRange(0, 1, min_open=True), default=0.8, show_default=True,
+              help="Augmentation: crop side uniform in [this, 1] x S, centred on the vehicle (the ROI's centre).")
+@click.option("--max-shift", type=click.IntRange(0, None), default=4, show_default=True,
+              help="Augmentation: pixels the crop may move off the centre in x and y (>= the size S: anywhere in the image).")
 @click.option("--spatial-frame", type=click.Choice(["last", "random"]), default="last", show_default=True,
               help="Spatial stream frame while training (evaluation always uses the last).")
 @click.option("--flow-scale", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True, help="Divide mean-subtracted flow (pixels) by this.")
-@click.option("--no-augment", is_flag=True, help="Disable random crop/scale and flip.")
+@click.option("--no-augment", is_flag=True, help="Disable the centred scale jitter, shift and flip.")
 @click.option("--shuffle-buffer", type=click.IntRange(min=1), default=64, show_default=True, help="Encoded samples held per reader for shuffling (1 = shards shuffled, samples not).")
 @click.option("--pretrained-rgb", type=click.Path(dir_okay=False), help="torchvision-style ResNet-50 state_dict for the appearance stream.")
 @click.option("--pretrained-flow", type=click.Path(dir_okay=False), help="ResNet-50 state_dict with a 2L-channel conv1 for the motion stream.")
@@ -70,7 +81,9 @@ def command(dataset, **opts) -> None:
         batch_size=opts["batch_size"], lr=opts["lr"], optimizer=opts["optimizer"], weight_decay=opts["weight_decay"],
         device=opts["device"], workers=opts["workers"], class_weights=opts["class_weights"], seed=opts["seed"],
         width=opts["width"], resnet_layers=opts["resnet_layers"], flow_fields=opts["flow_fields"],
-        frames=opts["frames"], dropout=opts["dropout"], spatial_frame=opts["spatial_frame"],
+        frames=opts["frames"], dropout=opts["dropout"], cnn_init=opts["cnn_init"], st_pool=opts["st_pool"],
+        appearance_loss_weight=opts["appearance_loss_weight"], crop_scale_min=opts["crop_scale_min"],
+        max_shift=opts["max_shift"], spatial_frame=opts["spatial_frame"],
         flow_scale=opts["flow_scale"], augment=not opts["no_augment"], shuffle_buffer=opts["shuffle_buffer"],
         pretrained_rgb=opts["pretrained_rgb"], pretrained_flow=opts["pretrained_flow"],
         flow_from_rgb=opts["flow_from_rgb"], amp=not opts["no_amp"], resume=opts["resume"],

@@ -11,6 +11,18 @@
 
 Pooling uses ceil mode, as Caffe did; at 112 x 112 pool5 leaves 3 x 3 x 512 = 4608 features.
 The temporal stream has no second LRN ("to reduce memory consumption", Simonyan & Zisserman).
+
+LRN is Krizhevsky's: b_c = a_c / (k + alpha * sum of a_j^2 over the n = 5 channels around c)^beta
+with k = 2, alpha = 1e-4, beta = 0.75. PyTorch's LocalResponseNorm divides its alpha by n (as
+Caffe does), so it is given 5e-4 to get Krizhevsky's effective 1e-4 per summed square.
+
+Initialisation (``init="kaiming"``, the default): He et al. 2015 (Kaiming-normal, fan-in, ReLU
+gain) for every convolution and hidden fully connected layer, zero biases, and N(0, 0.01) for the
+classifier. A ReLU net without batch norm keeps its activations' scale through depth only with
+this gain; PyTorch's own default (``init="pytorch"``: Kaiming-uniform with a = sqrt(5), i.e. a
+weight variance of 1 / (3 fan_in)) shrinks the signal's variance about 6x per layer, so after 8
+layers the logits are ~1e-3 of the input's scale, the loss sits at ln 3 and the gradients to the
+convolutions vanish (measured in benchmarks/synthetic_study.py, docs/training.md).
 """
 
 from __future__ import annotations
@@ -21,10 +33,13 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+LRN_SIZE, LRN_ALPHA, LRN_BETA, LRN_K = 5, 1e-4, 0.75, 2.0  # Krizhevsky et al. 2012, section 3.3
+INITS = ("kaiming", "pytorch")
+
 
 def _lrn() -> nn.LocalResponseNorm:
-    # Krizhevsky's settings: n = 5, alpha = 1e-4, beta = 0.75, k = 2.
-    return nn.LocalResponseNorm(size=5, alpha=1e-4, beta=0.75, k=2.0)
+    # PyTorch computes k + (alpha / n) * sum(a^2): scale alpha by n for Krizhevsky's effective setting.
+    return nn.LocalResponseNorm(size=LRN_SIZE, alpha=LRN_ALPHA * LRN_SIZE, beta=LRN_BETA, k=LRN_K)
 
 
 def _pool() -> nn.MaxPool2d:
@@ -53,8 +68,11 @@ class CNNM(nn.Module):
         fc: Sequence[int] = (4096, 2048),
         lrn2: bool = True,
         dropout: float = 0.5,
+        init: str = "kaiming",
     ):
         super().__init__()
+        if init not in INITS:
+            raise ValueError(f"init {init!r}: choose from {', '.join(INITS)}")
         w1, w2, w3, w4, w5 = widths
         self.features = nn.Sequential(
             nn.Conv2d(in_channels, w1, kernel_size=7, stride=2),
@@ -87,6 +105,17 @@ class CNNM(nn.Module):
             nn.Dropout(dropout),
             nn.Linear(fc[1], num_classes),
         )
+        if init == "kaiming":
+            self.reset_kaiming()
+
+    def reset_kaiming(self) -> None:
+        """He-normal (fan-in, ReLU) weights and zero biases; the classifier N(0, 0.01)."""
+        layers = [m for m in self.modules() if isinstance(m, (nn.Conv2d, nn.Linear))]
+        for m in layers[:-1]:
+            nn.init.kaiming_normal_(m.weight, mode="fan_in", nonlinearity="relu")
+            nn.init.zeros_(m.bias)
+        nn.init.normal_(layers[-1].weight, 0.0, 0.01)
+        nn.init.zeros_(layers[-1].bias)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.classifier(self.features(x))

@@ -5,10 +5,11 @@
 ImageNet state_dict loads with ``load_state_dict`` (see ``load_pretrained``); nothing is
 downloaded. Bottlenecks are "ResNet v1.5" (stride on the 3x3 conv), as in torchvision.
 
-``Bottleneck.forward`` takes two optional extras used by the spatiotemporal multiplier:
-``gate`` multiplies the residual branch's input (motion -> appearance gating; the shortcut keeps
-the ungated signal) and ``temporal`` is applied after the ReLU of the 3x3 conv (the injected
-temporal convolution). Neither adds parameters to the ResNet itself.
+``Bottleneck.forward`` takes optional extras used by the spatiotemporal multiplier:
+``branch_input`` replaces what the residual branch reads (the shortcut still carries x), ``gate``
+multiplies the branch's input (the shortcut keeps the ungated signal), and ``temporal`` is applied
+after the ReLU of the 3x3 conv (the injected temporal convolution); ``residual_sum`` is the unit's
+output before its last ReLU. None of them adds parameters to the ResNet itself.
 """
 
 from __future__ import annotations
@@ -44,14 +45,22 @@ class Bottleneck(nn.Module):
         self.downsample = downsample
         self.stride = stride
 
-    def forward(
+    def residual_sum(
         self,
         x: torch.Tensor,
         gate: torch.Tensor | None = None,
         temporal: Callable[[torch.Tensor], torch.Tensor] | None = None,
+        branch_input: torch.Tensor | None = None,
     ) -> torch.Tensor:
+        """The unit's output before its final ReLU: shortcut(x) + F(branch input).
+
+        The branch reads ``branch_input`` when given (else x), times ``gate`` when given; the
+        shortcut always carries x, ungated.
+        """
         identity = x
-        out = x * gate if gate is not None else x
+        out = x if branch_input is None else branch_input
+        if gate is not None:
+            out = out * gate
         out = self.relu(self.bn1(self.conv1(out)))
         out = self.relu(self.bn2(self.conv2(out)))
         if temporal is not None:
@@ -59,8 +68,16 @@ class Bottleneck(nn.Module):
         out = self.bn3(self.conv3(out))
         if self.downsample is not None:
             identity = self.downsample(x)
-        out = out + identity
-        return self.relu(out)
+        return out + identity
+
+    def forward(
+        self,
+        x: torch.Tensor,
+        gate: torch.Tensor | None = None,
+        temporal: Callable[[torch.Tensor], torch.Tensor] | None = None,
+        branch_input: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        return self.relu(self.residual_sum(x, gate, temporal, branch_input))
 
 
 class ResNet(nn.Module):

@@ -13,14 +13,18 @@ from torch import nn
 from .cnn_m import cnn_m_2048
 
 
-def spatial_stream(num_classes: int = 3, width: float = 1.0, dropout: float = 0.5, input_size: int = 112) -> nn.Module:
-    return cnn_m_2048(3, num_classes, width=width, lrn2=True, dropout=dropout, input_size=input_size)
+def spatial_stream(
+    num_classes: int = 3, width: float = 1.0, dropout: float = 0.5, input_size: int = 112, init: str = "kaiming"
+) -> nn.Module:
+    return cnn_m_2048(3, num_classes, width=width, lrn2=True, dropout=dropout, input_size=input_size, init=init)
 
 
 def temporal_stream(
-    flow_channels: int = 20, num_classes: int = 3, width: float = 1.0, dropout: float = 0.5, input_size: int = 112
+    flow_channels: int = 20, num_classes: int = 3, width: float = 1.0, dropout: float = 0.5, input_size: int = 112,
+    init: str = "kaiming",
 ) -> nn.Module:
-    return cnn_m_2048(flow_channels, num_classes, width=width, lrn2=False, dropout=dropout, input_size=input_size)
+    return cnn_m_2048(flow_channels, num_classes, width=width, lrn2=False, dropout=dropout, input_size=input_size,
+                      init=init)
 
 
 class DisjointTwoStream(nn.Module):
