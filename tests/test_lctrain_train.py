@@ -126,3 +126,38 @@ def test_metrics_and_majority_baseline_on_the_papers_balance():
     assert s2["per_class"]["LLC"]["recall"] == pytest.approx(0.75)
     assert s2["macro_f1"] == pytest.approx((2 * 0.8 * 8 / 9 / (0.8 + 8 / 9) + 2 * 0.6 * 0.75 / 1.35 + 1.0) / 3)
     assert [round(w, 3) for w in class_weights([3110, 342, 438])] == [0.417, 3.791, 2.96]
+
+
+def test_model_options_are_recorded_and_rebuilt_from_the_checkpoint(small_ds, tmp_path, capsys):
+    from lctrain.evaluate import parts_from_checkpoint
+
+    out = tmp_path / "st"
+    main(["fit", str(small_ds), "--model", "multiplier", "--epochs", "1", "--width", "0.125", "--resnet-layers",
+          "2,2,2,2", "--frames", "2", "--flow-fields", "4", "--horizon", "12", "--batch-size", "4", "--workers", "0",
+          "--quiet", "--st-pool", "space-first", "--appearance-loss-weight", "0.75", "--max-shift", "2",
+          "--crop-scale-min", "0.9", "--out", str(out)])
+    state = checkpoint.load(out / "last.pt")
+    cfg = state["config"]
+    assert (cfg["st_pool"], cfg["appearance_loss_weight"], cfg["max_shift"], cfg["crop_scale_min"]) == (
+        "space-first", 0.75, 2, 0.9)
+    assert cfg["dropout"] is None and cfg["dropout_used"] == 0.8  # the multiplier's default, recorded
+    assert cfg["cnn_init"] == "kaiming"
+    assert json.loads((out / "report.json").read_text())["config"]["st_pool"] == "space-first"
+    fit_cfg, parts = parts_from_checkpoint(state, torch.device("cpu"))
+    net = parts["multiplier"]
+    assert net.pool == "space-first" and net.appearance.dropout.p == 0.8
+    assert fit_cfg.input_spec(train=True).max_shift == 2 and fit_cfg.input_spec(train=True).crop_scale == (0.9, 1.0)
+    assert FitConfig("d", "o", model="temporal").dropout_used == 0.5
+    assert FitConfig("d", "o", model="temporal").with_(model="multiplier").dropout_used == 0.8
+    for bad, expect in (
+        (["--max-shift", "-1"], "--max-shift"),
+        (["--dropout", "1"], "--dropout"),
+        (["--appearance-loss-weight", "-0.5"], "--appearance-loss-weight"),
+        (["--crop-scale-min", "0"], "--crop-scale-min"),
+        (["--cnn-init", "xavier"], "--cnn-init"),
+        (["--st-pool", "mean"], "--st-pool"),
+    ):
+        with pytest.raises(SystemExit) as exc:
+            main(["fit", str(small_ds), "--out", str(tmp_path / "bad"), *bad])
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and expect in err, err

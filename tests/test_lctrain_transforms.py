@@ -15,7 +15,9 @@ from lctrain.transforms import (
     ModelInputs,
     anchor_frames,
     augment,
+    crop_box,
     field_indices,
+    hflip,
     stack_flow,
 )
 
@@ -115,3 +117,58 @@ def test_multiplier_stack_ends_at_its_anchor_frame():
     t = out["temporal"]  # (2, 8, S, S); anchors 4 and 19 -> fields 0..3 and 15..18
     amp = (t[:, 0::2, 0, 0] - t[:, 0::2, 0, -1]).numpy()
     assert np.allclose(amp, [[0, 1, 2, 3], [15, 16, 17, 18]])
+
+
+def test_crop_box_stays_centred_within_max_shift():
+    size = 112
+    for seed in range(200):
+        rng = np.random.default_rng(seed)
+        scale = rng.uniform(0.5, 1.0)
+        x0, y0, side = crop_box(size, scale, 4, rng)
+        centre = (size - side) // 2
+        assert abs(x0 - centre) <= 4 and abs(y0 - centre) <= 4
+        assert x0 >= 0 and x0 + side <= size and y0 >= 0 and y0 + side <= size
+    # No shift: exactly centred; a shift >= S: anywhere in the image (the former random crop).
+    assert {crop_box(size, 0.75, 0, np.random.default_rng(s))[:2] for s in range(20)} == {(14, 14)}
+    xs = {crop_box(size, 0.75, size, np.random.default_rng(s))[0] for s in range(400)}
+    assert min(xs) == 0 and max(xs) == size - 84
+
+
+def _marker(size: int = 112) -> tuple[np.ndarray, np.ndarray]:
+    rgb = np.zeros((1, size, size, 3), np.uint8)
+    c = size // 2
+    rgb[0, c - 1 : c + 1, c - 1 : c + 1] = 255  # a 2x2 dot on the centre (the vehicle's)
+    return rgb, np.zeros((1, size, size, 2), np.float32)
+
+
+@pytest.mark.parametrize("flip", [False, True])
+def test_augmentation_keeps_the_vehicle_centred(flip):
+    rgb, flow = _marker()
+    spec = InputSpec("disjoint", augment=True, flip=flip)  # defaults: scale 0.8..1, shift <= 4 px
+    worst = 0.0
+    for seed in range(60):
+        out, _, _ = augment(rgb, flow, 0, spec, np.random.default_rng(seed))
+        ys, xs = np.nonzero(out[0, :, :, 0] > 64)
+        cy, cx = ys.mean(), xs.mean()
+        worst = max(worst, abs(cx - 55.5), abs(cy - 55.5))
+    assert worst <= 4 / 0.8 + 1  # a 4 px shift of the crop, magnified by at most 1 / 0.8
+    anywhere = InputSpec("disjoint", augment=True, flip=False, crop_scale=(0.66, 0.66), max_shift=112)
+    far = max(
+        abs(np.nonzero(augment(rgb, flow, 0, anywhere, np.random.default_rng(s))[0][0, :, :, 0] > 64)[1].mean() - 55.5)
+        for s in range(60)
+    )
+    assert far > 15  # the former crop placed anywhere moves it by up to 0.17 S / 0.66 ~ 29 px
+
+
+def test_hflip_mirrors_negates_flow_x_keeps_y_and_swaps_lane_changes():
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 255, (2, 8, 8, 3)).astype(np.uint8)
+    flow = rng.normal(size=(3, 8, 8, 2)).astype(np.float32)
+    before = flow.copy()
+    for label, want in ((0, 0), (1, 2), (2, 1)):
+        r, f, lab = hflip(rgb, flow, label)
+        assert lab == want
+        assert np.array_equal(r, rgb[:, :, ::-1])
+        assert np.array_equal(f[..., 0], -flow[:, :, ::-1, 0])
+        assert np.array_equal(f[..., 1], flow[:, :, ::-1, 1])
+    assert np.array_equal(flow, before)  # the input is not modified in place

@@ -1,0 +1,146 @@
+"""Why default training barely fitted, and whether the defaults now learn: `lctrain fit` with its
+own defaults, and with single factors switched back to the former ones, on shards built from
+synthetic drives.
+
+SYNTHETIC NUMBERS ARE NOT THE PAPER'S. They show whether a configuration fits and generalises on
+rendered highway video (lcprep synth -> lcprep build), nothing about real lane changes.
+
+Every run is `lctrain.train.fit` with the defaults of `lctrain fit` except the options a variant
+names (and --width, --epochs, --workers, --horizon, --seed given here). Variants:
+
+    before          the former defaults: PyTorch's default CNN-M init, crop scale 0.66 placed
+                    anywhere in the ROI (--max-shift 10000), dropout 0.5
+    before+kaiming  the former defaults with Kaiming-normal CNN-M init only
+    before+centred  the former defaults with the centred crop only (scale 0.8, shift <= 4 px)
+    after           the current defaults (Kaiming-normal, centred crop, dropout 0.5)
+    after-dropout0  the current defaults without dropout
+    after-noaug     the current defaults without augmentation
+
+The former LRN constant (alpha 5x weaker) is not among the variants: at these activation scales
+the LRN denominator is k = 2 plus ~1e-3 either way (the script prints the measured term).
+
+A finished run (its report.json exists under --runs) is read back, not trained again, so an
+interrupted study continues where it stopped. Commands are in docs/training.md.
+
+    nice -n 10 .venv/bin/python benchmarks/defaults_study.py --dataset DATASET --runs /tmp/study/runs \\
+        --models temporal,spatial --variants before,after --epochs 8 --width 0.25 --out /tmp/study/defaults.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+from lctrain.config import FitConfig
+from lctrain.train import fit
+
+BEFORE = {"cnn_init": "pytorch", "crop_scale_min": 0.66, "max_shift": 10_000, "dropout": 0.5}
+VARIANTS: dict[str, dict] = {
+    "before": BEFORE,
+    "before+kaiming": BEFORE | {"cnn_init": "kaiming"},
+    "before+centred": BEFORE | {"crop_scale_min": 0.8, "max_shift": 4},
+    "after": {},
+    "after-dropout0": {"dropout": 0.0},
+    "after-noaug": {"augment": False},
+}
+
+
+def lrn_term(dataset: str, width: float) -> float:
+    """Largest alpha * (sum of squares over 5 channels) at conv1's LRN of a fresh spatial CNN-M on
+    a few samples, i.e. how far the LRN denominator moves from k = 2."""
+    import numpy as np
+    import torch
+
+    from lcprep.remote import safe_tarfile_to_samples
+    from lcprep.sample import decode_sample
+    from lctrain.manifest import load_manifest
+    from lctrain.models import spatial_stream
+    from lctrain.transforms import InputSpec, ModelInputs
+
+    info = load_manifest(dataset)
+    mi = ModelInputs(InputSpec("spatial", horizon=info.horizon))
+    xs = []
+    for raw in safe_tarfile_to_samples({"url": s.url} for s in info.split_shards("train")[:1]):
+        xs.append(mi(decode_sample(raw), np.random.default_rng(0))["spatial"])
+        if len(xs) == 16:
+            break
+    torch.manual_seed(0)
+    net = spatial_stream(width=width)
+    with torch.no_grad():
+        a = net.features[1](net.features[0](torch.stack(xs)))  # conv1 + ReLU, the first LRN's input
+        sq = torch.nn.functional.pad(a**2, (0, 0, 0, 0, 2, 2))
+        window = sum(sq[:, i : i + a.shape[1]] for i in range(5))
+    return float(1e-4 * window.max())
+
+
+def run(dataset: str, runs: Path, model: str, variant: str, a: argparse.Namespace) -> dict:
+    out = runs / f"{model}-{variant}"
+    rep_file = out / "report.json"
+    if not rep_file.exists():
+        t = time.perf_counter()
+        fit(FitConfig(dataset, str(out), model=model, horizon=a.horizon, epochs=a.epochs, width=a.width,
+                      workers=a.workers, seed=a.seed, progress=False, **VARIANTS[variant]))
+        (out / "wall_s.txt").write_text(f"{time.perf_counter() - t:.0f}\n")
+    rep = json.loads(rep_file.read_text())
+    hist = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    wall = (out / "wall_s.txt").read_text().strip() if (out / "wall_s.txt").exists() else "?"
+    return {"model": model, "variant": variant, "loss": [h["train"]["loss"] for h in hist],
+            "val_macro_f1": [h["val"]["macro_f1"] for h in hist], "best_epoch": rep["epoch"],
+            "metrics": rep["metrics"], "majority": rep["majority_baseline"], "wall_s": wall}
+
+
+def row(r: dict) -> str:
+    m, b, loss = r["metrics"], r["majority"], r["loss"]
+    curve = " ".join(f"{x * 100:.0f}" for x in r["val_macro_f1"])
+    return (f"| {r['model']} | {r['variant']} | {loss[0]:.3f} → {loss[-1]:.3f} (min {min(loss):.3f}) | {curve} | "
+            f"{r['best_epoch']} | {m['macro_f1'] * 100:.1f} | {m['balanced_accuracy'] * 100:.1f} | "
+            f"{m['accuracy'] * 100:.1f} | {b['macro_f1'] * 100:.1f} / {b['accuracy'] * 100:.1f} | {r['wall_s']} |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dataset", required=True, help="a dataset folder from lcprep build (roi-x*/tte-*)")
+    ap.add_argument("--runs", required=True, help="folder for the run folders (kept: finished runs are reused)")
+    ap.add_argument("--models", default="temporal,spatial")
+    ap.add_argument("--variants", default="before,after", help=f"comma-separated, from {', '.join(VARIANTS)}")
+    ap.add_argument("--epochs", type=int, default=8)
+    ap.add_argument("--width", type=float, default=0.25)
+    ap.add_argument("--horizon", type=int, default=20)
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", help="write the markdown table here (and the numbers as .json beside it)")
+    a = ap.parse_args()
+    unknown = sorted(set(a.variants.split(",")) - set(VARIANTS))
+    if unknown:
+        ap.error(f"unknown variants {unknown}; choose from {', '.join(VARIANTS)}")
+    runs = Path(a.runs)
+    results = []
+    for model in a.models.split(","):
+        for variant in a.variants.split(","):
+            results.append(run(a.dataset, runs, model, variant, a))
+            print(row(results[-1]), flush=True)
+    term = lrn_term(a.dataset, a.width)
+    text = "\n".join([
+        "**Synthetic drives, not the paper's numbers.**",
+        "",
+        f"Dataset {a.dataset}; {a.epochs} epochs, width {a.width}, horizon {a.horizon}, seed {a.seed}, every other "
+        f"option at `lctrain fit`'s default unless the variant says otherwise. ln 3 = {math.log(3):.3f}.",
+        "",
+        "| model | variant | training loss, epoch 1 → last (min) | val macro-F1 % per epoch | best epoch | "
+        "macro-F1 % | balanced acc. % | accuracy % | majority macro-F1 / acc. % | wall s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+        *(row(r) for r in results),
+        "",
+        f"Largest alpha x (sum of squares) at conv1's LRN on 16 training samples at init: {term:.2e} (k = 2).",
+    ])
+    print(text)
+    if a.out:
+        Path(a.out).write_text(text + "\n")
+        Path(a.out).with_suffix(".json").write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
+
+
+if __name__ == "__main__":
+    main()
