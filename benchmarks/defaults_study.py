@@ -54,8 +54,8 @@ def lrn_term(dataset: str, width: float) -> float:
     import numpy as np
     import torch
 
-    from lcprep.remote import safe_tarfile_to_samples
-    from lcprep.sample import decode_sample
+    from lcprep.format.sample import decode_sample
+    from lcprep.format.tar import safe_tarfile_to_samples
     from lctrain.manifest import load_manifest
     from lctrain.models import spatial_stream
     from lctrain.transforms import InputSpec, ModelInputs

@@ -323,7 +323,8 @@ def restore_into(target: Any, state_dict: Any, what: str) -> None:
         raise IntegrityError(f"checkpoint does not fit {what}: {first[:300]}") from None
 
 
-_SCALARS = {"int": (int,), "float": (int, float), "bool": (bool,), "str": (str,), "str | None": (str, type(None))}
+_SCALARS = {"int": (int,), "float": (int, float), "bool": (bool,), "str": (str,), "str | None": (str, type(None)),
+            "float | None": (int, float, type(None))}
 
 
 def check_config(config: dict) -> None:
