@@ -9,10 +9,11 @@ Every run is `lctrain.train.fit` with the defaults of `lctrain fit` except the o
 names (and --width, --epochs, --workers, --horizon, --seed given here). Variants:
 
     before          the former defaults: PyTorch's default CNN-M init, crop scale 0.66 placed
-                    anywhere in the ROI (--max-shift 10000), dropout 0.5
+                    anywhere in the ROI (--max-shift 10000), dropout 0.5, lr 1e-2
     before+kaiming  the former defaults with Kaiming-normal CNN-M init only
     before+centred  the former defaults with the centred crop only (scale 0.8, shift <= 4 px)
-    after           the current defaults (Kaiming-normal, centred crop, dropout 0.5)
+    after           the current defaults (Kaiming-normal, centred crop, dropout 0.5, lr 1e-3)
+    after-lr1e-2    the current defaults at the former lr 1e-2
     after-dropout0  the current defaults without dropout
     after-noaug     the current defaults without augmentation
 
@@ -37,12 +38,13 @@ from pathlib import Path
 from lctrain.config import FitConfig
 from lctrain.train import fit
 
-BEFORE = {"cnn_init": "pytorch", "crop_scale_min": 0.66, "max_shift": 10_000, "dropout": 0.5}
+BEFORE = {"cnn_init": "pytorch", "crop_scale_min": 0.66, "max_shift": 10_000, "dropout": 0.5, "lr": 1e-2}
 VARIANTS: dict[str, dict] = {
     "before": BEFORE,
     "before+kaiming": BEFORE | {"cnn_init": "kaiming"},
     "before+centred": BEFORE | {"crop_scale_min": 0.8, "max_shift": 4},
     "after": {},
+    "after-lr1e-2": {"lr": 1e-2},
     "after-dropout0": {"dropout": 0.0},
     "after-noaug": {"augment": False},
 }

@@ -23,7 +23,7 @@ class FitConfig:
     horizon: int = 20
     epochs: int = 10
     batch_size: int = 16
-    lr: float = 1e-2
+    lr: float = 1e-3  # batch 16: Simonyan & Zisserman's 1e-2 at batch 256, scaled; Biparva's port uses 1e-3
     optimizer: str = "sgd"  # sgd (momentum) | adamw
     momentum: float = 0.9
     weight_decay: float = 5e-4

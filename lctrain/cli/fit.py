@@ -24,7 +24,8 @@ def _layers(ctx, param, value: str) -> tuple[int, ...]:
 @click.option("--horizon", type=click.IntRange(min=2), default=20, show_default=True, help="Observation horizon: the last N frames of each stored window.")
 @click.option("--epochs", type=click.IntRange(min=1), default=10, show_default=True, help="Passes over the training split.")
 @click.option("--batch-size", type=click.IntRange(min=1), default=16, show_default=True, help="Samples per optimiser step, per process.")
-@click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=1e-2, show_default=True, help="Learning rate (constant).")
+@click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=1e-3, show_default=True,
+              help="Learning rate (constant; 1e-3: the paper recipe's 1e-2 at batch 256 scaled to batch 16, as Biparva's port).")
 @click.option("--optimizer", type=click.Choice(["sgd", "adamw"]), default="sgd", show_default=True, help="sgd: momentum 0.9; adamw: decoupled weight decay.")
 @click.option("--weight-decay", type=click.FloatRange(min=0), default=5e-4, show_default=True, help="L2 weight decay (0 = none).")
 @click.option("--device", default="auto", show_default=True, help="auto (CUDA if present), cpu, cuda, cuda:N.")
