@@ -78,26 +78,64 @@ def lrn_term(dataset: str, width: float) -> float:
     return float(1e-4 * window.max())
 
 
+def init_scales(width: float, size: int = 112) -> dict[str, dict]:
+    """RMS of every weight layer's output of a fresh spatial CNN-M on N(0, 1) images (16 of them),
+    and conv1's gradient norm relative to its weight norm after one cross-entropy backward pass."""
+    import torch
+    from torch import nn
+
+    from lctrain.models import spatial_stream
+
+    torch.manual_seed(0)
+    x = torch.randn(16, 3, size, size)
+    out = {}
+    for init in ("pytorch", "kaiming"):
+        net = spatial_stream(width=width, dropout=0.0, input_size=size, init=init)
+        h, rms = x, []
+        for m in [*net.features, *net.classifier]:
+            h = m(h)
+            if isinstance(m, (nn.Conv2d, nn.Linear)):
+                rms.append(float(h.detach().pow(2).mean().sqrt()))
+        nn.functional.cross_entropy(net(x), torch.zeros(16, dtype=torch.long)).backward()
+        w = net.features[0].weight
+        out[init] = {"rms": rms, "conv1_rel_grad": float(w.grad.norm() / w.detach().norm())}
+    return out
+
+
 def run(dataset: str, runs: Path, model: str, variant: str, a: argparse.Namespace) -> dict:
     out = runs / f"{model}-{variant}"
     rep_file = out / "report.json"
-    if not rep_file.exists():
+    if not rep_file.exists() and not a.report_only:
         t = time.perf_counter()
         fit(FitConfig(dataset, str(out), model=model, horizon=a.horizon, epochs=a.epochs, width=a.width,
                       workers=a.workers, seed=a.seed, progress=False, **VARIANTS[variant]))
         (out / "wall_s.txt").write_text(f"{time.perf_counter() - t:.0f}\n")
-    rep = json.loads(rep_file.read_text())
     hist = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     wall = (out / "wall_s.txt").read_text().strip() if (out / "wall_s.txt").exists() else "?"
-    return {"model": model, "variant": variant, "loss": [h["train"]["loss"] for h in hist],
-            "val_macro_f1": [h["val"]["macro_f1"] for h in hist], "best_epoch": rep["epoch"],
-            "metrics": rep["metrics"], "majority": rep["majority_baseline"], "wall_s": wall}
+    res = {"model": model, "variant": variant, "loss": [h["train"]["loss"] for h in hist],
+           "val_macro_f1": [h["val"]["macro_f1"] for h in hist], "wall_s": wall, "finished": rep_file.exists()}
+    if rep_file.exists():
+        rep = json.loads(rep_file.read_text())
+        return res | {"best_epoch": rep["epoch"], "metrics": rep["metrics"], "majority": rep["majority_baseline"]}
+    # --report-only on a run still going (or stopped): its best epoch so far, from metrics.jsonl.
+    best = max(hist, key=lambda h: h["val"]["macro_f1"])
+    return res | {"best_epoch": best["epoch"], "metrics": best["val"], "majority": None}
+
+
+def majority(counts: list[int], cm: list[list[int]]) -> dict:
+    """Always the training split's most frequent class, scored on the evaluated split."""
+    import numpy as np
+
+    from lctrain.metrics import majority_baseline
+
+    return majority_baseline(counts, np.array(cm), ["NLC", "LLC", "RLC"])
 
 
 def row(r: dict) -> str:
     m, b, loss = r["metrics"], r["majority"], r["loss"]
+    stopped = "" if r["finished"] else f" (stopped after epoch {len(loss)})"
     curve = " ".join(f"{x * 100:.0f}" for x in r["val_macro_f1"])
-    return (f"| {r['model']} | {r['variant']} | {loss[0]:.3f} → {loss[-1]:.3f} (min {min(loss):.3f}) | {curve} | "
+    return (f"| {r['model']} | {r['variant']}{stopped} | {loss[0]:.3f} → {loss[-1]:.3f} (min {min(loss):.3f}) | {curve} | "
             f"{r['best_epoch']} | {m['macro_f1'] * 100:.1f} | {m['balanced_accuracy'] * 100:.1f} | "
             f"{m['accuracy'] * 100:.1f} | {b['macro_f1'] * 100:.1f} / {b['accuracy'] * 100:.1f} | {r['wall_s']} |")
 
@@ -114,17 +152,28 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", help="write the markdown table here (and the numbers as .json beside it)")
+    ap.add_argument("--report-only", action="store_true",
+                    help="train nothing: tabulate the runs under --runs as they are (unfinished ones marked)")
     a = ap.parse_args()
     unknown = sorted(set(a.variants.split(",")) - set(VARIANTS))
     if unknown:
         ap.error(f"unknown variants {unknown}; choose from {', '.join(VARIANTS)}")
     runs = Path(a.runs)
     results = []
+    from lctrain.manifest import load_manifest
+
+    counts = load_manifest(a.dataset).counts("train")
     for model in a.models.split(","):
         for variant in a.variants.split(","):
-            results.append(run(a.dataset, runs, model, variant, a))
-            print(row(results[-1]), flush=True)
+            if a.report_only and not (runs / f"{model}-{variant}" / "metrics.jsonl").exists():
+                continue
+            r = run(a.dataset, runs, model, variant, a)
+            if r["majority"] is None:
+                r["majority"] = majority(counts, r["metrics"]["confusion_matrix"])
+            results.append(r)
+            print(row(r), flush=True)
     term = lrn_term(a.dataset, a.width)
+    scales = init_scales(a.width)
     text = "\n".join([
         "**Synthetic drives, not the paper's numbers.**",
         "",
@@ -137,6 +186,12 @@ def main() -> None:
         *(row(r) for r in results),
         "",
         f"Largest alpha x (sum of squares) at conv1's LRN on 16 training samples at init: {term:.2e} (k = 2).",
+        "",
+        f"Fresh spatial CNN-M (width {a.width}, 112 x 112 N(0, 1) input): RMS of each weight layer's output, "
+        "conv1 .. conv5, full6, full7, fc8, and conv1's relative gradient after one backward pass:",
+        "",
+        *(f"- {k}: {', '.join(f'{v:.3g}' for v in d['rms'])}; conv1 |grad| / |w| = {d['conv1_rel_grad']:.2e}"
+          for k, d in scales.items()),
     ])
     print(text)
     if a.out:
