@@ -5,6 +5,7 @@
 - spatial / temporal: one CNN-M part (the ablation baselines);
 - multiplier: one part holding both ResNet streams; loss w CE(appearance) + CE(motion), w = 1 by
   default (the official st-resnet sums the two streams' losses; Biparva's port uses w = 0.75).
+- trajectory: one MLP part on the box trajectory from the sample json (the kinematic baseline).
 """
 
 from __future__ import annotations
@@ -19,16 +20,17 @@ from lcprep.errors import ConfigError
 
 from .models import (
     SpatioTemporalMultiplier,
+    TrajectoryNet,
     late_fusion,
     load_pretrained,
     spatial_stream,
     temporal_stream,
 )
 
-MODELS = ("disjoint", "multiplier", "spatial", "temporal")
+MODELS = ("disjoint", "multiplier", "spatial", "temporal", "trajectory")
 # Dropout before the classifier(s) when --dropout is not given: CNN-M as Simonyan & Zisserman's
 # spatial net, the multiplier as the official st-resnet (STMulNet.m: dropout 0.8).
-DEFAULT_DROPOUT = {"disjoint": 0.5, "spatial": 0.5, "temporal": 0.5, "multiplier": 0.8}
+DEFAULT_DROPOUT = {"disjoint": 0.5, "spatial": 0.5, "temporal": 0.5, "multiplier": 0.8, "trajectory": 0.5}
 
 
 @dataclass(frozen=True)
@@ -45,6 +47,7 @@ class ModelConfig:
     cnn_init: str = "kaiming"  # kaiming | pytorch (CNN-M only)
     st_pool: str = "time-first"  # time-first | space-first (multiplier only)
     appearance_loss_weight: float = 1.0  # multiplier only
+    horizon: int = 20  # the trajectory model's input length
 
     def to_dict(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in self.__dict__.items()}
@@ -61,7 +64,7 @@ class PretrainedSpec:
 def part_names(model: str) -> tuple[str, ...]:
     if model == "disjoint":
         return ("spatial", "temporal")
-    if model in ("spatial", "temporal", "multiplier"):
+    if model in ("spatial", "temporal", "multiplier", "trajectory"):
         return (model,)
     raise ConfigError(f"--model {model!r}: choose from {', '.join(MODELS)}")
 
@@ -75,6 +78,8 @@ def build_parts(cfg: ModelConfig) -> dict[str, nn.Module]:
         elif name == "temporal":
             parts[name] = temporal_stream(flow_channels, cfg.num_classes, cfg.width, cfg.dropout, cfg.input_size,
                                           cfg.cnn_init)
+        elif name == "trajectory":
+            parts[name] = TrajectoryNet(cfg.horizon, cfg.num_classes, cfg.width, cfg.dropout)
         else:
             width = max(1, int(round(64 * cfg.width)))
             parts[name] = SpatioTemporalMultiplier(
@@ -122,6 +127,8 @@ def part_logits(name: str, module: nn.Module, batch: dict) -> list[torch.Tensor]
         return [module(batch["spatial"])]
     if name == "temporal":
         return [module(batch["temporal"])]
+    if name == "trajectory":
+        return [module(batch["trajectory"])]
     a, m = module(batch["spatial"], batch["temporal"])
     return [a, m]
 

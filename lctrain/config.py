@@ -12,7 +12,8 @@ from .models.multiplier import POOLS
 from .transforms import InputSpec
 
 # Fields that may change on --resume without changing what the run computes.
-RESUME_MAY_CHANGE = frozenset({"dataset", "out", "epochs", "device", "resume", "progress", "cache", "tensorboard"})
+RESUME_MAY_CHANGE = frozenset({"dataset", "out", "epochs", "device", "resume", "progress", "cache", "tensorboard",
+                               "decoded_cache"})
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,7 @@ class FitConfig:
     progress: bool = True
     cache: str | None = None  # where shards of a dataset URL are fetched to (None: a temp folder)
     tensorboard: bool = False  # also log each epoch's scalars to OUT/tensorboard/
+    decoded_cache: str | None = None  # lctrain.decoded_cache folder (None: decode the shards every epoch)
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -103,7 +105,7 @@ class FitConfig:
     def model_config(self, num_classes: int = 3, input_size: int = 112) -> ModelConfig:
         return ModelConfig(
             self.model, num_classes, self.flow_fields, self.width, tuple(self.resnet_layers), self.dropout_used,
-            input_size=input_size, cnn_init=self.cnn_init, st_pool=self.st_pool,
+            input_size=input_size, horizon=self.horizon, cnn_init=self.cnn_init, st_pool=self.st_pool,
             appearance_loss_weight=self.appearance_loss_weight,
         )
 

@@ -19,14 +19,14 @@ import torch
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from lcprep.errors import ConfigError
-from lcprep.format.sample import Sample, decode_sample
+from lcprep.format.sample import CodedSample, Sample, decode_coded
 from lcprep.format.tar import (
     safe_tarfile_to_samples as tarfile_samples,  # no pickle, bounded members
 )
 
 from .manifest import DatasetInfo, ShardInfo
 
-Transform = Callable[[Sample, np.random.Generator], dict[str, Any]]
+Transform = Callable[[Sample | CodedSample, np.random.Generator], dict[str, Any]]
 
 
 def epoch_shards(shards: list[ShardInfo], seed: int, epoch: int, shuffle: bool) -> list[ShardInfo]:
@@ -72,6 +72,7 @@ class ShardStream(IterableDataset):
         shuffle_buffer: int = 64,
         rank: int = 0,
         world_size: int = 1,
+        decoded_cache: str | None = None,
     ):
         self.info = info
         self.split = split
@@ -83,6 +84,7 @@ class ShardStream(IterableDataset):
         self.rank = rank
         self.world_size = world_size
         self.epoch = 0
+        self.decoded_cache = decoded_cache  # a folder: read decoded shards from lctrain.decoded_cache
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -97,19 +99,39 @@ class ShardStream(IterableDataset):
             for s in reader_shards(self.shards, self.rank * n + w, readers, self.seed, self.epoch, self.shuffle)
         )
 
-    def raw_samples(self) -> Iterator[dict[str, Any]]:
-        """Encoded samples of this reader's shards, in buffer-shuffled order."""
+    def _reader(self) -> tuple[int, list[ShardInfo]]:
         wi = get_worker_info()
         worker, workers = (wi.id, wi.num_workers) if wi is not None else (0, 1)
         readers = self.world_size * workers
         reader = self.rank * workers + worker
-        mine = reader_shards(self.shards, reader, readers, self.seed, self.epoch, self.shuffle)
-        stream = tarfile_samples({"url": s.url} for s in mine)
+        return reader, reader_shards(self.shards, reader, readers, self.seed, self.epoch, self.shuffle)
+
+    def _items(self, mine: list[ShardInfo]) -> Iterator[Any]:
+        """This reader's samples in shard order: raw (encoded) samples, or (cached shard, index)."""
+        if self.decoded_cache is None:
+            yield from tarfile_samples({"url": s.url} for s in mine)
+            return
+        from .decoded_cache import DecodedCache
+
+        cache = DecodedCache(self.decoded_cache)
+        for s in mine:
+            entry = cache.open(s)
+            for i in range(len(entry)):
+                yield entry, i
+
+    def raw_samples(self) -> Iterator[Any]:
+        """This reader's samples (still encoded, or cache references) in buffer-shuffled order.
+
+        The buffer holds what ``_items`` yields and draws from the same RNG either way, so the
+        decoded cache changes where a sample comes from, never the order.
+        """
+        reader, mine = self._reader()
+        stream = self._items(mine)
         if not self.shuffle or self.shuffle_buffer <= 1:
             yield from stream
             return
         rng = random.Random(f"samples/{self.seed}/{self.epoch}/{reader}")
-        buf: list[dict[str, Any]] = []
+        buf: list[Any] = []
         for raw in stream:
             if len(buf) < self.shuffle_buffer:
                 buf.append(raw)
@@ -121,11 +143,15 @@ class ShardStream(IterableDataset):
         yield from buf
 
     def __iter__(self) -> Iterator[dict[str, Any]]:
-        for raw in self.raw_samples():
-            sample = decode_sample(raw)
-            item = self.transform(sample, sample_rng(self.seed, self.epoch, sample.key))
-            item["key"] = sample.key
-            yield item
+        pixels = getattr(self.transform, "needs_pixels", True)
+        for item in self.raw_samples():
+            if isinstance(item, tuple):
+                sample = item[0].sample(item[1])
+            else:
+                sample = decode_coded(item, pixels=pixels)
+            out = self.transform(sample, sample_rng(self.seed, self.epoch, sample.key))
+            out["key"] = sample.key
+            yield out
 
 
 def make_loader(stream: ShardStream, batch_size: int, workers: int) -> DataLoader:

@@ -43,7 +43,8 @@ def eval_stream(info: DatasetInfo, split: str, cfg: FitConfig, d: Dist) -> tuple
         rank, world = 0, 1
     else:
         return None, 0
-    stream = ShardStream(info, split, _transform(cfg), shuffle=False, rank=rank, world_size=world, seed=cfg.seed)
+    stream = ShardStream(info, split, _transform(cfg), shuffle=False, rank=rank, world_size=world, seed=cfg.seed,
+                         decoded_cache=cfg.decoded_cache)
     workers = min(cfg.workers, len(shards) // world)
     return stream, workers
 
@@ -132,6 +133,7 @@ def evaluate_checkpoint(
     batch_size: int | None = None,
     progress: bool = True,
     cache: str | None = None,
+    decoded_cache: str | None = None,
 ) -> dict:
     """`lctrain eval`: the fit report (metrics, majority baseline, confusion PNG) for any dataset.
 
@@ -141,7 +143,8 @@ def evaluate_checkpoint(
     dev = resolve_device(device)
     state = checkpoint.load(ckpt)
     cfg, parts = parts_from_checkpoint(state, dev)
-    cfg = cfg.with_(workers=workers, progress=progress, batch_size=batch_size or cfg.batch_size)
+    cfg = cfg.with_(workers=workers, progress=progress, batch_size=batch_size or cfg.batch_size,
+                    decoded_cache=decoded_cache)
     info = load_verified(dataset, cache)
     if info.horizon < cfg.horizon:
         raise ConfigError(f"{dataset}: stores {info.horizon}-frame windows; the checkpoint was trained on --horizon {cfg.horizon}")

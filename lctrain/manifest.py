@@ -26,6 +26,7 @@ class ShardInfo:
     split: str
     samples: int
     url: str
+    sha256: str = ""  # the manifest's digest of the shard (keys the decoded cache)
 
 
 @dataclass(frozen=True)
@@ -123,7 +124,8 @@ def load_manifest(root: str | os.PathLike) -> DatasetInfo:
     shards = []
     for i, s in enumerate(doc["shards"]):
         try:
-            shards.append(ShardInfo(str(s["file"]), str(s["split"]), int(s["samples"]), _join(root, s["file"])))
+            shards.append(ShardInfo(str(s["file"]), str(s["split"]), int(s["samples"]), _join(root, s["file"]),
+                                    str(s.get("sha256", ""))))
         except (KeyError, TypeError, ValueError):
             raise FormatError(url, None, json.dumps(s)[:100], f"shards[{i}] with file, split, samples") from None
     counts = {

@@ -99,6 +99,7 @@ class Trainer:
         self.train_stream = ShardStream(
             info, "train", ModelInputs(cfg.input_spec(train=True)), seed=cfg.seed,
             shuffle=True, shuffle_buffer=cfg.shuffle_buffer, rank=d.rank, world_size=d.world_size,
+            decoded_cache=cfg.decoded_cache,
         )
         self.val_stream, self.val_workers = eval_stream(info, "val", cfg, d)
         self.history: list[dict] = []

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from lcprep.errors import ConfigError
-from lcprep.format.sample import Sample
+from lcprep.format.sample import CodedSample, Sample, dequantise_flow
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
@@ -40,7 +40,7 @@ FLIP_LABEL = (0, 2, 1)  # NLC stays, LLC <-> RLC
 
 @dataclass(frozen=True)
 class InputSpec:
-    model: str  # disjoint | spatial | temporal | multiplier
+    model: str  # disjoint | spatial | temporal | multiplier | trajectory
     horizon: int = 20
     flow_fields: int = 10  # L
     frames: int = 5  # T, multiplier only
@@ -54,7 +54,7 @@ class InputSpec:
     def validate(self, stored_horizon: int) -> None:
         if not 2 <= self.horizon <= stored_horizon:
             raise ConfigError(f"--horizon {self.horizon}: the dataset stores windows of {stored_horizon} frames; choose 2..{stored_horizon}")
-        if self.flow_fields > self.horizon - 1:
+        if self.model != "trajectory" and self.flow_fields > self.horizon - 1:
             raise ConfigError(f"--flow-fields {self.flow_fields} needs a horizon of at least {self.flow_fields + 1} frames")
         if self.spatial_frame not in ("last", "random"):
             raise ConfigError(f"--spatial-frame {self.spatial_frame!r}: choose last or random")
@@ -142,32 +142,60 @@ def augment(
     return rgb, flow, label
 
 
+def box_trajectory(boxes, horizon: int) -> np.ndarray:
+    """(horizon, 4) float32: per frame of the horizon, the box centre offset from the last box's
+    centre and the box size, all in units of the last box's width / height:
+    ((cx - cx_last) / w_last, (cy - cy_last) / h_last, w / w_last, h / h_last)."""
+    b = np.asarray(boxes, dtype=np.float64)
+    if b.ndim != 2 or b.shape[1] != 4 or b.shape[0] < horizon:
+        raise ConfigError(f"sample boxes of shape {b.shape}: expected at least {horizon} rows of [x0, y0, x1, y1]")
+    b = b[-horizon:]
+    cx, cy = (b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2
+    w, h = np.maximum(b[:, 2] - b[:, 0], 1e-6), np.maximum(b[:, 3] - b[:, 1], 1e-6)
+    feats = np.stack([(cx - cx[-1]) / w[-1], (cy - cy[-1]) / h[-1], w / w[-1], h / h[-1]], axis=1)
+    return feats.astype(np.float32)
+
+
 class ModelInputs:
-    """Callable transform: (Sample, rng) -> {"spatial", "temporal", "label"} tensors for one model."""
+    """Callable transform: (sample, rng) -> {"spatial", "temporal" | "trajectory", "label"} tensors.
+
+    The sample is a decoded :class:`Sample` (flow in pixels) or a :class:`CodedSample` (flow as the
+    stored codes, from a shard or the decoded cache): only the frames and fields the model uses
+    are read and dequantised, and dequantising is elementwise, so both give the same tensors.
+    """
 
     def __init__(self, spec: InputSpec):
         self.spec = spec
+        # The trajectory model reads the sample json alone: readers skip decoding pixels for it.
+        self.needs_pixels = spec.model != "trajectory"
 
-    def select(self, sample: Sample, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
-        """Frames and fields the model needs: rgb (K, S, S, 3), fields (M, S, S, 2), stacks as index lists."""
+    def plan(self, n_stored: int, rng: np.random.Generator) -> tuple[np.ndarray, list[np.ndarray], int]:
+        """Frame indices (stored window), field stacks (horizon coordinates) and the horizon's offset."""
         spec = self.spec
-        rgb, flow = take_horizon(sample.rgb, sample.flow, spec.horizon)
-        n = rgb.shape[0]
+        if spec.horizon > n_stored:
+            raise ConfigError(f"horizon {spec.horizon} is longer than the stored window of {n_stored} frames")
+        n = spec.horizon
+        off = n_stored - n  # windows are anchored at their last frame: the horizon is the suffix
         if spec.model == "multiplier":
             anchors = anchor_frames(n, spec.frames, spec.flow_fields)
-            stacks = [np.arange(a - spec.flow_fields, a) for a in anchors]
-            return rgb[anchors], flow, stacks
+            return anchors + off, [np.arange(a - spec.flow_fields, a) for a in anchors], off
         if spec.spatial_frame == "random" and spec.augment:
             frame = int(rng.integers(0, n))
         else:
             frame = n - 1
-        return rgb[frame : frame + 1], flow, [field_indices(n - 1, spec.flow_fields)]
+        return np.array([frame + off]), [field_indices(n - 1, spec.flow_fields)], off
 
-    def __call__(self, sample: Sample, rng: np.random.Generator) -> dict[str, torch.Tensor | int]:
+    def __call__(self, sample: Sample | CodedSample, rng: np.random.Generator) -> dict[str, torch.Tensor | int]:
         spec = self.spec
-        frames, flow, stacks = self.select(sample, rng)
+        if spec.model == "trajectory":
+            return self._trajectory(sample, rng)
+        frame_idx, stacks, off = self.plan(sample.rgb.shape[0], rng)
         used = np.unique(np.concatenate(stacks))
-        fields = flow[used]
+        frames = np.asarray(sample.rgb[frame_idx])
+        if isinstance(sample, CodedSample):
+            fields = dequantise_flow(np.asarray(sample.flow_codes[used + off]), sample.flow_bound)
+        else:
+            fields = sample.flow[used + off]
         label = sample.label
         if spec.augment:
             frames, fields, label = augment(frames, fields, label, spec, rng)
@@ -186,3 +214,12 @@ class ModelInputs:
         if spec.model != "spatial":
             out["temporal"] = torch.from_numpy(stacked)
         return out
+
+    def _trajectory(self, sample: Sample | CodedSample, rng: np.random.Generator) -> dict[str, torch.Tensor | int]:
+        feats = box_trajectory(sample.meta["boxes"], self.spec.horizon)
+        label = sample.label
+        # A mirrored scene: lateral offsets change sign and LLC <-> RLC, as the image flip does.
+        if self.spec.augment and self.spec.flip and rng.random() < 0.5:
+            feats[:, 0] *= -1
+            label = FLIP_LABEL[label]
+        return {"label": int(label), "trajectory": torch.from_numpy(feats)}

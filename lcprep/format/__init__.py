@@ -7,7 +7,7 @@ verified before it is read; ``meta``: the per-sample json; ``png``: the flow.png
 """
 
 from lcprep.format.dataset import RemoteDataset, open_dataset
-from lcprep.format.sample import Sample, decode_sample
+from lcprep.format.sample import CodedSample, Sample, decode_coded, decode_sample
 from lcprep.format.tar import ALLOWED_MEMBERS, iter_tar_samples, safe_tarfile_to_samples
 from lcprep.io.urls import RemoteError, is_url
 
@@ -15,7 +15,9 @@ __all__ = [
     "ALLOWED_MEMBERS",
     "RemoteDataset",
     "RemoteError",
+    "CodedSample",
     "Sample",
+    "decode_coded",
     "decode_sample",
     "is_url",
     "iter_tar_samples",

@@ -178,18 +178,45 @@ def decode_flow_codes(ext: str, data: bytes, n_fields: int) -> np.ndarray:
     return np.stack([fields[..., :w], fields[..., w:]], axis=-1)
 
 
-def decode_sample(raw: dict[str, Any]) -> Sample:
-    """A raw WebDataset sample (member name -> bytes) -> arrays, label and metadata."""
+@dataclass
+class CodedSample:
+    """A sample with its flow still as the stored uint8 codes (``flow_bound`` dequantises them).
+
+    Half the size of a :class:`Sample` and what a reader that picks a few fields needs: codes
+    dequantise elementwise, so ``dequantise_flow(flow_codes[i], flow_bound)`` equals
+    ``Sample.flow[i]`` exactly. ``pixels=False`` decodes leave rgb and flow_codes empty.
+    """
+
+    key: str
+    rgb: np.ndarray  # (N, S, S, 3) uint8, RGB order
+    flow_codes: np.ndarray  # (N-1, S, S, 2) uint8 codes
+    flow_bound: float
+    label: int
+    meta: dict[str, Any]
+
+
+def decode_coded(raw: dict[str, Any], *, pixels: bool = True) -> CodedSample:
+    """A raw WebDataset sample -> frames, flow codes, label and metadata (pixels=False: json and cls only)."""
     key = raw.get("__key__", "")
     meta = json.loads(_member_exact(raw, "json"))
     n = int(meta["n_frames"])
+    label = int(_member_exact(raw, "cls").decode().strip())
+    bound = float(meta["flow"]["bound"])
+    if not pixels:
+        empty = np.zeros((0, 0, 0, 0), dtype=np.uint8)
+        return CodedSample(key=key, rgb=empty, flow_codes=empty, flow_bound=bound, label=label, meta=meta)
     rgb_ext, rgb_data = _member(raw, "rgb")
     flow_ext, flow_data = _member(raw, "flow")
     rgb = decode_rgb(rgb_ext, rgb_data, n)
     q = decode_flow_codes(flow_ext, flow_data, n - 1)
-    flow = dequantise_flow(q, float(meta["flow"]["bound"]))
-    label = int(_member_exact(raw, "cls").decode().strip())
-    return Sample(key=key, rgb=rgb, flow=flow, label=label, meta=meta)
+    return CodedSample(key=key, rgb=rgb, flow_codes=q, flow_bound=bound, label=label, meta=meta)
+
+
+def decode_sample(raw: dict[str, Any]) -> Sample:
+    """A raw WebDataset sample (member name -> bytes) -> arrays, label and metadata."""
+    c = decode_coded(raw)
+    flow = dequantise_flow(c.flow_codes, c.flow_bound)
+    return Sample(key=c.key, rgb=c.rgb, flow=flow, label=c.label, meta=c.meta)
 
 
 def _member_exact(raw: dict[str, Any], name: str) -> bytes:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from .options import RoiScale
+
 
 @click.command("eval", short_help="Evaluate a checkpoint on a split of a dataset.")
 @click.argument("checkpoint", type=click.Path(dir_okay=False))
@@ -16,8 +18,13 @@ import click
 @click.option("--batch-size", type=click.IntRange(min=1), default=None, help="Defaults to the training batch size.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.option("--cache", type=click.Path(file_okay=False), default=None, help="For a dataset URL: fetch shards here.")
-def command(checkpoint, dataset, out, split, device, workers, batch_size, quiet, cache) -> None:
-    """Evaluate CHECKPOINT (a run's best.pt or last.pt) on a split of DATASET.
+@click.option("--roi", type=RoiScale(), default=None, help="With a build root holding several datasets: its ROI scale (x3).")
+@click.option("--tte", type=click.IntRange(0, 10_000), default=None, help="With a build root holding several datasets: its TTE.")
+@click.option("--decoded-cache", type=click.Path(file_okay=False), default=None,
+              help="Read decoded frames and flow codes from this cache (filled on first use).")
+def command(checkpoint, dataset, out, split, device, workers, batch_size, quiet, cache, roi, tte, decoded_cache) -> None:
+    """Evaluate CHECKPOINT (a run's best.pt or last.pt) on a split of DATASET (a dataset folder or
+    URL, or a build root with one dataset, or several and --roi/--tte to pick one).
 
     Prints the report; report.json and confusion.png go to --out, by default to
     eval-<dataset>-<split>/ in the checkpoint's run folder.
@@ -26,11 +33,13 @@ def command(checkpoint, dataset, out, split, device, workers, batch_size, quiet,
     Example:
       lctrain eval runs/disjoint/best.pt shards/roi-x3/tte-10
       lctrain eval runs/disjoint/best.pt shards/roi-x3/tte-10 --out runs/disjoint/eval-tte10
+      lctrain eval runs/disjoint/best.pt shards/ --roi x3 --tte 10 --out runs/disjoint/eval-tte10
     """
+    from lctrain.buildroot import resolve
     from lctrain.evaluate import default_eval_dir, evaluate_checkpoint
     from lctrain.report import format_table
 
-    rep = evaluate_checkpoint(checkpoint, dataset, out, split, device, workers, batch_size, progress=not quiet,
-                              cache=cache)
+    rep = evaluate_checkpoint(checkpoint, resolve(dataset, roi, tte), out, split, device, workers, batch_size,
+                              progress=not quiet, cache=cache, decoded_cache=decoded_cache)
     click.echo(format_table(rep))
     click.echo(f"written to {out or default_eval_dir(checkpoint, rep['dataset'], split)}", err=True)

@@ -1,10 +1,12 @@
-"""`lctrain fit`: train a model on a dataset."""
+"""`lctrain fit`: train a model on a dataset (or the dataset of a build root --roi/--tte pick)."""
 
 from __future__ import annotations
 
 import click
 
 from lctrain.bundle import MODELS
+
+from .options import RoiScale
 
 
 def _layers(ctx, param, value: str) -> tuple[int, ...]:
@@ -17,77 +19,103 @@ def _layers(ctx, param, value: str) -> tuple[int, ...]:
     return layers
 
 
+# Options that set how one run trains, shared by `fit` and `grid` (grid sets model, horizon, seed
+# and the run folder per cell).
+TRAINING_OPTIONS = [
+    click.option("--epochs", type=click.IntRange(min=1), default=10, show_default=True, help="Passes over the training split."),
+    click.option("--batch-size", type=click.IntRange(min=1), default=16, show_default=True, help="Samples per optimiser step, per process."),
+    click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=1e-3, show_default=True,
+                 help="Learning rate (constant; 1e-3: the paper recipe's 1e-2 at batch 256 scaled to batch 16, as Biparva's port)."),
+    click.option("--optimizer", type=click.Choice(["sgd", "adamw"]), default="sgd", show_default=True, help="sgd: momentum 0.9; adamw: decoupled weight decay."),
+    click.option("--weight-decay", type=click.FloatRange(min=0), default=5e-4, show_default=True, help="L2 weight decay (0 = none)."),
+    click.option("--device", default="auto", show_default=True, help="auto (CUDA if present), cpu, cuda, cuda:N."),
+    click.option("--workers", type=click.IntRange(min=0), default=2, show_default=True, help="DataLoader workers per process (each reads whole shards)."),
+    click.option("--class-weights", type=click.Choice(["none", "auto"]), default="none", show_default=True,
+                 help="auto: inverse class frequency of the training split in the loss."),
+    click.option("--width", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True, help="Scale every layer's width (1.0 = the paper's nets)."),
+    click.option("--resnet-layers", default="3,4,6,3", show_default=True, callback=_layers, help="Units per ResNet stage (multiplier)."),
+    click.option("--flow-fields", type=click.IntRange(min=1), default=10, show_default=True, help="L: flow fields per stack (2L channels)."),
+    click.option("--frames", type=click.IntRange(min=1), default=5, show_default=True, help="T: frames per clip for the multiplier net."),
+    click.option("--dropout", type=click.FloatRange(0, 1, max_open=True), default=None,
+                 help="Dropout before the classifier(s) [default: 0.5 for CNN-M, 0.8 for the multiplier (official st-resnet)]."),
+    click.option("--cnn-init", type=click.Choice(["kaiming", "pytorch"]), default="kaiming", show_default=True,
+                 help="CNN-M weights: He/Kaiming-normal (fan-in, ReLU), or PyTorch's default (too small for a deep net without batch norm)."),
+    click.option("--st-pool", type=click.Choice(["time-first", "space-first"]), default="time-first", show_default=True,
+                 help="Multiplier head: max over time then spatial average (official st-resnet), or the reverse (Biparva's port)."),
+    click.option("--appearance-loss-weight", type=click.FloatRange(0, None), default=1.0, show_default=True,
+                 help="Multiplier loss: W x CE(appearance) + CE(motion); 1 as the official st-resnet, 0.75 as Biparva's port."),
+    click.option("--crop-scale-min", type=click.FloatRange(0, 1, min_open=True), default=0.8, show_default=True,
+                 help="Augmentation: crop side uniform in [this, 1] x S, centred on the vehicle (the ROI's centre)."),
+    click.option("--max-shift", type=click.IntRange(0, None), default=4, show_default=True,
+                 help="Augmentation: pixels the crop may move off the centre in x and y (>= the size S: anywhere in the image)."),
+    click.option("--spatial-frame", type=click.Choice(["last", "random"]), default="last", show_default=True,
+                 help="Spatial stream frame while training (evaluation always uses the last)."),
+    click.option("--flow-scale", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True, help="Divide mean-subtracted flow (pixels) by this."),
+    click.option("--no-augment", is_flag=True, help="Disable the centred scale jitter, shift and flip."),
+    click.option("--shuffle-buffer", type=click.IntRange(min=1), default=64, show_default=True, help="Encoded samples held per reader for shuffling (1 = shards shuffled, samples not)."),
+    click.option("--pretrained-rgb", type=click.Path(dir_okay=False), help="torchvision-style ResNet-50 state_dict for the appearance stream."),
+    click.option("--pretrained-flow", type=click.Path(dir_okay=False), help="ResNet-50 state_dict with a 2L-channel conv1 for the motion stream."),
+    click.option("--flow-from-rgb", is_flag=True, help="Cross-modality init: motion conv1 = mean of the RGB conv1 filters, replicated."),
+    click.option("--no-amp", is_flag=True, help="Full precision on CUDA (AMP is never used on CPU)."),
+    click.option("--quiet", is_flag=True, help="No progress bars."),
+    click.option("--tensorboard", is_flag=True,
+                 help="Also log each epoch's scalars to OUT/tensorboard/ (needs: pip install 'lcprep[tensorboard]')."),
+    click.option("--cache", type=click.Path(file_okay=False), default=None,
+                 help="For a dataset URL (s3://, https://): fetch shards here, kept between runs (default: a temp folder)."),
+    click.option("--decoded-cache", type=click.Path(file_okay=False), default=None,
+                 help="Keep decoded frames and flow codes here (memory-mapped, on local disk), decoded once, shared by runs."),
+]
+
+
+def training_options(fn):
+    for opt in reversed(TRAINING_OPTIONS):
+        fn = opt(fn)
+    return fn
+
+
+def config_kwargs(opts: dict) -> dict:
+    """FitConfig keyword arguments from the TRAINING_OPTIONS values."""
+    return dict(
+        epochs=opts["epochs"], batch_size=opts["batch_size"], lr=opts["lr"], optimizer=opts["optimizer"],
+        weight_decay=opts["weight_decay"], device=opts["device"], workers=opts["workers"],
+        class_weights=opts["class_weights"], width=opts["width"], resnet_layers=opts["resnet_layers"],
+        flow_fields=opts["flow_fields"], frames=opts["frames"], dropout=opts["dropout"], cnn_init=opts["cnn_init"],
+        st_pool=opts["st_pool"], appearance_loss_weight=opts["appearance_loss_weight"],
+        crop_scale_min=opts["crop_scale_min"], max_shift=opts["max_shift"],
+        spatial_frame=opts["spatial_frame"], flow_scale=opts["flow_scale"], augment=not opts["no_augment"],
+        shuffle_buffer=opts["shuffle_buffer"], pretrained_rgb=opts["pretrained_rgb"],
+        pretrained_flow=opts["pretrained_flow"], flow_from_rgb=opts["flow_from_rgb"], amp=not opts["no_amp"],
+        progress=not opts["quiet"], cache=opts["cache"], tensorboard=opts["tensorboard"],
+        decoded_cache=opts["decoded_cache"],
+    )
+
+
 @click.command("fit", short_help="Train a model on a dataset.")
 @click.argument("dataset")
+@click.option("--roi", type=RoiScale(), default=None, help="With a build root holding several datasets: its ROI scale (x3).")
+@click.option("--tte", type=click.IntRange(0, 10_000), default=None, help="With a build root holding several datasets: its TTE.")
 @click.option("--model", type=click.Choice(MODELS), default="disjoint", show_default=True,
-              help="disjoint two-stream CNN-M, ST multiplier ResNet-50, or one stream alone.")
+              help="disjoint two-stream CNN-M, ST multiplier ResNet-50, one stream alone, or the box-trajectory baseline.")
 @click.option("--horizon", type=click.IntRange(min=2), default=20, show_default=True, help="Observation horizon: the last N frames of each stored window.")
-@click.option("--epochs", type=click.IntRange(min=1), default=10, show_default=True, help="Passes over the training split.")
-@click.option("--batch-size", type=click.IntRange(min=1), default=16, show_default=True, help="Samples per optimiser step, per process.")
-@click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=1e-3, show_default=True,
-              help="Learning rate (constant; 1e-3: the paper recipe's 1e-2 at batch 256 scaled to batch 16, as Biparva's port).")
-@click.option("--optimizer", type=click.Choice(["sgd", "adamw"]), default="sgd", show_default=True, help="sgd: momentum 0.9; adamw: decoupled weight decay.")
-@click.option("--weight-decay", type=click.FloatRange(min=0), default=5e-4, show_default=True, help="L2 weight decay (0 = none).")
-@click.option("--device", default="auto", show_default=True, help="auto (CUDA if present), cpu, cuda, cuda:N.")
-@click.option("--workers", type=click.IntRange(min=0), default=2, show_default=True, help="DataLoader workers per process (each reads whole shards).")
 @click.option("--out", required=True, help="Run folder: checkpoints, metrics.jsonl, report.json, PNGs.")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last.pt.")
-@click.option("--class-weights", type=click.Choice(["none", "auto"]), default="none", show_default=True,
-              help="auto: inverse class frequency of the training split in the loss.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seeds weights, sample order, augmentation and dropout.")
-@click.option("--width", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True, help="Scale every layer's width (1.0 = the paper's nets).")
-@click.option("--resnet-layers", default="3,4,6,3", show_default=True, callback=_layers, help="Units per ResNet stage (multiplier).")
-@click.option("--flow-fields", type=click.IntRange(min=1), default=10, show_default=True, help="L: flow fields per stack (2L channels).")
-@click.option("--frames", type=click.IntRange(min=1), default=5, show_default=True, help="T: frames per clip for the multiplier net.")
-@click.option("--dropout", type=click.FloatRange(0, 1, max_open=True), default=None,
-              help="Dropout before the classifier(s) [default: 0.5 for CNN-M, 0.8 for the multiplier (official st-resnet)].")
-@click.option("--cnn-init", type=click.Choice(["kaiming", "pytorch"]), default="kaiming", show_default=True,
-              help="CNN-M weights: He/Kaiming-normal (fan-in, ReLU), or PyTorch's default (too small for a deep net without batch norm).")
-@click.option("--st-pool", type=click.Choice(["time-first", "space-first"]), default="time-first", show_default=True,
-              help="Multiplier head: max over time then spatial average (official st-resnet), or the reverse (Biparva's port).")
-@click.option("--appearance-loss-weight", type=click.FloatRange(0, None), default=1.0, show_default=True,
-              help="Multiplier loss: W x CE(appearance) + CE(motion); 1 as the official st-resnet, 0.75 as Biparva's port.")
-@click.option("--crop-scale-min", type=click.FloatRange(0, 1, min_open=True), default=0.8, show_default=True,
-              help="Augmentation: crop side uniform in [this, 1] x S, centred on the vehicle (the ROI's centre).")
-@click.option("--max-shift", type=click.IntRange(0, None), default=4, show_default=True,
-              help="Augmentation: pixels the crop may move off the centre in x and y (>= the size S: anywhere in the image).")
-@click.option("--spatial-frame", type=click.Choice(["last", "random"]), default="last", show_default=True,
-              help="Spatial stream frame while training (evaluation always uses the last).")
-@click.option("--flow-scale", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True, help="Divide mean-subtracted flow (pixels) by this.")
-@click.option("--no-augment", is_flag=True, help="Disable the centred scale jitter, shift and flip.")
-@click.option("--shuffle-buffer", type=click.IntRange(min=1), default=64, show_default=True, help="Encoded samples held per reader for shuffling (1 = shards shuffled, samples not).")
-@click.option("--pretrained-rgb", type=click.Path(dir_okay=False), help="torchvision-style ResNet-50 state_dict for the appearance stream.")
-@click.option("--pretrained-flow", type=click.Path(dir_okay=False), help="ResNet-50 state_dict with a 2L-channel conv1 for the motion stream.")
-@click.option("--flow-from-rgb", is_flag=True, help="Cross-modality init: motion conv1 = mean of the RGB conv1 filters, replicated.")
-@click.option("--no-amp", is_flag=True, help="Full precision on CUDA (AMP is never used on CPU).")
-@click.option("--quiet", is_flag=True, help="No progress bars.")
-@click.option("--tensorboard", is_flag=True,
-              help="Also log each epoch's scalars to OUT/tensorboard/ (needs: pip install 'lcprep[tensorboard]').")
-@click.option("--cache", type=click.Path(file_okay=False), default=None,
-              help="For a dataset URL (s3://, https://): fetch shards here, kept between runs (default: a temp folder).")
-def command(dataset, **opts) -> None:
-    """Train a model on DATASET (a folder or URL holding manifest.json and shards).
+@training_options
+def command(dataset, roi, tte, model, horizon, out, resume, seed, **opts) -> None:
+    """Train a model on DATASET: a folder or URL holding manifest.json and shards, or a build root
+    (`lcprep build --out`) with one dataset, or several and --roi/--tte to pick one.
 
     \b
     Example:
-      lctrain fit shards/roi-x3/tte-20 --model disjoint --horizon 20 --epochs 30 --out runs/disjoint
+      lctrain fit shards/ --model disjoint --epochs 30 --out runs/disjoint
+      lctrain fit shards/ --roi x3 --tte 20 --model disjoint --horizon 20 --out runs/disjoint
       lctrain fit s3://bucket/lc/roi-x3/tte-20 --cache ~/.cache/lcprep --out runs/disjoint
       torchrun --nproc-per-node 2 -m lctrain fit shards/roi-x3/tte-20 --model multiplier --out runs/st
     """
+    from lctrain.buildroot import resolve
     from lctrain.config import FitConfig
     from lctrain.train import fit
 
-    cfg = FitConfig(
-        dataset=dataset, out=opts["out"], model=opts["model"], horizon=opts["horizon"], epochs=opts["epochs"],
-        batch_size=opts["batch_size"], lr=opts["lr"], optimizer=opts["optimizer"], weight_decay=opts["weight_decay"],
-        device=opts["device"], workers=opts["workers"], class_weights=opts["class_weights"], seed=opts["seed"],
-        width=opts["width"], resnet_layers=opts["resnet_layers"], flow_fields=opts["flow_fields"],
-        frames=opts["frames"], dropout=opts["dropout"], cnn_init=opts["cnn_init"], st_pool=opts["st_pool"],
-        appearance_loss_weight=opts["appearance_loss_weight"], crop_scale_min=opts["crop_scale_min"],
-        max_shift=opts["max_shift"], spatial_frame=opts["spatial_frame"],
-        flow_scale=opts["flow_scale"], augment=not opts["no_augment"], shuffle_buffer=opts["shuffle_buffer"],
-        pretrained_rgb=opts["pretrained_rgb"], pretrained_flow=opts["pretrained_flow"],
-        flow_from_rgb=opts["flow_from_rgb"], amp=not opts["no_amp"], resume=opts["resume"],
-        progress=not opts["quiet"], cache=opts["cache"], tensorboard=opts["tensorboard"],
-    )
+    cfg = FitConfig(dataset=resolve(dataset, roi, tte), out=out, model=model, horizon=horizon, seed=seed,
+                    resume=resume, **config_kwargs(opts))
     fit(cfg)

@@ -1,0 +1,59 @@
+"""`lctrain grid`: every cell of the paper's Tables I and II that a build root allows."""
+
+from __future__ import annotations
+
+import click
+
+from lctrain.bundle import MODELS
+
+from .fit import config_kwargs, training_options
+from .options import ChoiceList, IntList
+
+DEFAULT_MODELS = "disjoint,multiplier,trajectory"
+
+
+@click.command("grid")
+@click.argument("build_root")
+@click.option("--out", required=True, help="RUNS folder: one run per cell (RUNS/<model>/roi-x3/tte-20/h20/seed0), tables.")
+@click.option("--models", type=ChoiceList(MODELS), default=DEFAULT_MODELS, show_default=True,
+              help="Models to train per cell (trajectory: the box-trajectory baseline).")
+@click.option("--horizons", type=IntList(2, 1000), default="20,30,40", show_default=True,
+              help="Observation horizons of Table I; Table II uses the shortest.")
+@click.option("--seeds", type=click.IntRange(1, 100), default=1, show_default=True, help="Seeds 0..N-1 per cell.")
+@click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True,
+              help="local: cells one after another here; ray: one Ray task per cell (1 GPU each where present).")
+@click.option("--ray-address", default=None, help="Ray cluster to join (default: RAY_ADDRESS, else a local Ray).")
+@training_options
+def command(build_root, out, models, horizons, seeds, engine, ray_address, **opts) -> None:
+    """Train and tabulate the paper's Tables I (TTE 0: model x horizon x ROI) and II (horizon 20:
+    model x TTE 10, 20 x ROI) on the datasets of BUILD_ROOT.
+
+    Finished cells are not redone, interrupted ones resume from last.pt, a failing cell is named
+    and the others still run (exit status non-zero at the end). Writes RUNS/table1.md,
+    table2.md, grid.csv and heatmaps table1.png, table2.png.
+
+    \b
+    Example:
+      lctrain grid shards/ --out runs/grid --epochs 30
+      lctrain grid shards/ --out runs/grid --models disjoint --horizons 20 --seeds 3 --decoded-cache /scratch/lc
+      lctrain grid shards/ --out /shared/runs/grid --engine ray --ray-address auto
+    """
+    from lctrain.buildroot import datasets
+    from lctrain.config import FitConfig
+    from lctrain.grid import plan, run_grid
+    from lctrain.manifest import load_manifest
+
+    refs = datasets(build_root)
+    p = plan(refs, lambda r: load_manifest(r.path).horizon, models, horizons, seeds)
+    for note in p.skipped:
+        click.echo(f"grid: skipped {note}", err=True)
+    if not p.cells:
+        from lcprep.errors import ConfigError
+
+        raise ConfigError(f"{build_root}: no cell of Table I (TTE 0) or II (TTE 10, 20) fits its datasets "
+                          f"({', '.join(r.name for r in refs)})")
+    click.echo(f"grid: {len(p.cells)} run(s) on {len(refs)} dataset(s): Table I {len(p.table1)}, Table II {len(p.table2)}",
+               err=True)
+    base = FitConfig(dataset=build_root, out=out, **config_kwargs(opts))
+    run_grid(p, base, out, engine=engine, ray_address=ray_address)
+    click.echo(f"grid: done; tables in {out}/table1.md, {out}/table2.md, {out}/grid.csv")

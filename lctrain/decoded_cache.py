@@ -1,0 +1,160 @@
+"""``--decoded-cache DIR``: every shard's decoded uint8 frames and flow codes, memory-mapped.
+
+Decoding (JPEG/PNG filmstrips) is the loader's whole cost, and a grid decodes the same few
+datasets again for every cell, seed and epoch. The cache decodes each shard once and keeps
+
+    DIR/lctrain-decoded-v1/<shard sha256>/rgb.u8      (n, N, S, S, 3) uint8, C order
+                                          flow.u8     (n, N-1, S, S, 2) uint8 flow codes
+                                          index.json  keys, labels, flow bounds, sample json, shapes
+
+- **Never stale**: an entry is named by the manifest's sha256 of its shard, which fit and eval
+  check against the file before anything reads it; a rebuilt shard has another digest and so
+  another entry. Entries are shared by every dataset, cell, epoch and reader that uses the shard.
+- **Written once, atomically**: the first reader of a shard takes an exclusive lock
+  (``<sha256>.lock``), writes the entry into a temporary folder and renames it into place, so
+  an entry appears whole or not at all; concurrent readers and ranks wait on the lock and then
+  map the finished files read-only. A killed writer leaves only a temporary folder, removed by
+  the next writer.
+- **Checked when opened**: the index's format, digest and sample count must match the manifest,
+  and each file's size must equal its declared shape before it is mapped.
+
+Only the stored bytes are cached: horizon slicing, stream selection and augmentation still run
+per sample, per epoch, so a run gives the same results with and without the cache.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lcprep.errors import IntegrityError
+from lcprep.format.sample import CodedSample, decode_coded
+from lcprep.format.tar import safe_tarfile_to_samples
+
+from .manifest import ShardInfo
+
+FORMAT = "lctrain-decoded-cache"
+VERSION = 1
+FOLDER = f"lctrain-decoded-v{VERSION}"
+MAX_SIDE = 4096  # sanity bound on a stored frame side / window length read from an index
+
+
+@dataclass(frozen=True)
+class CachedShard:
+    """One shard's samples, frames and flow codes mapped read-only from the cache."""
+
+    sha256: str
+    keys: list[str]
+    labels: list[int]
+    bounds: list[float]
+    metas: list[dict[str, Any]]
+    rgb: np.ndarray  # (n, N, S, S, 3) uint8 memmap
+    flow: np.ndarray  # (n, N-1, S, S, 2) uint8 memmap
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def sample(self, i: int) -> CodedSample:
+        return CodedSample(key=self.keys[i], rgb=self.rgb[i], flow_codes=self.flow[i], flow_bound=self.bounds[i],
+                           label=self.labels[i], meta=self.metas[i])
+
+
+class DecodedCache:
+    def __init__(self, root: str | os.PathLike):
+        self.root = Path(root) / FOLDER
+
+    def entry_dir(self, shard: ShardInfo) -> Path:
+        return self.root / shard.sha256
+
+    def open(self, shard: ShardInfo) -> CachedShard:
+        """The shard's entry, decoding the shard into the cache first if no reader has yet."""
+        if len(shard.sha256) != 64 or not all(c in "0123456789abcdef" for c in shard.sha256):
+            raise IntegrityError(f"{shard.file}: the manifest gives no sha256 for it, so it cannot be cached")
+        final = self.entry_dir(shard)
+        if not (final / "index.json").is_file():
+            self.root.mkdir(parents=True, exist_ok=True)
+            with open(self.root / f"{shard.sha256}.lock", "a+b") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)
+                if not (final / "index.json").is_file():
+                    self._write(shard, final)
+        return _load(final, shard)
+
+    def _write(self, shard: ShardInfo, final: Path) -> None:
+        for stale in self.root.glob(f".{shard.sha256}.*.tmp"):  # left by a killed writer (we hold the lock)
+            shutil.rmtree(stale, ignore_errors=True)
+        tmp = self.root / f".{shard.sha256}.{os.getpid()}.tmp"
+        tmp.mkdir()
+        try:
+            index: dict[str, Any] = {"format": FORMAT, "format_version": VERSION, "shard": shard.file,
+                                     "shard_sha256": shard.sha256, "samples": [], "rgb_shape": None,
+                                     "flow_shape": None}
+            with open(tmp / "rgb.u8", "wb") as frgb, open(tmp / "flow.u8", "wb") as fflow:
+                for raw in safe_tarfile_to_samples([{"url": shard.url}]):
+                    c = decode_coded(raw)
+                    shapes = [list(c.rgb.shape), list(c.flow_codes.shape)]
+                    if index["rgb_shape"] is None:
+                        index["rgb_shape"], index["flow_shape"] = shapes
+                    elif shapes != [index["rgb_shape"], index["flow_shape"]]:
+                        raise IntegrityError(f"{shard.file}: sample {c.key} has frames {shapes[0]} / flow {shapes[1]}, "
+                                             f"others {index['rgb_shape']} / {index['flow_shape']}")
+                    frgb.write(np.ascontiguousarray(c.rgb, dtype=np.uint8).tobytes())
+                    fflow.write(np.ascontiguousarray(c.flow_codes, dtype=np.uint8).tobytes())
+                    index["samples"].append({"key": c.key, "label": c.label, "bound": c.flow_bound, "meta": c.meta})
+                for f in (frgb, fflow):
+                    f.flush()
+                    os.fsync(f.fileno())
+            (tmp / "index.json").write_text(json.dumps(index, sort_keys=True, separators=(",", ":")))
+            os.replace(tmp, final)  # the entry appears whole or not at all
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+
+
+def _shape(value: Any, rank: int, where: Path) -> tuple[int, ...]:
+    if (not isinstance(value, list) or len(value) != rank
+            or not all(isinstance(v, int) and 0 <= v <= MAX_SIDE for v in value[1:]) or not isinstance(value[0], int)):
+        raise IntegrityError(f"{where}: shape {value!r} is not {rank} non-negative integers; delete the entry")
+    return tuple(value)
+
+
+def _load(folder: Path, shard: ShardInfo) -> CachedShard:
+    where = folder / "index.json"
+    try:
+        index = json.loads(where.read_text())
+    except (OSError, ValueError) as exc:
+        raise IntegrityError(f"{where}: unreadable decoded-cache index ({exc}); delete {folder}") from None
+    if not isinstance(index, dict) or index.get("format") != FORMAT or index.get("format_version") != VERSION:
+        raise IntegrityError(f"{where}: not a {FORMAT} v{VERSION} index; delete {folder}")
+    samples = index.get("samples")
+    if index.get("shard_sha256") != shard.sha256 or not isinstance(samples, list) or len(samples) != shard.samples:
+        raise IntegrityError(f"{where}: holds {len(samples) if isinstance(samples, list) else '?'} samples of shard "
+                             f"{str(index.get('shard_sha256'))[:12]}..., the manifest has {shard.samples} in "
+                             f"{shard.sha256[:12]}...; delete {folder}")
+    n = len(samples)
+    if n == 0:
+        empty = np.zeros((0, 1, 1, 1, 1), dtype=np.uint8)
+        return CachedShard(shard.sha256, [], [], [], [], empty, empty)
+    rgb_shape = _shape(index.get("rgb_shape"), 4, where)
+    flow_shape = _shape(index.get("flow_shape"), 4, where)
+    arrays = []
+    for name, shape in (("rgb.u8", rgb_shape), ("flow.u8", flow_shape)):
+        path = folder / name
+        want = n * int(np.prod(shape))
+        if not path.is_file() or path.stat().st_size != want:
+            raise IntegrityError(f"{path}: expected {want} bytes for {n} x {list(shape)} uint8; delete {folder}")
+        arrays.append(np.memmap(path, dtype=np.uint8, mode="r", shape=(n, *shape)))
+    try:
+        keys = [str(s["key"]) for s in samples]
+        labels = [int(s["label"]) for s in samples]
+        bounds = [float(s["bound"]) for s in samples]
+        metas = [s["meta"] for s in samples]
+    except (KeyError, TypeError, ValueError):
+        raise IntegrityError(f"{where}: a sample entry lacks key, label, bound or meta; delete {folder}") from None
+    return CachedShard(shard.sha256, keys, labels, bounds, metas, arrays[0], arrays[1])

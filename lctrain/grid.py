@@ -1,0 +1,244 @@
+"""`lctrain grid`: the paper's Tables I and II as one resumable set of ordinary runs.
+
+Cells (every one the build root's datasets allow):
+
+- Table I, classification: TTE 0, every model x observation horizon x ROI scale;
+- Table II, prediction: the shortest requested horizon (the paper's 20), every model x TTE 10, 20
+  x ROI scale.
+
+Each cell x seed is an ordinary ``lctrain fit`` run folder ``RUNS/<model>/roi-x3/tte-20/h20/seed0``.
+A folder whose report.json was written with the same options is finished and not redone; one
+holding only last.pt was interrupted and is resumed from it (so a killed grid continues where it
+was); a cell that fails is named with its error and the others still run. Cells run one after
+another in this process by default, or one Ray task each with ``engine="ray"`` (one GPU per task
+when the cluster has GPUs), the engine ``lcprep build --engine ray`` uses.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import sys
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from lcprep.errors import ConfigError, LcprepError
+
+from .buildroot import DatasetRef
+from .config import FitConfig, resume_conflicts
+
+TABLE2_TTES = (10, 20)
+
+
+@dataclass(frozen=True)
+class Cell:
+    model: str
+    roi: int
+    tte: int
+    horizon: int
+    seed: int
+    dataset: str  # the dataset folder or URL
+
+    @property
+    def run(self) -> str:
+        """The run folder relative to RUNS."""
+        return f"{self.model}/roi-x{self.roi}/tte-{self.tte}/h{self.horizon}/seed{self.seed}"
+
+    @property
+    def name(self) -> str:
+        return f"{self.model} roi-x{self.roi} tte-{self.tte} h{self.horizon} seed{self.seed}"
+
+
+@dataclass
+class GridPlan:
+    cells: list[Cell]
+    table1: list[Cell]  # TTE 0 cells
+    table2: list[Cell]  # TTE 10/20 cells at the table-II horizon
+    table2_horizon: int
+    skipped: list[str] = field(default_factory=list)  # what the datasets do not allow, and why
+
+
+def plan(refs: Sequence[DatasetRef], stored_horizon: Callable[[DatasetRef], int], models: Sequence[str],
+         horizons: Sequence[int], seeds: int) -> GridPlan:
+    """Every cell of Tables I and II that the datasets allow, seeds innermost."""
+    if not refs:
+        raise ConfigError("the build root holds no roi-x*/tte-* datasets")
+    h2 = min(horizons)
+    t1, t2, skipped = [], [], []
+    for ref in refs:
+        stored = stored_horizon(ref)
+        if ref.tte == 0:
+            wanted = list(horizons)
+        elif ref.tte in TABLE2_TTES:
+            wanted = [h2]
+        else:
+            skipped.append(f"{ref.name}: TTE {ref.tte} is in neither table (Table I: 0, Table II: 10, 20)")
+            continue
+        for h in wanted:
+            if h > stored:
+                skipped.append(f"{ref.name} h{h}: the dataset stores {stored}-frame windows")
+                continue
+            for model in models:
+                cells = [Cell(model, ref.roi, ref.tte, h, s, ref.path) for s in range(seeds)]
+                (t1 if ref.tte == 0 else t2).extend(cells)
+    order = {m: i for i, m in enumerate(models)}
+    key = lambda c: (order[c.model], c.tte, c.horizon, c.roi, c.seed)  # noqa: E731
+    t1.sort(key=key)
+    t2.sort(key=key)
+    return GridPlan(t1 + t2, t1, t2, h2, skipped)
+
+
+def cell_config(base: FitConfig, cell: Cell, runs: str | os.PathLike) -> FitConfig:
+    return base.with_(dataset=cell.dataset, out=str(Path(runs) / cell.run), model=cell.model,
+                      horizon=cell.horizon, seed=cell.seed, resume=False)
+
+
+def is_finished(cfg: FitConfig) -> bool:
+    """True when cfg.out holds a report.json of a run with these options and at least these epochs;
+    a run with other options there is an error (the grid never overwrites a stranger's run)."""
+    path = Path(cfg.out) / "report.json"
+    if not path.is_file():
+        return False
+    try:
+        saved = FitConfig.from_dict(json.loads(path.read_text())["config"])
+    except (ValueError, KeyError, TypeError, LcprepError) as exc:
+        raise ConfigError(f"{path}: not a readable lctrain report ({exc}); remove the run folder to redo it") from None
+    conflicts = resume_conflicts(saved, cfg)
+    if conflicts:
+        raise ConfigError(f"{cfg.out} holds a run with other {', '.join(conflicts)}: "
+                          f"use the same options or another --out")
+    return saved.epochs >= cfg.epochs
+
+
+def run_cell(cfg: FitConfig) -> str:
+    """Train one cell unless it is finished; "done" (nothing to do) or "trained"."""
+    if is_finished(cfg):
+        return "done"
+    from .train import fit
+
+    resume = (Path(cfg.out) / "last.pt").is_file()  # an interrupted run: continue it
+    with contextlib.redirect_stdout(sys.stderr):  # fit's per-run table; the grid prints its own
+        fit(cfg.with_(resume=resume))
+    return "trained"
+
+
+def one_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    msg = text[0] if text else ""
+    return msg if isinstance(exc, LcprepError) else f"{type(exc).__name__}: {msg}".rstrip(": ")
+
+
+class GridFailed(LcprepError):
+    """Some cells failed; each is named with its error. The others ran and are tabulated."""
+
+    def __init__(self, failures: list[tuple[str, str]], total: int):
+        self.failures = failures
+        listed = "; ".join(f"{name}: {err}" for name, err in failures)
+        super().__init__(f"{len(failures)} of {total} grid cell(s) failed (the others are in the tables): {listed}")
+
+
+Log = Callable[[str], None]
+
+
+def _stderr(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def run_local(cfgs: Sequence[tuple[Cell, FitConfig]], log: Log = _stderr) -> tuple[dict[str, str], list[tuple[str, str]]]:
+    """Cells one after another in this process; returns (status per run, failures)."""
+    status: dict[str, str] = {}
+    failures: list[tuple[str, str]] = []
+    for i, (cell, cfg) in enumerate(cfgs):
+        try:
+            finished = is_finished(cfg)
+            if not finished:
+                log(f"grid: [{i + 1}/{len(cfgs)}] {cell.name}: training")
+            status[cell.run] = "done" if finished else run_cell(cfg)
+        except Exception as exc:  # noqa: BLE001 - one failing cell must not stop the others
+            failures.append((cell.name, one_line(exc)))
+            log(f"grid: [{i + 1}/{len(cfgs)}] {cell.name}: FAILED: {one_line(exc)}")
+    return status, failures
+
+
+def _ray_cell(cfg_dict: dict) -> tuple[str, str]:
+    """The Ray task: one cell. Its own errors come back as data, so Ray retries only a dead worker."""
+    try:
+        return "ok", run_cell(FitConfig.from_dict(cfg_dict))
+    except Exception as exc:  # noqa: BLE001
+        return "error", one_line(exc)
+
+
+def run_ray(cfgs: Sequence[tuple[Cell, FitConfig]], address: str | None = None, max_retries: int = 2,
+            log: Log = _stderr) -> tuple[dict[str, str], list[tuple[str, str]]]:
+    """One Ray task per cell (1 GPU each when the cluster has GPUs). A worker that dies (OOM, node
+    lost) is retried by Ray and resumes the cell from its last.pt. RUNS must be a folder every
+    node sees (a shared filesystem) on a multi-node cluster."""
+    try:
+        import ray
+    except ImportError as exc:
+        raise ConfigError("--engine ray needs Ray: pip install 'lcprep[ray]'") from exc
+    started = False
+    if not ray.is_initialized():
+        try:
+            ray.init(address=address or os.environ.get("RAY_ADDRESS") or None, include_dashboard=False)
+        except ConnectionError as exc:
+            raise ConfigError(f"--ray-address {address}: cannot connect to a Ray cluster ({exc})") from exc
+        started = True
+    try:
+        resources = ray.cluster_resources()
+        gpus = 1 if resources.get("GPU", 0) >= 1 else 0
+        cpus = max(1, int(resources.get("CPU", 1)))
+        status: dict[str, str] = {}
+        failures: list[tuple[str, str]] = []
+        pending = {}
+        for cell, cfg in cfgs:
+            # A cell's DataLoader workers run inside its task: reserve a CPU for each.
+            need = min(cpus, max(1, cfg.workers))
+            task = ray.remote(num_cpus=need, num_gpus=gpus, max_retries=max_retries, retry_exceptions=False)(_ray_cell)
+            pending[task.remote(cfg.to_dict())] = cell
+        log(f"grid: {len(pending)} cell(s) submitted to Ray ({cpus} CPU(s), {int(resources.get('GPU', 0))} GPU(s))")
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            cell = pending.pop(done[0])
+            try:
+                kind, value = ray.get(done[0])
+            except ray.exceptions.RayError as exc:
+                kind, value = "error", one_line(getattr(exc, "cause", None) or exc)
+            if kind == "ok":
+                status[cell.run] = value
+                log(f"grid: {cell.name}: {value}")
+            else:
+                failures.append((cell.name, value))
+                log(f"grid: {cell.name}: FAILED: {value}")
+        return status, failures
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_grid(plan_: GridPlan, base: FitConfig, runs: str | os.PathLike, engine: str = "local",
+             ray_address: str | None = None, log: Log = _stderr) -> dict[str, str]:
+    """Run (or skip, or resume) every cell, then write the tables; raises GridFailed at the end if
+    any cell failed (the tables then hold the others)."""
+    from . import tables
+
+    runs = Path(runs)
+    runs.mkdir(parents=True, exist_ok=True)
+    cfgs = [(c, cell_config(base, c, runs)) for c in plan_.cells]
+    if engine == "ray":
+        status, failures = run_ray(cfgs, ray_address, log=log)
+    elif engine == "local":
+        status, failures = run_local(cfgs, log=log)
+    else:
+        raise ConfigError(f"--engine {engine!r}: choose local or ray")
+    written = tables.write_all(plan_, runs, log=log)
+    log("grid: wrote " + ", ".join(str(p) for p in written))
+    if failures:
+        raise GridFailed(sorted(failures), len(cfgs))
+    return status
+
+
+def names(cells: Iterable[Cell]) -> list[str]:
+    return [c.name for c in cells]
