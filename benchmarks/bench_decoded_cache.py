@@ -1,0 +1,99 @@
+"""lctrain samples/s per core from the decoded cache against from the shards, and the cache's size.
+
+Writes a synthetic dataset in the lcprep format (tests/lctrain_fixtures.py: 40 stored frames of
+112x112, rgb.jpg filmstrip + flow.png, like a default build) unless --dataset is given, then, in
+one process with one torch thread (samples/s per core), times one epoch of the training split
+through lctrain's ShardStream + ModelInputs (horizon 20, L = 10, T = 5, training augmentation on)
+for each model:
+
+  shards   every sample decoded from its tar (lcprep.format.sample), as without --decoded-cache
+  cache    the same stream from a filled --decoded-cache (memory-mapped, page cache warm)
+
+and the one-off cost of filling the cache, with its bytes per sample. Both streams give the same
+tensors (tests/test_lctrain_cache.py); the batches are not collated, so the figures are the
+loader's own work per core.
+
+    .venv/bin/python benchmarks/bench_decoded_cache.py --samples 128 --shards 4
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+import torch  # noqa: E402
+
+from lctrain.data import ShardStream  # noqa: E402
+from lctrain.decoded_cache import FOLDER, DecodedCache  # noqa: E402
+from lctrain.manifest import load_manifest  # noqa: E402
+from lctrain.transforms import InputSpec, ModelInputs  # noqa: E402
+
+
+def epoch(info, model: str, horizon: int, cache: str | None) -> int:
+    st = ShardStream(info, "train", ModelInputs(InputSpec(model, horizon=horizon, augment=True)), seed=0,
+                     decoded_cache=cache)
+    return sum(1 for _ in st)
+
+
+def best_of(repeat: int, fn) -> tuple[int, float]:
+    best, n = None, 0
+    for _ in range(repeat):
+        t = time.perf_counter()
+        n = fn()
+        dt = time.perf_counter() - t
+        best = dt if best is None else min(best, dt)
+    return n, best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dataset", help="an existing dataset folder (default: write a synthetic one)")
+    ap.add_argument("--samples", type=int, default=128)
+    ap.add_argument("--shards", type=int, default=4)
+    ap.add_argument("--horizon", type=int, default=20, help="--horizon given to the loader")
+    ap.add_argument("--models", default="disjoint,multiplier")
+    ap.add_argument("--repeat", type=int, default=2, help="report the best of this many epochs")
+    ap.add_argument("--cache-dir", help="where to put the cache (default: a temp folder; use local disk)")
+    a = ap.parse_args()
+    torch.set_num_threads(1)
+    with tempfile.TemporaryDirectory() as tmp:
+        if a.dataset:
+            root = Path(a.dataset)
+        else:
+            from lctrain_fixtures import write_dataset
+
+            root = write_dataset(Path(tmp) / "ds", n_train=a.samples, n_val=0, train_shards=a.shards, val_shards=0,
+                                 horizon=40, flow_codec="png")
+        info = load_manifest(root)
+        cache = a.cache_dir or str(Path(tmp) / "cache")
+        shards = info.split_shards("train")
+        n = info.split_samples("train")
+        mb = sum(os.path.getsize(s.url) for s in shards) / 1e6
+        t = time.perf_counter()
+        for s in shards:
+            DecodedCache(cache).open(s)
+        fill = time.perf_counter() - t
+        size = sum(p.stat().st_size for p in (Path(cache) / FOLDER).rglob("*") if p.is_file())
+        print(f"# {platform.machine()} {os.cpu_count()} cores, torch {torch.__version__}, 1 thread; {len(shards)} shards, "
+              f"{n} samples, {mb:.1f} MB of shards, stored horizon {info.horizon}, size {info.size}; best of {a.repeat}; "
+              f"load average {os.getloadavg()[0]:.1f}")
+        print(f"# cache fill: {fill:.1f} s ({n / fill:.0f} samples/s), {size / 1e6:.1f} MB = "
+              f"{size / n / 1e6:.2f} MB per sample ({size / (mb * 1e6):.1f}x the shards)")
+        print(f"| model (h{a.horizon}, augment) | from shards, samples/s | from cache, samples/s | ratio |")
+        print("|---|---|---|---|")
+        for model in a.models.split(","):
+            ns, ts = best_of(a.repeat, lambda model=model: epoch(info, model, a.horizon, None))
+            nc, tc = best_of(a.repeat, lambda model=model: epoch(info, model, a.horizon, cache))
+            assert ns == nc == n
+            print(f"| {model} | {ns / ts:.0f} | {nc / tc:.0f} | {ts / tc:.1f}x |")
+
+
+if __name__ == "__main__":
+    main()
