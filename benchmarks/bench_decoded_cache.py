@@ -9,7 +9,9 @@ for each model:
   shards   every sample decoded from its tar (lcprep.format.sample), as without --decoded-cache
   cache    the same stream from a filled --decoded-cache (memory-mapped, page cache warm)
 
-and the one-off cost of filling the cache, with its bytes per sample. Both streams give the same
+and, as the floor of both, every sample's whole window as uint8 arrays without any transform
+(decode_coded from the tar, or a copy out of the cache), plus the one-off cost of filling the
+cache, with its bytes per sample. Both streams give the same
 tensors (tests/test_lctrain_cache.py); the batches are not collated, so the figures are the
 loader's own work per core.
 
@@ -28,6 +30,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from lctrain.data import ShardStream  # noqa: E402
@@ -40,6 +43,26 @@ def epoch(info, model: str, horizon: int, cache: str | None) -> int:
     st = ShardStream(info, "train", ModelInputs(InputSpec(model, horizon=horizon, augment=True)), seed=0,
                      decoded_cache=cache)
     return sum(1 for _ in st)
+
+
+def decode_only(info, cache: str | None) -> int:
+    """Every sample's whole window as arrays: decoded from the tars, or copied out of the cache."""
+    from lcprep.format.sample import decode_coded
+    from lcprep.format.tar import safe_tarfile_to_samples
+
+    n = 0
+    for s in info.split_shards("train"):
+        if cache is None:
+            for raw in safe_tarfile_to_samples([{"url": s.url}]):
+                decode_coded(raw)
+                n += 1
+        else:
+            entry = DecodedCache(cache).open(s)
+            for i in range(len(entry)):
+                c = entry.sample(i)
+                np.array(c.rgb), np.array(c.flow_codes)
+                n += 1
+    return n
 
 
 def best_of(repeat: int, fn) -> tuple[int, float]:
@@ -88,6 +111,9 @@ def main() -> None:
               f"{size / n / 1e6:.2f} MB per sample ({size / (mb * 1e6):.1f}x the shards)")
         print(f"| model (h{a.horizon}, augment) | from shards, samples/s | from cache, samples/s | ratio |")
         print("|---|---|---|---|")
+        ns, ts = best_of(a.repeat, lambda: decode_only(info, None))
+        nc, tc = best_of(a.repeat, lambda: decode_only(info, cache))
+        print(f"| whole window as uint8 arrays, no transform | {ns / ts:.0f} | {nc / tc:.0f} | {ts / tc:.1f}x |")
         for model in a.models.split(","):
             ns, ts = best_of(a.repeat, lambda model=model: epoch(info, model, a.horizon, None))
             nc, tc = best_of(a.repeat, lambda model=model: epoch(info, model, a.horizon, cache))
