@@ -7,10 +7,12 @@ one, and without them the error lists what is there. ``lctrain grid`` takes ever
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
 
 from lcprep.errors import ConfigError, MissingInputError
+from lcprep.format import is_url
 from lcprep.format.manifest import find_datasets, join
 
 _NAME = re.compile(r"^roi-x([0-9]+)/tte-([0-9]+)$")
@@ -39,6 +41,9 @@ def datasets(root: str) -> list[DatasetRef]:
 
 def resolve(root: str, roi: int | None = None, tte: int | None = None) -> str:
     """The one dataset ROOT means: ROOT itself, its only dataset, or the one --roi/--tte pick."""
+    if not is_url(root) and not os.path.exists(root):
+        raise MissingInputError(f"{root}: no such file or folder (a dataset folder holds manifest.json, a build root "
+                                f"roi-x*/tte-*/manifest.json)")
     names = find_datasets(root)
     if names == ["."]:
         if roi is not None or tte is not None:
