@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from lcprep.errors import ConfigError, MissingInputError
 from lcprep.format import is_url
-from lcprep.format.manifest import find_datasets, join
+from lcprep.format.manifest import exists, find_datasets, join
 
 _NAME = re.compile(r"^roi-x([0-9]+)/tte-([0-9]+)$")
 
@@ -34,7 +34,8 @@ def datasets(root: str) -> list[DatasetRef]:
     refs = []
     for name in find_datasets(root):
         m = _NAME.match(name)
-        if m:
+        # build.json may name a dataset that is not (or no longer) there: only manifests count
+        if m and exists(join(root, name, "manifest.json")):
             refs.append(DatasetRef(int(m.group(1)), int(m.group(2)), join(root, name)))
     return sorted(refs, key=lambda r: (r.roi, r.tte))
 

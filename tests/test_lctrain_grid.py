@@ -220,3 +220,13 @@ def test_the_same_grid_on_a_local_ray_gives_the_same_tables(full_grid: Path, tmp
             ray.shutdown()
     for n in TABLES:
         assert (runs / n).read_bytes() == (full_grid / n).read_bytes()
+
+
+def test_a_build_root_lists_only_the_datasets_whose_manifest_is_there(grid_root: Path, tmp_path: Path):
+    from lctrain.buildroot import datasets, resolve
+
+    root = tmp_path / "root"
+    shutil.copytree(grid_root, root)
+    shutil.rmtree(root / "roi-x1")  # build.json still names roi-x1/tte-0
+    assert [r.name for r in datasets(str(root))] == ["roi-x2/tte-0"]
+    assert resolve(str(root)) == str(root / "roi-x2" / "tte-0")
