@@ -12,7 +12,7 @@ from .options import ChoiceList, IntList
 DEFAULT_MODELS = "disjoint,multiplier,trajectory"
 
 
-@click.command("grid")
+@click.command("grid", short_help="Train and tabulate the paper's Tables I and II.")
 @click.argument("build_root")
 @click.option("--out", required=True, help="RUNS folder: one run per cell (RUNS/<model>/roi-x3/tte-20/h20/seed0), tables.")
 @click.option("--models", type=ChoiceList(MODELS), default=DEFAULT_MODELS, show_default=True,
