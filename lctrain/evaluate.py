@@ -64,9 +64,10 @@ def confusion(
     d: Dist,
     n_classes: int,
     desc: str = "eval",
+    rows: list | None = None,
 ) -> np.ndarray:
     """Confusion matrix of the fused prediction over the split, summed over ranks."""
-    return confusion_and_loss(parts, stream, workers, cfg, device, d, n_classes, desc)[0]
+    return confusion_and_loss(parts, stream, workers, cfg, device, d, n_classes, desc, rows=rows)[0]
 
 
 @torch.no_grad()
@@ -80,6 +81,7 @@ def confusion_and_loss(
     n_classes: int,
     desc: str = "eval",
     loss_weight: torch.Tensor | None = None,
+    rows: list | None = None,
 ) -> tuple[np.ndarray, float]:
     """The confusion matrix of the fused prediction and the mean loss per sample (the training
     loss: every part's loss summed, with ``loss_weight`` as in training), summed over ranks."""
@@ -101,7 +103,10 @@ def confusion_and_loss(
                     sums[0] += float(part_loss(name, out, labels, loss_weight)) * labels.shape[0]
                     logits += out
             sums[1] += labels.shape[0]
-            pred = fused_probs(logits).argmax(dim=1).cpu().numpy()
+            probs = fused_probs(logits).float().cpu().numpy()
+            pred = probs.argmax(axis=1)
+            if rows is not None:  # (key, label, probabilities) of every sample this rank read
+                rows.extend(zip(batch["key"], labels.cpu().numpy().tolist(), probs.tolist(), strict=True))
             cm += torch.from_numpy(confusion_matrix(labels.cpu().numpy(), pred, n_classes))
     where = device if d.enabled and device.type == "cuda" else "cpu"
     cm = all_sum(cm.to(where), d).cpu().numpy()
@@ -152,13 +157,29 @@ def evaluate_checkpoint(
         raise ConfigError(f"{dataset}: has no samples in split {split!r} (splits: {sorted({s.split for s in info.shards})})")
     classes = tuple(state.get("classes", info.classes))
     stream, w = eval_stream(info, split, cfg, Dist())
-    cm = confusion(parts, stream, w, cfg, dev, Dist(), len(classes))
+    rows: list = []
+    cm = confusion(parts, stream, w, cfg, dev, Dist(), len(classes), rows=rows)
     rep = report.build_report(
         cm, classes, state.get("train_counts") or info.counts("train") or info.counts(split), cfg,
         dataset=info, split=split, checkpoint=str(ckpt), epoch=int(state["epoch"]),
     )
-    report.write(rep, out if out is not None else default_eval_dir(ckpt, info.name, split))
+    folder = Path(out) if out is not None else default_eval_dir(ckpt, info.name, split)
+    report.write(rep, folder)
+    write_predictions_csv(rows, classes, folder / PREDICTIONS_CSV)
     return rep
+
+
+PREDICTIONS_CSV = "predictions.csv"
+
+
+def write_predictions_csv(rows: list, classes: tuple[str, ...], path: Path) -> None:
+    """Per-sample predictions, sorted by key: ``key,label,p_NLC,p_LLC,p_RLC`` (9 significant digits)."""
+    from lcprep.format.manifest import atomic_write_bytes
+
+    head = ",".join(["key", "label", *(f"p_{c}" for c in classes)])
+    lines = [head] + [",".join([k, str(int(lab)), *(f"{p:.9g}" for p in probs)])
+                      for k, lab, probs in sorted(rows, key=lambda r: r[0])]
+    atomic_write_bytes(path, ("\n".join(lines) + "\n").encode())
 
 
 def default_eval_dir(ckpt: str | Path, dataset_name: str, split: str) -> Path:

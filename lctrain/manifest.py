@@ -10,7 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from webdataset.gopen import gopen
@@ -44,6 +44,9 @@ class DatasetInfo:
     class_counts: dict[str, dict[str, int]]  # split -> class name -> count
     flow_bound: float
     sha256: str
+    # The parsed manifest itself: checkpoints record it so that `lctrain predict` makes its inputs
+    # exactly as this dataset was made (ROI scale, size, flow, codecs), without the dataset at hand.
+    doc: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def split_shards(self, split: str) -> list[ShardInfo]:
         return [s for s in self.shards if s.split == split]
@@ -145,4 +148,5 @@ def load_manifest(root: str | os.PathLike) -> DatasetInfo:
         class_counts=counts,
         flow_bound=bound,
         sha256=hashlib.sha256(blob).hexdigest(),
+        doc=doc,
     )

@@ -116,6 +116,7 @@ class Trainer:
             "train_counts": self.train_counts,
             "dataset": self.info.name,
             "manifest_sha256": self.info.sha256,
+            "dataset_manifest": self.info.doc,  # what `lctrain predict` makes its inputs from
             "parts": {n: m.state_dict() for n, m in self.parts.items()},
             "optimizers": {n: o.state_dict() for n, o in self.optimizers.items()},
             "scalers": {n: s.state_dict() for n, s in self.scalers.items()},

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import sys
 from collections import defaultdict
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,6 +33,9 @@ PHASES = ("f0", "fe", "ff")
 PHASE_WORDS = {"f0": "starts", "fe": "crosses the marking", "ff": "ends"}
 
 FrameSource = Iterable[tuple[int, np.ndarray | None]]
+# extra(out, label frame, log time ns): more messages at a frame, after the drive's own (lctrain
+# predict adds its predictions this way; lcprep itself knows nothing of them).
+FrameExtra = Callable[[McapFile, int, int], None]
 
 
 @dataclass
@@ -132,11 +135,13 @@ def export_drive(
     jpeg_quality: int = 85,
     frames: FrameSource | None = None,
     progress: bool = False,
+    extra: FrameExtra | None = None,
 ) -> DriveExport:
     """Write ``out_path`` (atomically) for label frames ``start..end`` inclusive.
 
     ``frames`` replaces the video decoder (pairs of label frame, BGR image or None); by default
-    ``lcprep.prevention.iter_frames`` decodes the drive once, sequentially.
+    ``lcprep.prevention.iter_frames`` decodes the drive once, sequentially. ``extra`` is called at
+    every frame of the range, after that frame's messages.
     """
     span = resolve_range(drive, start, end)
     clk = choose_clock(clock, drive.camera_log, span, fps)
@@ -174,6 +179,8 @@ def export_drive(
             for phase, ev in marks.get(frame, ()):
                 _write_event(out, drive, clk, frame, phase, ev)
                 result.events += 1
+            if extra is not None:
+                extra(out, frame, ns)
             bar.update(1)
         bar.close()
         if result.images == 0:

@@ -383,3 +383,37 @@ def format_plan(plan: Plan) -> str:
         "(windows do not depend on the ROI scale)"
     )
     return head + "\n" + format_table(plan.records())
+
+
+# ------------------------------------------------------------------------------- sweep (predict)
+
+
+def sweep_drive(drive: Drive, config: BuildConfig, horizon: int, stride: int = 1) -> list[Window]:
+    """Every window an online predictor sees: for each track of a kept category, each label frame
+    ``last`` on the stride (``last % stride == 0``) where ``horizon`` frames of the vehicle ending
+    there can be cut exactly as a build cuts them (same gap filling, same video bounds).
+
+    Windows carry no label (``label`` 0, ``tte`` 0, split ``"predict"``): prediction needs the
+    pixels, not the answer. Sorted by (first frame, track), the order the extractor wants.
+    """
+    if horizon < 2:
+        raise ConfigError(f"horizon must be >= 2 (flow needs two frames), got {horizon}")
+    if stride < 1:
+        raise ConfigError(f"stride must be >= 1, got {stride}")
+    rec, drv = drive.files.record, drive.files.drive
+    out: list[Window] = []
+    for tid in sorted(drive.tracks):
+        track = drive.tracks[tid]
+        if track.category not in config.categories or len(track) == 0:
+            continue
+        start = track.first + horizon - 1
+        start += (-start) % stride  # the first frame on the stride
+        for last in range(start, track.last + 1, stride):
+            first = last - horizon + 1
+            cut = _check(drive, track, first, last, config.max_gap)
+            if cut.boxes is None:
+                continue
+            key = sample_key(rec, drv, tid, None, last)
+            out.append(_window(drive, track, cut, key, NLC, 0, first, last, "predict", None, 0))
+    out.sort(key=lambda w: (w.first, w.track_id))
+    return out

@@ -15,7 +15,7 @@ from lcprep.cli import run_cli
 from lcprep.logs import options as log_options
 
 # modules under lctrain.cli, one command each, in --help order
-COMMANDS: tuple[str, ...] = ("fit", "evaluate", "grid")
+COMMANDS: tuple[str, ...] = ("fit", "evaluate", "grid", "predict", "anticipation")
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})

@@ -1,0 +1,146 @@
+"""How the checkpoint's training dataset made its inputs, read from the manifest the checkpoint
+recorded: what `lctrain predict` must repeat to feed the model what it was trained on.
+
+The dataset's manifest holds its whole build config (ROI scale, crop size, flow algorithm and
+parameters, quantisation bound, codecs, frame offset, kept categories, gap filling). Predict builds
+its inputs with exactly that config; an option given on the command line that would make them
+differently is refused, in one line, instead of silently predicting on other inputs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from lcprep.config import BuildConfig, FlowConfig
+from lcprep.errors import ConfigError, IntegrityError
+
+_TUPLES = ("scales", "ttes", "event_types", "categories")
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """The inputs' making: the dataset's build config narrowed to the dataset's one ROI scale."""
+
+    build: BuildConfig
+    scale: int
+    stored_horizon: int  # frames per stored window (the model reads a suffix of it)
+    dataset: str  # e.g. roi-x3/tte-20
+    manifest_sha256: str
+
+    @property
+    def jpeg(self) -> bool:
+        return self.build.rgb_codec == "jpg"
+
+    def describe(self) -> dict[str, Any]:
+        """What predict.json records (and what a refusal names)."""
+        b = self.build
+        return {
+            "dataset": self.dataset,
+            "manifest_sha256": self.manifest_sha256,
+            "roi_scale": self.scale,
+            "size": b.size,
+            "stored_horizon": self.stored_horizon,
+            "flow": {"algorithm": b.flow.algorithm, "params": dict(b.flow.params), "bound": b.flow.bound},
+            "rgb_codec": b.rgb_codec,
+            "jpeg_quality": b.jpeg_quality if b.rgb_codec == "jpg" else None,
+            "flow_codec": b.flow_codec,
+            "frame_offset": b.frame_offset,
+            "max_gap": b.max_gap,
+            "categories": list(b.categories),
+        }
+
+
+def build_config(doc: dict[str, Any], where: str) -> BuildConfig:
+    """The BuildConfig a manifest's ``config`` records; unknown or missing keys are refused."""
+    cfg = doc.get("config")
+    if not isinstance(cfg, dict):
+        raise IntegrityError(f"{where}: the dataset manifest has no build config (a manifest written by lcprep build has one)")
+    known = {f.name for f in dataclasses.fields(BuildConfig)}
+    extra = sorted(set(cfg) - known)
+    missing = sorted(known - set(cfg))
+    if extra or missing:
+        what = (f"options this lcprep does not know: {', '.join(extra)}" if extra
+                else f"no {', '.join(missing)}")
+        raise IntegrityError(f"{where}: the dataset manifest's build config has {what}; "
+                             "predict cannot repeat how its inputs were made")
+    try:
+        flow = cfg["flow"]
+        kw = {k: (tuple(int(x) for x in v) if k in _TUPLES else v) for k, v in cfg.items() if k != "flow"}
+        return BuildConfig(**kw, flow=FlowConfig(str(flow["algorithm"]), dict(flow["params"]), float(flow["bound"])))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise IntegrityError(f"{where}: the dataset manifest's build config is malformed ({exc})") from None
+
+
+def recipe_from_manifest(doc: dict[str, Any], sha256: str, where: str) -> Recipe:
+    """Recipe of a manifest; the manifest's own summary fields must agree with its config."""
+    from lcprep.build import check_build_config
+
+    build = build_config(doc, where)
+    try:
+        check_build_config(build)
+    except ConfigError as exc:
+        raise IntegrityError(f"{where}: the dataset manifest's build config is invalid ({exc})") from None
+    scale = doc.get("roi_scale")
+    if scale not in build.scales:
+        raise IntegrityError(f"{where}: manifest roi_scale {scale!r} is not one of its config's scales {list(build.scales)}")
+    if doc.get("size") != build.size or doc.get("horizon") != build.horizon:
+        raise IntegrityError(f"{where}: manifest size/horizon {doc.get('size')}/{doc.get('horizon')} disagree with its "
+                             f"config's {build.size}/{build.horizon}")
+    bound = (doc.get("flow") or {}).get("bound")
+    if bound is not None and float(bound) != float(build.flow.bound):
+        raise IntegrityError(f"{where}: manifest flow bound {bound} disagrees with its config's {build.flow.bound}")
+    build = dataclasses.replace(build, scales=(int(scale),))
+    return Recipe(build, int(scale), int(build.horizon), str(doc.get("dataset", "")), sha256)
+
+
+def recipe_from_checkpoint(state: dict[str, Any], where: str, manifest: str | None = None) -> Recipe:
+    """The recipe of the dataset a checkpoint was trained on.
+
+    Checkpoints record the manifest (``dataset_manifest``). For one that does not (written before
+    predict existed), ``manifest`` names the dataset's manifest.json; its sha256 must be the one the
+    checkpoint recorded.
+    """
+    sha = str(state.get("manifest_sha256", ""))
+    if manifest is not None:
+        from .manifest import load_manifest
+
+        info = load_manifest(manifest)
+        if sha and info.sha256 != sha:
+            raise IntegrityError(f"{manifest}: sha256 {info.sha256[:12]}... is not the manifest {where} was trained "
+                                 f"on ({sha[:12]}...)")
+        return recipe_from_manifest(info.doc, info.sha256, manifest)
+    doc = state.get("dataset_manifest")
+    if not isinstance(doc, dict) or not doc:
+        raise ConfigError(f"{where}: the checkpoint records no dataset manifest (trained before lctrain predict "
+                          "existed); pass --manifest DATASET/manifest.json of the dataset it was trained on")
+    return recipe_from_manifest(doc, sha, where)
+
+
+def refuse_differences(recipe: Recipe, horizon: int, asked: dict[str, Any]) -> None:
+    """Options given on the command line must be the ones the inputs are made with: one line names
+    the first that differs. ``asked`` maps option name -> value (None = not given)."""
+    b = recipe.build
+    have: dict[str, Any] = {
+        "--roi": recipe.scale,
+        "--size": b.size,
+        "--flow": b.flow.algorithm,
+        "--flow-bound": float(b.flow.bound),
+        "--jpeg-quality": b.jpeg_quality if b.rgb_codec == "jpg" else None,
+        "--rgb-codec": b.rgb_codec,
+        "--frame-offset": b.frame_offset,
+        "--horizon": horizon,
+    }
+    for opt, value in asked.items():
+        if value is None:
+            continue
+        want = have[opt]
+        if opt == "--flow-bound":
+            value = float(value)
+        if value != want:
+            shown = f"x{want}" if opt == "--roi" else want
+            raise ConfigError(
+                f"{opt} {f'x{value}' if opt == '--roi' else value}: the checkpoint was trained on {recipe.dataset or 'a dataset'} "
+                f"made with {opt} {shown}; predict makes its inputs exactly as that dataset did"
+            )
