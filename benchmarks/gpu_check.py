@@ -5,7 +5,10 @@
 1. training-step throughput of every model at the paper's sizes, float32 and AMP (float16 autocast
    + GradScaler), with peak GPU memory;
 2. an end-to-end `lctrain fit` on a tiny synthetic dataset with --device cuda (AMP path, checkpoint,
-   report), for the disjoint and a small multiplier net.
+   report), for the disjoint and a small multiplier net;
+3. `lctrain predict` throughput (vehicle-frames/s) on one synthetic drive at stride 1, for the
+   disjoint and the multiplier nets at full width with batches on the GPU, beside the extractor
+   alone (benchmarks/bench_predict.py's measurement; the CPU side decodes, crops and computes flow).
 
 Needs torch with CUDA plus lcprep's dependencies (numpy, opencv-python-headless, webdataset, click,
 tqdm) importable; nothing is downloaded. Writes gpu_check.json and prints a markdown table.
@@ -80,10 +83,49 @@ def main() -> None:
             result["fit"].append({"model": model, "seconds": dt, "val_accuracy": rep["metrics"]["accuracy"],
                                   "val_macro_f1": rep["metrics"]["macro_f1"]})
             print(f"fit {model} on {dev.type} (AMP on CUDA): 2 epochs in {dt:.1f} s, val macro-F1 {rep['metrics']['macro_f1']:.3f}")
+    result["predict"] = predict_check(dev, a.cpu_smoke)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "gpu_check.json").write_text(json.dumps(result, indent=2))
     print(f"wrote {out / 'gpu_check.json'}")
+
+
+def predict_check(dev, smoke: bool) -> dict:
+    """Vehicle-frames/s of predict_drive on the device, and of the extractor (+ inputs) alone."""
+    import torch
+    from bench_predict import recipe, setup
+
+    from lctrain.bundle import build_parts
+    from lctrain.config import FitConfig
+    from lctrain.predict import Model, predict_drive, sweep_inputs
+
+    frames, width, batch = (30, 0.125, 8) if smoke else (120, 1.0, 64)
+    rec = recipe()
+    res: dict = {"frames": frames, "width": width, "batch_size": batch}
+    print("| predict | vehicle-frames | s | vehicle-frames/s |")
+    print("|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        drive = setup(frames, Path(tmp))
+        spec = FitConfig("-", "-").input_spec(train=False)
+        t = time.perf_counter()
+        rows = sum(1 for _ in sweep_inputs(rec, spec, drive)[1])
+        dt = time.perf_counter() - t
+        res["extractor+inputs"] = {"rows": rows, "seconds": dt}
+        print(f"| extractor + inputs (CPU) | {rows} | {dt:.1f} | {rows / dt:.1f} |", flush=True)
+        for model in ("disjoint", "multiplier"):
+            cfg = FitConfig("-", "-", model=model, width=width, batch_size=batch)
+            parts = build_parts(cfg.model_config(3, rec.build.size))
+            for m in parts.values():
+                m.to(dev).eval()
+            mdl = Model(cfg, parts, rec, dev, "", 0)
+            t = time.perf_counter()
+            n = predict_drive(mdl, drive, 1, batch).rows
+            if dev.type == "cuda":
+                torch.cuda.synchronize()
+            dt = time.perf_counter() - t
+            res[model] = {"rows": n, "seconds": dt}
+            print(f"| {model} (width {width:g}, AMP on CUDA) | {n} | {dt:.1f} | {n / dt:.1f} |", flush=True)
+    return res
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from lcprep.errors import ConfigError
-from lcprep.manifest import atomic_write_bytes
+from lcprep.format.manifest import atomic_write_bytes
 
 from .anticipation import (
     Evaluation,

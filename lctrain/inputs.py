@@ -20,8 +20,8 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from lcprep.extract import Extracted
-from lcprep.sample import Sample, decode_rgb, dequantise_flow, encode_rgb
+from lcprep.format.sample import Sample, decode_rgb, dequantise_flow, encode_rgb
+from lcprep.pipeline.extract import Extracted
 
 from .recipe import Recipe
 from .transforms import InputSpec, ModelInputs, anchor_frames

@@ -1,6 +1,6 @@
 """`lctrain predict`: a trained model over whole drives, every vehicle, every frame.
 
-For each drive: the reader parses it; the planner's sweep (``lcprep.plan.sweep_drive``) lists, for
+For each drive: the reader parses it; the planner's sweep (``lcprep.pipeline.plan.sweep_drive``) lists, for
 every track of a kept category, the window of the model's horizon ending at each frame on the
 stride where the vehicle can be cut as a build cuts it; the one-pass extractor decodes the video
 once and computes each crop and flow field once per track, sharing them across the overlapping
@@ -29,10 +29,10 @@ import numpy as np
 import torch
 
 from lcprep.errors import ConfigError
-from lcprep.extract import Extracted, ExtractStats, Failed, extract
-from lcprep.flow import flow_function
-from lcprep.manifest import atomic_write_bytes
-from lcprep.plan import sweep_drive
+from lcprep.format.manifest import atomic_write_bytes
+from lcprep.pipeline.extract import Extracted, ExtractStats, Failed, extract
+from lcprep.pipeline.flow import flow_function
+from lcprep.pipeline.plan import sweep_drive
 from lcprep.prevention.model import DriveFiles
 
 from . import checkpoint as ckpt

@@ -73,14 +73,37 @@ def build_config(doc: dict[str, Any], where: str) -> BuildConfig:
         raise IntegrityError(f"{where}: the dataset manifest's build config is malformed ({exc})") from None
 
 
+def _check_inputs(b: BuildConfig) -> None:
+    """What predict relies on to make pixels (lctrain uses lcprep's pipeline, never its build)."""
+    from lcprep.format.sample import FLOW_CODECS, RGB_CODECS
+    from lcprep.pipeline.flow import parse_flow_params
+
+    ints = {"size": b.size, "jpeg_quality": b.jpeg_quality, "frame_offset": b.frame_offset, "max_gap": b.max_gap,
+            "horizon": b.horizon}
+    bad = [k for k, v in ints.items() if not isinstance(v, int) or isinstance(v, bool)]
+    if bad:
+        raise ConfigError(f"{', '.join(bad)} not integers")
+    if b.size < 8 or not 1 <= b.jpeg_quality <= 100:
+        raise ConfigError(f"size {b.size} / jpeg_quality {b.jpeg_quality} out of range")
+    if b.rgb_codec not in RGB_CODECS or b.flow_codec not in FLOW_CODECS:
+        raise ConfigError(f"codecs {b.rgb_codec!r}/{b.flow_codec!r} unknown")
+    if not (isinstance(b.flow.bound, float) and b.flow.bound > 0):
+        raise ConfigError(f"flow bound {b.flow.bound!r} is not > 0")
+    if any(not isinstance(s, int) or not 1 <= s <= 4 for s in b.scales):
+        raise ConfigError(f"scales {list(b.scales)} not among 1..4")
+    # the recorded parameters must be exactly the algorithm's (names and types)
+    parse_flow_params([f"{k}={v}" for k, v in b.flow.params.items()], b.flow.algorithm)
+
+
 def recipe_from_manifest(doc: dict[str, Any], sha256: str, where: str) -> Recipe:
     """Recipe of a manifest; the manifest's own summary fields must agree with its config."""
-    from lcprep.build import check_build_config
+    from lcprep.pipeline.plan import check_config as plan_checks
 
     build = build_config(doc, where)
     try:
-        check_build_config(build)
-    except ConfigError as exc:
+        _check_inputs(build)
+        plan_checks(build)
+    except (ConfigError, TypeError, ValueError) as exc:  # a hostile manifest may hold any JSON types
         raise IntegrityError(f"{where}: the dataset manifest's build config is invalid ({exc})") from None
     scale = doc.get("roi_scale")
     if scale not in build.scales:

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The README's demo: synthetic drives -> info -> shards -> verify/stats -> MCAP + preview -> a short fit.
+# The README's demo: synthetic drives -> info -> shards -> verify/stats -> MCAP + preview -> a short fit
+# -> predictions over one whole drive and how early they anticipate its lane changes.
 # Everything lands under demo/ (ignored by git). Rerunning starts from scratch.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -34,6 +35,11 @@ step "lctrain fit (short, CPU, quarter-width nets) and its report"
 lctrain fit "$OUT/shards/roi-x3/tte-20" --model disjoint --horizon 20 --epochs 4 --width 0.25 \
     --class-weights auto --out "$OUT/runs/disjoint"
 
+step "lctrain predict over one whole drive (every vehicle, every frame) and its anticipation summary"
+# The short fit above sits at the majority baseline, so expect few anticipated events and few
+# false alarms: the point is the pipeline (docs/predict.md), not the score.
+lctrain predict "$OUT/runs/disjoint/best.pt" "$OUT/drives/RECORD1/DRIVE1" --out "$OUT/pred" --eval --quiet
+
 cat <<MSG
 
 Demo finished. Look at:
@@ -43,4 +49,6 @@ Demo finished. Look at:
   $OUT/samples.mcap        20 samples for Foxglove (ROI frames, flow, labels)
   $OUT/preview.png         contact sheet of one lane-change sample
   $OUT/runs/disjoint/      checkpoint, metrics.jsonl, report.json, plots
+  $OUT/pred/               predictions.parquet, r1d1.mcap (drive + predictions for Foxglove),
+                           anticipation/ (report.md, report.json, recall and false-alarm curves)
 MSG

@@ -14,9 +14,8 @@ pytestmark = [pytest.mark.torch, pytest.mark.slow]
 torch = pytest.importorskip("torch")
 pq = pytest.importorskip("pyarrow.parquet")
 
+from lcprep.format import decode_sample, safe_tarfile_to_samples  # noqa: E402
 from lcprep.prevention import find_drives, open_drive  # noqa: E402
-from lcprep.remote import safe_tarfile_to_samples  # noqa: E402
-from lcprep.sample import decode_sample  # noqa: E402
 from lctrain.cli import main  # noqa: E402
 from lctrain.manifest import load_manifest  # noqa: E402
 
