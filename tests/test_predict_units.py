@@ -1,0 +1,91 @@
+"""predict's parts without a model: the planner's sweep, the JPEG neighbour round trip, the recipe."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from test_plan import make_drive, make_track  # noqa: E402
+
+from lcprep.config import BuildConfig  # noqa: E402
+from lcprep.errors import ConfigError, IntegrityError  # noqa: E402
+from lcprep.format.sample import decode_rgb, encode_rgb  # noqa: E402
+from lcprep.pipeline.plan import cut_window, sweep_drive  # noqa: E402
+
+
+def test_sweep_every_frame_with_a_full_horizon_gaps_and_categories() -> None:
+    frames = [f for f in range(10, 60) if f not in (30, 31, 40, 41, 42, 43, 44)]  # a 2-gap and a 5-gap
+    drive = make_drive([make_track(1, frames), make_track(2, range(0, 30), category=1)], n_frames=55)
+    cfg = BuildConfig(max_gap=3)
+    ws = sweep_drive(drive, cfg, horizon=8)
+    lasts = [w.last for w in ws]
+    # category 1 is not kept; windows need 8 frames, no run of more than 3 missing, inside the video
+    assert {w.track_id for w in ws} == {1}
+    want = [f for f in range(17, 55) if not (40 <= f and f - 7 <= 44)]
+    assert lasts == want
+    for w in ws:
+        np.testing.assert_array_equal(w.boxes, cut_window(drive.tracks[1], w.first, w.last, 3).boxes)
+        assert (w.label, w.split, w.tte) == (0, "predict", 0)
+    assert [w.last for w in sweep_drive(drive, cfg, 8, stride=5)] == [f for f in want if f % 5 == 0]
+    with pytest.raises(ConfigError):
+        sweep_drive(drive, cfg, 8, stride=0)
+
+
+def _frames(n: int, size: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    small = rng.integers(0, 255, (n, size // 8, size // 8, 3), dtype=np.uint8)
+    big = np.stack([cv2.resize(s, (size, size), interpolation=cv2.INTER_LINEAR) for s in small])
+    return np.clip(big.astype(int) + rng.integers(-25, 25, big.shape), 0, 255).astype(np.uint8)
+
+
+def test_a_strip_frame_decodes_as_its_neighbours_strip_and_not_alone() -> None:
+    n = 9
+    rgb = _frames(n, 112)
+    strip = decode_rgb("jpg", encode_rgb(rgb, "jpg", 90)[1], n)
+    for i in range(1, n - 1):
+        mid = decode_rgb("jpg", encode_rgb(rgb[i - 1 : i + 2], "jpg", 90)[1], 3)[1]
+        np.testing.assert_array_equal(mid, strip[i])
+    last = decode_rgb("jpg", encode_rgb(rgb[-2:], "jpg", 90)[1], 2)[1]
+    np.testing.assert_array_equal(last, strip[-1])
+    alone = decode_rgb("jpg", encode_rgb(rgb[-1:], "jpg", 90)[1], 1)[0]
+    assert np.abs(alone.astype(int) - strip[-1]).max() > 10  # why predict round-trips with neighbours
+
+
+def _manifest(**config) -> dict:
+    cfg = BuildConfig(scales=(3,), ttes=(20,), horizon=16)
+    d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.to_dict().items()}
+    d.update(config)
+    return {"dataset": "roi-x3/tte-20", "roi_scale": 3, "size": d["size"], "horizon": d["horizon"],
+            "flow": {"bound": 20.0}, "config": d}
+
+
+def test_recipe_from_a_manifest_and_hostile_ones() -> None:
+    from lctrain.inputs import sweep_horizon
+    from lctrain.recipe import recipe_from_manifest, refuse_differences
+    from lctrain.transforms import InputSpec
+
+    r = recipe_from_manifest(_manifest(), "abc", "m.json")
+    assert (r.scale, r.build.size, r.stored_horizon, r.jpeg, r.build.jpeg_quality) == (3, 112, 16, True, 90)
+    spec = InputSpec("disjoint", horizon=12)
+    assert sweep_horizon(r, spec) == 12
+    # 120 px frames straddle 16-row MCUs: the whole stored window is round-tripped
+    assert sweep_horizon(recipe_from_manifest(_manifest(size=120) | {"size": 120}, "", "m"), spec) == 16
+    refuse_differences(r, 12, {"--roi": 3, "--size": 112, "--jpeg-quality": None})
+    with pytest.raises(ConfigError, match="--roi x2: .* roi-x3/tte-20 .*--roi x3"):
+        refuse_differences(r, 12, {"--roi": 2})
+    with pytest.raises(ConfigError, match="--flow-bound 10.0"):
+        refuse_differences(r, 12, {"--flow-bound": 10})
+    for bad in ({"size": "112"}, {"scales": ["x"]}, {"rgb_codec": "gif"}, {"flow": {"algorithm": "farneback",
+                "params": {"levels": "many"}, "bound": 20.0}}, {"unknown_option": 1}):
+        with pytest.raises(IntegrityError, match="m.json"):
+            recipe_from_manifest(_manifest(**bad), "", "m.json")
+    doc = _manifest()
+    doc["roi_scale"] = 2
+    with pytest.raises(IntegrityError, match="roi_scale"):
+        recipe_from_manifest(doc, "", "m.json")
