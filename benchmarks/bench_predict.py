@@ -1,7 +1,8 @@
 """Vehicle-frames per second of `lctrain predict` against the extractor alone (docs/performance.md).
 
     python benchmarks/bench_predict.py [--frames 60] [--models disjoint,multiplier] [--width 1.0]
-                                       [--device cpu] [--batch-size 16] [--threads 0] [--json FILE]
+                                       [--device cpu] [--batch-size 16] [--threads 0] [--repeat 1]
+                                       [--skip-extractor] [--json FILE]
 
 One synthetic drive (``lcprep synth``, seed 0) is swept at stride 1 with the default build recipe
 (ROI x3, 112 px, Farneback, JPEG 90 round trip) and the default fit config (horizon 20; the
@@ -12,7 +13,8 @@ multiplier's 5 anchor frames of 10 fields). Measured, each on the whole sweep, b
 - ``predict <model>``: the whole of ``predict_drive`` (random weights: throughput does not depend
   on them), for each model at ``--width`` (1.0 = the paper's CNN-M-2048 / ResNet-50).
 
-A vehicle-frame is one (track, frame) row of the predictions table.
+A vehicle-frame is one (track, frame) row of the predictions table. Every track's first
+horizon - 1 frames are cut and flowed but give no row, so short drives understate the rate.
 """
 
 from __future__ import annotations
@@ -50,13 +52,16 @@ def recipe():
     return Recipe(b, 3, b.horizon, "roi-x3/tte-20", "")
 
 
-def best(fn, repeat: int) -> tuple[float, int]:
-    times, rows = [], 0
+def best(fn, repeat: int) -> tuple[float, float, int]:
+    """(wall s, CPU s of this process, rows) of the quickest run. CPU time is the steadier figure
+    on a shared machine: wall time adds the wait for a free core."""
+    runs, rows = [], 0
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         rows = fn()
-        times.append(time.perf_counter() - t)
-    return min(times), rows
+        runs.append((time.perf_counter() - t, time.process_time() - c))
+    wall, cpu = min(runs)
+    return wall, cpu, rows
 
 
 def main() -> None:
@@ -68,6 +73,7 @@ def main() -> None:
     ap.add_argument("--batch-size", type=int, default=16)
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--skip-extractor", action="store_true", help="time the models only")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     import cv2
@@ -105,20 +111,33 @@ def main() -> None:
             return sum(1 for _ in items)
 
         results = {}
-        for name, fn in (("extractor", extractor), ("inputs", inputs)):
-            s, rows = best(fn, a.repeat)
-            results[name] = {"seconds": s, "rows": rows, "vehicle_frames_per_s": rows / s}
-            print(f"{name}: {rows} vehicle-frames in {s:.2f} s = {rows / s:.1f}/s", flush=True)
+        sw, _ = sweep_inputs(rec, spec, drive)
+        out["tracks"] = len({w.track_id for w in sw.windows})
+        names = [] if a.skip_extractor else [("extractor", extractor), ("inputs", inputs)]
+        for name, fn in names:
+            s, c, rows = best(fn, a.repeat)
+            results[name] = {"seconds": s, "cpu_seconds": c, "rows": rows, "vehicle_frames_per_s": rows / s,
+                             "vehicle_frames_per_cpu_s": rows / c}
+            print(f"{name}: {rows} vehicle-frames in {s:.2f} s ({c:.2f} CPU s) = {rows / s:.1f}/s", flush=True)
         for model in a.models.split(","):
             cfg = FitConfig("-", "-", model=model, width=a.width, batch_size=a.batch_size)
             parts = build_parts(cfg.model_config(3, rec.build.size))
             for m in parts.values():
                 m.to(dev).eval()
             mdl = Model(cfg, parts, rec, dev, "", 0)
-            s, rows = best(lambda mdl=mdl: predict_drive(mdl, drive, 1, a.batch_size).rows, a.repeat)
-            results[f"predict {model}"] = {"seconds": s, "rows": rows, "vehicle_frames_per_s": rows / s}
-            print(f"predict {model} (width {a.width:g}): {rows} vehicle-frames in {s:.2f} s = {rows / s:.1f}/s",
-                  flush=True)
+            stats = {}
+
+            def run(mdl=mdl, stats=stats) -> int:
+                r = predict_drive(mdl, drive, 1, a.batch_size)
+                stats.update(r.stats)
+                return r.rows
+
+            s, c, rows = best(run, a.repeat)
+            results[f"predict {model}"] = {"seconds": s, "cpu_seconds": c, "rows": rows,
+                                           "vehicle_frames_per_s": rows / s, "vehicle_frames_per_cpu_s": rows / c,
+                                           "crops": stats.get("crops"), "flows": stats.get("flows")}
+            print(f"predict {model} (width {a.width:g}): {rows} vehicle-frames in {s:.2f} s ({c:.2f} CPU s) "
+                  f"= {rows / s:.1f}/s; {stats.get('crops')} crops, {stats.get('flows')} flow fields", flush=True)
         out["results"] = results
     print(json.dumps(out, indent=1))
     if a.json:

@@ -327,15 +327,15 @@ def threshold_curve(pred: Predictions, events: Sequence[Event], lookahead_s: flo
     return out
 
 
-def check_drives(pred: Predictions, given: Mapping[str, Any], where: str) -> None:
-    """Every drive of the table must be among the given drives, and every given drive in the table."""
+def check_drives(pred: Predictions, given: Mapping[str, Any], where: str) -> list[str]:
+    """Every drive of the table must be among the given drives (else the events it is measured
+    against are not its own). Returns the given drives with no rows (a drive whose tracks are all
+    shorter than the horizon has none): their events count, as missed and not covered."""
     extra = sorted(set(pred.drives()) - set(given))
     if extra:
         raise ConfigError(f"{where}: has predictions for drive(s) {', '.join(extra)} that are not among the "
                           f"DRIVE_OR_ROOT arguments ({', '.join(sorted(given)) or 'none'})")
-    absent = sorted(set(given) - set(pred.drives()))
-    if absent:
-        raise ConfigError(f"{where}: has no rows for drive(s) {', '.join(absent)}; name only the drives it predicts")
+    return sorted(set(given) - set(pred.drives()))
 
 
 def report_dict(res: Evaluation, curve_thresholds: list[dict[str, Any]], source: str) -> dict[str, Any]:

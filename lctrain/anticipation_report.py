@@ -129,6 +129,7 @@ def markdown(rep: dict[str, Any]) -> str:
         f"| predicted vehicle time, h | {s['predicted_hours']:.4f} |",
         f"| false alarms per hour | {_f(s['false_alarms_per_hour'], 1)} |",
         f"| events with no prediction in their interval | {s['uncovered']} |",
+        f"| drives (without any row) | {len(s.get('drives', []))} ({', '.join(s.get('drives_without_rows', [])) or 'none'}) |",
         "",
         "## Definitions",
         "",
@@ -173,7 +174,9 @@ def run(predictions: str | Path, sources: Sequence[str | Path], out: str | Path,
     """`lctrain anticipation`: evaluate a predictions table against the drives' lane_changes.txt."""
     pred = read_predictions(predictions)
     by_drive = drive_events(sources)
-    check_drives(pred, by_drive, str(predictions))
+    absent = check_drives(pred, by_drive, str(predictions))
     events = [e for evs in by_drive.values() for e in evs]
     res = evaluate(pred, events, lookahead_s, threshold)
+    res.summary["drives"] = sorted(by_drive)
+    res.summary["drives_without_rows"] = absent
     return write_report(res, pred, events, out, Path(predictions).name)

@@ -189,11 +189,18 @@ def test_cli_on_a_drive_writes_the_report(tmp_path: Path, capsys) -> None:
     assert (tmp_path / "rep2" / "report.json").read_bytes() == (out / "report.json").read_bytes()
 
 
-def test_cli_refuses_drives_the_table_does_not_cover(tmp_path: Path) -> None:
+def test_cli_refuses_drives_not_given_and_counts_drives_without_rows(tmp_path: Path, capsys) -> None:
     from lctrain.cli import main
 
     root = tmp_path / "drives"
     write_mini_drive(root, 1, 1, n_frames=40)
+    write_mini_drive(root, 1, 2, n_frames=40)
+    write_table(tmp_path / "ok.parquet", [("r1d1", 3, 5, NLC)])
+    main(["anticipation", str(tmp_path / "ok.parquet"), str(root), "--out", str(tmp_path / "ok")])
+    rep = json.loads((tmp_path / "ok" / "report.json").read_text())
+    assert rep["summary"]["drives_without_rows"] == ["r1d2"]
+    assert rep["summary"]["events"] == 4 and rep["summary"]["uncovered"] == 4  # two events per mini drive
+    assert "0/4 events anticipated" in capsys.readouterr().out
     write_table(tmp_path / "pred.parquet", [("r9d9", 1, 5, NLC)])
     with pytest.raises(SystemExit) as exc:
         main(["anticipation", str(tmp_path / "pred.parquet"), str(root), "--out", str(tmp_path / "o")])

@@ -42,7 +42,8 @@ def trained(built_dataset, tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def predicted(trained, synth_root, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("predict") / "pred"
-    _cli(["predict", str(trained), str(synth_root), "--out", str(out), "--threads", "1", "--batch-size", "16",
+    # Two drives over two worker processes; test_in_process_equals_workers reruns one in-process.
+    _cli(["predict", str(trained), str(synth_root), "--out", str(out), "--workers", "2", "--batch-size", "16",
           "--eval", "--quiet"])
     return out
 
@@ -201,3 +202,18 @@ def test_checkpoint_without_manifest_needs_the_dataset_manifest(trained, built_d
     assert exc.value.code == 2 and "--manifest" in capsys.readouterr().err
     m = load_model(old, "cpu", str(built_dataset / "roi-x3" / "tte-20" / "manifest.json"))
     assert m.recipe.scale == 3 and m.recipe.build.size == 112
+
+
+def test_in_process_equals_workers(trained, predicted, synth_root, tmp_path) -> None:
+    from lctrain.anticipation import read_predictions
+    from lctrain.predict import predict
+
+    rep = predict(trained, [synth_root / "RECORD1" / "DRIVE1"], tmp_path / "one", batch_size=16, workers=1,
+                  threads=1, mcap=False, progress=False)
+    assert rep.rows > 0 and not (tmp_path / "one" / "r1d1.mcap").exists()
+    one = read_predictions(tmp_path / "one")
+    both = read_predictions(predicted)
+    mine = both.drive == "r1d1"
+    np.testing.assert_array_equal(one.track_id, both.track_id[mine])
+    np.testing.assert_array_equal(one.frame, both.frame[mine])
+    np.testing.assert_allclose(one.probs, both.probs[mine], atol=1e-6)

@@ -27,7 +27,7 @@ def test_sweep_every_frame_with_a_full_horizon_gaps_and_categories() -> None:
     lasts = [w.last for w in ws]
     # category 1 is not kept; windows need 8 frames, no run of more than 3 missing, inside the video
     assert {w.track_id for w in ws} == {1}
-    want = [f for f in range(17, 55) if not (40 <= f and f - 7 <= 44)]
+    want = [f for f in range(17, 55) if not (f >= 40 and f - 7 <= 44)]
     assert lasts == want
     for w in ws:
         np.testing.assert_array_equal(w.boxes, cut_window(drive.tracks[1], w.first, w.last, 3).boxes)
