@@ -97,14 +97,15 @@ def main() -> None:
 
         def extractor() -> int:
             sw, _ = sweep_inputs(rec, spec, drive)
-            from lcprep.pipeline.extract import Failed, extract
+            from lcprep.pipeline.extract import Failed, extract, max_roi_side
             from lcprep.pipeline.flow import flow_function
             from lcprep.prevention import iter_frames
 
             b = rec.build
             start, stop = min(w.first for w in sw.windows), max(w.last for w in sw.windows) + 1
             return sum(not isinstance(x, Failed) for x in extract(
-                iter_frames(drive, start, stop), sw.windows, (3,), b.size, flow_function(b.flow), b.flow.bound))
+                iter_frames(drive, start, stop), sw.windows, (3,), b.size, flow_function(b.flow), b.flow.bound,
+                max_side=max_roi_side(drive.width, drive.height)))
 
         def inputs() -> int:
             _, items = sweep_inputs(rec, spec, drive)

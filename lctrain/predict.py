@@ -2,7 +2,7 @@
 
 For each drive: the reader parses it; the planner's sweep (``lcprep.pipeline.plan.sweep_drive``) lists, for
 every track of a kept category, the window of the model's horizon ending at each frame on the
-stride where the vehicle can be cut as a build cuts it; the one-pass extractor decodes the video
+stride where the vehicle can be cut as a build cuts it; the one-pass extractor (with the build's ROI size limit) decodes the video
 once and computes each crop and flow field once per track, sharing them across the overlapping
 windows (so a stride-1 sweep costs per vehicle-frame, not per window x horizon); ``InputMaker``
 applies the dataset's codec round trip and the eval transform; batches go to the device. Inputs
@@ -30,7 +30,7 @@ import torch
 
 from lcprep.errors import ConfigError
 from lcprep.format.manifest import atomic_write_bytes
-from lcprep.pipeline.extract import Extracted, ExtractStats, Failed, extract
+from lcprep.pipeline.extract import Extracted, ExtractStats, Failed, extract, max_roi_side
 from lcprep.pipeline.flow import flow_function
 from lcprep.pipeline.plan import sweep_drive
 from lcprep.prevention.model import DriveFiles
@@ -143,8 +143,9 @@ def sweep_inputs(recipe: Recipe, spec, drive, stride: int = 1) -> tuple[Sweep, I
         start = min(w.first for w in sw.windows)
         stop = max(w.last for w in sw.windows) + 1
         b = recipe.build
+        # The build's ROI size limit too: a window it skips as roi-too-large is skipped here.
         out = extract(iter_frames(drive, start, stop), sw.windows, (recipe.scale,), b.size,
-                      flow_function(b.flow), b.flow.bound, sw.stats)
+                      flow_function(b.flow), b.flow.bound, sw.stats, max_side=max_roi_side(drive.width, drive.height))
         for item in out:
             if isinstance(item, Failed):
                 sw.failed += 1
