@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 
 
-@click.command("anticipation")
+@click.command("anticipation", short_help="How early predictions anticipate lane changes.")
 @click.argument("predictions", type=click.Path(exists=True))
 @click.argument("drives", nargs=-1, required=True, metavar="DRIVE_OR_ROOT...")
 @click.option("--out", required=True, type=click.Path(file_okay=False),

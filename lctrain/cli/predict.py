@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 
 
-@click.command("predict")
+@click.command("predict", short_help="Predict every vehicle at every frame of drives.")
 @click.argument("checkpoint", type=click.Path(dir_okay=False))
 @click.argument("drives", nargs=-1, required=True, metavar="DRIVE_OR_ROOT...")
 @click.option("--out", required=True, type=click.Path(file_okay=False),
@@ -37,8 +37,8 @@ import click
 @click.option("--flow-bound", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Only checked, like --roi.")
 @click.option("--jpeg-quality", type=click.IntRange(1, 100), default=None, help="Only checked, like --roi.")
-@click.option("--frame-offset", type=int, default=None, help="Only checked, like --roi.")
-@click.option("--quiet", is_flag=True)
+@click.option("--frame-offset", type=click.IntRange(), default=None, help="Only checked, like --roi.")
+@click.option("--quiet", is_flag=True, help="No per-drive progress lines.")
 def command(checkpoint, drives, out, stride, device, batch_size, workers, threads, evaluate, lookahead, threshold,
             no_mcap, manifest, roi, size, horizon, flow_algorithm, flow_bound, jpeg_quality, frame_offset,
             quiet) -> None:
