@@ -16,6 +16,7 @@ from . import checkpoint, report
 from .bundle import build_parts, fused_probs, part_logits, part_loss
 from .config import FitConfig
 from .data import ShardStream, batches_per_epoch, make_loader
+from .device import resolve_device
 from .distributed import Dist, all_sum
 from .manifest import DatasetInfo, load_verified
 from .metrics import confusion_matrix
@@ -143,8 +144,6 @@ def evaluate_checkpoint(
     """`lctrain eval`: the fit report (metrics, majority baseline, confusion PNG) for any dataset.
 
     ``out`` None writes to ``default_eval_dir`` (``eval-<dataset>-<split>/`` beside the checkpoint)."""
-    from .train import resolve_device
-
     dev = resolve_device(device)
     state = checkpoint.load(ckpt)
     cfg, parts = parts_from_checkpoint(state, dev)

@@ -91,8 +91,7 @@ def load_verified(root: str | os.PathLike, cache: str | os.PathLike | None = Non
     """
     from dataclasses import replace
 
-    from lcprep.format.dataset import open_dataset
-    from lcprep.io.urls import is_url
+    from lcprep.format import is_url, open_dataset
 
     root = str(root)
     if root.endswith("manifest.json"):

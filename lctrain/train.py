@@ -31,6 +31,7 @@ from . import checkpoint, report, tblog
 from .bundle import build_parts, fused_probs, load_weights, part_logits, part_loss
 from .config import FitConfig, resume_conflicts
 from .data import ShardStream, batches_per_epoch, make_loader
+from .device import resolve_device
 from .distributed import Dist, all_sum, barrier, setup, teardown
 from .evaluate import autocast, confusion, confusion_and_loss, eval_stream, to_device
 from .manifest import DatasetInfo, load_verified
@@ -38,18 +39,6 @@ from .metrics import confusion_matrix, summarise
 from .transforms import ModelInputs
 
 log = logging.getLogger(__name__)
-
-
-def resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        dev = torch.device(name)
-    except RuntimeError:
-        raise ConfigError(f"--device {name!r}: use auto, cpu, cuda or cuda:N") from None
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise ConfigError("--device cuda: no CUDA device is available (torch is the CPU build or no GPU)")
-    return dev
 
 
 def class_weights(counts: list[int]) -> list[float]:

@@ -253,11 +253,6 @@ class RemoteDataset:
         """Verified local paths of every shard of ``split`` (all splits when None)."""
         return [self.local_path(s.file, progress) for s in self.shards(split)]
 
-    def iter_shard_paths(self, split: str | None = None, progress=None) -> Iterator[Path]:
-        """Like :meth:`shard_paths`, but each shard is fetched only when the consumer reaches it."""
-        for s in self.shards(split):
-            yield self.local_path(s.file, progress)
-
     def materialise(self, progress=None, shards_only: bool = False) -> Path:
         """A local dataset folder for readers that take a path: every listed file (or only the
         shards) fetched and verified, then (for a remote dataset) the manifest's exact bytes

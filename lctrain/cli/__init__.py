@@ -11,7 +11,7 @@ import importlib
 import click
 
 from lcprep._version import __version__
-from lcprep.cli import run_cli
+from lcprep.clikit import run_cli
 from lcprep.logs import options as log_options
 
 # modules under lctrain.cli, one command each, in --help order

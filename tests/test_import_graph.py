@@ -1,0 +1,153 @@
+"""The import graph of lcprep and lctrain, read from the source (AST), imports inside functions
+and ``importlib.import_module("...")`` calls included: no cycles, and lctrain reaches lcprep only
+through its public surface (docs/design.md, ../shared/DESIGN.md: "lctrain uses lcprep's format,
+never its build")."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("lcprep", "lctrain")
+
+# What lctrain may import of lcprep: the dataset format, the shared errors/CLI helper/version, the
+# one atomic-write helper, and (for `lctrain predict`, DESIGN.md) the reader, planner and extractor.
+LCTRAIN_MAY_IMPORT = (
+    "lcprep.format",  # the package and everything in it: sample codec, safe tar reader, manifest, dataset
+    "lcprep.errors",
+    "lcprep._version",
+    "lcprep.clikit",
+    "lcprep.logs",  # the shared --log-level option and logging set-up of both CLIs
+    "lcprep.io.store",  # atomic_write only (checkpoints, reports)
+    "lcprep.config",  # BuildConfig: what a predict run plans with
+    "lcprep.prevention",  # predict: the reader
+    "lcprep.pipeline.plan",  # predict: the planner
+    "lcprep.pipeline.windows",
+    "lcprep.pipeline.split",
+    "lcprep.pipeline.roi",  # predict: the extractor and its parts
+    "lcprep.pipeline.flow",
+    "lcprep.pipeline.extract",
+)
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def modules() -> dict[str, Path]:
+    return {module_name(p): p for pkg in PACKAGES for p in sorted((ROOT / pkg).rglob("*.py"))}
+
+
+def imports_of(name: str, path: Path, known: set[str]) -> set[str]:
+    """Modules of ours that ``name`` imports anywhere in its file (top level, functions, TYPE_CHECKING)."""
+    tree = ast.parse(path.read_text(), str(path))
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found: set[str] = set()
+
+    def add(target: str) -> None:
+        # `from a.b import c`: c may be a module (a.b.c) or a name in a.b
+        while target and target not in known:
+            target = target.rpartition(".")[0]
+        if target and target != name:
+            found.add(target)
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                add(alias.name)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(up + ([base] if base else []))
+            for alias in node.names:
+                add(f"{base}.{alias.name}" if f"{base}.{alias.name}" in known else base)
+        elif (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Attribute)
+            and node.func.attr == "import_module"
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+            and isinstance(node.args[0].value, str)
+        ):
+            add(node.args[0].value)
+    return found
+
+
+def graph() -> dict[str, set[str]]:
+    mods = modules()
+    known = set(mods)
+    return {name: imports_of(name, path, known) for name, path in mods.items()}
+
+
+def cycles(g: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+    counter = [0]
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in sorted(g.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(g):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_graph_is_read_from_the_sources():
+    g = graph()
+    # known edges, one of each kind: top level, inside a function, importlib
+    assert "lcprep.format.sample" in g["lcprep.pipeline.units"]
+    assert "lcprep.stats" in g["lcprep.cli.stats"]  # imported inside the command function
+    assert "lcprep.prevention" in g["lcprep.pipeline.units"]  # importlib.import_module("lcprep.prevention")
+
+
+def test_no_import_cycles():
+    assert cycles(graph()) == []
+
+
+def test_cycle_finder_finds_a_cycle():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def allowed_for_lctrain(target: str) -> bool:
+    return target == "lcprep" or any(target == a or target.startswith(a + ".") for a in LCTRAIN_MAY_IMPORT)
+
+
+def test_lctrain_uses_only_the_public_lcprep_surface():
+    bad = sorted(
+        f"{name} imports {target}"
+        for name, targets in graph().items()
+        if name.startswith("lctrain")
+        for target in targets
+        if target.startswith("lcprep") and not allowed_for_lctrain(target)
+    )
+    assert bad == []
+    assert not allowed_for_lctrain("lcprep.build") and not allowed_for_lctrain("lcprep.pipeline.pack")
