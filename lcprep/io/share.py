@@ -22,6 +22,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from lcprep.checks import verify_dataset
 from lcprep.errors import ConfigError, IntegrityError, MissingInputError
 from lcprep.format.dataset import BUILD_JSON, MANIFEST, listed_files, read_build, read_manifest
 from lcprep.io.urls import (
@@ -122,8 +123,6 @@ def _retire_stale(url: str, data: bytes, storage_options: dict | None) -> bool:
 def _verifiable(src: Path, name: str) -> None:
     """Refuse to publish a dataset whose manifest ``lcprep verify`` would reject (schema, totals,
     samples.jsonl, stray files); the shards are hashed against it by the caller."""
-    from lcprep.verify import verify_dataset
-
     findings, _, _, _ = verify_dataset(str(src), name, shards=False)
     if findings:
         first = findings[0]
