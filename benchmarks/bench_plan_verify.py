@@ -118,7 +118,7 @@ def write_dataset(d: Path, n: int, per_shard: int = 64) -> None:
                     tar.addfile(info, io.BytesIO(data))
                 rows.append(mf.written_row(key, "train", 0, name))
         mf.atomic_write_bytes(d / name, buf.getvalue())
-        shards.append(mf.ShardInfo.of_file(d / name, "train", min(n, si + per_shard) - si))
+        shards.append(mf.ShardEntry.of_file(d / name, "train", min(n, si + per_shard) - si))
     mf.write_manifest(d, config=cfg, scale=3, tte=20, inputs=[], shards=shards, rows=rows)
 
 

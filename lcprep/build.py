@@ -22,41 +22,31 @@ them back with ranged requests and uploads each shard; ``--resume`` asks the URL
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import logging
 import shutil
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from lcprep.config import BuildConfig
-from lcprep.engine import Engine, make_engine
+from lcprep.engine import Engine, Failure, UnitsFailed, make_engine
 from lcprep.errors import ConfigError, DriveError, LcprepError, MissingInputError
 from lcprep.format import manifest as mf
-from lcprep.format.sample import FLOW_CODECS, RGB_CODECS
+from lcprep.io import inputs as remote_inputs
 from lcprep.io.lock import LOCK_NAMES, out_lock
-from lcprep.io.store import LocalStore, Store, local_cache_for, open_store, remove_temp_files
+from lcprep.io.store import LocalStore, Store, local_cache_for, open_store
+from lcprep.io.urls import join
+from lcprep.options import BuildOptions
+from lcprep.pipeline import plan as planner
 from lcprep.pipeline.blobs import BlobReader, Entry
-from lcprep.pipeline.flow import default_params
 from lcprep.pipeline.pack import layout, pack, remove_markers
-from lcprep.pipeline.units import (
-    DEFAULT_CHUNK_FRAMES,
-    UnitResult,
-    UnitSpec,
-    load_unit,
-    make_units,
-    run_unit,
-)
+from lcprep.pipeline.units import UnitResult, UnitSpec, load_unit, make_units
 from lcprep.prevention.model import Drive
-
-WORK = ".work"
-STATE = "state.json"
-INPUTS = "inputs"  # OUT/.work/inputs: local cache of drives read from a URL
+from lcprep.state import INPUTS, UNITS, WORK, BuildState, claim
 
 log = logging.getLogger(__name__)
 
@@ -85,6 +75,7 @@ class BuildReport:
     crops: int = 0
     seconds: float = 0.0
     datasets: list[DatasetReport] = field(default_factory=list)
+    pushed: Any = None  # lcprep.io.share.TransferReport of a build staged locally, then pushed
 
     def records(self) -> list[dict[str, Any]]:
         from lcprep.stats import dataset_record
@@ -112,53 +103,6 @@ class BuildReport:
                 elif not (classes.get("LLC", 0) + classes.get("RLC", 0)):
                     out.append(f"{name}: the {split} split has no lane changes (NLC only)")
         return out
-
-
-# ------------------------------------------------------------------------------ checks
-
-
-def check_build_config(config: BuildConfig) -> None:
-    """What the extractor and packer need of a config (the planner checks its own part)."""
-    problems = []
-    if not config.scales or any(s not in (1, 2, 3, 4) for s in config.scales):
-        problems.append(f"--roi: scales must be among x1, x2, x3, x4, got {list(config.scales)}")
-    if len(set(config.scales)) != len(config.scales):
-        problems.append(f"--roi: scales repeat: {list(config.scales)}")
-    if config.size < 8:
-        problems.append(f"--size must be >= 8, got {config.size}")
-    if config.rgb_codec not in RGB_CODECS:
-        problems.append(f"--rgb-codec must be one of {', '.join(RGB_CODECS)}, got {config.rgb_codec!r}")
-    if config.flow_codec not in FLOW_CODECS:
-        problems.append(f"--flow-codec must be one of {', '.join(FLOW_CODECS)}, got {config.flow_codec!r}")
-    if not 1 <= config.jpeg_quality <= 100:
-        problems.append(f"--jpeg-quality must be within 1..100, got {config.jpeg_quality}")
-    if not config.flow.bound > 0:
-        problems.append(f"--flow-bound must be > 0, got {config.flow.bound}")
-    if config.shard_max_samples < 1 or config.shard_max_bytes < 1 or config.min_shards < 1:
-        problems.append("--shard-max-samples, --shard-max-bytes and --min-shards must be >= 1")
-    try:
-        known = default_params(config.flow.algorithm)
-    except ConfigError as exc:
-        problems.append(str(exc))
-    else:
-        extra = sorted(set(config.flow.params) - set(known))
-        if extra:
-            problems.append(f"--flow-param: {', '.join(extra)} not a parameter of {config.flow.algorithm}")
-    if problems:
-        raise ConfigError("; ".join(problems))
-
-
-def config_difference(old: Mapping[str, Any], new: Mapping[str, Any], prefix: str = "") -> list[str]:
-    """Human lines ``horizon: 40 (in OUT) != 20 (now)`` for every differing leaf."""
-    out = []
-    for k in sorted(set(old) | set(new)):
-        a, b = old.get(k), new.get(k)
-        name = f"{prefix}{k}"
-        if isinstance(a, dict) and isinstance(b, dict):
-            out += config_difference(a, b, name + ".")
-        elif a != b:
-            out.append(f"{name}: {json.dumps(a)} (in OUT) != {json.dumps(b)} (now)")
-    return out
 
 
 # ------------------------------------------------------------------------------ inputs
@@ -243,8 +187,6 @@ def _materialise(
     workers). Returns the SRC list with each URL replaced by its local mirror, and cached video
     path -> RemoteFile, so that a unit re-checks (if need be refetches) its video on the worker
     that decodes it: a stat where the cache is shared with the driver."""
-    from lcprep.io import inputs as remote_inputs
-
     local: list[str] = []
     remote: list[remote_inputs.RemoteSource] = []
     for src in sources:
@@ -272,96 +214,6 @@ def _materialise(
     return local, {str(Path(v.local).resolve()): v for v in videos}
 
 
-# ------------------------------------------------------------------------------ OUT state
-
-
-def _datasets(config: BuildConfig) -> list[str]:
-    return [mf.dataset_name(s, t) for s in config.scales for t in config.ttes]
-
-
-def _clear(store: Store, datasets: Iterable[str]) -> None:
-    for d in datasets:
-        store.remove_tree(d, prune_parent=True)
-    store.remove(mf.BUILD_JSON)
-    _clear_work(store.child(WORK))
-
-
-def _clear_work(work: Store) -> None:
-    # The input cache of a remote SRC survives: it holds the same objects whatever the config.
-    for name in work.names():
-        if name != INPUTS:
-            work.remove_tree(name)
-
-
-def _holds_other_than_work(store: Store) -> bool:
-    return any(
-        n != WORK or set(store.child(WORK).names()) - {INPUTS} for n in store.names() if n not in LOCK_NAMES
-    )
-
-
-def prepare_out(
-    out: str | Path, config: BuildConfig, inputs: list[dict[str, Any]], chunk_frames: int, resume: bool,
-    overwrite: bool,
-) -> tuple[dict[str, Any], bool]:
-    """Check OUT (a folder or a URL) against this build; returns (state, finished-and-identical)."""
-    store = open_store(out)
-    state = {
-        "config": mf.plain(config.to_dict()),
-        "config_fingerprint": config.fingerprint(),
-        "inputs": mf.plain(inputs),
-        "chunk_frames": chunk_frames,
-        "datasets": _datasets(config),
-    }
-    state_name = f"{WORK}/{STATE}"
-    finished = store.size(mf.BUILD_JSON) is not None
-    old_state = None if finished else store.read_bytes(state_name)
-    if finished:
-        done = mf.read_build_json(store.location)
-        same = done.get("config_fingerprint") == state["config_fingerprint"] and done.get("inputs") == state["inputs"]
-        if same and not overwrite:
-            # The same build again (with or without --resume) is a no-op, as rerunning a finished
-            # job should be; --overwrite forces the work. A build killed between build.json and
-            # its clean-up leaves .work behind: remove it.
-            store.remove_tree(WORK)
-            return state, True
-        if not same and not overwrite:
-            diff = config_difference(done.get("config", {}), state["config"])
-            if done.get("inputs") != state["inputs"]:
-                diff.append("inputs differ (drives or file contents)")
-            raise ConfigError(
-                f"{out} holds a finished build with a different config ({'; '.join(diff[:4])}); "
-                "pass --overwrite to replace it"
-            )
-        _clear(store, done.get("datasets", []))
-    elif old_state is not None:
-        old = json.loads(old_state)
-        same = old.get("config_fingerprint") == state["config_fingerprint"]
-        if resume:
-            if not same:
-                diff = config_difference(old.get("config", {}), state["config"])
-                raise ConfigError(f"--resume: the unfinished build in {out} has a different config: {'; '.join(diff)}")
-            if old.get("inputs") != state["inputs"]:
-                raise ConfigError(f"--resume: the inputs changed since the unfinished build in {out} started")
-            state["chunk_frames"] = int(old.get("chunk_frames", chunk_frames))
-            if not store.remote:  # an object store holds no temp objects: uploads are whole or absent
-                remove_temp_files(out)
-            return state, False
-        if not same and not overwrite:
-            diff = config_difference(old.get("config", {}), state["config"])
-            raise ConfigError(
-                f"{out} holds an unfinished build with a different config ({'; '.join(diff[:4])}); "
-                "pass --resume with the same options, or --overwrite"
-            )
-        _clear(store, old.get("datasets", []))
-    elif _holds_other_than_work(store):
-        raise ConfigError(f"{out} is not empty and holds no lcprep build; choose a new or empty --out folder")
-    store.makedirs(f"{WORK}/units")
-    store.write_bytes(state_name, mf.json_bytes(state))
-    store.sync(WORK)
-    store.sync()
-    return state, False
-
-
 # ------------------------------------------------------------------------------ build
 
 
@@ -379,49 +231,41 @@ def build(
     sources: Sequence[str | Path],
     out: str | Path,
     config: BuildConfig,
-    *,
-    workers: int | None = None,
-    resume: bool = False,
-    overwrite: bool = False,
-    dry_run: bool = False,
-    chunk_frames: int = DEFAULT_CHUNK_FRAMES,
-    progress: bool = False,
-    engine: Engine | None = None,
-    run: Callable[[UnitSpec], UnitResult] = run_unit,
-    keep_going: bool = False,
+    options: BuildOptions | None = None,
+    **overrides: Any,
 ) -> BuildReport:
     """Build every (scale, TTE) dataset of ``config`` from the drives under ``sources`` into ``out``.
 
-    ``sources`` may be fsspec URLs (``s3://bucket/prevention``): see :mod:`lcprep.io.inputs`.
+    ``options`` says how (lcprep.options.BuildOptions); keyword ``overrides`` replace its fields
+    (``build(src, out, cfg, workers=1)``). ``sources`` may be fsspec URLs
+    (``s3://bucket/prevention``): see :mod:`lcprep.io.inputs`.
     ``keep_going``: a drive that fails for good (at opening, or in any of its units after the
     engine's retries) is dropped and reported in ``BuildReport.failed_inputs`` (and in every
     manifest and build.json as ``failed_inputs``); the datasets are written from the other drives.
     """
+    opts = dataclasses.replace(options or BuildOptions(), **overrides)
     t0 = time.perf_counter()
-    check_build_config(config)
-    from lcprep.pipeline import plan as planner
-
-    planner.check_config(config)
+    config.validate()
     store = open_store(out)
     out = store.root if isinstance(store, LocalStore) else store.location
-    report = BuildReport(out=out, plan_text="", dry_run=dry_run)
-    fetches: dict[str, Any] = {}
-    scratch = None
-    # OUT is held from the first write there (the input cache, else prepare_out) to the end.
+    report = BuildReport(out=out, plan_text="", dry_run=opts.dry_run)
+    # OUT is held from the first write there (the input cache, else the claim) to the end.
     lock = out_lock(store)
     try:
-        return _locked_build(sources, store, out, config, report, t0, workers, resume, overwrite, dry_run,
-                             chunk_frames, progress, engine, run, keep_going, fetches, scratch, lock)
+        return _locked_build(sources, store, out, config, opts, report, t0, lock)
     finally:
         lock.release()
 
 
-def _locked_build(sources, store, out, config, report, t0, workers, resume, overwrite, dry_run, chunk_frames,
-                  progress, engine, run, keep_going, fetches, scratch, lock) -> BuildReport:
-    from lcprep.io import inputs as remote_inputs
-
+def _locked_build(
+    sources: Sequence[str | Path], store: Store, out: Path | str, config: BuildConfig, opts: BuildOptions,
+    report: BuildReport, t0: float, lock: Any,
+) -> BuildReport:
+    engine = opts.engine
+    fetches: dict[str, Any] = {}
+    scratch = None
     if any(remote_inputs.is_remote(s) for s in sources):
-        if dry_run:  # a plan needs the videos' frame counts: a throw-away cache
+        if opts.dry_run:  # a plan needs the videos' frame counts: a throw-away cache
             scratch = tempfile.TemporaryDirectory(prefix="lcprep-inputs-")
             cache = Path(scratch.name)
         elif store.remote:  # videos are decoded from local files: the cache stays on this machine
@@ -431,20 +275,19 @@ def _locked_build(sources, store, out, config, report, t0, workers, resume, over
             _check_out_target(out)
             lock.acquire()
             cache = out / WORK / INPUTS
-        engine = engine or make_engine(workers)
+        engine = engine or make_engine(opts.workers)
         try:
-            sources, fetches = _materialise(sources, cache, engine, progress, report)
+            sources, fetches = _materialise(sources, cache, engine, opts.progress, report)
         except BaseException:
             if scratch is not None:
                 scratch.cleanup()
             raise
     try:
-        report = _build(sources, store, config, report, t0, workers, resume, overwrite, dry_run,
-                        chunk_frames, progress, engine, run, keep_going, fetches, lock)
+        report = _build(sources, store, config, dataclasses.replace(opts, engine=engine), report, t0, fetches, lock)
     finally:
         if scratch is not None:
             scratch.cleanup()
-    if store.remote and not dry_run:
+    if store.remote and not opts.dry_run:
         shutil.rmtree(local_cache_for(store.location), ignore_errors=True)  # the build is finished
     return report
 
@@ -456,23 +299,23 @@ class _Attempt:
 
     fn: Callable[[UnitSpec], UnitResult]
 
-    def __call__(self, spec: UnitSpec) -> UnitResult | tuple[str, str, str]:
+    def __call__(self, spec: UnitSpec) -> UnitResult | Failure:
         try:
             return self.fn(spec)
         except LcprepError as exc:
-            return ("failed", spec.unit_id, str(exc))
+            return Failure(spec.unit_id, str(exc))
 
 
-def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_run, chunk_frames,
-           progress, engine, run, keep_going, fetches, lock) -> BuildReport:
-    from lcprep.pipeline import plan as planner
-
+def _build(
+    sources: Sequence[str | Path], store: Store, config: BuildConfig, opts: BuildOptions, report: BuildReport,
+    t0: float, fetches: Mapping[str, Any], lock: Any,
+) -> BuildReport:
     load_failed: list[tuple[Any, str, str]] = []
-    drives = load_drives(sources, config, load_failed if keep_going else None)
+    drives = load_drives(sources, config, load_failed if opts.keep_going else None)
     plans, summary = planner.plan_drives([s.drive for s in drives], config)
     report.plan_text = planner.format_plan(summary)
     report.warnings = drive_warnings(drives)
-    if dry_run:
+    if opts.dry_run:
         return report
 
     # Every drive found is an input, a dropped one too: a rerun compares the very same list.
@@ -481,19 +324,21 @@ def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_r
     inputs = [mf.input_record(files, root) for files, root in every]
     failed_inputs = {files.name: error for files, _, error in load_failed}
     lock.acquire()  # a second build into this OUT is refused here, naming this one
-    state, complete = prepare_out(store.location, config, inputs, chunk_frames, resume, overwrite)
+    state, complete = claim(
+        store, BuildState.of(config, inputs, opts.chunk_frames), resume=opts.resume, overwrite=opts.overwrite
+    )
     if complete:
         report.already_complete = True
         report.failed_inputs = list(mf.read_build_json(store.location).get("failed_inputs", []))
-        report.datasets = [DatasetReport(d, mf.read_manifest(store.child(d).location)) for d in state["datasets"]]
+        report.datasets = [DatasetReport(d, mf.read_manifest(store.child(d).location)) for d in state.datasets]
         report.seconds = time.perf_counter() - t0
         return report
     # A URL here: every worker uploads its unit blobs and markers to OUT/.work/units directly.
-    units_dir = store.child(WORK, "units").location
+    units_dir = store.child(WORK, UNITS).location
     units: list[UnitSpec] = []
     for s in drives:
         windows = [w for tte in config.ttes for w in plans[s.drive.name][tte].windows]
-        made = make_units(s.drive, windows, config, units_dir, int(state["chunk_frames"]))
+        made = make_units(s.drive, windows, config, units_dir, state.chunk_frames)
         fetch = fetches.get(str(Path(s.drive.files.video).resolve())) if s.drive.files.video else None
         units += [dataclasses.replace(u, video_fetch=fetch) for u in made] if fetch else made
     report.units = len(units)
@@ -502,38 +347,37 @@ def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_r
     results: list[UnitResult] = []
     todo: list[UnitSpec] = []
     for u in units:
-        done = load_unit(units_dir, u.unit_id) if resume else None
+        done = load_unit(units_dir, u.unit_id) if opts.resume else None
         if done is not None:
             results.append(done)
         else:
             todo.append(u)
     report.units_resumed = len(results)
-    if resume:
+    if opts.resume:
         log.debug("resume: %d unit(s) kept from an earlier run, %d to run", len(results), len(units) - len(results))
     spans = {u.unit_id: u.stop - u.start for u in units}
     drive_of = {u.unit_id: u.drive.name for u in units}
     # One bar over every unit of every drive (frames, so the ETA weighs long units right); units
     # kept from an earlier run count as done from the start.
-    bar = _bar(progress, sum(spans.values()), f"build ({len(drives)} drive(s), {len(units)} unit(s))", "frame")
+    bar = _bar(opts.progress, sum(spans.values()), f"build ({len(drives)} drive(s), {len(units)} unit(s))", "frame")
     if bar is not None:
         bar.update(sum(spans[r.unit_id] for r in results))
-    engine = engine or make_engine(workers if todo else 1)
-    unit_failures: list[tuple[str, str]] = []
+    engine = opts.engine or make_engine(opts.workers if todo else 1)
+    unit_failures: list[Failure] = []
     try:
-        for r in engine.map(_Attempt(run) if keep_going else run, todo):
-            if isinstance(r, tuple):
-                unit_failures.append((r[1], r[2]))
-                log.warning("unit %s failed: %s", r[1], r[2])
+        for r in engine.map(_Attempt(opts.run) if opts.keep_going else opts.run, todo):
+            if isinstance(r, Failure):
+                unit_failures.append(r)
+                log.warning("unit %s failed: %s", r.unit, r.error)
                 continue
             results.append(r)
             log.debug("unit %s done: %d frames decoded, %d samples", r.unit_id, r.frames, len(r.entries))
             if bar is not None:
                 bar.update(spans[r.unit_id])
-    except LcprepError as exc:
-        failures = getattr(exc, "failures", None)  # the Ray engine's UnitsFailed: dead workers
-        if not keep_going or failures is None:
+    except UnitsFailed as exc:  # units whose worker died for good (any engine)
+        if not opts.keep_going:
             raise
-        unit_failures += list(failures)
+        unit_failures += exc.failures
     finally:
         if bar is not None:
             bar.close()
@@ -547,8 +391,8 @@ def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_r
             report.flows += int(r.stats.get("flows", 0))
             report.crops += int(r.stats.get("crops", 0))
 
-    entries: dict[str, list[Entry]] = {d: [] for d in state["datasets"]}
-    failed: dict[str, list[dict[str, Any]]] = {d: [] for d in state["datasets"]}
+    entries: dict[str, list[Entry]] = {d: [] for d in state.datasets}
+    failed: dict[str, list[dict[str, Any]]] = {d: [] for d in state.datasets}
     for r in sorted(results, key=lambda r: r.unit_id):
         for e in r.entries:
             entries[e.dataset].append(e)
@@ -557,14 +401,14 @@ def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_r
     kept_plans = {name: p for name, p in plans.items() if name not in failed_inputs}
 
     reader = BlobReader(units_dir)
-    packing = _bar(progress, sum(len(v) for v in entries.values()), f"pack ({len(entries)} dataset(s))", "sample")
+    packing = _bar(opts.progress, sum(len(v) for v in entries.values()), f"pack ({len(entries)} dataset(s))", "sample")
     try:
         for scale in config.scales:
             for tte in config.ttes:
                 name = mf.dataset_name(scale, tte)
                 report.datasets.append(
                     finish_dataset(store, name, scale, tte, config, kept_plans, entries[name], failed[name], inputs,
-                                    reader, resume, failed_inputs=report.failed_inputs,
+                                    reader, opts.resume, failed_inputs=report.failed_inputs,
                                     progress=packing.update if packing is not None else None)
                 )
     finally:
@@ -572,9 +416,8 @@ def _build(sources, store, config, report, t0, workers, resume, overwrite, dry_r
         if packing is not None:
             packing.close()
     # build.json after every manifest: it marks the build finished.
-    record = mf.build_record(config, inputs, state["datasets"], failed_inputs=report.failed_inputs,
-                             manifests={d.name: d.manifest_bytes for d in report.datasets})
-    store.write_bytes(mf.BUILD_JSON, mf.json_bytes(record))
+    mf.write_build_json(store, config, inputs, state.datasets, failed_inputs=report.failed_inputs,
+                        manifests={d.name: d.manifest_bytes for d in report.datasets})
     store.remove_tree(WORK)
     store.sync()
     report.seconds = time.perf_counter() - t0
@@ -613,18 +456,13 @@ def finish_dataset(
     rows += failed
     for dp in plans.values():
         rows += [mf.skipped_row(s) for s in dp[tte].skipped]
-    index_bytes = mf.samples_index_bytes(rows)
-    folder.write_bytes(mf.SAMPLES_INDEX, index_bytes)
-    index = {"file": mf.SAMPLES_INDEX, "bytes": len(index_bytes), "sha256": hashlib.sha256(index_bytes).hexdigest()}
-    manifest = mf.build_manifest(
-        config=config, scale=scale, tte=tte, inputs=inputs, shards=infos, rows=rows, samples_index=index,
-        failed_inputs=failed_inputs,
+    mf.write_manifest(
+        folder, config=config, scale=scale, tte=tte, inputs=inputs, shards=infos, rows=rows, failed_inputs=failed_inputs
     )
-    manifest_bytes = mf.json_bytes(manifest)
-    folder.write_bytes(mf.MANIFEST, manifest_bytes)
     remove_markers(folder)
     folder.sync()
-    return DatasetReport(name, mf.read_manifest(folder.location), kept, manifest_bytes)
+    data = folder.read_bytes(mf.MANIFEST) or b""
+    return DatasetReport(name, mf.parse_manifest(data, join(folder.location, mf.MANIFEST)).raw, kept, data)
 
 
 def format_summary(report: BuildReport) -> str:

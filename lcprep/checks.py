@@ -235,7 +235,7 @@ def _check_shard(loc: str, name: str, shard: Mapping[str, Any], manifest, index,
 def _check_index(loc, manifest, report) -> dict[str, dict[str, Any]]:
     entry = manifest.get("samples_index", {})
     try:
-        data = mf.read_bytes(mf.join(loc, mf.SAMPLES_INDEX))
+        data = mf.read_bytes(mf.join(loc, mf.SAMPLES_INDEX), mf.MAX_INDEX_BYTES)
     except MissingInputError:
         report(mf.SAMPLES_INDEX, "", "missing")
         return {}

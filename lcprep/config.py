@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+from lcprep.errors import ConfigError
+from lcprep.pipeline.split import SPLIT_BY
 
 # Farneback defaults used by MMAction2 / video2dataset, fit for 112 px crops.
 FARNEBACK_DEFAULTS: dict[str, float | int] = {
@@ -16,6 +20,13 @@ FARNEBACK_DEFAULTS: dict[str, float | int] = {
     "poly_sigma": 1.2,
     "flags": 0,
 }
+# DIS presets by name; params {"preset": 0|1|2} (OpenCV's ULTRAFAST, FAST, MEDIUM).
+DIS_DEFAULTS: dict[str, float | int] = {"preset": 1}
+ALGORITHMS: dict[str, dict[str, float | int]] = {"farneback": FARNEBACK_DEFAULTS, "dis": DIS_DEFAULTS}
+POSITIVE_TYPES = {3: 1, 4: 2}  # event type -> class (LLC, RLC)
+# Member codecs a build may choose (lcprep.format.sample encodes and decodes them).
+RGB_CODECS = ("jpg", "png", "npy")
+FLOW_CODECS = ("npy", "png")
 
 
 @dataclass(frozen=True)
@@ -58,3 +69,101 @@ class BuildConfig:
         """sha256 of the canonical JSON of the config: same config, same fingerprint."""
         blob = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":")).encode()
         return hashlib.sha256(blob).hexdigest()
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> BuildConfig:
+        """The config recorded in state.json / build.json / a manifest (lists back to tuples)."""
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k != "flow"}
+        flow = FlowConfig(**d["flow"]) if "flow" in d else FlowConfig()
+        return cls(**values, flow=flow)
+
+    def validate(self) -> BuildConfig:
+        """Every check a config must pass before a build, a split task or a plan uses it; all
+        problems in one ConfigError, each naming its option. Returns the config."""
+        problems = _plan_problems(self) + _pixel_problems(self)
+        if problems:
+            raise ConfigError("; ".join(problems))
+        return self
+
+
+def _plan_problems(config: BuildConfig) -> list[str]:
+    """What the planner needs (windows, labels, split), naming the command-line flag of each field."""
+    problems = []
+    if config.horizon < 2:
+        problems.append(f"--horizon must be >= 2 (flow needs two frames), got {config.horizon}")
+    if not config.ttes or any(t < 0 for t in config.ttes):
+        problems.append(f"--tte values must be >= 0, got {list(config.ttes)}")
+    if len(set(config.ttes)) != len(config.ttes):
+        problems.append(f"--tte values repeat: {list(config.ttes)}")
+    if config.jitter < 0:
+        problems.append(f"--jitter must be >= 0, got {config.jitter}")
+    if config.max_gap < 0:
+        problems.append(f"--max-gap must be >= 0, got {config.max_gap}")
+    if config.nlc_stride < 1:
+        problems.append(f"--nlc-stride must be >= 1, got {config.nlc_stride}")
+    if config.nlc_per_track < 0:
+        problems.append(f"--nlc-per-track must be >= 0 (0 = no cap), got {config.nlc_per_track}")
+    if config.nlc_margin < 0:
+        problems.append(f"--nlc-margin must be >= 0, got {config.nlc_margin}")
+    bad = sorted(set(config.event_types) - set(POSITIVE_TYPES))
+    if bad:
+        problems.append(
+            f"--event-types {bad} have no class; only 3 (LLC) and 4 (RLC) make positives"
+        )
+    if config.split_by not in SPLIT_BY:
+        problems.append(f"--split-by must be one of {SPLIT_BY}, got {config.split_by!r}")
+    if not 0.0 <= config.val_fraction <= 1.0:
+        problems.append(f"--val-fraction must be within 0..1, got {config.val_fraction}")
+    return problems
+
+
+def _pixel_problems(config: BuildConfig) -> list[str]:
+    """What the extractor and packer need (scales, sizes, codecs, flow, shards)."""
+    problems = []
+    if not config.scales or any(s not in (1, 2, 3, 4) for s in config.scales):
+        problems.append(f"--roi: scales must be among x1, x2, x3, x4, got {list(config.scales)}")
+    if len(set(config.scales)) != len(config.scales):
+        problems.append(f"--roi: scales repeat: {list(config.scales)}")
+    if config.size < 8:
+        problems.append(f"--size must be >= 8, got {config.size}")
+    if config.rgb_codec not in RGB_CODECS:
+        problems.append(f"--rgb-codec must be one of {', '.join(RGB_CODECS)}, got {config.rgb_codec!r}")
+    if config.flow_codec not in FLOW_CODECS:
+        problems.append(f"--flow-codec must be one of {', '.join(FLOW_CODECS)}, got {config.flow_codec!r}")
+    if not 1 <= config.jpeg_quality <= 100:
+        problems.append(f"--jpeg-quality must be within 1..100, got {config.jpeg_quality}")
+    if not config.flow.bound > 0:
+        problems.append(f"--flow-bound must be > 0, got {config.flow.bound}")
+    if config.shard_max_samples < 1 or config.shard_max_bytes < 1 or config.min_shards < 1:
+        problems.append("--shard-max-samples, --shard-max-bytes and --min-shards must be >= 1")
+    if config.flow.algorithm not in ALGORITHMS:
+        problems.append(f"--flow: expected one of {sorted(ALGORITHMS)}, got {config.flow.algorithm!r}")
+    else:
+        extra = sorted(set(config.flow.params) - set(ALGORITHMS[config.flow.algorithm]))
+        if extra:
+            problems.append(f"--flow-param: {', '.join(extra)} not a parameter of {config.flow.algorithm}")
+        else:
+            params = {**ALGORITHMS[config.flow.algorithm], **config.flow.params}
+            problems += flow_param_problems(config.flow.algorithm, params)
+    return problems
+
+
+def flow_param_problems(algorithm: str, p: dict[str, float | int]) -> list[str]:
+    """What is wrong with the values of a flow algorithm's (complete) parameters."""
+    problems = []
+    if algorithm == "farneback":
+        if not 0 < float(p["pyr_scale"]) < 1:
+            problems.append(f"--flow-param pyr_scale: expected 0 < v < 1, got {p['pyr_scale']}")
+        for k in ("levels", "winsize", "iterations", "poly_n"):
+            if int(p[k]) < 1:
+                problems.append(f"--flow-param {k}: expected an integer >= 1, got {p[k]}")
+        if int(p["poly_n"]) not in (5, 7):
+            problems.append(f"--flow-param poly_n: expected 5 or 7, got {p['poly_n']}")
+    elif algorithm == "dis" and int(p["preset"]) not in (0, 1, 2):
+        problems.append(f"--flow-param preset: expected 0, 1 or 2, got {p['preset']}")
+    return problems
+
+
+def field_names() -> tuple[str, ...]:
+    """BuildConfig's fields, in order (the command line maps options of these names onto them)."""
+    return tuple(f.name for f in fields(BuildConfig))

@@ -15,10 +15,11 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any, Protocol, TypeVar
+from dataclasses import dataclass
+from typing import Any, NamedTuple, Protocol, TypeVar
 
 from lcprep.errors import LcprepError
 
@@ -85,15 +86,41 @@ def _init_worker(parent_pid: int | None = None) -> None:
     cv2.setNumThreads(1)
 
 
-def guarded(call: tuple[Callable[[Any], Any], Any]) -> tuple[str, Any]:
+class ShippedError(NamedTuple):
+    """An LcprepError on its way from a worker: its class, by name, and its message."""
+
+    module: str
+    name: str
+    message: str
+
+    def rebuild(self) -> LcprepError:
+        return rebuild_error(self.module, self.name, self.message)
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What a worker sends back for one item: its result, or the user error it raised."""
+
+    value: Any = None
+    error: ShippedError | None = None
+
+
+class Failure(NamedTuple):
+    """A unit that failed for good, as data: every engine reports its failures as these."""
+
+    unit: str
+    error: str
+
+
+def guarded(call: tuple[Callable[[Any], Any], Any]) -> Outcome:
     """Run fn(item); a user error comes back as data (class and message) instead of raising."""
     fn, item = call
     try:
-        return "ok", fn(item)
+        return Outcome(fn(item))
     except LcprepError as exc:
         # LcprepError subclasses take custom __init__ arguments, so they do not survive pickling:
         # ship class and message, rebuild in the parent.
-        return "error", (type(exc).__module__, type(exc).__qualname__, str(exc))
+        return Outcome(error=ShippedError(type(exc).__module__, type(exc).__qualname__, str(exc)))
 
 
 def rebuild_error(module: str, name: str, message: str) -> LcprepError:
@@ -104,18 +131,33 @@ def rebuild_error(module: str, name: str, message: str) -> LcprepError:
     return exc
 
 
-class WorkerDied(LcprepError):
-    """Worker processes ended without a result (killed, out of memory) for these units, even when
-    each was retried alone: the map reports them by name (``failures``: [(unit, error)]) once the
-    other units are done, instead of waiting forever. Finished units are committed; ``--resume``
-    continues from them."""
+class UnitsFailed(LcprepError):
+    """Some work units failed for good; each is named with its error (``failures``). The others
+    completed and are committed, so ``--resume`` continues from them. Every engine ends its map
+    with this (or a subclass) once the other units are done."""
 
-    def __init__(self, failures: list[tuple[str, str]]):
-        self.failures = failures
+    def __init__(self, failures: Sequence[tuple[str, str]], completed: int = 0, message: str | None = None):
+        self.failures = [Failure(*f) for f in failures]
+        self.completed = completed
+        listed = "; ".join(f"{f.unit}: {f.error}" for f in self.failures)
+        super().__init__(
+            message
+            or f"{len(self.failures)} work unit(s) failed ({completed} completed and kept for --resume): {listed}"
+        )
+
+
+class WorkerDied(UnitsFailed):
+    """Worker processes ended without a result (killed, out of memory) for these units, even when
+    each was retried alone: the map reports them by name once the other units are done, instead
+    of waiting forever."""
+
+    def __init__(self, failures: Sequence[tuple[str, str]], completed: int = 0):
         names = ", ".join(name for name, _ in failures)
         super().__init__(
+            failures,
+            completed,
             f"a worker process died while running {names} (killed or out of memory), also when retried "
-            "alone; finished units are kept: rerun with --resume"
+            "alone; finished units are kept: rerun with --resume",
         )
 
 
@@ -149,7 +191,8 @@ class ProcessEngine:
         pending: dict[Future, Any] = {}
         suspects: list[Any] = []  # units in flight when a worker died: rerun one at a time
         lone_deaths: dict[int, int] = {}  # id(unit) -> deaths while it ran alone
-        died: list[tuple[str, str]] = []
+        died: list[Failure] = []
+        completed = 0
 
         def fill() -> None:
             if suspects:
@@ -172,7 +215,7 @@ class ProcessEngine:
                 for fut in done:
                     item = pending.pop(fut)
                     try:
-                        status, value = fut.result()
+                        out = fut.result()
                     except BrokenProcessPool:
                         broken = True
                         if not alone:
@@ -182,11 +225,12 @@ class ProcessEngine:
                         if n <= self.max_retries:
                             suspects.append(item)
                         else:
-                            died.append((_name(item), "its worker process died (killed or out of memory)"))
+                            died.append(Failure(_name(item), "its worker process died (killed or out of memory)"))
                         continue
-                    if status == "error":
-                        raise rebuild_error(*value)
-                    yield value
+                    if out.error is not None:
+                        raise out.error.rebuild()
+                    completed += 1
+                    yield out.value
                 if broken:
                     suspects.extend(pending.values())  # the pool is gone: all in flight are suspects
                     pending.clear()
@@ -197,7 +241,7 @@ class ProcessEngine:
             # Units already running finish and commit (useful to --resume); queued ones are dropped.
             ex.shutdown(wait=True, cancel_futures=True)
         if died:
-            raise WorkerDied(sorted(died))
+            raise WorkerDied(sorted(died), completed)
 
 
 def _name(item: Any) -> str:

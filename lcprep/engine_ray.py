@@ -16,23 +16,13 @@ import os
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
-from lcprep.engine import guarded, rebuild_error
-from lcprep.errors import ConfigError, LcprepError
+from lcprep.engine import Failure, Outcome, UnitsFailed, guarded
+from lcprep.errors import ConfigError
 
 T = TypeVar("T")
 R = TypeVar("R")
 
 DEFAULT_MAX_RETRIES = 3
-
-
-class UnitsFailed(LcprepError):
-    """Some work units failed for good; each is named with its error. The others completed."""
-
-    def __init__(self, failures: list[tuple[str, str]], completed: int):
-        self.failures = failures
-        self.completed = completed
-        listed = "; ".join(f"{name}: {error}" for name, error in failures)
-        super().__init__(f"{len(failures)} work unit(s) failed ({completed} completed and kept for --resume): {listed}")
 
 
 def _import_ray():
@@ -51,7 +41,7 @@ def unit_name(item: Any) -> str:
     return repr(item) if len(repr(item)) <= 80 else repr(item)[:77] + "..."
 
 
-def _run(call: tuple[Callable[[Any], Any], Any]) -> tuple[str, Any]:
+def _run(call: tuple[Callable[[Any], Any], Any]) -> Outcome:
     """The Ray task: one item. A user error comes back as data, so Ray does not retry it."""
     import cv2
 
@@ -95,7 +85,7 @@ class RayEngine:
         task = ray.remote(num_cpus=1, max_retries=self.max_retries, retry_exceptions=False)(_run)
         window = 2 * self.workers
         pending: dict[Any, T] = {}
-        failures: list[tuple[str, str]] = []
+        failures: list[Failure] = []
         completed = 0
         source = iter(items)
         exhausted = False
@@ -113,16 +103,16 @@ class RayEngine:
             ref = done[0]
             item = pending.pop(ref)
             try:
-                status, value = ray.get(ref)
+                out = ray.get(ref)
             except ray.exceptions.RayError as exc:
                 # The worker died max_retries + 1 times, or the task raised an unexpected error.
-                failures.append((unit_name(item), _describe(exc)))
+                failures.append(Failure(unit_name(item), _describe(exc)))
                 continue
-            if status == "error":
-                failures.append((unit_name(item), str(rebuild_error(*value))))
+            if out.error is not None:
+                failures.append(Failure(unit_name(item), str(out.error.rebuild())))
                 continue
             completed += 1
-            yield value
+            yield out.value
         if failures:
             raise UnitsFailed(sorted(failures), completed)
 

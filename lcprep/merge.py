@@ -16,36 +16,24 @@ from __future__ import annotations
 import json
 import shutil
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from lcprep.build import (
-    STATE,
-    WORK,
-    BuildReport,
-    check_build_config,
-    finish_dataset,
-    input_records,
-    load_drives,
-)
-from lcprep.config import BuildConfig, FlowConfig
-from lcprep.engine import Engine, make_engine
+from lcprep.build import BuildReport, DatasetReport, finish_dataset, input_records, load_drives
+from lcprep.config import BuildConfig
+from lcprep.engine import make_engine
 from lcprep.errors import ConfigError, FormatError, IntegrityError, MissingInputError
 from lcprep.format import manifest as mf
-from lcprep.io.lock import LOCK_NAMES, FolderLock
-from lcprep.io.store import atomic_write, sync_dir
+from lcprep.io.atomic import atomic_write, sync_dir
+from lcprep.io.lock import FolderLock
+from lcprep.options import BuildOptions
+from lcprep.pipeline import plan as planner
 from lcprep.pipeline.blobs import BlobReader
-from lcprep.pipeline.units import (
-    DEFAULT_CHUNK_FRAMES,
-    UnitResult,
-    UnitSpec,
-    load_unit,
-    make_units,
-    run_unit,
-)
+from lcprep.pipeline.units import UnitResult, UnitSpec, load_unit, make_units
 from lcprep.pipeline.windows import Skipped
+from lcprep.state import STATE, UNITS, WORK, BuildState, claim
 
 PARTS = "parts"
 PART_FORMAT = "lcprep-build-part"
@@ -78,13 +66,6 @@ def check_task(num_tasks: int, task_index: int) -> None:
         raise ConfigError(f"--task-index must be within 0..{num_tasks - 1} for --num-tasks {num_tasks}, got {task_index}")
 
 
-def config_from_dict(d: dict[str, Any]) -> BuildConfig:
-    """The BuildConfig recorded in state.json / build.json (lists back to tuples)."""
-    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k != "flow"}
-    flow = FlowConfig(**d["flow"]) if "flow" in d else FlowConfig()
-    return BuildConfig(**fields, flow=flow)
-
-
 def _write_json(path: Path, obj: Any) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     data = mf.json_bytes(obj)
@@ -92,92 +73,54 @@ def _write_json(path: Path, obj: Any) -> None:
     sync_dir(path.parent)  # these are the split build's commit points (state, task parts)
 
 
-def _state(config: BuildConfig, inputs: list[dict[str, Any]], chunk_frames: int) -> dict[str, Any]:
-    # Same fields as a local build's state (lcprep.build.prepare_out), so --resume can take over.
-    return {
-        "config": mf.plain(config.to_dict()),
-        "config_fingerprint": config.fingerprint(),
-        "inputs": mf.plain(inputs),
-        "chunk_frames": chunk_frames,
-        "datasets": [mf.dataset_name(s, t) for s in config.scales for t in config.ttes],
-    }
-
-
-def _claim_out(out: Path, state: dict[str, Any]) -> bool:
-    """Join (or start) the split build in OUT; True when OUT already holds it finished.
-
-    K tasks may get here at the same moment: nothing is ever deleted, and state.json is written
-    only when absent (every task would write the same bytes).
-    """
-    if (out / mf.BUILD_JSON).exists():
-        done = mf.read_build_json(out)
-        if done.get("config_fingerprint") == state["config_fingerprint"] and done.get("inputs") == state["inputs"]:
-            return True
-        raise ConfigError(f"{out} holds a finished build with a different config or inputs; choose another --out")
-    path = out / WORK / STATE
-    if path.exists():
-        old = json.loads(path.read_text())
-        if old.get("config_fingerprint") != state["config_fingerprint"]:
-            raise ConfigError(f"{out} holds an unfinished build with a different config; every task needs the same options")
-        if old.get("inputs") != state["inputs"]:
-            raise ConfigError(f"{out}: the inputs differ from those of the build's other tasks (drives or file contents)")
-        state["chunk_frames"] = int(old.get("chunk_frames", state["chunk_frames"]))
-    elif out.exists() and any(p.name != WORK and p.name not in LOCK_NAMES for p in out.iterdir()):
-        raise ConfigError(f"{out} is not empty and holds no lcprep build; choose a new or empty --out folder")
-    else:
-        _write_json(path, state)
-    (out / WORK / "units").mkdir(parents=True, exist_ok=True)
-    return False
-
-
 def run_task(
     sources: Sequence[str | Path],
     out: str | Path,
     config: BuildConfig,
-    *,
-    num_tasks: int,
-    task_index: int,
-    workers: int | None = None,
-    engine: Engine | None = None,
-    chunk_frames: int = DEFAULT_CHUNK_FRAMES,
-    run: Callable[[UnitSpec], UnitResult] = run_unit,
+    options: BuildOptions | None = None,
+    **overrides: Any,
 ) -> TaskReport:
-    """Run task ``task_index`` of ``num_tasks`` of the build of ``sources`` into ``out``."""
-    from lcprep.pipeline import plan as planner
-
+    """Run task ``options.task_index`` of ``options.num_tasks`` of the build of ``sources`` into
+    ``out``; keyword ``overrides`` replace fields of ``options`` (lcprep.options.BuildOptions)."""
+    opts = replace(options or BuildOptions(), **overrides)
+    num_tasks, task_index = opts.num_tasks, opts.task_index
+    if num_tasks is None or task_index is None:
+        raise ConfigError("--num-tasks and --task-index go together (e.g. --num-tasks 8 --task-index 3)")
     t0 = time.perf_counter()
     check_task(num_tasks, task_index)
-    check_build_config(config)
-    planner.check_config(config)
+    config.validate()
     out = Path(out)
     drives = load_drives(sources, config)
     plans, _ = planner.plan_drives([s.drive for s in drives], config)
-    state = _state(config, input_records(drives), chunk_frames)
+    state = BuildState.of(config, input_records(drives), opts.chunk_frames)
     # Tasks share OUT with each other, not with a build or a merge (lcprep.io.lock).
     lock = FolderLock(out, shared=True)
     lock.acquire()
     try:
-        return _run_task(out, config, drives, plans, state, num_tasks, task_index, workers, engine, chunk_frames, run, t0)
+        return _run_task(out, config, opts, drives, plans, state, t0)
     finally:
         lock.release()
 
 
-def _run_task(out, config, drives, plans, state, num_tasks, task_index, workers, engine, chunk_frames, run,
-              t0) -> TaskReport:
+def _run_task(
+    out: Path, config: BuildConfig, opts: BuildOptions, drives: list, plans: dict, state: BuildState, t0: float
+) -> TaskReport:
+    num_tasks, task_index = int(opts.num_tasks or 0), int(opts.task_index or 0)
     report = TaskReport(out, task_index, num_tasks, 0, 0)
-    if _claim_out(out, state):
+    state, complete = claim(out, state, resume=True, overwrite=False, shared=True)
+    if complete:
         report.already_complete = True
         return report
-    units_dir = out / WORK / "units"
+    units_dir = out / WORK / UNITS
     units: list[UnitSpec] = []
     for s in drives:
         windows = [w for tte in config.ttes for w in plans[s.drive.name][tte].windows]
-        units += make_units(s.drive, windows, config, units_dir, int(state["chunk_frames"]))
+        units += make_units(s.drive, windows, config, units_dir, state.chunk_frames)
     mine = task_units(units, num_tasks, task_index)
     todo = [u for u in mine if load_unit(units_dir, u.unit_id) is None]
     report.units, report.units_resumed = len(mine), len(mine) - len(todo)
-    engine = engine or make_engine(workers if todo else 1)
-    for _ in engine.map(run, todo):
+    engine = opts.engine or make_engine(opts.workers if todo else 1)
+    for _ in engine.map(opts.run, todo):
         pass
     skipped = {
         str(tte): sorted((asdict(s) for dp in plans.values() for s in dp[tte].skipped), key=lambda r: r["key"])
@@ -190,7 +133,7 @@ def _run_task(out, config, drives, plans, state, num_tasks, task_index, workers,
             "format_version": 1,
             "task_index": task_index,
             "num_tasks": num_tasks,
-            "config_fingerprint": state["config_fingerprint"],
+            "config_fingerprint": state.config_fingerprint,
             "units": [u.unit_id for u in mine],
             "all_units": sorted(u.unit_id for u in units),
             "planned_skips": skipped,
@@ -255,19 +198,17 @@ def _merge(out: Path) -> BuildReport:
     if (out / mf.BUILD_JSON).exists() and not state_path.exists():
         done = mf.read_build_json(out)
         report = BuildReport(out=out, plan_text="", already_complete=True)
-        from lcprep.build import DatasetReport
-
         report.datasets = [DatasetReport(d, mf.read_manifest(out / d)) for d in done.get("datasets", [])]
         return report
     if not state_path.exists():
         raise MissingInputError(f"{out}: no split build here ({WORK}/{STATE} missing)")
-    state = json.loads(state_path.read_text())
-    config = config_from_dict(state["config"])
-    if config.fingerprint() != state["config_fingerprint"]:
+    state = BuildState.from_dict(json.loads(state_path.read_text()))
+    config = state.build_config()
+    if config.fingerprint() != state.config_fingerprint:
         raise IntegrityError(f"{state_path}: the recorded config does not match its fingerprint")
-    parts = _read_parts(out, state["config_fingerprint"])
+    parts = _read_parts(out, state.config_fingerprint)
     all_units = parts[0]["all_units"]
-    units_dir = out / WORK / "units"
+    units_dir = out / WORK / UNITS
     results: list[UnitResult] = []
     lost = []
     for unit_id in all_units:
@@ -282,8 +223,8 @@ def _merge(out: Path) -> BuildReport:
             f"({', '.join(lost[:5])}); rerun their tasks"
         )
     report = BuildReport(out=out, plan_text="", units=len(all_units), units_resumed=len(all_units))
-    entries: dict[str, list] = {d: [] for d in state["datasets"]}
-    failed: dict[str, list[dict[str, Any]]] = {d: [] for d in state["datasets"]}
+    entries: dict[str, list] = {d: [] for d in state.datasets}
+    failed: dict[str, list[dict[str, Any]]] = {d: [] for d in state.datasets}
     for r in sorted(results, key=lambda r: r.unit_id):
         report.frames_decoded += r.frames
         for e in r.entries:
@@ -291,7 +232,7 @@ def _merge(out: Path) -> BuildReport:
         for ds, sk in r.failed:
             failed[ds].append(mf.skipped_row(sk))
     skips = parts[0]["planned_skips"]
-    inputs = state["inputs"]
+    inputs = state.inputs
     reader = BlobReader(units_dir)
     try:
         for scale in config.scales:
@@ -303,7 +244,7 @@ def _merge(out: Path) -> BuildReport:
                 )
     finally:
         reader.close()
-    mf.write_build_json(out, config, inputs, state["datasets"])
+    mf.write_build_json(out, config, inputs, state.datasets)
     shutil.rmtree(out / WORK, ignore_errors=True)
     sync_dir(out)
     report.seconds = time.perf_counter() - t0

@@ -6,7 +6,6 @@ Pictures for a person to check a dataset by eye and for docs/. The drive frame u
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -15,6 +14,7 @@ import numpy as np
 
 from lcprep.flowviz import DEFAULT_MAX_MAGNITUDE, colour_wheel, flow_to_rgb
 from lcprep.format.sample import Sample, event_of, frames_to_event_of
+from lcprep.io.atomic import atomic_write_bytes
 from lcprep.mcap.overlay import LANE_CHANGE, VEHICLE, DriveOverlays, Overlay, sample_overlay
 from lcprep.prevention.model import CLASS_NAMES, Drive
 
@@ -163,7 +163,4 @@ def write_png(path: str | Path, rgb: np.ndarray) -> Path:
     ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, 6])
     if not ok:
         raise ValueError(f"cannot PNG-encode an image of shape {rgb.shape}")
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_bytes(buf.tobytes())
-    os.replace(tmp, path)
-    return path
+    return atomic_write_bytes(path, buf.tobytes(), durable=False)

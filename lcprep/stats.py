@@ -8,6 +8,7 @@ from typing import Any
 
 from lcprep.errors import MissingInputError
 from lcprep.format import manifest as mf
+from lcprep.io.urls import join
 from lcprep.prevention.model import CLASS_NAMES
 
 
@@ -32,7 +33,7 @@ def collect(root: str | Path) -> list[dict[str, Any]]:
     names = mf.find_datasets(root)
     if not names:
         raise MissingInputError(f"{root}: no dataset found (no manifest.json, no build.json)")
-    records = [dataset_record(mf.read_manifest(mf.join(root, n) if n != "." else root)) for n in names]
+    records = [dataset_record(mf.read_manifest(join(root, n) if n != "." else root)) for n in names]
     return sorted(records, key=lambda r: (r["roi_scale"], r["tte"], r["dataset"]))
 
 

@@ -26,6 +26,7 @@ import json
 import math
 import os
 import random
+import shutil
 import struct
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -34,7 +35,7 @@ import numpy as np
 import torch
 
 from lcprep.errors import ConfigError, IntegrityError
-from lcprep.io.store import atomic_write
+from lcprep.io.atomic import atomic_path, atomic_write
 
 FORMAT = "lctrain-checkpoint"
 VERSION = 2  # 1 was torch.save (pickle); no longer read
@@ -141,15 +142,11 @@ def keep_as(src: str | Path, dst: str | Path) -> None:
     (a full-size disjoint checkpoint is ~0.5 GB; the next save of src replaces src's name, not the
     linked file), else a copy."""
     src, dst = Path(src), Path(dst)
-    tmp = dst.with_name(dst.name + ".tmp")
-    tmp.unlink(missing_ok=True)
-    try:
-        os.link(src, tmp)
-    except OSError:
-        import shutil
-
-        shutil.copyfile(src, tmp)
-    os.replace(tmp, dst)
+    with atomic_path(dst) as tmp:
+        try:
+            os.link(src, tmp)
+        except OSError:
+            shutil.copyfile(src, tmp)
 
 
 # -- decoding ----------------------------------------------------------------------------------

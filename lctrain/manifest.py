@@ -7,21 +7,22 @@ are ``ROOT/<file>`` for each shard the manifest lists.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 from dataclasses import dataclass, field
 from typing import Any
 
 from webdataset.gopen import gopen
 
-from lcprep.errors import FormatError, MissingInputError
+from lcprep.errors import MissingInputError
+from lcprep.format.manifest import parse_manifest
 
 _REQUIRED = ("format", "format_version", "dataset", "horizon", "size", "classes", "splits", "shards")
 
 
 @dataclass(frozen=True)
 class ShardInfo:
+    """A shard of lcprep's manifest (lcprep.format.manifest.ShardEntry) and where lctrain reads it."""
+
     file: str
     split: str
     samples: int
@@ -111,25 +112,9 @@ def load_manifest(root: str | os.PathLike) -> DatasetInfo:
         root = root[: -len("manifest.json")].rstrip("/") or "."
     url = _join(root, "manifest.json")
     blob = _read(url)
-    try:
-        doc: Any = json.loads(blob)
-    except json.JSONDecodeError as exc:
-        line_text = blob.decode(errors="replace").splitlines()[exc.lineno - 1] if blob else ""
-        raise FormatError(url, exc.lineno, line_text, f"JSON ({exc.msg})") from None
-    if not isinstance(doc, dict):
-        raise FormatError(url, 1, blob[:60].decode(errors="replace"), "a JSON object")
-    missing = [k for k in _REQUIRED if k not in doc]
-    if missing:
-        raise FormatError(url, None, ", ".join(sorted(doc)), f"an lcprep manifest with keys {missing}")
-    if doc["format"] != "lcprep-dataset" or doc["format_version"] != 1:
-        raise FormatError(url, None, f"{doc['format']} v{doc['format_version']}", "lcprep-dataset v1")
-    shards = []
-    for i, s in enumerate(doc["shards"]):
-        try:
-            shards.append(ShardInfo(str(s["file"]), str(s["split"]), int(s["samples"]), _join(root, s["file"]),
-                                    str(s.get("sha256", ""))))
-        except (KeyError, TypeError, ValueError):
-            raise FormatError(url, None, json.dumps(s)[:100], f"shards[{i}] with file, split, samples") from None
+    parsed = parse_manifest(blob, url, require=_REQUIRED)  # lcprep's one manifest parser
+    doc = parsed.raw
+    shards = [ShardInfo(s.file, s.split, s.samples, _join(root, s.file), s.sha256) for s in parsed.shards]
     counts = {
         split: {str(k): int(v) for k, v in (info.get("classes") or {}).items()}
         for split, info in doc["splits"].items()
@@ -146,6 +131,6 @@ def load_manifest(root: str | os.PathLike) -> DatasetInfo:
         shards=tuple(shards),
         class_counts=counts,
         flow_bound=bound,
-        sha256=hashlib.sha256(blob).hexdigest(),
+        sha256=parsed.sha256,
         doc=doc,
     )

@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lcprep.io.store import atomic_write
+from lcprep.io.atomic import atomic_write
 
 from .metrics import majority_baseline, summarise
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import random
 import sys
 from pathlib import Path
@@ -26,6 +25,7 @@ from torch.nn.parallel import DistributedDataParallel as DDP
 from tqdm import tqdm
 
 from lcprep.errors import ConfigError, IntegrityError
+from lcprep.io.atomic import atomic_write_bytes
 
 from . import checkpoint, report, tblog
 from .bundle import build_parts, fused_probs, load_weights, part_logits, part_loss
@@ -61,9 +61,8 @@ def _seed_all(seed: int) -> None:
 
 def _write_history(history: list[dict], path: Path) -> None:
     # Rewritten whole each epoch so a resumed run never duplicates or loses lines.
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("".join(json.dumps(h, sort_keys=True) + "\n" for h in history))
-    os.replace(tmp, path)
+    data = "".join(json.dumps(h, sort_keys=True) + "\n" for h in history).encode()
+    atomic_write_bytes(path, data, durable=False)
 
 
 class Trainer:

@@ -248,7 +248,7 @@ def write_tiny_dataset(out: Path, counts: dict[str, int] | None = None, per_shar
                 members += [(f"{k}.{ext}", data) for ext, data in sorted(sample.items()) if ext != "__key__"]
                 rows.append(mf.written_row(k, split, label, file))
             (ds / file).write_bytes(tar_bytes(members))
-            shards.append(mf.ShardInfo.of_file(ds / file, split, len(keys[start:start + per_shard])))
+            shards.append(mf.ShardEntry.of_file(ds / file, split, len(keys[start:start + per_shard])))
     versions = {"lcprep": "test", "python": "3", "numpy": "2", "opencv": "5", "webdataset": "1"}
     mf.write_manifest(ds, config=config, scale=scale, tte=tte, inputs=[], shards=shards, rows=rows,
                       versions_=versions)

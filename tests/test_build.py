@@ -13,11 +13,12 @@ from pathlib import Path
 import pytest
 
 import lcprep.prevention as prevention
-from lcprep.build import build, prepare_out
+from lcprep.build import build
 from lcprep.config import BuildConfig
 from lcprep.errors import ConfigError, FormatError, MissingInputError
 from lcprep.format.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_errors
 from lcprep.pipeline.pack import iter_tar
+from lcprep.state import BuildState, claim
 
 pytestmark = pytest.mark.slow
 
@@ -154,7 +155,7 @@ def test_finished_out_with_other_config_needs_overwrite(reference, mini_root, tm
 
 def test_resume_with_other_config_names_the_difference(mini_root, tmp_path):
     out = tmp_path / "o"
-    prepare_out(out, CFG, [], 2000, resume=False, overwrite=False)  # an unfinished build
+    claim(out, BuildState.of(CFG, [], 2000), resume=False, overwrite=False)  # an unfinished build
     other = BuildConfig(**{**CFG.__dict__, "seed": 5})
     with pytest.raises(ConfigError, match="--resume.*seed: 0 \\(in OUT\\) != 5"):
         build([mini_root], out, other, resume=True)

@@ -19,7 +19,8 @@ LCTRAIN_MAY_IMPORT = (
     "lcprep._version",
     "lcprep.clikit",
     "lcprep.logs",  # the shared --log-level option and logging set-up of both CLIs
-    "lcprep.io.store",  # atomic_write only (checkpoints, reports)
+    "lcprep.io.atomic",  # the one atomic-write helper (checkpoints, reports, history)
+    "lcprep.io.store",  # which uses it (atomic_write is importable from there too)
     "lcprep.config",  # BuildConfig: what a predict run plans with
     "lcprep.prevention",  # predict: the reader
     "lcprep.pipeline.plan",  # predict: the planner
@@ -54,6 +55,13 @@ def imports_of(name: str, path: Path, known: set[str]) -> set[str]:
             target = target.rpartition(".")[0]
         if target and target != name:
             found.add(target)
+        # Importing a.b.c runs a/__init__ and a/b/__init__ first: edges to those packages too,
+        # unless the importer sits inside them (then they are already being imported).
+        parent = target.rpartition(".")[0]
+        while parent and parent.count(".") >= 1:
+            if parent in known and not (name + ".").startswith(parent + "."):
+                found.add(parent)
+            parent = parent.rpartition(".")[0]
 
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -138,7 +146,8 @@ def test_cycle_finder_finds_a_cycle():
 
 
 def allowed_for_lctrain(target: str) -> bool:
-    return target == "lcprep" or any(target == a or target.startswith(a + ".") for a in LCTRAIN_MAY_IMPORT)
+    # a package above an allowed module is imported on the way to it (lcprep.io for lcprep.io.store)
+    return any(target == a or target.startswith(a + ".") or a.startswith(target + ".") for a in LCTRAIN_MAY_IMPORT)
 
 
 def test_lctrain_uses_only_the_public_lcprep_surface():

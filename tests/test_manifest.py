@@ -30,7 +30,7 @@ def rows_and_shards():
         mf.skipped_row(Skipped("r1d1-v000004-en-f000040", "r1d1", 4, 0, 20, 40, "gap", "5 missing frames")),
         mf.skipped_row(Skipped("r1d1-v000005-e000010-f000000", "r1d1", 5, 1, 10, 0, "before-video-start")),
     ]
-    shards = [mf.ShardInfo("val-000000.tar", "val", 1, 2048, H), mf.ShardInfo("train-000000.tar", "train", 2, 4096, H)]
+    shards = [mf.ShardEntry("val-000000.tar", "val", 1, 2048, H), mf.ShardEntry("train-000000.tar", "train", 2, 4096, H)]
     return rows, shards
 
 
@@ -82,7 +82,7 @@ def test_manifest_is_schema_valid_deterministic_and_counts_from_rows(tmp_path):
 
 def test_manifest_refuses_to_disagree_with_itself(tmp_path):
     rows, shards = rows_and_shards()
-    short = [mf.ShardInfo("train-000000.tar", "train", 1, 4096, H), shards[0]]
+    short = [mf.ShardEntry("train-000000.tar", "train", 1, 4096, H), shards[0]]
     with pytest.raises(IntegrityError, match="train shards hold 1 samples"):
         mf.build_manifest(config=BuildConfig(), scale=3, tte=20, inputs=[], shards=short, rows=rows,
                           samples_index={}, versions_=VERSIONS)

@@ -12,7 +12,7 @@ from lcprep.cli import main
 from lcprep.config import BuildConfig
 from lcprep.engine import InProcessEngine
 from lcprep.errors import ConfigError, MissingInputError
-from lcprep.merge import config_from_dict, merge, part_path, run_task
+from lcprep.merge import merge, part_path, run_task
 
 pytestmark = pytest.mark.slow
 
@@ -81,7 +81,7 @@ def test_tasks_must_agree_on_config_and_split(mini_root: Path, tmp_path: Path):
 
 
 def test_recorded_config_round_trips():
-    assert config_from_dict(json.loads(json.dumps(CFG.to_dict()))) == CFG
+    assert BuildConfig.from_dict(json.loads(json.dumps(CFG.to_dict()))) == CFG
 
 
 def test_cli_split_build_and_merge(mini_root: Path, tmp_path: Path, reference, capsys):

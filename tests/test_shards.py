@@ -9,7 +9,7 @@ import tarfile
 
 import pytest
 
-from lcprep.io.store import atomic_write, remove_temp_files
+from lcprep.io.atomic import atomic_write, remove_temp_files
 from lcprep.pipeline.blobs import BlobReader, BlobWriter, Entry
 from lcprep.pipeline.pack import layout, order_key, pack, shard_count, write_tar
 

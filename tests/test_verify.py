@@ -98,7 +98,7 @@ def write_dataset(out: Path, scale: int = 3, tte: int = 20, mutate: Mutate | Non
             name = mf.shard_name(split, i // CONFIG.shard_max_samples)
             chunk = samples[i : i + CONFIG.shard_max_samples]
             write_tar(d / name, chunk)
-            shards.append(mf.ShardInfo.of_file(d / name, split, len(chunk)))
+            shards.append(mf.ShardEntry.of_file(d / name, split, len(chunk)))
             rows += [mf.written_row(s["__key__"], split, int(s["cls"]), name) for s in chunk]
     rows.append(mf.skipped_row(Skipped(sample_key(1, 1, 30, 400, 380), "r1d1", 30, 1, tte, 380, "gap", "5 missing")))
     rows.append(mf.skipped_row(Skipped(sample_key(1, 1, 31, None, 50), "r1d1", 31, 0, tte, 50, "past-video-end")))

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import click
 
 from lcprep.config import BuildConfig, FlowConfig
@@ -28,35 +26,30 @@ def _int_list(text: str, option: str, prefix: str = "") -> tuple[int, ...]:
     return tuple(values)
 
 
+# Options named differently from their BuildConfig field, or not a field of it.
+_RENAMED = {"roi": "scales", "tte": "ttes"}
+_FLOW = ("flow", "flow_bound", "flow_param")
+
+
 def config_from_options(o: dict) -> BuildConfig:
-    """The BuildConfig of the command-line options (the library takes only the config)."""
+    """The BuildConfig of the command-line options (the library takes only the config).
+
+    An option named like a BuildConfig field sets it (comma lists for tuple fields), so a new
+    config field needs only its click option below."""
     from lcprep.pipeline.flow import parse_flow_params
 
+    values = {}
+    for name, value in o.items():
+        if name in _FLOW:
+            continue
+        key = _RENAMED.get(name, name)
+        default = getattr(_D, key)
+        if isinstance(default, tuple):
+            prefix = "x" if name == "roi" else ""
+            value = _int_list(value, "--" + name.replace("_", "-"), prefix)
+        values[key] = value
     params = parse_flow_params(o["flow_param"], o["flow"])
-    return BuildConfig(
-        scales=_int_list(o["roi"], "--roi", "x"),
-        ttes=_int_list(o["tte"], "--tte"),
-        horizon=o["horizon"],
-        size=o["size"],
-        jitter=o["jitter"],
-        nlc_stride=o["nlc_stride"],
-        nlc_per_track=o["nlc_per_track"],
-        nlc_margin=o["nlc_margin"],
-        max_gap=o["max_gap"],
-        event_types=_int_list(o["event_types"], "--event-types"),
-        categories=_int_list(o["categories"], "--categories"),
-        split_by=o["split_by"],
-        val_fraction=o["val_fraction"],
-        seed=o["seed"],
-        frame_offset=o["frame_offset"],
-        rgb_codec=o["rgb_codec"],
-        flow_codec=o["flow_codec"],
-        jpeg_quality=o["jpeg_quality"],
-        shard_max_samples=o["shard_max_samples"],
-        shard_max_bytes=o["shard_max_bytes"],
-        min_shards=o["min_shards"],
-        flow=FlowConfig(algorithm=o["flow"], params=params, bound=o["flow_bound"]),
-    )
+    return BuildConfig(**values, flow=FlowConfig(algorithm=o["flow"], params=params, bound=o["flow_bound"]))
 
 
 def _csv(values) -> str:
@@ -137,8 +130,11 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
     The summary warns about a dataset or split without samples and a split without lane changes;
     a dataset without any sample makes the exit code 4 (--allow-empty: 0).
     """
-    from lcprep.build import build, format_summary
+    from lcprep.build import format_summary
+    from lcprep.merge import TaskReport
+    from lcprep.options import BuildOptions
     from lcprep.pipeline.units import DEFAULT_CHUNK_FRAMES
+    from lcprep.run import run_build
 
     config = config_from_options(options)
     unit_engine = None
@@ -148,34 +144,7 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
         unit_engine = make_ray_engine(ray_address, workers or None)
     elif ray_address:
         raise ConfigError("--ray-address needs --engine ray")
-    publish_to = None
-    from lcprep.io.store import is_remote_out
-
-    if is_remote_out(out):
-        if num_tasks is not None or task_index is not None:
-            raise ConfigError("--num-tasks/--task-index need --out on a folder every task reaches, not a URL")
-        if staging is not None:
-            # Explicit staging: build in that folder, then push the finished build, manifests last.
-            from lcprep.io.share import staging_for
-
-            publish_to = out
-            staged, remove_staging = staging_for(out, staging)
-            out = str(staged)
-    elif staging is not None:
-        raise ConfigError("--staging is for --out on an object store (s3://, gs://, ...)")
-    if num_tasks is not None or task_index is not None:
-        from lcprep.cli.merge import run_task_command
-        from lcprep.io.inputs import is_remote
-
-        if keep_going or any(is_remote(s) for s in src):
-            raise ConfigError("--num-tasks/--task-index take local SRC folders and no --keep-going")
-
-        run_task_command(list(src), out, config, num_tasks, task_index, workers, unit_engine, chunk_frames)
-        return
-    report = build(
-        list(src),
-        out,
-        config,
+    opts = BuildOptions(
         workers=workers or None,
         resume=resume,
         overwrite=overwrite,
@@ -184,18 +153,25 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
         progress=not quiet,
         engine=unit_engine,
         keep_going=keep_going,
+        staging=staging,
+        num_tasks=num_tasks,
+        task_index=task_index,
     )
+    report = run_build(list(src), out, config, opts)
+    if isinstance(report, TaskReport):
+        from lcprep.cli.merge import echo_task
+
+        echo_task(report, out)
+        return
     for line in report.warnings:
         click.echo(f"lcprep: warning: {line}", err=True)
     if dry_run:
         click.echo(report.plan_text)
         return
     click.echo(format_summary(report))
-    if publish_to is not None:
-        from lcprep.io.share import publish
-
-        pushed = publish(Path(out), publish_to, remove_staging, progress=not quiet)
-        click.echo(f"pushed to {publish_to}: {len(pushed.copied)} files, {len(pushed.skipped)} already there")
+    if report.pushed is not None:
+        pushed = report.pushed
+        click.echo(f"pushed to {out}: {len(pushed.copied)} files, {len(pushed.skipped)} already there")
     empty = report.empty_datasets()
     if empty and not allow_empty:
         click.echo(f"lcprep: error: {', '.join(empty)}: no samples written; check --tte, --horizon and the "

@@ -4,23 +4,14 @@ from __future__ import annotations
 
 import click
 
-from lcprep.errors import ConfigError
 
-
-def run_task_command(src, out, config, num_tasks, task_index, workers, engine, chunk_frames) -> None:
-    """`lcprep build ... --num-tasks K --task-index i`: run one task's units, say what comes next."""
-    from lcprep.merge import run_task
-    from lcprep.pipeline.units import DEFAULT_CHUNK_FRAMES
-
-    if num_tasks is None or task_index is None:
-        raise ConfigError("--num-tasks and --task-index go together (e.g. --num-tasks 8 --task-index 3)")
-    report = run_task(src, out, config, num_tasks=num_tasks, task_index=task_index, workers=workers or None,
-                      engine=engine, chunk_frames=chunk_frames or DEFAULT_CHUNK_FRAMES)
+def echo_task(report, out: str) -> None:
+    """What `lcprep build ... --num-tasks K --task-index i` says when its task is done."""
     if report.already_complete:
         click.echo(f"{out} already holds this build, merged; nothing to do")
         return
     click.echo(
-        f"task {task_index} of {num_tasks}: {report.units} work units done "
+        f"task {report.task_index} of {report.num_tasks}: {report.units} work units done "
         f"({report.units_resumed} kept from an earlier run) in {report.seconds:.1f} s; "
         f"once every task is done: lcprep merge {out}"
     )

@@ -20,7 +20,6 @@ from __future__ import annotations
 import hashlib
 import importlib.metadata
 import json
-import os
 import platform
 import re
 from collections.abc import Iterable, Mapping, Sequence
@@ -31,6 +30,9 @@ from typing import Any
 from lcprep._version import __version__
 from lcprep.config import BuildConfig
 from lcprep.errors import FormatError, IntegrityError, MissingInputError
+from lcprep.io.atomic import atomic_write_bytes
+from lcprep.io.store import LocalStore, Store, open_store
+from lcprep.io.urls import MAX_JSON_BYTES, exists, file_digest, filesystem, join, read_bytes
 from lcprep.pipeline.windows import Skipped
 from lcprep.prevention.model import CLASS_NAMES, FILE_ROLES, DriveFiles
 
@@ -42,13 +44,15 @@ MANIFEST = "manifest.json"
 SAMPLES_INDEX = "samples.jsonl"
 SPLITS: tuple[str, ...] = ("train", "val")
 SHARD_RE = re.compile(r"^(train|val)-(\d{6})\.tar$")
+MAX_INDEX_BYTES = 1 << 34  # samples.jsonl is read whole; far above any real index
+_SAFE_COMPONENT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,199}$")
+_HEX64 = re.compile(r"^[0-9a-f]{64}$")
 TMP_SUFFIX = ".tmp"
 FLOW_QUANTISATION = "q = clip(round(v / bound * 127) + 128, 1, 255)"
-_CHUNK = 1 << 20
 
 
 @dataclass(frozen=True)
-class ShardInfo:
+class ShardEntry:
     """One finished shard as the manifest lists it."""
 
     file: str  # e.g. "train-000003.tar", relative to the dataset folder
@@ -61,7 +65,7 @@ class ShardInfo:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> ShardInfo:
+    def from_dict(cls, d: Mapping[str, Any]) -> ShardEntry:
         return cls(
             file=str(d["file"]),
             split=str(d["split"]),
@@ -71,7 +75,7 @@ class ShardInfo:
         )
 
     @classmethod
-    def of_file(cls, path: str | Path, split: str, samples: int) -> ShardInfo:
+    def of_file(cls, path: str | Path, split: str, samples: int) -> ShardEntry:
         """Fingerprint a finished shard on disk."""
         fp = file_fingerprint(path)
         return cls(Path(path).name, split, int(samples), fp["bytes"], fp["sha256"])
@@ -112,16 +116,11 @@ def brace_pattern(files: Sequence[str]) -> str | None:
 
 def file_fingerprint(path: str | Path) -> dict[str, Any]:
     """``{"bytes": n, "sha256": hex}`` of a local file, read in 1 MiB chunks (videos are large)."""
-    h = hashlib.sha256()
-    n = 0
     try:
-        with open(path, "rb") as f:
-            while chunk := f.read(_CHUNK):
-                h.update(chunk)
-                n += len(chunk)
+        n, digest = file_digest(path)
     except FileNotFoundError:
         raise MissingInputError(f"{path}: file not found") from None
-    return {"bytes": n, "sha256": h.hexdigest()}
+    return {"bytes": n, "sha256": digest}
 
 
 def _dist_version(name: str) -> str:
@@ -224,20 +223,13 @@ def json_bytes(obj: Any) -> bytes:
     return (json.dumps(obj, sort_keys=True, indent=2, ensure_ascii=False, allow_nan=False) + "\n").encode()
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``path`` so that it appears only complete: ``path.tmp``, fsync, ``os.replace``."""
-    path = Path(path)
-    tmp = path.with_name(path.name + TMP_SUFFIX)
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    return path
-
-
 def atomic_write_json(path: str | Path, obj: Any) -> Path:
+    """Canonical JSON written atomically; an object that is not JSON leaves the old file as it was."""
     return atomic_write_bytes(path, json_bytes(obj))
+
+
+def _written(store: Store, name: str) -> Path | str:
+    return store.path(name) if isinstance(store, LocalStore) else join(store.location, name)
 
 
 def written_row(key: str, split: str, label: int, shard: str) -> dict[str, Any]:
@@ -266,11 +258,12 @@ def samples_index_bytes(rows: Iterable[Mapping[str, Any]]) -> bytes:
     return "".join(lines).encode()
 
 
-def write_samples_index(dataset_dir: str | Path, rows: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
-    """Write samples.jsonl atomically; returns the manifest's ``samples_index`` entry."""
+def write_samples_index(dataset_dir: str | Path | Store, rows: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """Write samples.jsonl atomically (a folder, a URL or a store); returns the manifest's
+    ``samples_index`` entry."""
     data = samples_index_bytes(rows)
-    path = atomic_write_bytes(Path(dataset_dir) / SAMPLES_INDEX, data)
-    return {"file": path.name, "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    open_store(dataset_dir).write_bytes(SAMPLES_INDEX, data)
+    return {"file": SAMPLES_INDEX, "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
 
 
 def split_counts(rows: Iterable[Mapping[str, Any]]) -> tuple[dict[str, dict[str, int]], dict[str, int]]:
@@ -291,7 +284,7 @@ def build_manifest(
     scale: int,
     tte: int,
     inputs: Sequence[Mapping[str, Any]],
-    shards: Sequence[ShardInfo],
+    shards: Sequence[ShardEntry],
     rows: Sequence[Mapping[str, Any]],
     samples_index: Mapping[str, Any],
     versions_: Mapping[str, str] | None = None,
@@ -347,20 +340,21 @@ def build_manifest(
 
 
 def write_manifest(
-    dataset_dir: str | Path,
+    dataset_dir: str | Path | Store,
     *,
     config: BuildConfig,
     scale: int,
     tte: int,
     inputs: Sequence[Mapping[str, Any]],
-    shards: Sequence[ShardInfo],
+    shards: Sequence[ShardEntry],
     rows: Sequence[Mapping[str, Any]],
     versions_: Mapping[str, str] | None = None,
     failed_inputs: Sequence[Mapping[str, str]] = (),
-) -> Path:
-    """Write samples.jsonl, then manifest.json (last, atomically). Call once all shards are final."""
-    dataset_dir = Path(dataset_dir)
-    index = write_samples_index(dataset_dir, rows)
+) -> Path | str:
+    """Write samples.jsonl, then manifest.json (last, atomically), into a dataset folder, URL or
+    store: the build's (and merge's) one way to finish a dataset. Call once all shards are final."""
+    store = open_store(dataset_dir)
+    index = write_samples_index(store, rows)
     manifest = build_manifest(
         config=config,
         scale=scale,
@@ -372,7 +366,8 @@ def write_manifest(
         versions_=versions_,
         failed_inputs=failed_inputs,
     )
-    return atomic_write_json(dataset_dir / MANIFEST, manifest)
+    store.write_bytes(MANIFEST, json_bytes(manifest))
+    return _written(store, MANIFEST)
 
 
 def build_record(
@@ -408,92 +403,206 @@ def manifest_pin(data: bytes) -> dict[str, Any]:
 
 
 def write_build_json(
-    out: str | Path,
+    out: str | Path | Store,
     config: BuildConfig,
     inputs: Sequence[Mapping[str, Any]],
     datasets: Sequence[str],
     versions_: Mapping[str, str] | None = None,
     failed_inputs: Sequence[Mapping[str, str]] = (),
-) -> Path:
-    """Write OUT/build.json atomically (no timestamps, no absolute temp paths), pinning the
-    manifest of every dataset already written under OUT."""
-    manifests = {d: (Path(out) / d / MANIFEST).read_bytes() for d in datasets if (Path(out) / d / MANIFEST).is_file()}
+    manifests: Mapping[str, bytes] | None = None,
+) -> Path | str:
+    """Write OUT/build.json atomically (no timestamps, no absolute temp paths): after every
+    manifest, it marks the build finished. It pins the manifest of every dataset (``manifests``:
+    dataset -> the bytes written; read back from OUT when not given)."""
+    store = open_store(out)
+    if manifests is None:
+        manifests = {d: data for d in datasets if (data := store.read_bytes(f"{d}/{MANIFEST}")) is not None}
     record = build_record(config, inputs, datasets, versions_, failed_inputs, manifests)
-    return atomic_write_json(Path(out) / BUILD_JSON, record)
+    store.write_bytes(BUILD_JSON, json_bytes(record))
+    return _written(store, BUILD_JSON)
 
 
 # ----------------------------------------------------------------------------------- reading
 
 
-def filesystem(location: str | Path):
-    """(fsspec filesystem, path inside it) for a local folder or a URL: the one place that opens files
-    (through :func:`lcprep.io.urls.filesystem`, so with its time-outs and retries)."""
-    from lcprep.io.urls import filesystem as fs_of
-
-    return fs_of(location)
-
-
-def join(location: str | Path, *names: str) -> str:
-    """Join names onto a folder path or URL with '/' (URLs keep their scheme)."""
-    base = str(location).rstrip("/")
-    return "/".join([base, *names])
+def safe_name(name: Any, where: str, what: str = "a plain file name") -> str:
+    """A file name from a manifest: one path component, no '..', no separators, no hidden files."""
+    if not isinstance(name, str) or not _SAFE_COMPONENT.match(name) or ".." in name:
+        raise FormatError(where, None, repr(name), f"{what} (letters, digits, '_', '-', '.', no '/' or '..')")
+    return name
 
 
-def read_bytes(location: str | Path) -> bytes:
-    fs, path = filesystem(location)
+def safe_dataset_path(name: Any, where: str) -> str:
+    """A dataset folder from build.json, e.g. ``roi-x3/tte-20``: relative, plain components."""
+    if not isinstance(name, str) or not name:
+        raise FormatError(where, None, repr(name), "a relative dataset folder like 'roi-x3/tte-20'")
+    for part in name.split("/"):
+        safe_name(part, where, "a relative dataset folder like 'roi-x3/tte-20'")
+    return name
+
+
+def parse_json(data: bytes, where: str) -> Any:
+    """JSON from bytes; a malformed file is a FormatError naming file, line and text."""
     try:
-        with fs.open(path, "rb") as f:
-            return f.read()
-    except FileNotFoundError:
-        raise MissingInputError(f"{location}: file not found") from None
-
-
-def exists(location: str | Path) -> bool:
-    fs, path = filesystem(location)
-    return bool(fs.exists(path))
-
-
-def _parse_json(data: bytes, where: str) -> Any:
-    try:
-        return json.loads(data)
-    except UnicodeDecodeError:
-        raise FormatError(where, None, repr(data[:40]), "UTF-8 JSON") from None
+        return json.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise FormatError(where, None, repr(data[:40]), "UTF-8 JSON") from exc
     except json.JSONDecodeError as exc:
-        text = exc.doc.splitlines()[exc.lineno - 1] if exc.doc.splitlines() else ""
-        raise FormatError(where, exc.lineno, text, f"JSON ({exc.msg})") from None
+        line = data.decode("utf-8").splitlines()[exc.lineno - 1] if exc.lineno else ""
+        raise FormatError(where, exc.lineno, line, f"JSON ({exc.msg})") from exc
 
 
-def read_json(location: str | Path) -> Any:
-    return _parse_json(read_bytes(location), str(location))
+def _count(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def _file_entry(entry: Any, where: str, what: str) -> FileEntry:
+    if not isinstance(entry, dict):
+        raise FormatError(where, None, repr(entry)[:80], f"{what}: an object with file, bytes, sha256")
+    safe_name(entry.get("file"), where)
+    n = entry.get("bytes")
+    if not _count(n):
+        raise FormatError(where, None, repr(n), f"{what} {entry.get('file')}: bytes as a non-negative integer")
+    digest = entry.get("sha256")
+    if not isinstance(digest, str) or not _HEX64.match(digest):
+        raise FormatError(where, None, repr(digest), f"{what} {entry.get('file')}: sha256 as 64 lower-case hex digits")
+    return FileEntry(entry["file"], n, digest)
+
+
+@dataclass(frozen=True)
+class FileEntry:
+    """A file a manifest vouches for: name in the dataset folder, size and sha256."""
+
+    file: str
+    bytes: int
+    sha256: str
+
+
+@dataclass(frozen=True)
+class Manifest:
+    """A dataset's manifest.json, parsed once (:func:`parse_manifest`) and checked safe to act on:
+    every file it lists is a plain name in the dataset folder with a size and a sha256.
+
+    ``raw`` is the whole JSON object (verify checks it against the schema; stats and the MCAP
+    export read its counts); ``data`` its exact bytes (lctrain records their sha256).
+    """
+
+    raw: dict[str, Any]
+    data: bytes
+    where: str
+    shards: tuple[ShardEntry, ...]
+
+    @property
+    def sha256(self) -> str:
+        return hashlib.sha256(self.data).hexdigest()
+
+    @property
+    def dataset(self) -> str:
+        return str(self.raw.get("dataset", ""))
+
+    def shards_of(self, split: str | None = None) -> list[ShardEntry]:
+        return [s for s in self.shards if split is None or s.split == split]
+
+    @property
+    def splits(self) -> list[str]:
+        return sorted({s.split for s in self.shards})
+
+    def samples_index(self) -> FileEntry | None:
+        """The samples.jsonl entry, its size and digest checked now (the name was checked at parse)."""
+        index = self.raw.get("samples_index")
+        return None if index is None else _file_entry(index, self.where, "samples_index")
+
+    def listed_files(self) -> list[FileEntry]:
+        """Every file the manifest vouches for: shards, then the samples index."""
+        files = [FileEntry(s.file, s.bytes, s.sha256) for s in self.shards]
+        index = self.samples_index()
+        return files + ([index] if index is not None else [])
+
+
+def parse_manifest(data: bytes, where: str = MANIFEST, require: Sequence[str] = ()) -> Manifest:
+    """The one manifest parser: JSON, the keys a reader ``require``s, format and version, and every
+    listed file safe to fetch and verify (the full schema check is ``lcprep verify``'s job)."""
+    manifest = parse_json(data, where)
+    if not isinstance(manifest, dict):
+        raise FormatError(where, None, repr(manifest)[:80], "a JSON object (an lcprep dataset manifest)")
+    missing = [k for k in require if k not in manifest]
+    if missing:
+        raise FormatError(where, None, ", ".join(sorted(manifest)), f"an lcprep manifest with keys {missing}")
+    if manifest.get("format") != DATASET_FORMAT:
+        raise FormatError(where, None, repr(manifest.get("format")), f"format '{DATASET_FORMAT}'")
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise FormatError(where, None, repr(manifest.get("format_version")), f"format_version {FORMAT_VERSION}")
+    # Absent: a manifest that lists no shards (the MCAP export reads a dataset by its samples.jsonl);
+    # readers that need the list say so with ``require``.
+    listed = manifest.get("shards", [])
+    if not isinstance(listed, list):
+        raise FormatError(where, None, repr(listed)[:80], "a list of shards")
+    seen: set[str] = set()
+    shards = []
+    for entry in listed:
+        f = _file_entry(entry, where, "shard")
+        if not isinstance(entry.get("split"), str) or not _SAFE_COMPONENT.match(entry["split"]):
+            raise FormatError(where, None, repr(entry.get("split")), f"shard {f.file}: a split name")
+        samples = entry.get("samples")
+        if not _count(samples):
+            raise FormatError(where, None, repr(samples), f"shard {f.file}: samples as a non-negative integer")
+        if f.file in seen or f.file == MANIFEST:
+            raise FormatError(where, None, f.file, "each shard listed once")
+        seen.add(f.file)
+        shards.append(ShardEntry(f.file, entry["split"], samples, f.bytes, f.sha256))
+    index = manifest.get("samples_index")
+    if index is not None:
+        # Its name is checked now; its size and digest when the index itself is used
+        # (Manifest.listed_files), so a reader that needs only the shards is not held up by it.
+        if not isinstance(index, dict):
+            raise FormatError(where, None, repr(index)[:80], "samples_index: an object with file, bytes, sha256")
+        safe_name(index.get("file"), where)
+        if index["file"] in seen or index["file"] == MANIFEST:
+            raise FormatError(where, None, index["file"], "a samples index that is not also a shard")
+    return Manifest(manifest, bytes(data), where, tuple(shards))
+
+
+def load_manifest(dir_or_url: str | Path, storage_options: dict | None = None) -> Manifest:
+    """The parsed manifest of the dataset folder (or URL) ``dir_or_url``."""
+    where = join(str(dir_or_url), MANIFEST)
+    return parse_manifest(read_bytes(where, MAX_JSON_BYTES, storage_options), where)
 
 
 def read_manifest(dir_or_url: str | Path) -> dict[str, Any]:
-    """The manifest.json of a dataset folder (or URL), parsed and checked for its format tag."""
-    where = join(dir_or_url, MANIFEST)
-    manifest = read_json(where)
-    if not isinstance(manifest, dict) or manifest.get("format") != DATASET_FORMAT:
-        got = manifest.get("format") if isinstance(manifest, dict) else type(manifest).__name__
-        raise FormatError(where, None, str(got), f'"format": "{DATASET_FORMAT}"')
-    if manifest.get("format_version") != FORMAT_VERSION:
-        raise FormatError(
-            where, None, str(manifest.get("format_version")), f"format_version {FORMAT_VERSION}"
-        )
-    return manifest
+    """The manifest.json of a dataset folder (or URL) as a dict, parsed by :func:`parse_manifest`."""
+    return load_manifest(dir_or_url).raw
+
+
+def read_json(location: str | Path) -> Any:
+    return parse_json(read_bytes(str(location), MAX_JSON_BYTES), str(location))
+
+
+def read_build(url: str | Path, storage_options: dict | None = None) -> tuple[dict, bytes]:
+    """(build.json, its exact bytes) of the build root at ``url``; dataset folders checked safe."""
+    where = join(str(url), BUILD_JSON)
+    data = read_bytes(where, MAX_JSON_BYTES, storage_options)
+    build = parse_json(data, where)
+    if not isinstance(build, dict) or build.get("format") != BUILD_FORMAT:
+        got = repr(build)[:80] if not isinstance(build, dict) else repr(build.get("format"))
+        raise FormatError(where, None, got, f"format '{BUILD_FORMAT}'")
+    datasets = build.get("datasets")
+    if not isinstance(datasets, list):
+        raise FormatError(where, None, repr(datasets)[:80], "a list of dataset folders")
+    for name in datasets:
+        safe_dataset_path(name, where)
+    return build, data
 
 
 def read_build_json(out: str | Path) -> dict[str, Any]:
-    where = join(out, BUILD_JSON)
-    record = read_json(where)
-    if not isinstance(record, dict) or record.get("format") != BUILD_FORMAT:
-        raise FormatError(where, None, str(record)[:60], f'"format": "{BUILD_FORMAT}"')
-    return record
+    """OUT/build.json as a dict (:func:`read_build`)."""
+    return read_build(out)[0]
 
 
 def read_samples_index(dir_or_url: str | Path) -> list[dict[str, Any]]:
     """Rows of samples.jsonl; a malformed line raises FormatError naming its 1-based line."""
-    where = join(dir_or_url, SAMPLES_INDEX)
+    where = join(str(dir_or_url), SAMPLES_INDEX)
     rows = []
-    for i, line in enumerate(read_bytes(where).decode("utf-8", "replace").splitlines(), start=1):
+    for i, line in enumerate(read_bytes(where, MAX_INDEX_BYTES).decode("utf-8", "replace").splitlines(), start=1):
         try:
             row = json.loads(line)
         except json.JSONDecodeError:
@@ -506,12 +615,13 @@ def read_samples_index(dir_or_url: str | Path) -> list[dict[str, Any]]:
 
 def shard_urls(dir_or_url: str | Path, manifest: Mapping[str, Any], split: str) -> list[str]:
     """Full paths/URLs of one split's shards, in manifest order (for WebDataset or lctrain)."""
-    return [join(dir_or_url, sh["file"]) for sh in manifest["shards"] if sh["split"] == split]
+    return [join(str(dir_or_url), sh["file"]) for sh in manifest["shards"] if sh["split"] == split]
 
 
 def find_datasets(root: str | Path) -> list[str]:
     """Dataset folders (relative names, e.g. ``roi-x3/tte-20``) under a build root, or ``["."]``
     when ``root`` is itself a dataset folder. Found by their manifest.json, and by build.json."""
+    root = str(root)
     if exists(join(root, MANIFEST)):
         return ["."]
     fs, path = filesystem(root)

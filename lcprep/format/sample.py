@@ -22,10 +22,9 @@ from typing import Any
 import cv2
 import numpy as np
 
+from lcprep.config import FLOW_CODECS, RGB_CODECS
 from lcprep.format import png
 
-RGB_CODECS = ("jpg", "png", "npy")
-FLOW_CODECS = ("npy", "png")
 LOSSY_CODECS = frozenset({"jpg"})
 
 # Flow quantisation: q = round(v / bound * 127) + 128, clipped to 1..255. Zero maps to 128 exactly

@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from lcprep.errors import IntegrityError, MissingInputError
+from lcprep.io.atomic import atomic_path, atomic_write_bytes
 from lcprep.io.urls import CHUNK, as_lcprep_error, filesystem, is_local_fs, is_url, open_url
 
 VIDEO_FILES = frozenset({"video_camera1.mp4", "video_camera1.raw"})
@@ -149,27 +149,19 @@ def fetch_file(item: RemoteFile) -> bool:
         return False
     local = Path(item.local)
     local.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{local.name}.", suffix=".part", dir=local.parent)
     got = 0
-    try:
-        with os.fdopen(fd, "wb") as out:
-            try:
-                with open_url(item.url) as f:
-                    while chunk := f.read(CHUNK):
-                        got += len(chunk)
-                        out.write(chunk)
-            except Exception as exc:
-                raise as_lcprep_error(item.url, exc) from exc
-        if got != item.size:
+    with atomic_path(local) as tmp, open(tmp, "wb") as out:
+        try:
+            with open_url(item.url) as f:
+                while chunk := f.read(CHUNK):
+                    got += len(chunk)
+                    out.write(chunk)
+        except Exception as exc:
+            raise as_lcprep_error(item.url, exc) from exc
+        if got != item.size:  # raised inside: the temp file goes, nothing is renamed
             raise IntegrityError(f"{item.url}: read {got} bytes, the listing says {item.size}; not using it")
-        os.replace(tmp, local)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     side = json.dumps({"url": item.url, "bytes": item.size, "etag": item.etag}, sort_keys=True)
-    side_tmp = item.sidecar.with_name(item.sidecar.name + ".tmp")
-    side_tmp.write_text(side)
-    os.replace(side_tmp, item.sidecar)
+    atomic_write_bytes(item.sidecar, side.encode(), durable=False)
     return True
 
 

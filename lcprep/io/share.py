@@ -24,7 +24,8 @@ from tqdm import tqdm
 
 from lcprep.checks import verify_dataset
 from lcprep.errors import ConfigError, IntegrityError, MissingInputError
-from lcprep.format.dataset import BUILD_JSON, MANIFEST, listed_files, read_build, read_manifest
+from lcprep.format.manifest import BUILD_JSON, MANIFEST, Manifest, load_manifest, read_build
+from lcprep.io.atomic import atomic_path, atomic_write_bytes
 from lcprep.io.urls import (
     as_lcprep_error,
     exists,
@@ -68,16 +69,9 @@ def put_file(local: Path, url: str, storage_options: dict | None = None) -> None
     try:
         if is_local_fs(fs):
             # Local and mounted destinations: temp name in the same folder, then an atomic rename.
-            parent = os.path.dirname(path)
-            os.makedirs(parent, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".part", dir=parent)
-            os.close(fd)
-            try:
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            with atomic_path(path) as tmp:
                 shutil.copyfile(local, tmp)
-                os.replace(tmp, path)
-            except BaseException:
-                Path(tmp).unlink(missing_ok=True)
-                raise
         else:
             # Object stores make an object visible only once its upload completed.
             fs.put_file(str(local), path)
@@ -148,42 +142,43 @@ def _check_pins(src: Path, build: dict) -> None:
             )
 
 
-def _local_dataset(src: Path, name: str = ".") -> tuple[dict, bytes]:
-    manifest, data = read_manifest(str(src))
-    for entry in listed_files(manifest, str(src / MANIFEST)):
-        path = src / entry["file"]
+def _local_dataset(src: Path, name: str = ".") -> Manifest:
+    manifest = load_manifest(src)
+    for entry in manifest.listed_files():
+        path = src / entry.file
         if not path.is_file():
             raise MissingInputError(f"{path}: listed in {src / MANIFEST} but missing")
         size, digest = file_digest(path)
-        if (size, digest) != (entry["bytes"], entry["sha256"]):
+        if (size, digest) != (entry.bytes, entry.sha256):
             raise IntegrityError(
-                f"{path}: {size} bytes with sha256 {digest}, the manifest lists {entry['bytes']} "
-                f"bytes with sha256 {entry['sha256']}; refusing to push it"
+                f"{path}: {size} bytes with sha256 {digest}, the manifest lists {entry.bytes} "
+                f"bytes with sha256 {entry.sha256}; refusing to push it"
             )
     _verifiable(src, name)
-    return manifest, data
+    return manifest
 
 
 def push_dataset(src: str | os.PathLike, url: str, storage_options: dict | None = None,
                  progress: bool = True, name: str = ".") -> TransferReport:
     """Push one dataset folder (``OUT/roi-x3/tte-20``, called ``name`` in its build) to ``url``."""
     src = Path(src)
-    manifest, data = _local_dataset(src, name)
+    manifest = _local_dataset(src, name)
+    data = manifest.data
     report = TransferReport()
     manifest_url = join(url, MANIFEST)
     # An identical manifest there still has its files checked: a previous push may have been cut.
     already = _retire_stale(manifest_url, data, storage_options)
-    entries = listed_files(manifest, str(src / MANIFEST))
-    with _bar(sum(e["bytes"] for e in entries), str(manifest.get("dataset", src.name)), progress) as bar:
+    entries = manifest.listed_files()
+    with _bar(sum(e.bytes for e in entries), str(manifest.raw.get("dataset", src.name)), progress) as bar:
         for entry in entries:
-            target = join(url, entry["file"])
-            if _same_remote(target, entry["bytes"], entry["sha256"], storage_options):
+            target = join(url, entry.file)
+            if _same_remote(target, entry.bytes, entry.sha256, storage_options):
                 report.skipped.append(target)
             else:
-                put_file(src / entry["file"], target, storage_options)
+                put_file(src / entry.file, target, storage_options)
                 report.copied.append(target)
-                report.bytes_copied += entry["bytes"]
-            bar.update(entry["bytes"])
+                report.bytes_copied += entry.bytes
+            bar.update(entry.bytes)
     if already:
         report.skipped.append(manifest_url)
     else:
@@ -227,18 +222,6 @@ def push(src: str | os.PathLike, url: str, storage_options: dict | None = None,
 # ----------------------------------------------------------------------------- pull
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _retire_stale_local(path: Path, data: bytes) -> bool:
     if not path.is_file():
         return False
@@ -256,7 +239,8 @@ def pull_dataset(url: str, dest: str | os.PathLike, storage_options: dict | None
     ``lcprep verify``, which reports every difference).
     """
     dest = Path(dest)
-    manifest, data = read_manifest(url, storage_options)
+    manifest = load_manifest(url, storage_options)
+    data = manifest.data
     if pin is not None and strict:
         from lcprep.format.manifest import manifest_pin
 
@@ -268,23 +252,23 @@ def pull_dataset(url: str, dest: str | os.PathLike, storage_options: dict | None
             )
     report = TransferReport()
     already = _retire_stale_local(dest / MANIFEST, data)
-    entries = listed_files(manifest, join(url, MANIFEST))
-    with _bar(sum(e["bytes"] for e in entries), str(manifest.get("dataset", dest.name)), progress) as bar:
+    entries = manifest.listed_files()
+    with _bar(sum(e.bytes for e in entries), str(manifest.raw.get("dataset", dest.name)), progress) as bar:
         for entry in entries:
-            target = dest / entry["file"]
-            source = join(url, entry["file"])
-            if target.is_file() and file_digest(target) == (entry["bytes"], entry["sha256"]):
+            target = dest / entry.file
+            source = join(url, entry.file)
+            if target.is_file() and file_digest(target) == (entry.bytes, entry.sha256):
                 report.skipped.append(str(target))
-                bar.update(entry["bytes"])
+                bar.update(entry.bytes)
                 continue
-            fetch(source, target, sha256=entry["sha256"], size=entry["bytes"],
+            fetch(source, target, sha256=entry.sha256, size=entry.bytes,
                   storage_options=storage_options, progress=bar, check=strict)
             report.copied.append(str(target))
-            report.bytes_copied += entry["bytes"]
+            report.bytes_copied += entry.bytes
     if already:
         report.skipped.append(str(dest / MANIFEST))
     else:
-        _write_atomic(dest / MANIFEST, data)
+        atomic_write_bytes(dest / MANIFEST, data, durable=False)
         report.copied.append(str(dest / MANIFEST))
         report.bytes_copied += len(data)
     return report
@@ -308,7 +292,7 @@ def pull(url: str, dest: str | os.PathLike, storage_options: dict | None = None,
     if already:
         report.skipped.append(str(dest / BUILD_JSON))
     else:
-        _write_atomic(dest / BUILD_JSON, data)
+        atomic_write_bytes(dest / BUILD_JSON, data, durable=False)
         report.copied.append(str(dest / BUILD_JSON))
         report.bytes_copied += len(data)
     return report
@@ -347,8 +331,7 @@ def _prune(root: Path) -> None:
         root / name for name in read_build(str(root))[0]["datasets"]
     ]
     for folder in folders:
-        manifest, _ = read_manifest(str(folder))
-        keep = {e["file"] for e in listed_files(manifest)} | {MANIFEST}
+        keep = {e.file for e in load_manifest(folder).listed_files()} | {MANIFEST}
         for p in folder.iterdir():
             if p.is_file() and p.name not in keep:
                 p.unlink()

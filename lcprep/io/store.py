@@ -16,7 +16,6 @@ guarantee: an object appears under its final name only when complete.
 from __future__ import annotations
 
 import contextlib
-import errno
 import hashlib
 import os
 import shutil
@@ -25,76 +24,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, BinaryIO, TypeVar
 
-from lcprep.errors import IntegrityError, OutputError
+from lcprep.errors import IntegrityError
+from lcprep.io.atomic import atomic_write, sync_dir
 from lcprep.io.urls import as_lcprep_error, file_digest, filesystem, is_url, join
 
 T = TypeVar("T")
-
-
-def atomic_write(path: str | Path, write: Callable[[BinaryIO], None], durable: bool = True) -> Path:
-    """Call ``write(f)`` on a temp file beside ``path``, then rename it into place.
-
-    The rename makes the file appear whole or not at all to any reader, and to a build killed at any
-    point. ``durable`` adds an fsync of the data before the rename, so that after a power loss the
-    name holds the whole file or nothing; files a resume re-verifies anyway (shard done-markers)
-    skip it. The rename itself reaches the disk at the next :func:`sync_dir` of the folder, which
-    the build calls at its commit points (before a manifest, after it), not after every file.
-    The temp name carries the pid, so a worker left running by a killed build and the build that
-    resumes it never write through the same temp file.
-    """
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            write(f)
-            if durable:
-                f.flush()
-                os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        if exc.errno in _FULL:
-            # A write() that fails for lack of space names no file: say which one, and how full.
-            raise OutputError(f"{path}: cannot write it: {os.strerror(exc.errno)} ({_free(path.parent)})") from exc
-        raise
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
-
-
-_FULL = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS}
-
-
-def _free(folder: Path) -> str:
-    try:
-        st = os.statvfs(folder)
-    except OSError:
-        return "free space unknown"
-    return f"{st.f_bavail * st.f_frsize} bytes free on its file system"
-
-
-def sync_dir(folder: str | Path) -> None:
-    """fsync a folder: the renames and removals done in it so far survive a power loss."""
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass  # some filesystems cannot fsync a directory; the renames are still atomic
-    finally:
-        os.close(fd)
-
-
-def remove_temp_files(folder: str | Path) -> int:
-    """Delete temp files left by an interrupted build under ``folder``; returns how many."""
-    n = 0
-    for p in Path(folder).rglob(".*.tmp"):
-        p.unlink(missing_ok=True)
-        n += 1
-    return n
 
 
 def _no_inspect(_path: Path) -> None:

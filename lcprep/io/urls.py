@@ -13,13 +13,13 @@ from __future__ import annotations
 import hashlib
 import os
 import subprocess
-import tempfile
 from pathlib import Path
 from typing import Any, BinaryIO
 
 from fsspec.core import url_to_fs
 
 from lcprep.errors import IntegrityError, LcprepError, MissingInputError
+from lcprep.io.atomic import atomic_path
 
 MAX_JSON_BYTES = 64 * 1024 * 1024  # a manifest of a million shards is ~150 MB; ours are far smaller
 CHUNK = 1 << 20
@@ -293,11 +293,11 @@ def fetch(
     """
     dest = Path(dest)
     dest.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".part", dir=dest.parent)
     h = hashlib.sha256()
     got = 0
-    try:
-        with os.fdopen(fd, "wb") as out:
+    # Checked inside the block: a copy that does not match raises there, and is removed unnamed.
+    with atomic_path(dest) as tmp:
+        with open(tmp, "wb") as out:
             try:
                 with open_url(url, storage_options) as f:
                     while chunk := f.read(CHUNK):
@@ -327,8 +327,4 @@ def fetch(
             raise IntegrityError(
                 f"{url}: sha256 {digest} does not match the manifest's {sha256}; refusing to use it"
             )
-        os.replace(tmp, dest)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return dest

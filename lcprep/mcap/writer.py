@@ -7,8 +7,8 @@ the library string names lcprep only, so two runs over the same input give ident
 
 from __future__ import annotations
 
+import contextlib
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +18,7 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from lcprep._version import __version__
+from lcprep.io.atomic import atomic_path
 
 LIBRARY = f"lcprep {__version__}"
 CHUNK_SIZE = 4 << 20  # 4 MiB: coarse enough for zstd to pay, fine enough for Foxglove to seek
@@ -28,7 +29,7 @@ class McapFile:
 
     def __init__(self, path: str | Path, chunk_size: int = CHUNK_SIZE):
         self.path = Path(path)
-        self._tmp = self.path.with_name(f".{self.path.name}.partial")
+        self._commit = contextlib.ExitStack()  # atomic_path: renamed into place on a clean exit
         self._chunk_size = chunk_size
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -38,7 +39,8 @@ class McapFile:
 
     def __enter__(self) -> McapFile:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = open(self._tmp, "wb")  # noqa: SIM115 - closed in __exit__
+        tmp = self._commit.enter_context(atomic_path(self.path))
+        self._fh = open(tmp, "wb")  # noqa: SIM115 - closed in __exit__
         # Data-section CRC on (the library leaves it 0 by default): a reader can check the whole
         # data section, not only each chunk, and CRC-checking tools report no unchecked section.
         self._writer = Writer(self._fh, chunk_size=self._chunk_size, compression=CompressionType.ZSTD,
@@ -49,14 +51,15 @@ class McapFile:
     def __exit__(self, exc_type, exc, tb) -> None:
         assert self._fh is not None and self._writer is not None
         try:
-            if exc_type is None:
-                self._writer.finish()
-        finally:
-            self._fh.close()
-        if exc_type is None:
-            os.replace(self._tmp, self.path)
-        else:
-            self._tmp.unlink(missing_ok=True)
+            try:
+                if exc_type is None:
+                    self._writer.finish()
+            finally:
+                self._fh.close()
+        except BaseException as err:  # finishing failed: the temp file goes, nothing is renamed
+            self._commit.__exit__(type(err), err, err.__traceback__)
+            raise
+        self._commit.__exit__(exc_type, exc, tb)  # renamed into place, or removed after an error
 
     @property
     def message_counts(self) -> dict[str, int]:

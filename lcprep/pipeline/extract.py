@@ -11,6 +11,7 @@ with the drive.
 
 from __future__ import annotations
 
+import itertools
 from collections import Counter, defaultdict
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
@@ -53,6 +54,10 @@ class Extracted:
     # field_encoder(field) of each flow field when extract was given one, made once per field
     # and shared by every window over it (lcprep.format.sample.flow_block: the flow.png row blocks).
     flow_encoded: tuple[Any, ...] | None = None
+    # Which clip of this extract run the pixels are: windows planned for several TTEs with the very
+    # same clip get the same arrays and the same number (the one place that decides "same pixels";
+    # the unit encodes each clip's image members once by it).
+    clip: int = -1
 
 
 @dataclass
@@ -199,6 +204,7 @@ def extract(
     come with each clip as ``flow_encoded``. ``max_side`` (see :func:`max_roi_side`): a window
     with a larger ROI fails with ``roi-too-large`` before any pixel of it is cut.
     """
+    clips = itertools.count()
     st = _State(encoder=field_encoder)
     stats = stats if stats is not None else ExtractStats()
     todo = sorted(windows, key=lambda w: (w.first, w.last, w.key))
@@ -251,7 +257,7 @@ def extract(
             st.active = [j for j in st.active if id(j) not in finished]
         # Windows planned for several TTEs with the very same clip (NLC windows) end at the same
         # frame: their pixels are stacked once and the read-only arrays shared.
-        same: dict[tuple[int, tuple[CropKey, ...]], Extracted] = {}
+        same: dict[tuple[int, tuple[CropKey, ...]], Extracted] = {}  # (scale, crops) -> its clip
         for job in done:
             if job.bad_frame is not None:
                 yield Failed(job.window, job.scale, "unreadable-frame", f"frame {job.bad_frame} could not be decoded")
@@ -260,7 +266,7 @@ def extract(
                 ident = (job.scale, tuple(job.crops))
                 first = same.get(ident)
                 if first is None:
-                    first = same[ident] = _assemble(st, job)
+                    first = same[ident] = replace(_assemble(st, job), clip=next(clips))
                     yield first
                 else:
                     yield replace(first, window=job.window)

@@ -13,13 +13,9 @@ from collections.abc import Callable, Iterable
 import cv2
 import numpy as np
 
-from lcprep.config import FARNEBACK_DEFAULTS, FlowConfig
+from lcprep.config import ALGORITHMS, FlowConfig, flow_param_problems
 from lcprep.errors import ConfigError
 from lcprep.format.sample import FLOW_STEPS, FLOW_ZERO, quantise_flow
-
-# DIS presets by name; params {"preset": 0|1|2} (OpenCV's ULTRAFAST, FAST, MEDIUM).
-DIS_DEFAULTS: dict[str, float | int] = {"preset": 1}
-ALGORITHMS: dict[str, dict[str, float | int]] = {"farneback": FARNEBACK_DEFAULTS, "dis": DIS_DEFAULTS}
 
 FlowFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -52,21 +48,10 @@ def parse_flow_params(items: Iterable[str], algorithm: str = "farneback") -> dic
                 f"--flow-param {name}: expected {kind.__name__}, got {text!r}"
             ) from None
         params[name] = value
-    _check(algorithm, params)
+    problems = flow_param_problems(algorithm, params)
+    if problems:
+        raise ConfigError(problems[0])
     return params
-
-
-def _check(algorithm: str, p: dict[str, float | int]) -> None:
-    if algorithm == "farneback":
-        if not 0 < float(p["pyr_scale"]) < 1:
-            raise ConfigError(f"--flow-param pyr_scale: expected 0 < v < 1, got {p['pyr_scale']}")
-        for k in ("levels", "winsize", "iterations", "poly_n"):
-            if int(p[k]) < 1:
-                raise ConfigError(f"--flow-param {k}: expected an integer >= 1, got {p[k]}")
-        if int(p["poly_n"]) not in (5, 7):
-            raise ConfigError(f"--flow-param poly_n: expected 5 or 7, got {p['poly_n']}")
-    elif algorithm == "dis" and int(p["preset"]) not in (0, 1, 2):
-        raise ConfigError(f"--flow-param preset: expected 0, 1 or 2, got {p['preset']}")
 
 
 def flow_function(cfg: FlowConfig) -> FlowFn:

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from lcprep.format.manifest import SPLITS, ShardInfo, shard_name
+from lcprep.format.manifest import SPLITS, ShardEntry, shard_name
 from lcprep.io.store import open_store
 from lcprep.pipeline.blobs import BlobReader, Entry
 
@@ -159,10 +159,10 @@ class _ShardWrite:
         self.out = HashingWriter(f)
         write_tar(self.out, ((e.key, self.reader.members(e)) for e in self.plan.entries))
 
-    def inspect(self, _path: Path) -> ShardInfo:
+    def inspect(self, _path: Path) -> ShardEntry:
         assert self.out is not None, "inspect before write"
         p = self.plan
-        return ShardInfo(p.file, p.split, len(p.entries), self.out.bytes, self.out.sha256.hexdigest())
+        return ShardEntry(p.file, p.split, len(p.entries), self.out.bytes, self.out.sha256.hexdigest())
 
 
 def _marker(file: str) -> str:
@@ -175,7 +175,7 @@ def pack(
     reader: BlobReader,
     resume: bool = False,
     progress: Callable[[int], None] | None = None,
-) -> tuple[list[ShardInfo], int]:
+) -> tuple[list[ShardEntry], int]:
     """Write the planned shards of one dataset; returns (shard infos, shards kept from a previous run).
 
     ``dataset_dir`` is a folder, a URL or a :mod:`lcprep.io.store` store. Each shard is committed
@@ -184,7 +184,7 @@ def pack(
     """
     store = open_store(dataset_dir)
     store.makedirs()
-    infos: list[ShardInfo] = []
+    infos: list[ShardEntry] = []
     kept = 0
     for plan in plans:
         marker = _marker(plan.file)
@@ -192,7 +192,7 @@ def pack(
         done_bytes = store.read_bytes(marker) if resume else None
         if done_bytes is not None:
             done = json.loads(done_bytes)
-            info = ShardInfo.from_dict(done["shard"])
+            info = ShardEntry.from_dict(done["shard"])
             if (
                 done.get("keys") == keys
                 and (info.file, info.split, info.samples) == (plan.file, plan.split, len(keys))

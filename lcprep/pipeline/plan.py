@@ -36,14 +36,13 @@ from typing import NamedTuple, TypeVar
 
 import numpy as np
 
-from lcprep.config import BuildConfig
+from lcprep.config import POSITIVE_TYPES, BuildConfig
 from lcprep.errors import ConfigError, FormatError, LcprepError
-from lcprep.pipeline.split import SPLIT_BY, assign
+from lcprep.pipeline.split import assign
 from lcprep.pipeline.windows import Skipped, Window, sample_key
 from lcprep.prevention.model import CLASS_NAMES, NLC, Drive, LaneChange, Track
 
 T = TypeVar("T")
-POSITIVE_TYPES = {3: 1, 4: 2}  # event type -> class (LLC, RLC)
 
 
 class TtePlan(NamedTuple):
@@ -52,38 +51,6 @@ class TtePlan(NamedTuple):
 
 
 DrivePlan = dict[int, TtePlan]  # tte -> plan of that TTE
-
-
-def check_config(config: BuildConfig) -> None:
-    """Reject configs the planner cannot honour, naming the command-line flag of each field."""
-    problems = []
-    if config.horizon < 2:
-        problems.append(f"--horizon must be >= 2 (flow needs two frames), got {config.horizon}")
-    if not config.ttes or any(t < 0 for t in config.ttes):
-        problems.append(f"--tte values must be >= 0, got {list(config.ttes)}")
-    if len(set(config.ttes)) != len(config.ttes):
-        problems.append(f"--tte values repeat: {list(config.ttes)}")
-    if config.jitter < 0:
-        problems.append(f"--jitter must be >= 0, got {config.jitter}")
-    if config.max_gap < 0:
-        problems.append(f"--max-gap must be >= 0, got {config.max_gap}")
-    if config.nlc_stride < 1:
-        problems.append(f"--nlc-stride must be >= 1, got {config.nlc_stride}")
-    if config.nlc_per_track < 0:
-        problems.append(f"--nlc-per-track must be >= 0 (0 = no cap), got {config.nlc_per_track}")
-    if config.nlc_margin < 0:
-        problems.append(f"--nlc-margin must be >= 0, got {config.nlc_margin}")
-    bad = sorted(set(config.event_types) - set(POSITIVE_TYPES))
-    if bad:
-        problems.append(
-            f"--event-types {bad} have no class; only 3 (LLC) and 4 (RLC) make positives"
-        )
-    if config.split_by not in SPLIT_BY:
-        problems.append(f"--split-by must be one of {SPLIT_BY}, got {config.split_by!r}")
-    if not 0.0 <= config.val_fraction <= 1.0:
-        problems.append(f"--val-fraction must be within 0..1, got {config.val_fraction}")
-    if problems:
-        raise ConfigError("; ".join(problems))
 
 
 # ----------------------------------------------------------------------------- window geometry
@@ -278,7 +245,7 @@ def _negatives(drive: Drive, config: BuildConfig, busy, tte: int, split_of):
 
 def plan_drive(drive: Drive, config: BuildConfig) -> DrivePlan:
     """``{tte: TtePlan(windows, skipped)}`` for one drive; windows and skips sorted by key."""
-    check_config(config)
+    config.validate()
     events = _unique_events(drive)
     busy = _busy_intervals(events, config.nlc_margin)
 

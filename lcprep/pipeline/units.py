@@ -165,10 +165,10 @@ def run_unit(spec: UnitSpec) -> UnitResult:
         encoder = flow_block if cfg.flow_codec == "png" else None
         results = extract(_frames(spec), spec.windows, cfg.scales, cfg.size, flow_fn, cfg.flow.bound, stats, encoder,
                           max_roi_side(spec.drive.width, spec.drive.height))
-        # The same clip (track, scale, frames, boxes) is often planned for several TTEs (NLC windows):
-        # its pixels are identical, so its image members are encoded once. Such windows finish at the
-        # same frame, one after another, so a small cache holds them.
-        pixels: OrderedDict[tuple, dict[str, bytes | str]] = OrderedDict()
+        # The same clip is often planned for several TTEs (NLC windows): the extractor hands them the
+        # same pixels under the same clip number, so its image members are encoded once. Such windows
+        # finish at the same frame, so a small cache holds them.
+        pixels: OrderedDict[int, dict[str, bytes | str]] = OrderedDict()
         for item in results:
             w = item.window
             ds = dataset_name(item.scale, w.tte)
@@ -177,14 +177,13 @@ def run_unit(spec: UnitSpec) -> UnitResult:
                 continue
             n_values = (len(w.frames) - 1) * n_fields_px
             meta = sample_meta(item, cfg, spec.drive.files, spec.event_ids, item.clipped / n_values if n_values else 0.0)
-            ident = (item.scale, w.track_id, w.first, w.last, w.boxes.tobytes())
-            first = pixels.get(ident)
+            first = pixels.get(item.clip)
             if first is None:
                 sample = encode_sample(
                     w.key, item.rgb, item.flow_codes, w.label, meta, cfg.rgb_codec, cfg.flow_codec, cfg.jpeg_quality,
                     item.flow_encoded,
                 )
-                pixels[ident] = sample
+                pixels[item.clip] = sample
                 if len(pixels) > 64:
                     pixels.popitem(last=False)
             else:

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from lcprep.errors import VideoError
+from lcprep.io.atomic import atomic_path
 from lcprep.prevention.model import Intrinsics, LaneChange, ManualLabel, Track
 
 
@@ -82,18 +83,14 @@ def transform_text(matrix: np.ndarray) -> str:
 def write_text(path: Path, text: str) -> None:
     """Write under a temporary name, then rename: a reader never sees half a file."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    with open(tmp, "w", encoding="ascii", newline="\n") as fh:
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="ascii", newline="\n") as fh:
         fh.write(text)
-    os.replace(tmp, path)
 
 
 def write_lines(path: Path, lines: Iterable[str]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    with open(tmp, "w", encoding="ascii", newline="\n") as fh:
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="ascii", newline="\n") as fh:
         fh.writelines(lines)
-    os.replace(tmp, path)
 
 
 def bayer_bg(frame: np.ndarray) -> np.ndarray:
@@ -113,7 +110,9 @@ def bayer_bg(frame: np.ndarray) -> np.ndarray:
 
 class VideoSink:
     """Writes the mp4 (and optionally the raw Bayer video) under temporary names; ``close``
-    renames them into place, ``abort`` removes them."""
+    renames them into place, ``abort`` removes them. Not :func:`lcprep.io.atomic.atomic_path`:
+    OpenCV picks the container from the name's extension, so the temp name must end in .mp4, and
+    the files commit together when the video is complete."""
 
     def __init__(self, mp4: Path, raw: Path | None, width: int, height: int, fps: float):
         self.paths = [(mp4.with_name(mp4.stem + ".partial.mp4"), mp4)]
