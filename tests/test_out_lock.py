@@ -39,7 +39,7 @@ import sys, time
 from pathlib import Path
 import lcprep.build as b
 gate = Path(sys.argv[1])
-claim = b.prepare_out
+claim = b.claim  # how lcprep.build claims OUT (lcprep.state.claim)
 def paused(*args, **kwargs):
     result = claim(*args, **kwargs)
     (gate / "ready").touch()
@@ -47,7 +47,7 @@ def paused(*args, **kwargs):
     while not (gate / "go").exists() and time.monotonic() < deadline:
         time.sleep(0.01)
     return result
-b.prepare_out = paused
+b.claim = paused
 from lcprep.cli import main
 main(sys.argv[2:])
 """
