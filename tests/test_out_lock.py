@@ -176,7 +176,7 @@ import sys, time
 from pathlib import Path
 import lcprep.merge as m
 gate = Path(sys.argv[1])
-claim = m._claim_out
+claim = m.claim  # how lcprep.merge's tasks claim OUT (lcprep.state.claim)
 def paused(*args, **kwargs):
     result = claim(*args, **kwargs)
     (gate / "ready").touch()
@@ -184,7 +184,7 @@ def paused(*args, **kwargs):
     while not (gate / "go").exists() and time.monotonic() < deadline:
         time.sleep(0.01)
     return result
-m._claim_out = paused
+m.claim = paused
 from lcprep.cli import main
 main(sys.argv[2:])
 """
