@@ -342,7 +342,7 @@ def _build(
         fetch = fetches.get(str(Path(s.drive.files.video).resolve())) if s.drive.files.video else None
         units += [dataclasses.replace(u, video_fetch=fetch) for u in made] if fetch else made
     report.units = len(units)
-    log.debug("%d drive(s), %d work unit(s) of up to %d frames", len(drives), len(units), int(state["chunk_frames"]))
+    log.debug("%d drive(s), %d work unit(s) of up to %d frames", len(drives), len(units), state.chunk_frames)
 
     results: list[UnitResult] = []
     todo: list[UnitSpec] = []
