@@ -74,10 +74,8 @@ def test_lcprep_bad_values_are_one_line(argv, expect, capsys):
 def test_library_config_errors_name_the_flag():
     from lcprep.config import BuildConfig
     from lcprep.errors import ConfigError
-    from lcprep.pipeline.plan import check_config
-
     with pytest.raises(ConfigError) as exc:
-        check_config(BuildConfig(max_gap=-1, nlc_stride=0, val_fraction=2.0))
+        BuildConfig(max_gap=-1, nlc_stride=0, val_fraction=2.0).validate()  # the one config check
     msg = str(exc.value)
     assert "--max-gap" in msg and "--nlc-stride" in msg and "--val-fraction" in msg
     assert "max_gap" not in msg and "nlc_stride" not in msg
