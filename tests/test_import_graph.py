@@ -44,7 +44,7 @@ def modules() -> dict[str, Path]:
 
 
 def imports_of(name: str, path: Path, known: set[str]) -> set[str]:
-    """Modules of ours that ``name`` imports anywhere in its file (top level, functions, TYPE_CHECKING)."""
+    """Modules of ours that ``name`` imports anywhere in its file (top level and inside functions)."""
     tree = ast.parse(path.read_text(), str(path))
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found: set[str] = set()
@@ -63,7 +63,16 @@ def imports_of(name: str, path: Path, known: set[str]) -> set[str]:
                 found.add(parent)
             parent = parent.rpartition(".")[0]
 
+    # Imports under `if TYPE_CHECKING:` never run: they are annotations, not edges.
+    skipped = {
+        id(n)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING"
+        for n in ast.walk(node)
+    }
     for node in ast.walk(tree):
+        if id(node) in skipped:
+            continue
         if isinstance(node, ast.Import):
             for alias in node.names:
                 add(alias.name)
