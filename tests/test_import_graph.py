@@ -29,6 +29,11 @@ LCTRAIN_MAY_IMPORT = (
     "lcprep.pipeline.roi",  # predict: the extractor and its parts
     "lcprep.pipeline.flow",
     "lcprep.pipeline.extract",
+    # Beyond DESIGN.md's list, used by `lctrain predict` as landed: the engines it maps drives
+    # with, and the MCAP writer of its predictions file (lcprep.mcap). Named here so that any
+    # further reach into lcprep fails this test.
+    "lcprep.engine",
+    "lcprep.mcap",
 )
 
 
