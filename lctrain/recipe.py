@@ -97,12 +97,10 @@ def _check_inputs(b: BuildConfig) -> None:
 
 def recipe_from_manifest(doc: dict[str, Any], sha256: str, where: str) -> Recipe:
     """Recipe of a manifest; the manifest's own summary fields must agree with its config."""
-    from lcprep.pipeline.plan import check_config as plan_checks
-
     build = build_config(doc, where)
     try:
         _check_inputs(build)
-        plan_checks(build)
+        build.validate()  # lcprep's one config check
     except (ConfigError, TypeError, ValueError) as exc:  # a hostile manifest may hold any JSON types
         raise IntegrityError(f"{where}: the dataset manifest's build config is invalid ({exc})") from None
     scale = doc.get("roi_scale")
