@@ -49,7 +49,10 @@ def test_info_json_is_stable_and_complete(tmp_path):
         "duration_s": 2.0,
         "width": 64,
         "height": 32,
+        "partial_frame_bytes": 0,
     }
+    assert s["ids"] == {"negative_rows": 0, "zero_rows": 0}
+    assert s["undistort"]["mode"] == "auto" and s["undistort"]["apply"] is False
     assert (s["tracks"], s["detections"], s["track_detections"]) == (2, 34, 33)
     assert s["events"]["by_type"] == {
         "cut-in": 0,
@@ -58,7 +61,9 @@ def test_info_json_is_stable_and_complete(tmp_path):
         "right-lc": 1,
         "hazardous": 0,
         "pedestrian": 0,
+        "unknown": 0,
     }
+    assert s["events"]["odd_rows"] == 0
     assert s["events"]["blinker"] == 1 and s["events"]["skipped_rows"] == 0
     assert [(p["code"], p["count"]) for p in s["problems"]] == [("event-unknown-track", 1)]
     assert s["errors"] == 1 and s["warnings"] == 0
@@ -108,3 +113,24 @@ def test_info_bad_input_is_one_line_and_exit_2(tmp_path):
 def test_info_help_has_an_example():
     res = _run("info", "--help")
     assert res.exit_code == 0 and "Example:" in res.output and "lcprep info" in res.output
+
+
+def test_info_reports_odd_rows_ids_and_partial_frames(tmp_path):
+    from test_prevention_util import H, W, det_line, square
+
+    from test_prevention_drive import default_detections
+
+    dets = default_detections(20) + det_line(3, 0, 3, square(20, 4)) + det_line(4, -5, 3, square(2, 4))
+    lcs = lc_line(-1, 5, 3, 4, 8, 12, 1) + lc_line(-1, 5, 8, 13, 14, 15, 3)
+    d = make_drive(tmp_path, detections=dets, lane_changes=lcs, layout="toolkit")
+    raw = d / "video_camera1.raw"
+    raw.write_bytes(raw.read_bytes()[: 19 * W * H + 7])
+    (s,) = json.loads(_run("info", str(d), "--json").stdout)["drives"]
+    assert s["ids"] == {"negative_rows": 1, "zero_rows": 1}
+    assert s["events"]["by_type"]["unknown"] == 1 and s["events"]["odd_rows"] == 1
+    assert s["video"]["frames"] == 19 and s["video"]["partial_frame_bytes"] == 7
+    text = _run("info", str(d)).stdout
+    assert "ids <= 0    1 rows with a negative id, 1 with id 0 (never a track)" in text
+    assert "odd rows    1 events" in text
+    assert "partial     7 bytes of a cut-off last frame ignored" in text
+    assert "undistort   auto: " in text

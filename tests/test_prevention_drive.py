@@ -232,3 +232,37 @@ def test_labels_only_drive_without_video(tmp_path):
     drive = open_drive(d, probe_video=False)
     assert drive.files.video is None and drive.n_frames == 0 and sorted(drive.tracks) == [5, 7]
     assert find_drives(d, require_video=False)[0].video is None
+
+
+def test_odd_rows_and_ids_le_0_are_counted_not_refused(tmp_path):
+    dets = (
+        default_detections(20)
+        + det_line(4, 0, 3, square(20, 4))  # id 0: never a track
+        + det_line(5, 0, 3, square(20, 4))
+        + det_line(6, -12, 3, square(50, 4))  # negative: folded to 12 under abs
+        + det_line(-2, 5, 3, square(2, 4))  # before the video: read, counted
+    )
+    lcs = (
+        lc_line(-1, 5, 3, 4, 8, 12, 1)
+        + lc_line(-1, 5, 9, 13, 14, 15, 1)  # type 9: unknown
+        + lc_line(-1, 7, 4, 4, 8, 12, 2)  # blinker 2
+    )
+    d = make_drive(tmp_path, detections=dets, lane_changes=lcs)
+    drive = open_drive(d)
+    codes = _codes(drive)
+    assert codes["event-unknown-type"] == ("warning", 1)
+    assert codes["event-odd-blinker"] == ("warning", 1)
+    assert codes["zero-ids"] == ("warning", 2)
+    assert codes["negative-ids"] == ("warning", 1)
+    assert codes["detection-outside-video"] == ("warning", 1)
+    assert 0 not in drive.tracks and 12 in drive.tracks
+    assert (drive.negative_id_rows, drive.zero_id_rows) == (1, 2)
+    assert [e.label for e in drive.events] == [1, None, None]
+    # Under "drop" the negative rows are gone but still counted and warned.
+    dropped = open_drive(d, negative_ids="drop")
+    assert 12 not in dropped.tracks and dropped.negative_id_rows == 1
+    assert "dropped" in {p.code: p.message for p in dropped.problems}["negative-ids"]
+    # An event naming id 0 names no track: an error, not a silent track 0.
+    (tmp_path / "b").mkdir()
+    d0 = make_drive(tmp_path / "b", detections=dets, lane_changes=lc_line(-1, 0, 3, 4, 4, 5, 1))
+    assert _codes(open_drive(d0))["event-unknown-track"] == ("error", 1)

@@ -60,6 +60,19 @@ def test_lane_changes_plain_integers_blank_lines_and_skipped_rows(tmp_path):
     assert events[1].type_name == "cut-in" and events[1].label is None
 
 
+def test_lane_changes_odd_type_and_blinker_are_kept_never_positive(tmp_path):
+    # The toolkit reads any int ("unknown"); lcprep keeps the row, marks it odd, no positive.
+    text = REAL_LC + "-1 5 7 4 8 12 1\n-1 6 3 4 8 12 2\n-1 8 0 4 8 12 -1\n"
+    events, _ = read_lane_changes(_write(tmp_path, "lc.txt", text))
+    odd = events[3:]
+    assert [(e.type, e.blinker, e.line) for e in odd] == [(7, 1, 4), (3, 2, 5), (0, -1, 6)]
+    assert [e.label for e in odd] == [None, None, None]  # type 3 with blinker 2: not LLC
+    assert odd[0].odd == "event type 7 outside 1..6" and odd[0].type_name == "unknown"
+    assert odd[1].odd == "blinker 2 outside {0, 1}"
+    assert odd[2].odd == "event type 0 outside 1..6; blinker -1 outside {0, 1}"
+    assert [e.odd for e in events[:3]] == ["", "", ""]
+
+
 def test_lane_changes_empty_file_means_no_events(tmp_path):
     assert read_lane_changes(_write(tmp_path, "lc.txt", "")) == ([], 0)
 
@@ -71,8 +84,7 @@ def test_lane_changes_empty_file_means_no_events(tmp_path):
         ("-1 5 3 4 8 12 1 0", "7 integers"),  # too many fields
         ("-1 5 3 4 8.5 12 1", "integer fe"),  # non-integer
         ("-1 5 3 4 8 x 1", "integer ff"),  # non-numeric
-        ("-1 5 7 4 8 12 1", "event type 1..6"),
-        ("-1 5 3 4 8 12 2", "blinker 0 or 1"),
+        ("-1 5 3 4 8 2147483648 1", "32 bits"),  # the toolkit's %d would wrap it
     ],
 )
 def test_lane_changes_bad_lines_name_file_line_and_text(tmp_path, bad, expected):
@@ -144,7 +156,8 @@ def test_detections_tolerates_crlf_tabs_and_blank_lines(tmp_path):
         ("3 5 3 1.00 2.00 3.00 4.00 nan 1 1 1", "number for conf"),
         ("3 5 3 1.00 2.00 3.00 4.00 0.9 1 1.5 1", "integer contour"),
         ("3 5 3 1.00 2.00 3.00 4.00 0.9 -1", "nPoints >= 0"),
-        ("-3 5 3 1.00 2.00 3.00 4.00 0.9 1 1 1", "frame index >= 0"),
+        ("4294967296 5 3 1.00 2.00 3.00 4.00 0.9 1 1 1", "fits in 32 bits"),
+        ("3 5 40000 1.00 2.00 3.00 4.00 0.9 1 1 1", "category (16 bits)"),
     ],
 )
 def test_detections_bad_lines_name_file_line_and_text(tmp_path, bad, expected):
@@ -293,3 +306,19 @@ def test_camera_log(tmp_path):
 
 def test_lane_change_line_helper_matches_dataset_width():
     assert lc_line(-1, 882, 3, 962, 991, 1007, 1) == REAL_LC.splitlines(keepends=True)[0]
+
+
+def test_detections_negative_frame_and_category_are_read_as_the_toolkit_does(tmp_path):
+    # Decided on purpose: the toolkit accepts any int; such rows are read (and counted by the
+    # drive's checks: a frame before the video, a category outside the vehicle filter).
+    text = det_line(-3, 5, 3, square(1, 1)) + det_line(2, 6, -1, square(2, 2))
+    det = read_detections(_write(tmp_path, "det.txt", text))
+    assert det.frame.tolist() == [-3, 2] and det.category.tolist() == [3, -1]
+    assert sorted(build_tracks(det)) == [5]  # category -1 is no vehicle
+
+
+def test_id_zero_is_never_a_track_under_any_policy(tmp_path):
+    text = det_line(0, 0, 3, square(1, 1)) + det_line(1, 5, 3, square(2, 2)) + det_line(2, -5, 3, square(3, 3))
+    path = _write(tmp_path, "det.txt", text)
+    for policy, want in (("abs", [5]), ("drop", [5]), ("keep", [-5, 5])):
+        assert sorted(build_tracks(read_detections(path, negative_ids=policy))) == want, policy

@@ -141,13 +141,28 @@ def test_bad_mp4_is_a_video_error_naming_the_file(tmp_path, damage):
     assert open_drive(d, probe_video=False).n_frames == 0  # the labels can still be read
 
 
-@pytest.mark.parametrize("size", [0, W * H * 3 - 5])
-def test_truncated_raw_is_a_video_error(tmp_path, size):
+@pytest.mark.parametrize("size", [0, W * H - 1])
+def test_raw_without_one_whole_frame_is_a_video_error(tmp_path, size):
     d = make_drive(tmp_path, layout="toolkit")
     raw = d / "video_camera1.raw"
     raw.write_bytes(bytes(size))
-    with pytest.raises(VideoError, match="not a whole number"):
+    with pytest.raises(VideoError, match="no whole"):
         open_drive(d)
+
+
+def test_raw_with_a_cut_off_last_frame_uses_the_whole_frames(tmp_path):
+    # As the toolkit: n_frames = floor(size / frame size); the partial frame is counted, warned.
+    d = make_drive(tmp_path, layout="toolkit")
+    raw = d / "video_camera1.raw"
+    data = raw.read_bytes()
+    n = len(data) // (W * H)
+    raw.write_bytes(data[: (n - 1) * W * H + 100])
+    drive = open_drive(d)
+    assert drive.n_frames == n - 1 and drive.partial_frame_bytes == 100
+    (p,) = [p for p in drive.problems if p.code == "raw-partial-frame"]
+    assert p.level == "warning" and "100 bytes" in p.message
+    frames = [i for i, f in iter_frames(drive) if f is not None]
+    assert frames == list(range(n - 1))
 
 
 class _FakeCapture:

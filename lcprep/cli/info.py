@@ -8,7 +8,13 @@ import sys
 import click
 from tqdm import tqdm
 
-from lcprep.prevention import NEGATIVE_ID_POLICIES, VEHICLE_CATEGORIES, find_drives, open_drive
+from lcprep.prevention import (
+    NEGATIVE_ID_POLICIES,
+    VEHICLE_CATEGORIES,
+    decide_undistort,
+    find_drives,
+    open_drive,
+)
 from lcprep.prevention.summary import format_summary, summarize
 
 
@@ -32,6 +38,14 @@ from lcprep.prevention.summary import format_summary, summarize
 @click.option(
     "--all-categories", is_flag=True, help="Build tracks of every category, not only vehicles."
 )
+@click.option(
+    "--undistort",
+    type=click.Choice(("auto", "on", "off")),
+    default="auto",
+    show_default=True,
+    help="Report whether frames would be undistorted (auto scores contours against edges of "
+    "sampled frames, as decoded and undistorted).",
+)
 @click.option("--count-frames", is_flag=True, help="Decode the mp4 to count frames exactly (slow).")
 @click.option(
     "--no-video",
@@ -44,6 +58,7 @@ def command(
     frame_offset: int,
     negative_ids: str,
     all_categories: bool,
+    undistort: str,
     count_frames: bool,
     no_video: bool,
 ) -> None:
@@ -69,7 +84,8 @@ def command(
             probe_video=not no_video,
             count_frames=count_frames,
         )
-        summaries.append(summarize(d))
+        decision = None if no_video else decide_undistort(d, undistort)
+        summaries.append(summarize(d, decision))
     if as_json:
         click.echo(json.dumps({"drives": summaries}, indent=2, sort_keys=False))
     else:

@@ -32,12 +32,14 @@ from lcprep.prevention.model import (
     Track,
 )
 from lcprep.prevention.tracks import build_tracks
+from lcprep.prevention.undistort import UNDISTORT_MODES, UndistortDecision, decide as decide_undistort
 from lcprep.prevention.video import VideoInfo, iter_frames, probe_video, read_frame
 
 __all__ = [
     "CATEGORY_NAMES",
     "EVENT_TYPES",
     "NEGATIVE_ID_POLICIES",
+    "UNDISTORT_MODES",
     "VEHICLE_CATEGORIES",
     "CameraLogEntry",
     "Detections",
@@ -49,9 +51,11 @@ __all__ = [
     "ManualLabel",
     "Problem",
     "Track",
+    "UndistortDecision",
     "VideoInfo",
     "build_tracks",
     "contour_boxes",
+    "decide_undistort",
     "find_drives",
     "format_lane_changes",
     "iter_frames",

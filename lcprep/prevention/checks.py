@@ -6,7 +6,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from lcprep.prevention.model import Detections, LaneChange, Problem, Track
+from lcprep.prevention.model import EVENT_TYPES, Detections, LaneChange, Problem, Track
 from lcprep.prevention.tracks import track_order
 
 _SHOW = 5  # examples named in a message
@@ -26,6 +26,28 @@ def check_events(
 ) -> list[Problem]:
     """Events against tracks and video: unknown ids, frames outside the track or the video."""
     problems: list[Problem] = []
+    odd_type = [e for e in events if e.type not in EVENT_TYPES]
+    if odd_type:
+        problems.append(
+            Problem(
+                "warning",
+                "event-unknown-type",
+                f"{len(odd_type)} events have a type outside 1..6 (read as 'unknown', never a "
+                "positive): " + _examples([f"line {e.line} type {e.type}" for e in odd_type]),
+                len(odd_type),
+            )
+        )
+    odd_blinker = [e for e in events if e.blinker not in (0, 1)]
+    if odd_blinker:
+        problems.append(
+            Problem(
+                "warning",
+                "event-odd-blinker",
+                f"{len(odd_blinker)} events have a blinker outside {{0, 1}} (kept, never a "
+                "positive): " + _examples([f"line {e.line} blinker {e.blinker}" for e in odd_blinker]),
+                len(odd_blinker),
+            )
+        )
     unordered = [e for e in events if not e.f0 <= e.fe <= e.ff]
     if unordered:
         problems.append(
@@ -111,6 +133,7 @@ def check_detections(
     width: int,
     height: int,
     negative_ids: str,
+    negative_rows: int | None = None,
 ) -> list[Problem]:
     """Detections against the video and themselves: past the end, contours outside the image,
     empty contours, repeated (frame, id) rows, negative ids and the collisions folding makes."""
@@ -118,17 +141,22 @@ def check_detections(
     order, dup = track_order(det, categories)
     kept = np.zeros(len(det), dtype=bool)
     kept[order] = True
-    if n_frames is not None:
+    if kept.any():
+        # Frames before the video's start are known without probing it; its end is not.
         video_frame = det.frame[kept].astype(np.int64) + frame_offset
-        n_out = int(((video_frame < 0) | (video_frame >= n_frames)).sum())
+        out = video_frame < 0
+        if n_frames is not None:
+            out |= video_frame >= n_frames
+        n_out = int(out.sum())
         if n_out:
+            span = f"video frames 0..{n_frames - 1}" if n_frames is not None else "video frames from 0"
             problems.append(
                 Problem(
                     "warning",
                     "detection-outside-video",
                     f"{n_out} vehicle detections are on frames outside the video "
-                    f"(video frames 0..{n_frames - 1}, offset {frame_offset:+d}; last label frame "
-                    f"{int(det.frame[kept].max())})",
+                    f"({span}, offset {frame_offset:+d}; label frames "
+                    f"{int(det.frame[kept].min())}..{int(det.frame[kept].max())})",
                     n_out,
                 )
             )
@@ -171,10 +199,25 @@ def check_detections(
                 int(rows.size),
             )
         )
+    zero = det.raw_id == 0
+    if zero.any():
+        n_zero = int(zero.sum())
+        problems.append(
+            Problem(
+                "warning",
+                "zero-ids",
+                f"{n_zero} detection rows have track id 0, which is never made a track (the "
+                "toolkit draws only ids > 0): "
+                + _examples([f"line {int(r)}" for r in det.line[zero]]),
+                n_zero,
+            )
+        )
     negative = det.raw_id < 0
-    if negative_ids != "drop" and negative.any():
-        n_neg = int(negative.sum())
-        what = "folded with abs()" if negative_ids == "abs" else "kept as separate tracks"
+    # Under "drop" the rows are gone from ``det``; the reader passes how many there were.
+    n_neg = int(negative.sum()) if negative_rows is None else negative_rows
+    if n_neg:
+        what = {"abs": "folded with abs()", "keep": "kept as separate tracks",
+                "drop": "dropped"}[negative_ids]
         problems.append(
             Problem(
                 "warning",

@@ -24,6 +24,7 @@ NEGATIVE_ID_POLICIES = ("abs", "drop", "keep")
 HEADER = ("frame", "id", "category", "x0", "y0", "xf", "yf", "conf", "nPoints")
 EXPECTED = "'frame id category x0 y0 xf yf conf nPoints' followed by nPoints integer 'x y' pairs"
 _INT32 = np.iinfo(np.int32)
+_INT16 = np.iinfo(np.int16)
 _ODD_SPACE = re.compile(rb"[ \t\r\x0b\x0c]+")
 _SPACE_AT_EOL = re.compile(rb" ?\n ?")
 
@@ -38,7 +39,9 @@ def read_detections(path: str | Path, negative_ids: str = "abs") -> Detections:
     ``negative_ids`` decides what a negative track id means (the official viewer draws only
     ``id > 0``; published loaders fold ids with ``abs()``): ``"abs"`` folds (default), ``"drop"``
     removes those rows, ``"keep"`` keeps the signed id as its own track. ``raw_id`` always holds the
-    id as written. An empty file is an error: a drive always has detections, and a 0-byte file is
+    id as written. Id 0 is never made a track (see ``build_tracks``). Frames before 0 and any
+    16-bit category are read, as the toolkit reads them: such rows are counted by the drive's
+    checks (a frame before the video, a category outside the vehicle filter). An empty file is an error: a drive always has detections, and a 0-byte file is
     the usual trace of an interrupted copy.
     """
     if negative_ids not in NEGATIVE_ID_POLICIES:
@@ -117,11 +120,10 @@ def _parse_fast(lines: list[bytes]) -> Detections:
     bad = (
         (n_points < 0)
         | (n_int != 4 + 2 * n_points)
-        | (frame < 0)
-        | (frame > _INT32.max)
+        | (np.abs(frame) > _INT32.max)
         | (np.abs(raw_id) > _INT32.max)
-        | (category < 0)
-        | (category > np.iinfo(np.int16).max)
+        | (category < _INT16.min)
+        | (category > _INT16.max)
         | ~np.isfinite(floats).all(axis=1)
     )
     if bad.any():
@@ -170,10 +172,10 @@ def _diagnose(path: str | Path, lines: list[bytes]) -> None:
                     path, line_no, line, f"an integer {name} (field {k + 1}), not {tok!r}"
                 )
         frame, ident, category, n_points = (int(tokens[k]) for k in (0, 1, 2, 8))
-        if not 0 <= frame <= _INT32.max:
-            raise FormatError(path, line_no, line, f"a frame index >= 0, not {frame}")
-        if abs(ident) > _INT32.max or not 0 <= category <= np.iinfo(np.int16).max:
-            raise FormatError(path, line_no, line, "an id and a category in range")
+        if abs(frame) > _INT32.max:
+            raise FormatError(path, line_no, line, f"a frame index that fits in 32 bits, not {frame}")
+        if abs(ident) > _INT32.max or not _INT16.min <= category <= _INT16.max:
+            raise FormatError(path, line_no, line, "an id (32 bits) and a category (16 bits) in range")
         for k in range(3, 8):
             if not np.isfinite(float(tokens[k])):
                 raise FormatError(path, line_no, line, f"a finite {HEADER[k]}, not {tokens[k]!r}")

@@ -10,7 +10,7 @@ from lcprep.errors import ConfigError, MissingInputError
 from lcprep.prevention.calibration import read_extrinsics, read_intrinsics
 from lcprep.prevention.camera_log import read_camera_log
 from lcprep.prevention.checks import check_detections, check_events
-from lcprep.prevention.detections import read_detections
+from lcprep.prevention.detections import apply_negative_id_policy, read_detections
 from lcprep.prevention.labels import read_labels
 from lcprep.prevention.lane_changes import read_lane_changes
 from lcprep.prevention.layout import PATH_OVERRIDES, find_drives
@@ -67,7 +67,10 @@ def open_drive(
     files = _resolve(path_or_files, overrides, require_video=probe_video)
     categories = None if categories is None else frozenset(int(c) for c in categories)
     events, skipped = read_lane_changes(files.lane_changes)
-    det = read_detections(files.detections_tracked, negative_ids=negative_ids)
+    det = read_detections(files.detections_tracked, negative_ids="keep")
+    negative_rows = int((det.raw_id < 0).sum())
+    zero_rows = int((det.raw_id == 0).sum())
+    det = apply_negative_id_policy(det, negative_ids)
     intrinsics = read_intrinsics(files.intrinsics) if files.intrinsics else None
     extrinsics = read_extrinsics(files.extrinsics) if files.extrinsics else None
     camera_log = read_camera_log(files.camera_log) if files.camera_log else None
@@ -95,6 +98,17 @@ def open_drive(
                     f"(at least {MIN_VIDEO_SIDE}x{MIN_VIDEO_SIDE} and 2 frames)",
                 )
             )
+        partial = info.partial_bytes
+        if partial:
+            problems.append(
+                Problem(
+                    "warning",
+                    "raw-partial-frame",
+                    f"{files.video}: {partial} bytes after the last of {n_frames} whole "
+                    f"{width}x{height} frames are ignored (cut-off last frame)",
+                    1,
+                )
+            )
         if intrinsics and (intrinsics.width, intrinsics.height) != (width, height):
             problems.append(
                 Problem(
@@ -106,14 +120,14 @@ def open_drive(
             )
     else:
         width, height = raw_size(intrinsics)
-        n_frames, fps, exact = 0, DATASET_FPS, False
+        n_frames, fps, exact, partial = 0, DATASET_FPS, False, 0
     # Boxes are taken from contour points inside the image only (contour_boxes), so the size first.
     tracks = build_tracks(det, categories, width, height)
     known_frames = n_frames if probe_video else None
-    all_ids = set(map(int, set(det.track_id.tolist())))
+    all_ids = set(map(int, set(det.track_id.tolist()))) - {0}  # id 0 is never a track
     problems += check_events(events, tracks, all_ids, known_frames, frame_offset)
     problems += check_detections(
-        det, categories, known_frames, frame_offset, width, height, negative_ids
+        det, categories, known_frames, frame_offset, width, height, negative_ids, negative_rows
     )
     if not tracks:
         problems.append(Problem("warning", "no-tracks", "no detection of the kept categories"))
@@ -135,6 +149,9 @@ def open_drive(
         extrinsics=extrinsics,
         n_frames_exact=exact,
         negative_ids=negative_ids,
+        negative_id_rows=negative_rows,
+        zero_id_rows=zero_rows,
+        partial_frame_bytes=partial,
     )
 
 

@@ -10,9 +10,10 @@ from pathlib import Path
 
 from lcprep.errors import FormatError
 from lcprep.prevention._text import numbered_lines, parse_int, read_bytes
-from lcprep.prevention.model import EVENT_TYPES, LaneChange
+from lcprep.prevention.model import LaneChange
 
 COLUMNS = ("id_l", "id_d", "type", "f0", "fe", "ff", "blinker")
+_INT32_MIN, _INT32_MAX = -(2**31), 2**31 - 1
 EXPECTED = "7 integers 'id_l id_d type f0 fe ff blinker'"
 
 
@@ -20,7 +21,9 @@ def read_lane_changes(path: str | Path) -> tuple[list[LaneChange], int]:
     """Parse lane_changes.txt into events (file order) and the count of rows skipped.
 
     Rows whose ``f0`` is -1 are skipped and counted, as every known reader does. An empty file is
-    legal (a drive without events). Event types must be 1..6 and blinker 0 or 1.
+    legal (a drive without events). Any integer type and blinker is read, as the official
+    reader does: a type outside 1..6 or a blinker outside {0, 1} is kept (``LaneChange.odd``),
+    reported by the drive's checks and never makes a positive.
     """
     data = read_bytes(path, "lane_changes.txt")
     events: list[LaneChange] = []
@@ -36,10 +39,9 @@ def read_lane_changes(path: str | Path) -> tuple[list[LaneChange], int]:
         if f0 == -1:
             skipped += 1
             continue
-        if type_ not in EVENT_TYPES:
-            raise FormatError(path, line_no, line, f"event type 1..6, not {type_}")
-        if blinker not in (0, 1):
-            raise FormatError(path, line_no, line, f"blinker 0 or 1, not {blinker}")
+        if not all(_INT32_MIN <= v <= _INT32_MAX for v in values):
+            # the toolkit's %d would wrap such a value; a 10-digit field is a corrupt file
+            raise FormatError(path, line_no, line, "integers that fit in 32 bits")
         events.append(LaneChange(id_l, id_d, type_, f0, fe, ff, blinker, line=line_no))
     return events, skipped
 

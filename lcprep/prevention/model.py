@@ -45,16 +45,31 @@ class LaneChange:
 
     id_l: int  # id in labels.txt, -1 when none
     id_d: int  # track id in detections_tracked.txt
-    type: int  # 1..6, see EVENT_TYPES
+    type: int  # 1..6 named in EVENT_TYPES; any other value is read and kept as "unknown"
     f0: int  # first frame of the manoeuvre
     fe: int  # event frame: middle of the rear bumper over the marking
     ff: int  # last frame of the manoeuvre
-    blinker: int  # 1 when the turn indicator was used
+    blinker: int  # 1 when the turn indicator was used, 0 when not; other values are odd
     line: int = 0  # 1-based line in the source file (0 when not read from a file)
 
     @property
+    def odd(self) -> str:
+        """Why the row is outside the documented values ('' when it is not): a type outside 1..6
+        or a blinker outside {0, 1}. The toolkit reads such rows ("unknown"); lcprep keeps them,
+        counts them, and never makes a positive of them."""
+        why = []
+        if self.type not in EVENT_TYPES:
+            why.append(f"event type {self.type} outside 1..6")
+        if self.blinker not in (0, 1):
+            why.append(f"blinker {self.blinker} outside {{0, 1}}")
+        return "; ".join(why)
+
+    @property
     def label(self) -> int | None:
-        """Sample class this event makes positives of (LLC/RLC), None for other types."""
+        """Sample class this event makes positives of (LLC/RLC), None for other types and for
+        odd rows (a blinker of 2 leaves the whole row in doubt)."""
+        if self.odd:
+            return None
         return {LLC_TYPE: LLC, RLC_TYPE: RLC}.get(self.type)
 
     @property
@@ -229,6 +244,9 @@ class Drive:
     extrinsics: Extrinsics | None = None
     n_frames_exact: bool = False  # False: mp4 container's frame count (a hint), not decoded
     negative_ids: str = "abs"  # policy applied to negative track ids
+    negative_id_rows: int = 0  # detection rows with an id < 0 (whatever the policy did)
+    zero_id_rows: int = 0  # detection rows with id 0: never a track (the toolkit draws id > 0)
+    partial_frame_bytes: int = 0  # raw video: bytes after the last whole frame (ignored)
 
     @property
     def name(self) -> str:

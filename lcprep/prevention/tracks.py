@@ -14,11 +14,15 @@ def track_order(
     det: Detections, categories: Iterable[int] | None = VEHICLE_CATEGORIES
 ) -> tuple[np.ndarray, np.ndarray]:
     """Row indices of the kept detections sorted by (track id, frame, line), and a mask of the
-    rows among them that repeat an earlier (track id, frame) pair."""
-    if categories is None:
-        rows = np.arange(len(det))
-    else:
-        rows = np.flatnonzero(np.isin(det.category, np.fromiter(categories, dtype=np.int64)))
+    rows among them that repeat an earlier (track id, frame) pair.
+
+    Rows whose track id is 0 are never kept: the toolkit draws only ids > 0, and under the
+    ``abs`` policy 0 is the one id that cannot say which sign it had (the drive's checks count
+    these rows as ``zero-ids``)."""
+    keep = det.track_id != 0
+    if categories is not None:
+        keep &= np.isin(det.category, np.fromiter(categories, dtype=np.int64))
+    rows = np.flatnonzero(keep)
     order = rows[np.lexsort((det.line[rows], det.frame[rows], det.track_id[rows]))]
     tid, fr = det.track_id[order], det.frame[order]
     dup = np.zeros(order.shape[0], dtype=bool)

@@ -15,6 +15,7 @@ import numpy as np
 
 from lcprep.errors import ConfigError, VideoError
 from lcprep.prevention.model import Drive, Intrinsics
+from lcprep.prevention.undistort import drive_undistorter
 
 DATASET_FPS = 10.0  # PREVENTION's camera rate; raw files carry no rate of their own
 RAW_DEFAULT_SIZE = (1920, 600)  # (cols, rows) when no intrinsics file gives ImageSize
@@ -30,6 +31,7 @@ class VideoInfo:
     width: int
     height: int
     exact: bool  # n_frames counted (raw: always) rather than taken from the container's header
+    partial_bytes: int = 0  # raw: bytes after the last whole frame (a cut-off frame), ignored
 
 
 def raw_size(intrinsics: Intrinsics | None) -> tuple[int, int]:
@@ -49,12 +51,15 @@ def probe_video(
         cols, rows = raw_size(intrinsics)
         size = path.stat().st_size
         frame_bytes = cols * rows
-        if size == 0 or size % frame_bytes:
+        # As the toolkit: n_frames = floor(size / frame size); a cut-off last frame is ignored
+        # (the drive reports it). Not even one whole frame is no video at all.
+        if size < frame_bytes:
             raise VideoError(
-                f"{path}: raw video of {size} bytes is not a whole number of {cols}x{rows} "
-                f"Bayer frames ({frame_bytes} bytes each); truncated file or wrong ImageSize?"
+                f"{path}: raw video of {size} bytes holds no whole {cols}x{rows} Bayer frame "
+                f"({frame_bytes} bytes each); truncated file or wrong ImageSize?"
             )
-        return VideoInfo(size // frame_bytes, DATASET_FPS, cols, rows, exact=True)
+        return VideoInfo(size // frame_bytes, DATASET_FPS, cols, rows, exact=True,
+                         partial_bytes=size % frame_bytes)
     if kind != "mp4":
         raise ConfigError(f"unknown video kind {kind!r} (expected 'mp4' or 'raw')")
     cap = _open_mp4(path)
@@ -117,18 +122,6 @@ def _read_mp4(
         index += 1
 
 
-def _undistorter(drive: Drive):
-    if drive.intrinsics is None:
-        raise ConfigError(f"{drive.name}: undistortion needs camera1_intrinsic_calibration.dat")
-    k = drive.intrinsics.camera_matrix
-    size = (drive.width, drive.height)
-    # Same call as the official toolkit: new camera matrix = K, float maps, cubic remap.
-    map1, map2 = cv2.initUndistortRectifyMap(
-        k, drive.intrinsics.dist_coeffs, None, k, size, cv2.CV_32FC1
-    )
-    return lambda img: cv2.remap(img, map1, map2, cv2.INTER_CUBIC)
-
-
 def iter_frames(
     drive: Drive, start: int = 0, stop: int | None = None, *, undistort: bool = False
 ) -> Iterator[tuple[int, np.ndarray | None]]:
@@ -145,7 +138,7 @@ def iter_frames(
     start = max(start, -offset)
     if stop is not None and stop <= start:
         return
-    fix = _undistorter(drive) if undistort else None
+    fix = drive_undistorter(drive) if undistort else None
     v_start = start + offset
     v_stop = None if stop is None else stop + offset
     if drive.files.video_kind == "raw":

@@ -1,0 +1,197 @@
+"""Lens undistortion of camera-1 frames, and the per-drive choice of whether to apply it.
+
+The official toolkit undistorts every raw frame (``initUndistortRectifyMap(K, d, I, K)``, float
+maps, cubic ``remap``) before it draws the labels, so contours live in undistorted pixels. Whether
+the web release's mp4 is already undistorted is documented nowhere, so ``auto`` decides per drive
+from the data: labelled contours lie on image edges, and they line up better with the edges of the
+frame that is in the labels' geometry. A sample of frames is scored as decoded and as undistorted,
+and the better wins; when the two cannot be told apart the choice is said to be undecided.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+
+from lcprep.errors import ConfigError
+from lcprep.prevention.model import Drive, Intrinsics
+
+UNDISTORT_MODES = ("auto", "on", "off")
+SAMPLE_FRAMES = 12  # frames scored per drive by ``auto``
+MIN_POINTS = 150  # contour points in the sample below which ``auto`` cannot tell
+# Relative score difference below which the two are taken as indistinguishable. Measured on
+# synthetic drives: a distorted frame scores 15-40 % apart; without distortion they are identical.
+MARGIN = 0.03
+
+
+@dataclass(frozen=True)
+class UndistortDecision:
+    """What a build (or ``lcprep info``) does with a drive's frames, and why.
+
+    ``score_decoded`` / ``score_undistorted``: mean edge strength under the labelled contour points
+    (relative to the frame's mean edge strength) on the ``frames`` sampled, as decoded and after
+    undistortion; None when not scored.
+    """
+
+    mode: str  # requested: auto, on, off
+    apply: bool  # frames are undistorted before cropping
+    decided: bool  # False: auto could not tell the two apart (reason says why)
+    reason: str
+    score_decoded: float | None = None
+    score_undistorted: float | None = None
+    frames: tuple[int, ...] = ()
+    points: int = 0
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["frames"] = list(self.frames)
+        return d
+
+
+def has_distortion(intrinsics: Intrinsics | None) -> bool:
+    return intrinsics is not None and bool(np.any(intrinsics.dist_coeffs != 0.0))
+
+
+@functools.lru_cache(maxsize=4)
+def _maps(intrinsics: Intrinsics, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    # Cached per process: a drive's chunks share one pair of maps (about 9 MB at 1920x600).
+    k = intrinsics.camera_matrix
+    # The toolkit's call: new camera matrix = K, no rectification, float maps.
+    return cv2.initUndistortRectifyMap(k, intrinsics.dist_coeffs, None, k, (width, height), cv2.CV_32FC1)
+
+
+def undistorter(intrinsics: Intrinsics, width: int, height: int) -> Callable[[np.ndarray], np.ndarray]:
+    """A function frame -> undistorted frame, as the toolkit does it (cubic remap, border 0)."""
+    map1, map2 = _maps(intrinsics, int(width), int(height))
+    return lambda img: cv2.remap(img, map1, map2, cv2.INTER_CUBIC)
+
+
+def drive_undistorter(drive: Drive) -> Callable[[np.ndarray], np.ndarray]:
+    if drive.intrinsics is None:
+        raise ConfigError(f"{drive.name}: undistortion needs camera1_intrinsic_calibration.dat")
+    return undistorter(drive.intrinsics, drive.width, drive.height)
+
+
+def edge_map(frame: np.ndarray) -> np.ndarray:
+    """Edge strength per pixel, relative to the frame's mean: grey, light blur, Sobel magnitude,
+    then the maximum over each 3x3 neighbourhood (contour points are a pixel or two off)."""
+    grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
+    grey = cv2.GaussianBlur(grey.astype(np.float32), (0, 0), 1.0)
+    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
+    mag = cv2.magnitude(gx, gy)
+    mag = cv2.dilate(mag, np.ones((3, 3), np.uint8))
+    return mag / max(float(mag.mean()), 1e-6)
+
+
+def contour_score(edges: np.ndarray, points: np.ndarray) -> tuple[float, int]:
+    """(sum of edge strength at the points inside the image, number of such points)."""
+    h, w = edges.shape
+    p = np.asarray(points, dtype=np.int64).reshape(-1, 2)
+    inside = (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)
+    p = p[inside]
+    return float(edges[p[:, 1], p[:, 0]].sum(dtype=np.float64)), int(p.shape[0])
+
+
+def sample_frames(drive: Drive, n: int = SAMPLE_FRAMES) -> list[int]:
+    """Up to ``n`` label frames spread over the drive, each the frame with the most contour
+    points in its stretch (deterministic)."""
+    count: dict[int, int] = {}
+    for track in drive.tracks.values():
+        for f, c in zip(track.frames.tolist(), track.contours, strict=True):
+            v = f + drive.frame_offset
+            if 0 <= v and (drive.n_frames <= 0 or v < drive.n_frames):
+                count[f] = count.get(f, 0) + len(c)
+    frames = sorted(count)
+    if not frames:
+        return []
+    chunks = np.array_split(np.asarray(frames), min(n, len(frames)))
+    return [int(max(c.tolist(), key=lambda f: (count[f], -f))) for c in chunks if c.size]
+
+
+def score_drive(
+    drive: Drive, frames: list[int], read: Callable[[Drive, int], np.ndarray]
+) -> tuple[float, float, int]:
+    """(score as decoded, score undistorted, points scored) over ``frames``."""
+    fix = drive_undistorter(drive)
+    points_of: dict[int, list[np.ndarray]] = {f: [] for f in frames}
+    for track in drive.tracks.values():
+        for f, c in zip(track.frames.tolist(), track.contours, strict=True):
+            if f in points_of and len(c):
+                points_of[f].append(c)
+    tot_d = tot_u = 0.0
+    n_points = 0
+    for f in frames:
+        if not points_of[f]:
+            continue
+        pts = np.concatenate(points_of[f])
+        img = read(drive, f)
+        sd, n = contour_score(edge_map(img), pts)
+        su, _ = contour_score(edge_map(fix(img)), pts)
+        tot_d, tot_u, n_points = tot_d + sd, tot_u + su, n_points + n
+    if n_points == 0:
+        return 0.0, 0.0, 0
+    return tot_d / n_points, tot_u / n_points, n_points
+
+
+def decide(drive: Drive, mode: str, *, sample: int = SAMPLE_FRAMES) -> UndistortDecision:
+    """Whether frames of ``drive`` are undistorted, for ``mode`` in auto/on/off.
+
+    ``on`` needs the intrinsics (ConfigError otherwise). ``auto`` without intrinsics or with zero
+    coefficients uses the frames as decoded (undistortion would be the identity). Otherwise it
+    scores a sample of frames; when the scores are within ``MARGIN`` of each other or too few
+    contour points fall on the sample, it says so and uses the frames as decoded, except a raw
+    video, which the toolkit always undistorts.
+    """
+    if mode not in UNDISTORT_MODES:
+        raise ConfigError(f"undistort must be one of {', '.join(UNDISTORT_MODES)}, not {mode!r}")
+    if mode == "off":
+        return UndistortDecision(mode, False, True, "off: frames used as decoded")
+    if mode == "on":
+        if drive.intrinsics is None:
+            raise ConfigError(f"{drive.name}: --undistort on needs camera1_intrinsic_calibration.dat")
+        return UndistortDecision(mode, True, True, "on: every frame undistorted")
+    if drive.intrinsics is None:
+        return UndistortDecision(mode, False, False, "no intrinsics file: frames used as decoded")
+    if not has_distortion(drive.intrinsics):
+        return UndistortDecision(
+            mode, False, False, "distortion coefficients are all 0: frames used as decoded"
+        )
+    from lcprep.prevention.video import read_frame
+
+    frames = sample_frames(drive, sample)
+    sd, su, n = score_drive(drive, frames, read_frame) if frames else (0.0, 0.0, 0)
+    raw = drive.files.video_kind == "raw"
+    fallback = (True, "raw video: undistorted, as the toolkit does") if raw else (
+        False, "frames used as decoded")
+    scores = dict(score_decoded=round(sd, 6), score_undistorted=round(su, 6), frames=tuple(frames), points=n)
+    if n < MIN_POINTS:
+        return UndistortDecision(
+            mode, fallback[0], False,
+            f"cannot tell: {n} contour points on {len(frames)} sampled frames (< {MIN_POINTS}); "
+            + fallback[1], **scores)
+    rel = (su - sd) / max(su, sd, 1e-9)
+    if abs(rel) < MARGIN:
+        return UndistortDecision(
+            mode, fallback[0], False,
+            f"cannot tell: scores within {abs(rel):.1%} (< {MARGIN:.0%}); " + fallback[1], **scores)
+    if su > sd:
+        return UndistortDecision(
+            mode, True, True, f"contours fit the undistorted frames better (+{rel:.1%})", **scores)
+    return UndistortDecision(
+        mode, False, True, f"contours fit the frames as decoded better (+{-rel:.1%}): already undistorted",
+        **scores)
+
+
+def format_decision(d: dict) -> str:
+    """One line for ``lcprep info`` and the build summary, from ``UndistortDecision.to_dict()``."""
+    applied = "undistorted" if d["apply"] else "as decoded"
+    scores = ""
+    if d.get("score_decoded") is not None:
+        scores = (f" (edge score as decoded {d['score_decoded']:.3f}, undistorted "
+                  f"{d['score_undistorted']:.3f}, {d['points']} points on {len(d['frames'])} frames)")
+    return f"{d['mode']}: {applied}; {d['reason']}{scores}"
