@@ -32,7 +32,8 @@ from lcprep.prevention.model import (
     Track,
 )
 from lcprep.prevention.tracks import build_tracks
-from lcprep.prevention.undistort import UNDISTORT_MODES, UndistortDecision, decide as decide_undistort
+from lcprep.prevention.undistort import UNDISTORT_MODES, UndistortDecision
+from lcprep.prevention.undistort import decide as decide_undistort
 from lcprep.prevention.video import VideoInfo, iter_frames, probe_video, read_frame
 
 __all__ = [

@@ -104,7 +104,7 @@ def sample_frames(drive: Drive, n: int = SAMPLE_FRAMES) -> list[int]:
     for track in drive.tracks.values():
         for f, c in zip(track.frames.tolist(), track.contours, strict=True):
             v = f + drive.frame_offset
-            if 0 <= v and (drive.n_frames <= 0 or v < drive.n_frames):
+            if v >= 0 and (drive.n_frames <= 0 or v < drive.n_frames):
                 count[f] = count.get(f, 0) + len(c)
     frames = sorted(count)
     if not frames:
