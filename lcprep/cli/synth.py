@@ -32,10 +32,22 @@ from lcprep.prevention.model import LLC_TYPE, RLC_TYPE
               help="Share of trucks (category 8) among vehicles.")
 @click.option("--distractors", type=click.FloatRange(0.0, 1.0), default=0.3, show_default=True,
               help="Share of vehicles that blink once while keeping their lane.")
+@click.option("--mp4", "mp4", type=click.Choice(("undistorted", "distorted")), default="undistorted",
+              show_default=True,
+              help="What the mp4 shows: the ideal image the labels live in, or the camera's image "
+                   "through the lens (as the raw video always does).")
+@click.option("--no-distortion", is_flag=True,
+              help="A pinhole camera: zero distortion coefficients (raw and mp4 then agree).")
+@click.option("--no-texture", is_flag=True,
+              help="Flat-shaded road, verges and rails (no texture moving with the ego).")
+@click.option("--odd-rows", is_flag=True,
+              help="Add label rows outside the documented values: an event of type 7, one with "
+                   "blinker 2, detections repeated under id 0 and under a negative id.")
 @click.option("--overwrite", is_flag=True, help="Replace drives that already exist under OUT.")
 @click.option("--quiet", is_flag=True, help="No progress bar and no summary.")
 def command(out: str, records: int, drives: int, frames: int, seed: int, raw: bool,
             vehicles: float, lc_rate: float, lanes: int, trucks: float, distractors: float,
+            mp4: str, no_distortion: bool, no_texture: bool, odd_rows: bool,
             overwrite: bool, quiet: bool) -> None:
     """Write synthetic PREVENTION drives under OUT in the dataset's web layout
     (RECORDr/DRIVEd/video_camera1.mp4 + processed_data/detection_camera1/*.txt), with
@@ -50,8 +62,11 @@ def command(out: str, records: int, drives: int, frames: int, seed: int, raw: bo
     """
     from lcprep.synth import SynthConfig, generate
 
+    extra = {"distortion": (0.0,) * 5} if no_distortion else {}
     cfg = SynthConfig(frames=frames, vehicles=vehicles, lc_rate=lc_rate, lanes=lanes,
-                      truck_share=trucks, distractor_prob=distractors)
+                      truck_share=trucks, distractor_prob=distractors,
+                      mp4_distorted=mp4 == "distorted", texture=not no_texture, odd_rows=odd_rows,
+                      **extra)
     result = generate(out, records=records, drives=drives, frames=frames, seed=seed, raw=raw,
                       config=cfg, overwrite=overwrite, progress=not quiet)
     if quiet:

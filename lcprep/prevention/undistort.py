@@ -21,11 +21,14 @@ from lcprep.errors import ConfigError
 from lcprep.prevention.model import Drive, Intrinsics
 
 UNDISTORT_MODES = ("auto", "on", "off")
-SAMPLE_FRAMES = 12  # frames scored per drive by ``auto``
-MIN_POINTS = 150  # contour points in the sample below which ``auto`` cannot tell
+SAMPLE_FRAMES = 16  # frames scored per drive by ``auto``
+# Only contour points that the lens moves by at least this much (px) tell the two apart; near the
+# principal point both geometries coincide and those points would only dilute the score.
+MIN_SHIFT = 3.0
+MIN_POINTS = 60  # such points in the sample below which ``auto`` cannot tell
 # Relative score difference below which the two are taken as indistinguishable. Measured on
-# synthetic drives: a distorted frame scores 15-40 % apart; without distortion they are identical.
-MARGIN = 0.03
+# synthetic drives (benchmarks/bench_undistort.py): the right geometry wins by 30-90 %.
+MARGIN = 0.10
 
 
 @dataclass(frozen=True)
@@ -97,15 +100,45 @@ def contour_score(edges: np.ndarray, points: np.ndarray) -> tuple[float, int]:
     return float(edges[p[:, 1], p[:, 0]].sum(dtype=np.float64)), int(p.shape[0])
 
 
-def sample_frames(drive: Drive, n: int = SAMPLE_FRAMES) -> list[int]:
-    """Up to ``n`` label frames spread over the drive, each the frame with the most contour
-    points in its stretch (deterministic)."""
-    count: dict[int, int] = {}
+def distort_points(intrinsics: Intrinsics, points: np.ndarray) -> np.ndarray:
+    """Where the lens puts ideal pixels (N, 2): OpenCV's forward model, the one that
+    ``initUndistortRectifyMap`` evaluates."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    i = intrinsics
+    y = (p[:, 1] - i.cy) / i.fy
+    x = (p[:, 0] - i.cx - i.sk * y) / i.fx
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (i.k1 + r2 * (i.k2 + r2 * i.k3))
+    xd = x * radial + 2.0 * i.p1 * x * y + i.p2 * (r2 + 2.0 * x * x)
+    yd = y * radial + i.p1 * (r2 + 2.0 * y * y) + 2.0 * i.p2 * x * y
+    return np.column_stack([i.cx + i.fx * xd + i.sk * yd, i.cy + i.fy * yd])
+
+
+def telling_points(intrinsics: Intrinsics | None, points: np.ndarray) -> np.ndarray:
+    """The contour points the lens moves by at least MIN_SHIFT pixels (all without intrinsics)."""
+    p = np.asarray(points).reshape(-1, 2)
+    if intrinsics is None:
+        return p
+    shift = np.hypot(*(distort_points(intrinsics, p) - p).T)
+    return p[shift >= MIN_SHIFT]
+
+
+def _frame_points(drive: Drive) -> dict[int, list[np.ndarray]]:
+    """Label frame (inside the video) -> contours of kept tracks on it."""
+    out: dict[int, list[np.ndarray]] = {}
     for track in drive.tracks.values():
         for f, c in zip(track.frames.tolist(), track.contours, strict=True):
             v = f + drive.frame_offset
-            if v >= 0 and (drive.n_frames <= 0 or v < drive.n_frames):
-                count[f] = count.get(f, 0) + len(c)
+            if len(c) and v >= 0 and (drive.n_frames <= 0 or v < drive.n_frames):
+                out.setdefault(f, []).append(c)
+    return out
+
+
+def sample_frames(drive: Drive, n: int = SAMPLE_FRAMES) -> list[int]:
+    """Up to ``n`` label frames spread over the drive, each the frame with the most telling
+    contour points in its stretch (deterministic)."""
+    count = {f: len(telling_points(drive.intrinsics, np.concatenate(cs)))
+             for f, cs in _frame_points(drive).items()}
     frames = sorted(count)
     if not frames:
         return []
@@ -116,19 +149,18 @@ def sample_frames(drive: Drive, n: int = SAMPLE_FRAMES) -> list[int]:
 def score_drive(
     drive: Drive, frames: list[int], read: Callable[[Drive, int], np.ndarray]
 ) -> tuple[float, float, int]:
-    """(score as decoded, score undistorted, points scored) over ``frames``."""
+    """(score as decoded, score undistorted, points scored) over ``frames``: the mean relative
+    edge strength under the telling contour points."""
     fix = drive_undistorter(drive)
-    points_of: dict[int, list[np.ndarray]] = {f: [] for f in frames}
-    for track in drive.tracks.values():
-        for f, c in zip(track.frames.tolist(), track.contours, strict=True):
-            if f in points_of and len(c):
-                points_of[f].append(c)
+    points_of = _frame_points(drive)
     tot_d = tot_u = 0.0
     n_points = 0
     for f in frames:
-        if not points_of[f]:
+        if f not in points_of:
             continue
-        pts = np.concatenate(points_of[f])
+        pts = telling_points(drive.intrinsics, np.concatenate(points_of[f]))
+        if not len(pts):
+            continue
         img = read(drive, f)
         sd, n = contour_score(edge_map(img), pts)
         su, _ = contour_score(edge_map(fix(img)), pts)
@@ -172,7 +204,8 @@ def decide(drive: Drive, mode: str, *, sample: int = SAMPLE_FRAMES) -> Undistort
     if n < MIN_POINTS:
         return UndistortDecision(
             mode, fallback[0], False,
-            f"cannot tell: {n} contour points on {len(frames)} sampled frames (< {MIN_POINTS}); "
+            f"cannot tell: {n} contour points the lens moves by >= {MIN_SHIFT:g} px on "
+            f"{len(frames)} sampled frames (< {MIN_POINTS}); "
             + fallback[1], **scores)
     rel = (su - sd) / max(su, sd, 1e-9)
     if abs(rel) < MARGIN:

@@ -78,28 +78,63 @@ def _provenance(scn: Scenario, raw: bool) -> str:
     return json.dumps(doc, indent=2, sort_keys=True) + "\n"
 
 
+def odd_rows(scn: Scenario, truth: Truth) -> tuple[list[LaneChange], list[tuple[int, int, int, int]]]:
+    """Label rows outside the documented values, as real files may hold them (``odd_rows``).
+
+    Events (on a long track without a lane change, inside its frames): one of type 7 and one
+    right lane change with blinker 2. Detections: a repeat of a detection under id 0 and one under
+    the negated id, written after the original (whose line then wins). None of them changes a
+    track; the reader counts each.
+    """
+    busy = {e.id_d for e in truth.events}
+    calm = [t for tid, t in truth.tracks.items() if tid not in busy and len(t) >= 12]
+    if not calm:
+        return [], []
+    t = max(calm, key=lambda t: (len(t), -t.track_id))
+    f = t.frames.tolist()
+    n = len(f)
+    events = [
+        LaneChange(-1, t.track_id, 7, f[1], f[n // 4], f[n // 2], 1),
+        LaneChange(-1, t.track_id, 4, f[n // 2], f[(2 * n) // 3], f[n - 2], 2),
+    ]
+    dets = [(f[2], 0, t.track_id, 2), (f[3], -t.track_id, t.track_id, 3)]
+    return events, dets
+
+
+def file_events(events: list[LaneChange]) -> list[LaneChange]:
+    """Events in file order (by f0, stable), each with its 1-based line."""
+    order = sorted(events, key=lambda e: e.f0)
+    return [replace(e, line=k) for k, e in enumerate(order, start=1)]
+
+
 def _write_drive(stage: Path, scn: Scenario, truth: Truth, raw: bool, progress: bool) -> None:
     w = writers
     layouts = [stage / "processed_data"] + ([stage] if raw else [])
+    odd_dets = odd_rows(scn, truth)[1] if scn.config.odd_rows else []
     for base in layouts:
         det = base / "detection_camera1"
-        w.write_lines(det / "detections_tracked.txt", w.detection_lines(truth.tracks))
+        w.write_lines(det / "detections_tracked.txt", w.detection_lines(truth.tracks, odd_dets))
         w.write_text(det / "lane_changes.txt", w.lane_changes_text(truth.events))
         w.write_text(det / "labels.txt", w.labels_text(truth.labels))
         jitter = seeded_rng(scn.seed, scn.record, scn.drive, 5).integers(0, 800, scn.n_frames)
         start_us = 1_546_300_800_000_000 + scn.record * 10**10 + scn.drive * 10**9
         w.write_text(base / "logs" / "log_camera1.txt",
-                     w.camera_log_text(scn.n_frames, scn.fps, start_us, jitter))
+                     w.camera_log_text(scn.n_frames, scn.fps, start_us, jitter,
+                                       scn.config.cloud_lead + scn.drive))
     w.write_text(stage / "synth.json", _provenance(scn, raw))
 
     cam = scn.camera
     sink = w.VideoSink(stage / "video_camera1.mp4", stage / "video_camera1.raw" if raw else None,
-                       cam.width, cam.height, scn.fps)
+                       cam.width, cam.height, scn.fps, mp4_distorted=scn.config.mp4_distorted)
     renderer = Renderer(scn)
+    lens = raw or scn.config.mp4_distorted  # someone needs the camera's (distorted) image
     try:
         for i in tqdm(range(scn.n_frames), desc=f"r{scn.record}d{scn.drive}", unit="frame",
                       disable=None if progress else True, leave=False):
-            sink.write(renderer.frame(i))
+            if lens:
+                sink.write(*renderer.views(i))
+            else:
+                sink.write(renderer.frame(i))
     except BaseException:
         sink.abort()
         raise
@@ -140,6 +175,8 @@ def generate(
     for r, d, final in targets:
         scn = plan_drive(seed, r, d, cfg)
         truth = detect(scn)
+        if cfg.odd_rows:
+            truth = replace(truth, events=file_events(truth.events + odd_rows(scn, truth)[0]))
         if not truth.tracks:
             raise ConfigError(
                 f"drive RECORD{r}/DRIVE{d} would hold no detected vehicle (an empty "

@@ -2,8 +2,10 @@
 
 World frame (metres): X to the right of the camera, Y up from the road, Z forward. The ego camera
 looks straight ahead with no pitch or roll, so the horizon is the row ``cy`` and a point on the road
-projects with ``v = cy + fy * cam_height / Z``. The video is rendered undistorted, so the written
-intrinsics carry zero distortion (undistorting is then the identity).
+projects with ``v = cy + fy * cam_height / Z``. All geometry (contours, boxes, labels) is in these
+ideal, undistorted pixels, as the dataset's labels are. The lens adds radial and tangential
+distortion (OpenCV's model, coefficients written to the intrinsics): the camera's image, and so
+the raw video, is the ideal picture seen through it (``distort`` / ``distortion_source_maps``).
 """
 
 from __future__ import annotations
@@ -24,6 +26,13 @@ class Camera:
     cx: float = 960.0
     cy: float = 260.0
     mount_height: float = 1.65  # metres above the road
+    # Lens distortion, OpenCV model (k1, k2, p1, p2, k3 in OpenCV's order, written as the dataset
+    # orders them: k1 k2 k3 p1 p2). 0 everywhere: a pinhole camera.
+    k1: float = 0.0
+    k2: float = 0.0
+    k3: float = 0.0
+    p1: float = 0.0
+    p2: float = 0.0
 
     def project(self, x, y, z) -> tuple[np.ndarray, np.ndarray]:
         """World points (any broadcastable shapes, z > 0) to pixel coordinates (u, v)."""
@@ -39,8 +48,45 @@ class Camera:
     def intrinsics(self) -> Intrinsics:
         return Intrinsics(
             width=self.width, height=self.height, fx=self.fx, sk=0.0, cx=self.cx, fy=self.fy,
-            cy=self.cy, k1=0.0, k2=0.0, k3=0.0, p1=0.0, p2=0.0,
+            cy=self.cy, k1=self.k1, k2=self.k2, k3=self.k3, p1=self.p1, p2=self.p2,
         )
+
+    @property
+    def distorted(self) -> bool:
+        return any(c != 0.0 for c in (self.k1, self.k2, self.k3, self.p1, self.p2))
+
+    def distort(self, u, v) -> tuple[np.ndarray, np.ndarray]:
+        """Ideal (undistorted) pixels to where the lens puts them: OpenCV's forward model, the
+        one ``initUndistortRectifyMap`` evaluates (so undistorting inverts it exactly)."""
+        x = (np.asarray(u, dtype=np.float64) - self.cx) / self.fx
+        y = (np.asarray(v, dtype=np.float64) - self.cy) / self.fy
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
+        xd = x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y
+        return self.cx + self.fx * xd, self.cy + self.fy * yd
+
+    def undistort_grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """For every pixel of the camera's (distorted) image, the ideal pixel it shows (float64
+        (H, W) arrays of u and v, at pixel centres' integer coordinates as OpenCV counts them):
+        the forward model inverted by Newton's method to 1e-9 px."""
+        v, u = np.mgrid[0 : self.height, 0 : self.width].astype(np.float64)
+        uu, vv = u.copy(), v.copy()
+        for _ in range(30):
+            du, dv = self.distort(uu, vv)
+            eu, ev = du - u, dv - v
+            if max(float(np.abs(eu).max()), float(np.abs(ev).max())) < 1e-9:
+                break
+            # Jacobian by central differences (0.01 px): the model is smooth.
+            h = 0.01
+            ux, vx = self.distort(uu + h, vv)
+            uy, vy = self.distort(uu, vv + h)
+            a, b = (ux - du) / h, (uy - du) / h
+            c, d = (vx - dv) / h, (vy - dv) / h
+            det = a * d - b * c
+            uu -= (d * eu - b * ev) / det
+            vv -= (a * ev - c * eu) / det
+        return uu, vv
 
 
 @dataclass(frozen=True)

@@ -9,11 +9,16 @@ rear lights and turn indicators.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import math
+
 import cv2
 import numpy as np
 
-from lcprep.synth.geometry import box_corners
+from lcprep.synth.geometry import Camera, box_corners
 from lcprep.synth.scenario import Z_NEAR, Z_RENDER_MAX, Scenario, VehiclePlan, seeded_rng
+from lcprep.synth.texture import SurfaceTexture
 
 SHIFT = 4  # fixed-point bits for sub-pixel polygon vertices
 _SCALE = float(1 << SHIFT)
@@ -210,12 +215,44 @@ def _draw_vehicle(img: np.ndarray, scn: Scenario, v: VehiclePlan, frame: int, x:
     rect("ind_r", AMBER_ON if right_on else AMBER_OFF)
 
 
+@functools.lru_cache(maxsize=2)  # drives of a run share their camera: one inversion
+def _lens(cam: Camera) -> tuple[int, int, tuple[np.ndarray, np.ndarray] | None]:
+    """Margins (x, y) of the ideal canvas that the distorted image needs, and the maps from the
+    camera's pixels into that canvas (None without distortion)."""
+    if not cam.distorted:
+        return 0, 0, None
+    uu, vv = cam.undistort_grid()
+    mx = int(math.ceil(max(0.0, -float(uu.min()), float(uu.max()) - (cam.width - 1)))) + 3
+    my = int(math.ceil(max(0.0, -float(vv.min()), float(vv.max()) - (cam.height - 1)))) + 3
+    return mx, my, ((uu + mx).astype(np.float32), (vv + my).astype(np.float32))
+
+
+def surface_texture(scn: Scenario) -> SurfaceTexture:
+    road = scn.road
+    left = float(road.boundary_x(0)) - 0.8
+    right = float(road.boundary_x(road.n_lanes)) + 2.5
+    return SurfaceTexture(scn.camera, seeded_rng(scn.seed, scn.record, scn.drive, 11),
+                          rails=(left - 0.3, right + 0.3), rail_y=(0.45, 0.8),
+                          road_x=(left, right), amp_road=7.0, amp_verge=14.0, amp_rail=12.0)
+
+
 class Renderer:
-    """Draws frames of one planned drive; construct once, call ``frame(i)`` in any order."""
+    """Draws frames of one planned drive; construct once, call ``frame(i)`` in any order.
+
+    The world is drawn once per frame on an ideal (undistorted) canvas, wider than the image by
+    what the lens pulls in at the borders. ``frame`` is the ideal image, in the labels' geometry;
+    ``camera_frame`` the same picture through the lens (what the camera, and the raw video, sees).
+    """
 
     def __init__(self, scn: Scenario):
         self.scn = scn
-        self.base = background(scn)
+        cam = scn.camera
+        self.mx, self.my, self._lens_maps = _lens(cam)
+        wide = dataclasses.replace(cam, width=cam.width + 2 * self.mx, height=cam.height + 2 * self.my,
+                                   cx=cam.cx + self.mx, cy=cam.cy + self.my)
+        self.rscn = dataclasses.replace(scn, camera=wide)  # the scene as the wide canvas sees it
+        self.base = background(self.rscn)
+        self.texture = surface_texture(self.rscn) if scn.config.texture else None
         frames = np.arange(scn.n_frames)
         self.states = []
         for v in scn.vehicles:
@@ -226,15 +263,42 @@ class Renderer:
             left, right = v.indicators(t, scn.fps)
             self.states.append((v, lo, hi, v.x(t, scn.road), v.z(t, scn.fps), left, right))
 
-    def road_frame(self, i: int) -> np.ndarray:
-        """Frame ``i`` without any vehicle (tests compare against it)."""
+    def _crop(self, img: np.ndarray) -> np.ndarray:
+        cam = self.scn.camera
+        if not (self.mx or self.my):
+            return img
+        return np.ascontiguousarray(img[self.my : self.my + cam.height, self.mx : self.mx + cam.width])
+
+    def _road(self, i: int) -> np.ndarray:
         img = self.base.copy()
-        _draw_road(img, self.scn, i)
+        if self.texture is not None:
+            self.texture.apply(img, self.scn.road.ego_speed * i / self.scn.fps)
+        _draw_road(img, self.rscn, i)
         return img
 
+    def road_frame(self, i: int) -> np.ndarray:
+        """Frame ``i`` without any vehicle (tests compare against it)."""
+        return self._crop(self._road(i))
+
     def frame(self, i: int, exclude: frozenset[int] = frozenset()) -> np.ndarray:
-        """Frame ``i``; vehicles whose index is in ``exclude`` are left out (for tests)."""
-        img = self.road_frame(i)
+        """Frame ``i`` (ideal, undistorted); vehicles whose index is in ``exclude`` are left out."""
+        return self._crop(self._canvas(i, exclude))
+
+    def camera_frame(self, i: int, exclude: frozenset[int] = frozenset()) -> np.ndarray:
+        """Frame ``i`` as the camera sees it, through the lens (the ideal frame without distortion)."""
+        return self.views(i, exclude)[1]
+
+    def views(self, i: int, exclude: frozenset[int] = frozenset()) -> tuple[np.ndarray, np.ndarray]:
+        """(ideal frame, camera frame) of one render."""
+        canvas = self._canvas(i, exclude)
+        ideal = self._crop(canvas)
+        if self._lens_maps is None:
+            return ideal, ideal
+        # Bilinear: the lens blurs a little; cubic would ring on the anti-aliased edges.
+        return ideal, cv2.remap(canvas, *self._lens_maps, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+    def _canvas(self, i: int, exclude: frozenset[int]) -> np.ndarray:
+        img = self._road(i)
         visible = []
         for v, lo, hi, x, z, left, right in self.states:
             if lo <= i <= hi and v.index not in exclude:
@@ -242,8 +306,8 @@ class Renderer:
                 if -v.shape.length < z[k] <= Z_RENDER_MAX:
                     visible.append((z[k], v, x[k], left[k], right[k]))
         for z, v, x, lon, ron in sorted(visible, key=lambda s: (-s[0], s[1].index)):
-            _draw_vehicle(img, self.scn, v, i, float(x), float(z), bool(lon), bool(ron))
+            _draw_vehicle(img, self.rscn, v, i, float(x), float(z), bool(lon), bool(ron))
         return img
 
 
-__all__ = ["Renderer", "background", "lamp_boxes"]
+__all__ = ["Renderer", "background", "lamp_boxes", "surface_texture"]

@@ -39,6 +39,13 @@ class SynthConfig:
     miss_prob: float = 0.02  # per detection: a miss of 1-2 frames starts here
     manual_label_prob: float = 0.5  # event vehicles that also get manual boxes (id_l >= 0)
     preroll: int = 200  # frames of traffic simulated before frame 0
+    # Lens distortion in the dataset's order k1 k2 k3 p1 p2: a mild barrel lens of the kind a
+    # 1920x600 automotive camera has (shifts of 10-90 px toward the image borders).
+    distortion: tuple[float, float, float, float, float] = (-0.14, 0.035, 0.0, 0.0006, -0.0004)
+    mp4_distorted: bool = False  # True: the mp4 shows the camera's (distorted) image, like raw
+    texture: bool = True  # road, verges and rails textured, moving with the ego
+    odd_rows: bool = False  # add label rows outside the documented values (see generate)
+    cloud_lead: int = 3  # LiDAR cloud index = camera frame + lead + drive (never equal)
 
     def validate(self) -> None:
         from lcprep.errors import ConfigError
@@ -51,6 +58,10 @@ class SynthConfig:
             raise ConfigError(f"vehicles (traffic density) must be > 0, got {self.vehicles}")
         if self.lc_rate < 0:
             raise ConfigError(f"lane-change rate must be >= 0, got {self.lc_rate}")
+        if len(self.distortion) != 5:
+            raise ConfigError(f"distortion needs 5 coefficients (k1 k2 k3 p1 p2), got {self.distortion}")
+        if self.cloud_lead < 1:
+            raise ConfigError(f"cloud_lead must be >= 1 (cloud index != frame), got {self.cloud_lead}")
         for name in ("truck_share", "blinker_prob", "distractor_prob", "miss_prob",
                      "manual_label_prob"):
             value = getattr(self, name)
@@ -400,7 +411,8 @@ def plan_drive(seed: int, record: int, drive: int, cfg: SynthConfig) -> Scenario
     rng_lc = seeded_rng(seed, record, drive, 2)
     rng_blink = seeded_rng(seed, record, drive, 3)
 
-    camera = Camera()
+    k1, k2, k3, p1, p2 = (float(c) for c in cfg.distortion)
+    camera = Camera(k1=k1, k2=k2, k3=k3, p1=p1, p2=p2)
     ego_lane = (cfg.lanes - 1) // 2 if cfg.lanes % 2 else int(rng_scene.integers(cfg.lanes // 2 - 1,
                                                                                cfg.lanes // 2 + 1))
     road = Road(n_lanes=cfg.lanes, ego_lane=ego_lane, ego_speed=float(rng_scene.uniform(24, 31)))

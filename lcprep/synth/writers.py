@@ -30,16 +30,22 @@ def lane_changes_text(events: Iterable[LaneChange]) -> str:
     )
 
 
-def detection_lines(tracks: dict[int, Track]) -> Iterator[str]:
-    """``frame id category x0 y0 xf yf conf n x1 y1 ...`` grouped by frame, then by id."""
-    rows = [(int(f), tid, k) for tid, t in tracks.items() for k, f in enumerate(t.frames.tolist())]
+def detection_lines(tracks: dict[int, Track],
+                    extra: Iterable[tuple[int, int, int, int]] = ()) -> Iterator[str]:
+    """``frame id category x0 y0 xf yf conf n x1 y1 ...`` grouped by frame, then by id.
+
+    ``extra``: (frame, written id, track id, k) rows repeating detection k of a track under
+    another id (odd rows: id 0, a negative id), written after that frame's regular rows.
+    """
+    rows = [(int(f), 0, tid, tid, k) for tid, t in tracks.items() for k, f in enumerate(t.frames.tolist())]
+    rows += [(f, 1, written, tid, k) for f, written, tid, k in extra]
     rows.sort()
-    for frame, tid, k in rows:
+    for frame, _, written, tid, k in rows:
         t = tracks[tid]
         x0, y0, x1, y1 = (float(a) for a in t.det_box[k])
         c = t.contours[k]
         head = "%d %d %d %.2f %.2f %.2f %.2f %.4f %d" % (
-            frame, tid, t.category, x0, y0, x1, y1, float(t.conf[k]), len(c))
+            frame, written, t.category, x0, y0, x1, y1, float(t.conf[k]), len(c))
         yield head + "".join(" %d %d" % (int(x), int(y)) for x, y in c.tolist()) + "\n"
 
 
@@ -51,12 +57,15 @@ def labels_text(labels: Iterable[ManualLabel]) -> str:
     )
 
 
-def camera_log_text(n_frames: int, fps: float, t_start_us: int, jitter_us: np.ndarray) -> str:
-    """``cloud frame t_0 t_1`` per frame; microsecond clock, t_1 a few ms after t_0."""
+def camera_log_text(n_frames: int, fps: float, t_start_us: int, jitter_us: np.ndarray,
+                    cloud_lead: int = 0) -> str:
+    """``cloud frame t_0 t_1`` per frame; microsecond clock, t_1 a few ms after t_0. The LiDAR
+    cloud index runs ``cloud_lead`` ahead of the frame, so a reader that swaps the two columns
+    gets visibly wrong frame numbers."""
     lines = []
     for f in range(n_frames):
         t0 = t_start_us + round(f * 1e6 / fps) + int(jitter_us[f])
-        lines.append("%d %d %d %d\n" % (f, f, t0, t0 + 6000 + int(jitter_us[f]) // 3))
+        lines.append("%d %d %d %d\n" % (f + cloud_lead, f, t0, t0 + 6000 + int(jitter_us[f]) // 3))
     return "".join(lines)
 
 
@@ -114,7 +123,9 @@ class VideoSink:
     OpenCV picks the container from the name's extension, so the temp name must end in .mp4, and
     the files commit together when the video is complete."""
 
-    def __init__(self, mp4: Path, raw: Path | None, width: int, height: int, fps: float):
+    def __init__(self, mp4: Path, raw: Path | None, width: int, height: int, fps: float,
+                 mp4_distorted: bool = False):
+        self.mp4_distorted = mp4_distorted
         self.paths = [(mp4.with_name(mp4.stem + ".partial.mp4"), mp4)]
         self.size = (width, height)
         # mp4v (MPEG-4 part 2) is in every OpenCV build; its output is deterministic.
@@ -128,12 +139,16 @@ class VideoSink:
             self.paths.append((tmp, raw))
             self.raw = open(tmp, "wb")  # noqa: SIM115 -- closed by close()/abort()
 
-    def write(self, frame: np.ndarray) -> None:
-        if frame.shape[1::-1] != self.size:
-            raise ValueError(f"frame size {frame.shape[1::-1]} != video size {self.size}")
-        self.writer.write(frame)
+    def write(self, frame: np.ndarray, camera: np.ndarray | None = None) -> None:
+        """``frame``: the ideal (undistorted) image; ``camera``: the same through the lens (the
+        raw video always shows it; the mp4 when ``mp4_distorted``). None: no lens."""
+        camera = frame if camera is None else camera
+        for img in (frame, camera):
+            if img.shape[1::-1] != self.size:
+                raise ValueError(f"frame size {img.shape[1::-1]} != video size {self.size}")
+        self.writer.write(camera if self.mp4_distorted else frame)
         if self.raw is not None:
-            self.raw.write(bayer_bg(frame).tobytes())
+            self.raw.write(bayer_bg(camera).tobytes())
 
     def close(self) -> None:
         self.writer.release()
