@@ -92,10 +92,12 @@ def cut_window(track: Track, first: int, last: int, max_gap: int) -> Cut:
         )
     if hi - lo == last - first and frames[lo] == first and frames[hi] == last:
         # every frame detected (the common case): no interpolation
-        return Cut(np.array(track.box[lo : hi + 1], dtype=np.float32), (), "", "")
+        return Cut(np.array(track.box[lo : hi + 1], dtype=np.float64), (), "", "")
     want = np.arange(first, last + 1, dtype=np.int64)
     box = np.asarray(track.box[lo : hi + 1], dtype=np.float64)
-    boxes = np.stack([np.interp(want, sub, box[:, c]) for c in range(4)], axis=1).astype(np.float32)
+    # float64 all the way to the ROI rounding: through float32, 206.5 became 206.49998 and the
+    # half-up rule gave 206 (11 of ~22,000 frame ROIs of a synthetic build were 1 px off).
+    boxes = np.stack([np.interp(want, sub, box[:, c]) for c in range(4)], axis=1)
     present = np.isin(want, sub)
     interpolated = tuple(int(f) for f in want[~present])
     return Cut(boxes, interpolated, "", "")

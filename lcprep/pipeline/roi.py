@@ -11,6 +11,8 @@ Pixel conventions (also in docs/dataset-format.md):
 * The ROI of scale ``k`` is the integer square of side ``L = max(1, round(k * max(w, h)))`` whose
   left/top edge is ``round(cx - L / 2)`` / ``round(cy - L / 2)``. ``round`` is half-up
   (``floor(v + 0.5)``), never banker's rounding, so the result does not depend on numpy's mode.
+  Boxes are interpolated and rounded in float64 (through float32, 206.5 became 206.49998 and
+  rounded down); tests check ties against exact rational arithmetic at every border.
   When ``L`` and the box extent differ in parity the ROI centre sits half a pixel right/below the
   box centre; that is the closest an integer square can get.
 * ROI boxes are recorded like vehicle boxes, as inclusive pixels ``[X0, Y0, X0 + L - 1, Y0 + L - 1]``;

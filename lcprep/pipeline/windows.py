@@ -29,7 +29,7 @@ class Window:
     tte: int
     first: int
     last: int
-    boxes: np.ndarray  # (horizon, 4) float32 x0 y0 x1 y1
+    boxes: np.ndarray  # (horizon, 4) float64 x0 y0 x1 y1 (interpolated in float64)
     interpolated: tuple[int, ...]  # frames whose box was filled in
     split: str  # "train" or "val"
     event_type: int | None = None
