@@ -49,6 +49,9 @@ class BuildConfig:
     nlc_margin: int = 0  # extra frames kept clear of any event around an NLC window
     max_gap: int = 3  # missing detections filled by box interpolation
     event_types: tuple[int, ...] = (3, 4)  # event types that make positives
+    # A positive window that also holds another lane change of the same vehicle: "keep" (listed in
+    # the sample json's other_events) or "skip" (recorded as other-event-in-window).
+    positives_with_other_events: str = "keep"
     categories: tuple[int, ...] = (3, 4, 6, 8)  # vehicle categories kept
     split_by: str = "track"  # "track" or "drive"
     val_fraction: float = 0.15
@@ -109,6 +112,10 @@ def _plan_problems(config: BuildConfig) -> list[str]:
     if bad:
         problems.append(
             f"--event-types {bad} have no class; only 3 (LLC) and 4 (RLC) make positives"
+        )
+    if config.positives_with_other_events not in ("keep", "skip"):
+        problems.append(
+            f"--positives-with-other-events must be keep or skip, got {config.positives_with_other_events!r}"
         )
     if config.split_by not in SPLIT_BY:
         problems.append(f"--split-by must be one of {SPLIT_BY}, got {config.split_by!r}")

@@ -294,3 +294,42 @@ def test_key_collisions_are_reported_with_the_keys():
     check_unique_keys(["r1d1-v000001-en-f000039", "r1d1-v000001-en-f000059"], "r1d1 TTE 0")
     with pytest.raises(LcprepError, match="r1d1 TTE 0: sample keys collide: r1d1-v000001-en-f000039"):
         check_unique_keys(["r1d1-v000001-en-f000039", "x", "r1d1-v000001-en-f000039"], "r1d1 TTE 0")
+
+
+def test_other_events_in_a_positive_window_are_listed_and_skip_is_a_policy():
+    # Vehicle 7: LLC with fe 280, then RLC starting at 270 (inside the LLC's window at TTE 0).
+    events = [ev(7, 3, 250, 280, 300, 1), ev(7, 4, 270, 310, 330, 2)]
+    drive = make_drive([make_track(7, range(0, 400))], events)
+    plan = plan_drive(drive, replace(CFG, ttes=(0, 20)))
+    by_fe = {w.event_fe: w for w in positives(plan, 0)}
+    assert by_fe[280].other_events == ((4, 270, 310, 330, 1, 2),)  # the RLC overlaps 241..280
+    assert by_fe[310].other_events == ((3, 250, 280, 300, 1, 1),)
+    (early,) = [w for w in positives(plan, 20) if w.event_fe == 280]  # 221..260: RLC not yet
+    assert early.other_events == ()
+    assert all(w.other_events == () for w in plan[0].windows if w.label == NLC)
+    skip = plan_drive(drive, replace(CFG, ttes=(0, 20), positives_with_other_events="skip"))
+    assert {w.event_fe for w in positives(skip, 0)} == set()
+    reasons = {s.key: (s.reason, s.detail) for s in skip[0].skipped if s.reason == "other-event-in-window"}
+    assert len(reasons) == 2
+    assert any("type 4 fe 310 (line 2)" in d for _, d in reasons.values())
+    assert [w.event_fe for w in positives(skip, 20)] == [280]  # TTE 20's LLC window is clean
+    with pytest.raises(ConfigError, match="positives_with_other_events"):
+        plan_drive(drive, replace(CFG, positives_with_other_events="drop"))
+
+
+def test_odd_event_rows_never_make_positives_and_are_named_in_the_skips():
+    odd_type = LaneChange(-1, 7, 9, 250, 280, 300, 1, line=1)
+    odd_blinker = LaneChange(-1, 7, 3, 350, 370, 380, 2, line=2)
+    drive = make_drive([make_track(7, range(0, 500))], [odd_type, odd_blinker])
+    plan = plan_drive(drive, CFG)
+    for tte in (0, 10, 20):
+        assert positives(plan, tte) == []
+        odd = [s for s in plan[tte].skipped if s.reason == "odd-event-row"]
+        assert sorted((s.key, s.label) for s in odd) == [
+            (sample_key(1, 1, 7, 280, 280 - tte), NLC), (sample_key(1, 1, 7, 370, 370 - tte), LLC)]
+        assert {s.detail for s in odd} == {"lane_changes.txt line 1: event type 9 outside 1..6",
+                                           "lane_changes.txt line 2: blinker 2 outside {0, 1}"}
+        # and NLC windows still keep clear of them
+        for w in plan[tte].windows:
+            assert w.last + tte < 250 or w.first > 300
+            assert w.last + tte < 350 or w.first > 380

@@ -81,4 +81,9 @@ def sample_meta(
         },
         "codecs": codecs_record(cfg),
         "jitter": int(w.jitter),
+        "other_events": [
+            {"type": int(t), "type_name": EVENT_TYPES.get(int(t), "unknown"), "f0": int(f0),
+             "fe": int(fe), "ff": int(ff), "blinker": int(blk), "line": int(line)}
+            for t, f0, fe, ff, blk, line in w.other_events
+        ],
     }

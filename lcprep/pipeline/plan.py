@@ -20,6 +20,13 @@ A window needs the vehicle in all its frames: runs of up to ``config.max_gap`` m
 are filled by linear interpolation of the box (``Window.interpolated``); the whole run counts, even
 when only part of it lies inside the window.
 
+Every window lists the other lane-change rows of its vehicle whose ``[f0, ff]`` overlaps it
+(``Window.other_events``; only positives can have any, since NLC windows keep clear of events).
+With ``config.positives_with_other_events = "skip"`` such positives are skipped
+(``other-event-in-window``) instead of kept. Rows outside the documented values (``LaneChange.odd``:
+a type outside 1..6 or a blinker outside {0, 1}) never make a positive; each is recorded once per
+TTE as skipped (``odd-event-row``, naming its line), and still keeps NLC windows away.
+
 Skip reasons: ``event-track-missing`` (event of a vehicle without a track), ``category-excluded``,
 ``before-video-start``, ``past-video-end`` (video frame = label frame + ``drive.frame_offset``,
 checked against ``drive.n_frames``), ``track-too-short`` (the track spans fewer frames than the
@@ -43,6 +50,7 @@ from lcprep.pipeline.windows import Skipped, Window, sample_key
 from lcprep.prevention.model import CLASS_NAMES, NLC, Drive, LaneChange, Track
 
 T = TypeVar("T")
+OTHER_EVENT_POLICIES = ("keep", "skip")  # positives whose window holds another event of the vehicle
 
 
 class TtePlan(NamedTuple):
@@ -166,8 +174,22 @@ def spread(items: Sequence[T], cap: int) -> list[T]:
     return [items[((2 * i + 1) * n) // (2 * cap)] for i in range(cap)]
 
 
+def _others(events: list[LaneChange], track_id: int, first: int, last: int,
+            own: LaneChange | None) -> tuple[tuple[int, int, int, int, int, int], ...]:
+    """Events of ``track_id`` other than ``own`` whose [f0, ff] span overlaps first..last."""
+    out = []
+    for e in events:
+        if e.id_d != track_id or e is own:
+            continue
+        lo, hi = min(e.f0, e.fe, e.ff), max(e.f0, e.fe, e.ff)
+        if lo <= last and first <= hi:
+            out.append((e.type, e.f0, e.fe, e.ff, e.blinker, e.line))
+    return tuple(sorted(out, key=lambda o: (o[5], o[2])))
+
+
 def _window(drive: Drive, track: Track, cut: Cut, key: str, label: int, tte: int, first: int,
-            last: int, split: str, ev: LaneChange | None, jitter: int) -> Window:
+            last: int, split: str, ev: LaneChange | None, jitter: int,
+            others: tuple = ()) -> Window:
     return Window(
         key=key,
         drive=drive.name,
@@ -186,6 +208,7 @@ def _window(drive: Drive, track: Track, cut: Cut, key: str, label: int, tte: int
         event_ff=None if ev is None else ev.ff,
         blinker=None if ev is None else ev.blinker,
         jitter=jitter,
+        other_events=others,
     )
 
 
@@ -194,6 +217,13 @@ def _positives(drive: Drive, config: BuildConfig, events: list[LaneChange], tte:
     skipped: list[Skipped] = []
     rec, drv = drive.files.record, drive.files.drive
     for ev in events:
+        if ev.odd:
+            # Kept, counted and named, never a positive (the toolkit reads it as "unknown").
+            last = ev.fe - tte
+            skipped.append(Skipped(sample_key(rec, drv, ev.id_d, ev.fe, last), drive.name, ev.id_d,
+                                   POSITIVE_TYPES.get(ev.type, NLC), tte, last, "odd-event-row",
+                                   f"lane_changes.txt line {ev.line}: {ev.odd}"))
+            continue
         if ev.type not in config.event_types:
             continue
         label = POSITIVE_TYPES[ev.type]
@@ -211,8 +241,14 @@ def _positives(drive: Drive, config: BuildConfig, events: list[LaneChange], tte:
             if cut.boxes is None:
                 skipped.append(Skipped(key, drive.name, ev.id_d, label, tte, last, cut.reason, cut.detail))
                 continue
+            others = _others(events, ev.id_d, first, last, ev)
+            if others and config.positives_with_other_events == "skip":
+                shown = ", ".join(f"type {o[0]} fe {o[2]} (line {o[5]})" for o in others)
+                skipped.append(Skipped(key, drive.name, ev.id_d, label, tte, last,
+                                       "other-event-in-window", f"frames {first}..{last} also hold {shown}"))
+                continue
             windows.append(
-                _window(drive, track, cut, key, label, tte, first, last, split_of(ev.id_d), ev, j)
+                _window(drive, track, cut, key, label, tte, first, last, split_of(ev.id_d), ev, j, others)
             )
     return windows, skipped
 

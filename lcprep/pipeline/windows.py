@@ -38,6 +38,9 @@ class Window:
     event_ff: int | None = None
     blinker: int | None = None
     jitter: int = 0  # frames this window ends before fe - tte
+    # Other lane-change rows of the same vehicle whose [f0, ff] overlaps the window, as
+    # (type, f0, fe, ff, blinker, line) in file order: positives can hold a second manoeuvre.
+    other_events: tuple[tuple[int, int, int, int, int, int], ...] = ()
 
     @property
     def frames(self) -> range:
