@@ -19,7 +19,7 @@ import platform
 import cv2
 import numpy as np
 
-from lcprep.roi import crop, square_roi
+from lcprep.pipeline.roi import crop, square_roi
 from lcprep.synth import SynthConfig
 from lcprep.synth.detect import detect
 from lcprep.synth.render import Renderer, lamp_boxes
