@@ -76,6 +76,7 @@ class BuildReport:
     seconds: float = 0.0
     datasets: list[DatasetReport] = field(default_factory=list)
     pushed: Any = None  # lcprep.io.share.TransferReport of a build staged locally, then pushed
+    undistort: dict[str, dict[str, Any]] = field(default_factory=dict)  # drive -> decision
 
     def records(self) -> list[dict[str, Any]]:
         from lcprep.stats import dataset_record
@@ -112,6 +113,21 @@ class BuildReport:
 class Source:
     drive: Drive
     root: str  # the SRC argument it was found under (input paths are recorded relative to it)
+    undistort: Any = None  # lcprep.prevention.UndistortDecision of the drive's frames
+
+    def record(self) -> dict[str, Any]:
+        """The drive's entry in build.json's and the manifests' ``inputs``."""
+        return mf.input_record(self.drive.files, self.root, facts=drive_facts(self.drive, self.undistort))
+
+
+def drive_facts(drive: Drive, undistort: Any) -> dict[str, Any]:
+    """What the reader decided about a drive's odd parts, recorded with its files."""
+    return {
+        "undistort": None if undistort is None else undistort.to_dict(),
+        "ids": {"negative_rows": drive.negative_id_rows, "zero_rows": drive.zero_id_rows},
+        "odd_event_rows": sum(1 for e in drive.events if e.odd),
+        "partial_frame_bytes": drive.partial_frame_bytes,
+    }
 
 
 def load_drives(
@@ -137,12 +153,14 @@ def load_drives(
             try:
                 drive = prevention.open_drive(files, frame_offset=config.frame_offset)
                 check_drive(drive)
+                # Decided once per drive, before any unit: every chunk then cuts the same pixels.
+                decision = prevention.decide_undistort(drive, config.undistort)
             except LcprepError as exc:
                 if failed is None:
                     raise
                 failed.append((files, str(src), str(exc)))
                 continue
-            found.append(Source(drive, str(src)))
+            found.append(Source(drive, str(src), decision))
     found.sort(key=lambda s: (s.drive.files.record, s.drive.files.drive, s.drive.name))
     return found
 
@@ -164,7 +182,7 @@ def drive_warnings(sources: Sequence[Source]) -> list[str]:
 
 
 def input_records(sources: Sequence[Source]) -> list[dict[str, Any]]:
-    return [mf.input_record(s.drive.files, s.root) for s in sources]
+    return [s.record() for s in sources]
 
 
 def _check_out_target(out: Path) -> None:
@@ -319,9 +337,10 @@ def _build(
         return report
 
     # Every drive found is an input, a dropped one too: a rerun compares the very same list.
-    every = [(s.drive.files, s.root) for s in drives] + [(files, root) for files, root, _ in load_failed]
+    every = [(s.drive.files, s.record()) for s in drives] + [
+        (files, mf.input_record(files, root)) for files, root, _ in load_failed]
     every.sort(key=lambda fr: (fr[0].record, fr[0].drive, fr[0].name))
-    inputs = [mf.input_record(files, root) for files, root in every]
+    inputs = [rec for _, rec in every]
     failed_inputs = {files.name: error for files, _, error in load_failed}
     lock.acquire()  # a second build into this OUT is refused here, naming this one
     state, complete = claim(
@@ -474,6 +493,9 @@ def format_summary(report: BuildReport) -> str:
         head = f"{report.out} already holds this build; nothing to do"
     lines = [head, format_table(report.records())]
     lines += [f"warning: {w}" for w in report.dataset_warnings()]
+    from lcprep.prevention.undistort import format_decision
+
+    lines += [f"undistort {name}: {format_decision(d)}" for name, d in sorted(report.undistort.items())]
     lines.append(
         f"units: {report.units} ({report.units_resumed} kept from an earlier run); "
         f"frames decoded: {report.frames_decoded}; crops: {report.crops}; flow fields: {report.flows}; "

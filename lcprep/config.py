@@ -57,6 +57,9 @@ class BuildConfig:
     val_fraction: float = 0.15
     seed: int = 0
     frame_offset: int = 0  # video frame = label frame + offset
+    # Lens undistortion of the frames before cropping: "auto" decides per drive from the data
+    # (raw video: undistorted, as the toolkit does), "on" always, "off" never.
+    undistort: str = "auto"
     rgb_codec: str = "jpg"
     flow_codec: str = "png"  # by measurement: docs/performance.md "Build: codecs"
     jpeg_quality: int = 90

@@ -90,6 +90,8 @@ Examples:
 @click.option("--val-fraction", type=click.FloatRange(0.0, 1.0), default=_D.val_fraction, show_default=True, help="Fraction of groups in val.")
 @click.option("--seed", type=click.IntRange(min=0), default=_D.seed, show_default=True, help="Seed of the split and the shard order.")
 @click.option("--frame-offset", type=click.IntRange(-100_000, 100_000), default=_D.frame_offset, show_default=True, help="Video frame = label frame + offset.")
+@click.option("--undistort", type=click.Choice(["auto", "on", "off"]), default=_D.undistort, show_default=True, help="Lens undistortion before cropping: auto decides per drive (contours against edges of sampled frames; raw video is undistorted).")
+@click.option("--positives-with-other-events", type=click.Choice(["keep", "skip"]), default=_D.positives_with_other_events, show_default=True, help="A positive window holding another lane change of the vehicle: keep it (listed in other_events) or skip it.")
 @click.option("--rgb-codec", type=click.Choice(["jpg", "png", "npy"]), default=_D.rgb_codec, show_default=True, help="RGB member codec (jpg is lossy).")
 @click.option("--flow-codec", type=click.Choice(["npy", "png"]), default=_D.flow_codec, show_default=True, help="Flow member codec.")
 @click.option("--jpeg-quality", type=click.IntRange(1, 100), default=_D.jpeg_quality, show_default=True, help="JPEG quality of rgb.jpg.")

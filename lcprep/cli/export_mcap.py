@@ -45,14 +45,17 @@ def _keys(values: tuple[str, ...]) -> list[str]:
               help="Drive: log times from the frame index at 10 Hz, or the camera log's t_0.")
 @click.option("--frame-offset", type=click.IntRange(-100_000, 100_000), default=0, show_default=True,
               help="Drive: video frame = label frame + offset.")
+@click.option("--undistort", type=click.Choice(["auto", "on", "off"]), default="auto",
+              show_default=True,
+              help="Drive: lens undistortion of the frames (auto decides from the data, as build).")
 @click.option("--keys", multiple=True, help="Dataset: sample keys (repeat, or comma-separated).")
 @click.option("--limit", type=click.IntRange(min=1), help="Dataset: the first N samples (in key order).")
 @click.option("--class", "class_name", help="Dataset: only samples of this class (NLC/LLC/RLC).")
 @click.option("--flow-scale", type=click.FloatRange(min=0.0, min_open=True), default=DEFAULT_MAX_MAGNITUDE, show_default=True,
               help="Dataset: flow magnitude (px/frame) shown at full brightness, for every frame.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def command(source: Path, out: Path, start, end, roi, clock, frame_offset, keys, limit, class_name,
-            flow_scale, quiet) -> None:
+def command(source: Path, out: Path, start, end, roi, clock, frame_offset, undistort, keys, limit,
+            class_name, flow_scale, quiet) -> None:
     """Write SOURCE (a drive folder, a dataset folder or a build root) as an MCAP file.
 
     A drive gives /camera/image, /camera/annotations (contours, boxes, ROI squares, track ids,
@@ -63,7 +66,8 @@ def command(source: Path, out: Path, start, end, roi, clock, frame_offset, keys,
 
     keys_list = _keys(keys)
     if is_dataset_path(source):
-        drive_opts = {"--start": start, "--end": end, "--frame-offset": frame_offset or None}
+        drive_opts = {"--start": start, "--end": end, "--frame-offset": frame_offset or None,
+                      "--undistort": None if undistort == "auto" else undistort}
         given = [k for k, v in drive_opts.items() if v is not None]
         if given:
             raise ConfigError(f"{', '.join(given)} apply to drives; {source} is a dataset")
@@ -80,11 +84,15 @@ def command(source: Path, out: Path, start, end, roi, clock, frame_offset, keys,
         raise ConfigError(f"--keys/--limit/--class apply to datasets; {source} is not one "
                           "(no manifest.json or build.json)")
     from lcprep.mcap.drive import export_drive
-    from lcprep.prevention import open_drive
+    from lcprep.prevention import decide_undistort, open_drive
+    from lcprep.prevention.undistort import format_decision
 
     drive = open_drive(source, frame_offset=frame_offset)
+    decision = decide_undistort(drive, undistort)
+    if not quiet:
+        click.echo(f"undistort {drive.name}: {format_decision(decision.to_dict())}", err=True)
     res = export_drive(drive, out, start=start, end=end, roi_scale=parse_scale(roi), clock=clock,
-                       progress=not quiet)
+                       progress=not quiet, undistort=decision.apply)
     bad = f", {len(res.unreadable)} unreadable frames skipped" if res.unreadable else ""
     click.echo(f"wrote {out}: {drive.name} frames {res.first}..{res.last}, {res.images} images, "
                f"{res.events} event marks{bad} ({out.stat().st_size / 1e6:.1f} MB)")

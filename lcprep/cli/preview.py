@@ -26,11 +26,15 @@ Examples:
 @click.option("--roi", "roi", default="x3", show_default=True, help="Drive: ROI scale drawn.")
 @click.option("--frame-offset", type=click.IntRange(-100_000, 100_000), default=0, show_default=True,
               help="Drive: video frame = label frame + offset.")
+@click.option("--undistort", type=click.Choice(["auto", "on", "off"]), default="auto",
+              show_default=True,
+              help="Drive: lens undistortion of the frames (auto decides from the data, as build).")
 @click.option("--columns", type=click.IntRange(min=1), default=10, show_default=True, help="Sample: tiles per row.")
 @click.option("--tile", type=click.IntRange(min=8), help="Sample: tile side in pixels (default: the stored size).")
 @click.option("--flow-scale", type=click.FloatRange(min=0.0, min_open=True), default=DEFAULT_MAX_MAGNITUDE, show_default=True,
               help="Sample: flow magnitude (px/frame) shown at full brightness.")
-def command(source: Path, key, out: Path, frame, roi, frame_offset, columns, tile, flow_scale) -> None:
+def command(source: Path, key, out: Path, frame, roi, frame_offset, undistort, columns, tile,
+            flow_scale) -> None:
     """Draw KEY of the dataset SOURCE (RGB frames over their flow, with a header), or, when SOURCE
     is a drive, its frame --frame with every vehicle's contour, box, ROI square and id."""
     from lcprep.mcap.dataset import is_dataset_path
@@ -60,11 +64,14 @@ def command(source: Path, key, out: Path, frame, roi, frame_offset, columns, til
         raise ConfigError("give --frame F to preview a drive frame")
     from lcprep.cli.export_mcap import parse_scale
     from lcprep.mcap.drive import resolve_range
-    from lcprep.prevention import open_drive, read_frame
+    from lcprep.prevention import decide_undistort, open_drive, read_frame
     from lcprep.preview import drive_frame_image
 
     drive = open_drive(source, frame_offset=frame_offset)
     resolve_range(drive, frame, frame)  # a clear error for a frame outside the video
-    img = drive_frame_image(drive, frame, read_frame(drive, frame), parse_scale(roi))
+    decision = decide_undistort(drive, undistort)
+    img = drive_frame_image(drive, frame, read_frame(drive, frame, undistort=decision.apply),
+                            parse_scale(roi))
     write_png(out, img)
-    click.echo(f"wrote {out}: {drive.name} frame {frame} ({img.shape[1]}x{img.shape[0]})")
+    state = "undistorted" if decision.apply else "as decoded"
+    click.echo(f"wrote {out}: {drive.name} frame {frame} ({img.shape[1]}x{img.shape[0]}, {state})")

@@ -157,8 +157,11 @@ def _recorded_path(path: Path, root: str | Path | None) -> str:
     return Path(path).as_posix()
 
 
-def input_record(files: DriveFiles, root: str | Path | None = None) -> dict[str, Any]:
-    """``{"drive": name, "files": {role: {"path", "bytes", "sha256"}}}`` for one drive's present files.
+def input_record(
+    files: DriveFiles, root: str | Path | None = None, facts: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """``{"drive": name, "files": {role: {"path", "bytes", "sha256"}}}`` for one drive's present files,
+    plus ``facts`` (the build's undistortion decision, counts of odd rows and ids <= 0) when given.
 
     ``root`` is the SRC folder the drive was found under; paths inside it are recorded relative to it.
     """
@@ -168,7 +171,10 @@ def input_record(files: DriveFiles, root: str | Path | None = None) -> dict[str,
         if path is None:
             continue
         out[role] = {"path": _recorded_path(Path(path), root), **file_fingerprint(path)}
-    return {"drive": files.name, "files": out}
+    record: dict[str, Any] = {"drive": files.name, "files": out}
+    if facts:
+        record.update(facts)
+    return record
 
 
 def flow_record(config: BuildConfig) -> dict[str, Any]:

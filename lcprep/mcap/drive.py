@@ -136,11 +136,13 @@ def export_drive(
     frames: FrameSource | None = None,
     progress: bool = False,
     extra: FrameExtra | None = None,
+    undistort: bool = False,
 ) -> DriveExport:
     """Write ``out_path`` (atomically) for label frames ``start..end`` inclusive.
 
     ``frames`` replaces the video decoder (pairs of label frame, BGR image or None); by default
-    ``lcprep.prevention.iter_frames`` decodes the drive once, sequentially. ``extra`` is called at
+    ``lcprep.prevention.iter_frames`` decodes the drive once, sequentially (``undistort``: each
+    frame undistorted as the toolkit does, so the contours sit on the picture). ``extra`` is called at
     every frame of the range, after that frame's messages.
     """
     span = resolve_range(drive, start, end)
@@ -150,7 +152,7 @@ def export_drive(
     if frames is None:
         from lcprep.prevention import iter_frames
 
-        frames = iter_frames(drive, span.start, span.stop)
+        frames = iter_frames(drive, span.start, span.stop, undistort=undistort)
     result = DriveExport(Path(out_path), drive.name, span.start, span.stop - 1, 0, clock=clk.description)
     with McapFile(out_path) as out:
         out.metadata("lcprep.drive", {
@@ -161,6 +163,7 @@ def export_drive(
             "frame_offset": str(drive.frame_offset), "first_frame": str(span.start),
             "last_frame": str(span.stop - 1), "roi_scale": str(roi_scale), "clock": clk.description,
             "coordinates": "pixels, origin at the top-left corner of the top-left pixel",
+            "undistorted": str(bool(undistort)).lower(),
         })
         bar = tqdm(total=len(span), desc=f"export {drive.name}", unit="frame", file=sys.stderr,
                    disable=None if progress else True)

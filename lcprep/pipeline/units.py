@@ -50,6 +50,7 @@ class UnitSpec:
     event_ids: tuple[tuple[int, int, int, int], ...]  # (track, fe, type, id_l) for the sample json
     units_dir: str
     video_fetch: Any = None  # lcprep.io.inputs.RemoteFile when the drive was read from a URL
+    undistort: bool = False  # frames undistorted before cropping (the build's per-drive decision)
 
 
 @dataclass
@@ -102,6 +103,8 @@ def make_units(
     config: BuildConfig,
     units_dir: str | Path,
     chunk_frames: int = DEFAULT_CHUNK_FRAMES,
+    *,
+    undistort: bool = False,
 ) -> list[UnitSpec]:
     """Cut one drive's windows (all TTEs) into units by the chunk their last frame falls in."""
     if chunk_frames < 1:
@@ -124,6 +127,7 @@ def make_units(
                 config=config,
                 event_ids=events,
                 units_dir=str(units_dir),
+                undistort=undistort,
             )
         )
     return units
@@ -132,7 +136,8 @@ def make_units(
 def _frames(spec: UnitSpec) -> Iterator[tuple[int, Any]]:
     # Imported here so that a unit spec names no reader state; the reader seeks once to start.
     prevention = importlib.import_module("lcprep.prevention")
-    return prevention.iter_frames(spec.drive, spec.start, spec.stop)
+    # Undistortion maps are built once per drive and process (cached by the reader).
+    return prevention.iter_frames(spec.drive, spec.start, spec.stop, undistort=spec.undistort)
 
 
 def unit_paths(units_dir: str | Path, unit_id: str) -> tuple[Path, Path]:
