@@ -63,6 +63,7 @@ class BuildConfig:
     rgb_codec: str = "jpg"
     flow_codec: str = "png"  # by measurement: docs/performance.md "Build: codecs"
     jpeg_quality: int = 90
+    jpeg_sampling: str = "444"  # rgb.jpg chroma: "444" (by measurement: performance.md) or "420"
     shard_max_samples: int = 256
     shard_max_bytes: int = 256 * 1024 * 1024
     min_shards: int = 8  # per split when there are enough samples: enough for 8 readers

@@ -9,8 +9,8 @@ from fractions import Fraction
 import numpy as np
 
 from lcprep.pipeline.plan import cut_window
-from lcprep.prevention.model import Track
 from lcprep.pipeline.roi import square_roi, square_rois
+from lcprep.prevention.model import Track
 
 W, H = 1920, 600
 

@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from lcprep.prevention import decide_undistort, iter_frames, open_drive, read_intrinsics
 from lcprep.pipeline.roi import crop, square_roi
+from lcprep.prevention import decide_undistort, iter_frames, open_drive, read_intrinsics
 from lcprep.synth import SynthConfig, generate
 from lcprep.synth.render import Renderer
 from lcprep.synth.scenario import plan_drive

@@ -95,6 +95,7 @@ Examples:
 @click.option("--rgb-codec", type=click.Choice(["jpg", "png", "npy"]), default=_D.rgb_codec, show_default=True, help="RGB member codec (jpg is lossy).")
 @click.option("--flow-codec", type=click.Choice(["npy", "png"]), default=_D.flow_codec, show_default=True, help="Flow member codec.")
 @click.option("--jpeg-quality", type=click.IntRange(1, 100), default=_D.jpeg_quality, show_default=True, help="JPEG quality of rgb.jpg.")
+@click.option("--jpeg-sampling", type=click.Choice(["444", "420"]), default=_D.jpeg_sampling, show_default=True, help="Chroma subsampling of rgb.jpg (4:4:4 keeps the turn indicators' colour; docs/performance.md).")
 @click.option("--flow", type=click.Choice(["farneback", "dis"]), default=_D.flow.algorithm, show_default=True, help="Optical flow algorithm.")
 @click.option("--flow-bound", type=click.FloatRange(min=0.0, min_open=True), default=_D.flow.bound, show_default=True, help="Flow quantisation bound in pixels.")
 @click.option("--flow-param", multiple=True, metavar="K=V", help="Flow parameter override, e.g. winsize=21 (repeatable).")

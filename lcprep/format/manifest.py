@@ -207,6 +207,7 @@ def codecs_record(config: BuildConfig) -> dict[str, Any]:
     }
     if config.rgb_codec == "jpg":
         rgb["quality"] = int(config.jpeg_quality)
+        rgb["sampling"] = {"444": "4:4:4", "420": "4:2:0"}[config.jpeg_sampling]
     flow = {
         "member": f"flow.{config.flow_codec}",
         "codec": config.flow_codec,

@@ -66,8 +66,19 @@ def _npy_load(b: bytes) -> np.ndarray:
     return np.load(io.BytesIO(b), allow_pickle=False)
 
 
-def _imencode(ext: str, img: np.ndarray, jpeg_quality: int) -> bytes:
-    params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if ext == "jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 3]
+# JPEG chroma subsampling of rgb.jpg. 4:4:4 by measurement (docs/performance.md, "rgb.jpg chroma"):
+# on the amber turn indicators of synthetic vehicles it is 11.6 dB closer to the crop than 4:2:0,
+# for 24 % more bytes; 4:2:0 halves the colour resolution of the cue that signals a lane change.
+JPEG_SAMPLINGS = {"444": cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444, "420": cv2.IMWRITE_JPEG_SAMPLING_FACTOR_420}
+JPEG_SAMPLING_NAMES = {"444": "4:4:4", "420": "4:2:0"}
+
+
+def _imencode(ext: str, img: np.ndarray, jpeg_quality: int, jpeg_sampling: str = "444") -> bytes:
+    if ext == "jpg":
+        params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality),
+                  cv2.IMWRITE_JPEG_SAMPLING_FACTOR, JPEG_SAMPLINGS[jpeg_sampling]]
+    else:
+        params = [cv2.IMWRITE_PNG_COMPRESSION, 3]
     ok, buf = cv2.imencode("." + ext, img, params)
     if not ok:
         raise ValueError(f"cannot encode {ext} image of shape {img.shape}")
@@ -81,7 +92,7 @@ def _imdecode(b: bytes, flags: int) -> np.ndarray:
     return img
 
 
-def encode_rgb(rgb: np.ndarray, codec: str, jpeg_quality: int = 90) -> tuple[str, bytes]:
+def encode_rgb(rgb: np.ndarray, codec: str, jpeg_quality: int = 90, jpeg_sampling: str = "444") -> tuple[str, bytes]:
     """(N, S, S, 3) uint8 RGB -> (member name, bytes)."""
     if codec == "npy":
         return "rgb.npy", _npy_bytes(rgb)
@@ -90,7 +101,7 @@ def encode_rgb(rgb: np.ndarray, codec: str, jpeg_quality: int = 90) -> tuple[str
     n, s, w, _ = rgb.shape
     # BGR for OpenCV; cvtColor on the strip is ~40x faster than a strided numpy channel flip.
     strip = cv2.cvtColor(np.ascontiguousarray(rgb).reshape(n * s, w, 3), cv2.COLOR_RGB2BGR)
-    return f"rgb.{codec}", _imencode(codec, strip, jpeg_quality)
+    return f"rgb.{codec}", _imencode(codec, strip, jpeg_quality, jpeg_sampling)
 
 
 def flow_block(field: np.ndarray) -> png.Block:
@@ -130,13 +141,14 @@ def encode_sample(
     flow_codec: str = "npy",
     jpeg_quality: int = 90,
     flow_blocks: Sequence[png.Block] | None = None,
+    jpeg_sampling: str = "444",
 ) -> dict[str, bytes | str]:
     """Members of one sample, ready for a WebDataset TarWriter (``__key__`` included).
 
     ``flow_blocks``: the fields' ``flow_block``s when already made (png flow only)."""
     if "." in key:
         raise ValueError(f"sample key must not contain dots: {key!r}")
-    rgb_name, rgb_bytes = encode_rgb(rgb, rgb_codec, jpeg_quality)
+    rgb_name, rgb_bytes = encode_rgb(rgb, rgb_codec, jpeg_quality, jpeg_sampling)
     flow_name, flow_bytes = encode_flow_codes(flow_codes, flow_codec, flow_blocks)
     meta_bytes = json.dumps(meta, sort_keys=True, separators=(",", ":")).encode()
     return {

@@ -186,7 +186,7 @@ def run_unit(spec: UnitSpec) -> UnitResult:
             if first is None:
                 sample = encode_sample(
                     w.key, item.rgb, item.flow_codes, w.label, meta, cfg.rgb_codec, cfg.flow_codec, cfg.jpeg_quality,
-                    item.flow_encoded,
+                    item.flow_encoded, jpeg_sampling=cfg.jpeg_sampling,
                 )
                 pixels[item.clip] = sample
                 if len(pixels) > 64:
