@@ -1,0 +1,109 @@
+"""A build of drives as real ones are (lens distortion, odd label rows, cloud index != frame):
+undistortion decided per drive and recorded, odd rows named, and the raw and mp4 versions of one
+scene cut into the same crops."""
+
+from __future__ import annotations
+
+import io
+import json
+import tarfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lcprep.build import build
+from lcprep.cli import main
+from lcprep.config import BuildConfig
+from lcprep.synth import SynthConfig, generate
+
+FRAMES = 40
+CFG = BuildConfig(ttes=(0,), horizon=8, nlc_stride=8, rgb_codec="npy", flow_codec="npy", min_shards=1)
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    """The same scene as a raw-only drive (toolkit layout) and as an mp4-only drive."""
+    base = tmp_path_factory.mktemp("buildfid")
+    cfg = SynthConfig(odd_rows=True)
+    (d,) = generate(base / "raw", drives=1, frames=FRAMES, seed=4, raw=True, config=cfg)
+    (d.path / "video_camera1.mp4").unlink()
+    (m,) = generate(base / "mp4", drives=1, frames=FRAMES, seed=4, config=cfg)
+    return base, d, m
+
+
+def _samples(ds: Path) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    for shard in sorted(ds.glob("*.tar")):
+        with tarfile.open(shard) as tar:
+            for info in tar:
+                key, ext = info.name.split(".", 1)
+                out.setdefault(key, {})[ext] = tar.extractfile(info).read()
+    return out
+
+
+def _rgb(members: dict) -> np.ndarray:
+    return np.load(io.BytesIO(members["rgb.npy"]), allow_pickle=False)
+
+
+def test_decision_and_counts_are_recorded_and_odd_rows_named(scene, capsys):
+    base, d, _ = scene
+    out = base / "out-raw-cli"
+    main_args = ["build", str(base / "raw"), "--out", str(out), "--tte", "0", "--horizon", "8",
+                 "--nlc-stride", "8", "--workers", "1", "-q"]
+    try:
+        main(main_args)
+    except SystemExit as exc:
+        assert not exc.code
+    err = capsys.readouterr()
+    assert "warning: r1d1: event-unknown-type" in err.err and "warning: r1d1: zero-ids" in err.err
+    assert "undistort r1d1: auto: undistorted" in err.out
+    build_json = json.loads((out / "build.json").read_text())
+    assert build_json["config"]["undistort"] == "auto"
+    assert build_json["config"]["positives_with_other_events"] == "keep"
+    (inp,) = build_json["inputs"]
+    assert inp["undistort"]["apply"] and inp["undistort"]["decided"]
+    assert inp["undistort"]["score_undistorted"] > inp["undistort"]["score_decoded"]
+    assert inp["ids"] == {"negative_rows": 1, "zero_rows": 1} and inp["odd_event_rows"] == 2
+    ds = out / "roi-x3" / "tte-0"
+    manifest = json.loads((ds / "manifest.json").read_text())
+    assert manifest["inputs"] == build_json["inputs"]
+    assert manifest["codecs"]["rgb"]["sampling"] == "4:4:4"
+    rows = [json.loads(line) for line in (ds / "samples.jsonl").read_text().splitlines()]
+    odd = [r for r in rows if r.get("reason") == "odd-event-row"]
+    assert len(odd) == 2 and all("lane_changes.txt line" in r["detail"] for r in odd)
+    for members in _samples(ds).values():
+        meta = json.loads(members["json"])
+        assert isinstance(meta["other_events"], list) and meta["codecs"]["rgb"]["sampling"] == "4:4:4"
+        if meta["label"] == 0:
+            assert meta["other_events"] == []
+
+
+def test_raw_and_mp4_of_one_scene_give_the_same_crops(scene):
+    base, d, m = scene
+    raw = _samples_of(base, "raw", CFG)
+    mp4 = _samples_of(base, "mp4", CFG)
+    off = _samples_of(base, "raw", replace(CFG, undistort="off"))
+    assert sorted(raw) == sorted(mp4) == sorted(off) and raw
+    cam = d.scenario.camera
+    agree, disagree = [], []
+    for key in raw:
+        meta = json.loads(raw[key]["json"])
+        a, b, c = (_rgb(s[key]).astype(np.int16) for s in (raw, mp4, off))
+        for j, box in enumerate(meta["boxes"]):
+            cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+            du, dv = cam.distort(cx, cy)
+            if np.hypot(du - cx, dv - cy) >= 4.0:  # the lens moves this ROI
+                agree.append(float(np.abs(a[j] - b[j]).mean()))
+                disagree.append(float(np.abs(c[j] - b[j]).mean()))
+    assert len(agree) >= 10
+    # raw (undistorted by auto) matches the mp4 up to Bayer and mp4 noise; not undistorting does not
+    assert np.median(agree) < 6.0 and np.median(disagree) > 1.3 * np.median(agree)
+
+
+def _samples_of(base: Path, which: str, cfg: BuildConfig) -> dict[str, dict]:
+    out = base / f"out-{which}-{cfg.undistort}"
+    if not out.exists():
+        build([base / which], out, cfg, workers=1)
+    return _samples(out / "roi-x3" / "tte-0")
