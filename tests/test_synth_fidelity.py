@@ -158,3 +158,23 @@ def test_texture_moves_with_the_ego(tmp_path):
     textured, down = ground_flow(True)
     assert textured > 4 * flat and textured > 1.0
     assert down > 0.3  # toward the camera: rows move down
+
+
+def test_auto_skips_unreadable_sample_frames(drives):
+    from lcprep.errors import VideoError
+    from lcprep.prevention.undistort import sample_frames, score_drive
+    from lcprep.prevention.video import read_frame
+
+    _, dist = drives
+    drive = open_drive(dist.path)
+    frames = sample_frames(drive)
+    bad = set(frames[::2])
+
+    def flaky(d, f):
+        if f in bad:
+            raise VideoError(f"frame {f} unreadable")
+        return read_frame(d, f)
+
+    sd, su, n = score_drive(drive, frames, flaky)
+    _, _, n_all = score_drive(drive, frames, read_frame)
+    assert 0 < n < n_all and su > sd

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
-from lcprep.errors import ConfigError
+from lcprep.errors import ConfigError, VideoError
 from lcprep.prevention.model import Drive, Intrinsics
 
 UNDISTORT_MODES = ("auto", "on", "off")
@@ -161,7 +161,10 @@ def score_drive(
         pts = telling_points(drive.intrinsics, np.concatenate(points_of[f]))
         if not len(pts):
             continue
-        img = read(drive, f)
+        try:
+            img = read(drive, f)
+        except VideoError:
+            continue  # an unreadable frame says nothing either way
         sd, n = contour_score(edge_map(img), pts)
         su, _ = contour_score(edge_map(fix(img)), pts)
         tot_d, tot_u, n_points = tot_d + sd, tot_u + su, n_points + n
