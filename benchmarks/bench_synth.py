@@ -50,6 +50,10 @@ def main() -> None:
         t = time.perf_counter()
         frames = [renderer.frame(i) for i in range(min(args.frames, 100))]
         t_render = (time.perf_counter() - t) / len(frames)
+        t = time.perf_counter()
+        for i in range(min(args.frames, 30)):
+            renderer.views(i)  # the ideal frame and the camera's (distorted) one, for --raw
+        t_views = (time.perf_counter() - t) / min(args.frames, 30)
         sink = VideoSink(Path(tmp) / "v.mp4", None, 1920, 600, 10.0)
         t = time.perf_counter()
         for f in frames:
@@ -63,6 +67,8 @@ def main() -> None:
                      f"{sum(len(x) for x in truth.tracks.values())} detections"))
         rows.append(("render a 1920x600 frame", f"{t_render * 1e3:.1f} ms",
                      f"{1 / t_render:.0f} frames/s"))
+        rows.append(("render ideal + lens frames (--raw or --mp4 distorted)", f"{t_views * 1e3:.1f} ms",
+                     f"{1 / t_views:.0f} frames/s"))
         rows.append(("encode a frame (mp4v)", f"{t_encode * 1e3:.1f} ms",
                      f"{1 / t_encode:.0f} frames/s"))
         del frames

@@ -233,7 +233,7 @@ def surface_texture(scn: Scenario) -> SurfaceTexture:
     right = float(road.boundary_x(road.n_lanes)) + 2.5
     return SurfaceTexture(scn.camera, seeded_rng(scn.seed, scn.record, scn.drive, 11),
                           rails=(left - 0.3, right + 0.3), rail_y=(0.45, 0.8),
-                          road_x=(left, right), amp_road=7.0, amp_verge=14.0, amp_rail=12.0)
+                          road_x=(left, right), amp_road=10.0, amp_verge=18.0, amp_rail=14.0)
 
 
 class Renderer:

@@ -18,9 +18,9 @@ import numpy as np
 
 from lcprep.synth.geometry import Camera
 
-TEXEL_Z = 0.05  # metres per texel along the road
+TEXEL_Z = 0.2  # metres per texel along the road (perspective squeezes depth: features must be long)
 TEXEL_X = 0.10  # metres per texel across it (and up the rails)
-LEN_Z = 4096  # texels along the road: the pattern repeats every 204.8 m
+LEN_Z = 4096  # texels along the road: the pattern repeats every 819.2 m
 LEN_X = 512  # texels across: repeats every 51.2 m
 Z_MAX = 120.0  # no texture beyond (it averages out to nothing there anyway)
 FADE = 50.0  # metres over which the amplitude fades to 0 before Z_MAX
