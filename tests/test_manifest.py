@@ -68,7 +68,7 @@ def test_manifest_is_schema_valid_deterministic_and_counts_from_rows(tmp_path):
     assert [s["file"] for s in m["shards"]] == ["train-000000.tar", "val-000000.tar"]
     assert m["config"]["scales"] == [1, 3] and m["config_fingerprint"] == cfg.fingerprint()
     assert m["codecs"]["rgb"] == {"member": "rgb.jpg", "codec": "jpg", "layout": "filmstrip-vertical",
-                                  "lossy": True, "quality": 90}
+                                  "lossy": True, "quality": 90, "sampling": "4:4:4"}
     assert m["flow"]["bound"] == 20.0 and m["flow"]["lossy"] is True
     index = (tmp_path / "a/samples.jsonl").read_bytes()
     assert m["samples_index"] == {"file": "samples.jsonl", "bytes": len(index),

@@ -83,16 +83,17 @@ def command(source: Path, out: Path, start, end, roi, clock, frame_offset, undis
     if keys_list or limit is not None or class_name is not None:
         raise ConfigError(f"--keys/--limit/--class apply to datasets; {source} is not one "
                           "(no manifest.json or build.json)")
-    from lcprep.mcap.drive import export_drive
+    from lcprep.mcap.drive import export_drive, resolve_range
     from lcprep.prevention import decide_undistort, open_drive
     from lcprep.prevention.undistort import format_decision
 
     drive = open_drive(source, frame_offset=frame_offset)
+    scale = parse_scale(roi)
+    resolve_range(drive, start, end)  # a bad range is refused before any frame is decoded
     decision = decide_undistort(drive, undistort)
-    if not quiet:
-        click.echo(f"undistort {drive.name}: {format_decision(decision.to_dict())}", err=True)
-    res = export_drive(drive, out, start=start, end=end, roi_scale=parse_scale(roi), clock=clock,
+    res = export_drive(drive, out, start=start, end=end, roi_scale=scale, clock=clock,
                        progress=not quiet, undistort=decision.apply)
     bad = f", {len(res.unreadable)} unreadable frames skipped" if res.unreadable else ""
     click.echo(f"wrote {out}: {drive.name} frames {res.first}..{res.last}, {res.images} images, "
                f"{res.events} event marks{bad} ({out.stat().st_size / 1e6:.1f} MB)")
+    click.echo(f"undistort {drive.name}: {format_decision(decision.to_dict())}")
