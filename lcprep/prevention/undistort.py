@@ -27,7 +27,7 @@ SAMPLE_FRAMES = 16  # frames scored per drive by ``auto``
 MIN_SHIFT = 3.0
 MIN_POINTS = 60  # such points in the sample below which ``auto`` cannot tell
 # Relative score difference below which the two are taken as indistinguishable. Measured on
-# synthetic drives (benchmarks/bench_undistort.py, tests): the right geometry wins by 18-50 %.
+# synthetic drives (benchmarks/bench_undistort.py, tests): the right geometry wins by 16-50 %.
 MARGIN = 0.10
 
 
