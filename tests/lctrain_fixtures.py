@@ -62,7 +62,8 @@ def sample_meta(key: str, label: int, split: str, n_frames: int, size: int, last
         "size": size, "boxes": [box] * n_frames, "roi_boxes": [[0.0, 0.0, 120.0, 120.0]] * n_frames,
         "padding_fraction": [0.0] * n_frames, "interpolated": [False] * n_frames, "n_frames": n_frames,
         "flow": {"algorithm": "farneback", "params": {}, "bound": BOUND, "clipped_fraction": 0.0},
-        "codecs": {"rgb": "jpg", "flow": "npy"}, "jitter": 0, "other_events": [],  # informational only
+        "codecs": {"rgb": "jpg", "flow": "npy"}, "jitter": 0, "other_events": [0] * n_frames,
+        "other_event_types": [0] * n_frames,  # informational only
     }
 
 

@@ -75,9 +75,11 @@ def test_decision_and_counts_are_recorded_and_odd_rows_named(scene, capsys):
     assert len(odd) == 2 and all("lane_changes.txt line" in r["detail"] for r in odd)
     for members in _samples(ds).values():
         meta = json.loads(members["json"])
-        assert isinstance(meta["other_events"], list) and meta["codecs"]["rgb"]["sampling"] == "4:4:4"
+        assert meta["codecs"]["rgb"]["sampling"] == "4:4:4"
+        n = meta["n_frames"]
+        assert len(meta["other_events"]) == len(meta["other_event_types"]) == n
         if meta["label"] == 0:
-            assert meta["other_events"] == []
+            assert meta["other_events"] == [0] * n
 
 
 def test_raw_and_mp4_of_one_scene_give_the_same_crops(scene):

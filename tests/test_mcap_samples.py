@@ -47,7 +47,7 @@ def meta_for(key: str, label: int, split: str, event: dict | None) -> dict:
         "roi_boxes": [list(roi.box)] * N, "padding_fraction": [0.0] * N,
         "interpolated": [f == 27 for f in range(last - N + 1, last + 1)], "n_frames": N,
         "flow": {"algorithm": "farneback", "params": {}, "bound": BOUND, "clipped_fraction": 0.0},
-        "codecs": {}, "jitter": 0, "other_events": [],
+        "codecs": {}, "jitter": 0, "other_events": [0] * N, "other_event_types": [0] * N,
     }
 
 

@@ -58,7 +58,8 @@ def sample_meta(key: str, label: int, split: str, track: int, last: int, tte: in
                  "clipped_fraction": 0.0},
         "codecs": mf.codecs_record(CONFIG),
         "jitter": 0,
-        "other_events": [],
+        "other_events": [0] * N,
+        "other_event_types": [0] * N,
     }
 
 

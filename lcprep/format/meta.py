@@ -46,6 +46,11 @@ def sample_meta(
         }
     n = len(w.frames)
     interpolated = {int(f) for f in w.interpolated}
+    others = [(0, 0)] * len(w.frames)
+    for t, f0, fe, ff, _blk, line in sorted(w.other_events, key=lambda o: o[5]):
+        lo, hi = min(f0, fe, ff), max(f0, fe, ff)
+        others = [cur if cur[0] or not lo <= f <= hi else (int(line), int(t))
+                  for f, cur in zip(w.frames, others, strict=True)]
     return {
         "key": w.key,
         "lcprep_version": __version__,
@@ -81,9 +86,9 @@ def sample_meta(
         },
         "codecs": codecs_record(cfg),
         "jitter": int(w.jitter),
-        "other_events": [
-            {"type": int(t), "type_name": EVENT_TYPES.get(int(t), "unknown"), "f0": int(f0),
-             "fe": int(fe), "ff": int(ff), "blinker": int(blk), "line": int(line)}
-            for t, f0, fe, ff, blk, line in w.other_events
-        ],
+        # Per frame (one JSON type, never empty, as every field: Hugging Face datasets infers one
+        # schema): the line in lane_changes.txt of another event of this vehicle whose [f0, ff]
+        # covers the frame, and its type; 0 where none (the lowest line where several do).
+        "other_events": [o[0] for o in others],
+        "other_event_types": [o[1] for o in others],
     }
