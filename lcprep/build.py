@@ -330,6 +330,7 @@ def _build(
 ) -> BuildReport:
     load_failed: list[tuple[Any, str, str]] = []
     drives = load_drives(sources, config, load_failed if opts.keep_going else None)
+    report.undistort = {s.drive.name: s.undistort.to_dict() for s in drives if s.undistort is not None}
     plans, summary = planner.plan_drives([s.drive for s in drives], config)
     report.plan_text = planner.format_plan(summary)
     report.warnings = drive_warnings(drives)
@@ -357,7 +358,8 @@ def _build(
     units: list[UnitSpec] = []
     for s in drives:
         windows = [w for tte in config.ttes for w in plans[s.drive.name][tte].windows]
-        made = make_units(s.drive, windows, config, units_dir, state.chunk_frames)
+        made = make_units(s.drive, windows, config, units_dir, state.chunk_frames,
+                          undistort=bool(s.undistort is not None and s.undistort.apply))
         fetch = fetches.get(str(Path(s.drive.files.video).resolve())) if s.drive.files.video else None
         units += [dataclasses.replace(u, video_fetch=fetch) for u in made] if fetch else made
     report.units = len(units)

@@ -131,6 +131,10 @@ def _plan_problems(config: BuildConfig) -> list[str]:
 def _pixel_problems(config: BuildConfig) -> list[str]:
     """What the extractor and packer need (scales, sizes, codecs, flow, shards)."""
     problems = []
+    if config.undistort not in ("auto", "on", "off"):
+        problems.append(f"--undistort must be auto, on or off, got {config.undistort!r}")
+    if config.jpeg_sampling not in ("444", "420"):
+        problems.append(f"--jpeg-sampling must be 444 or 420, got {config.jpeg_sampling!r}")
     if not config.scales or any(s not in (1, 2, 3, 4) for s in config.scales):
         problems.append(f"--roi: scales must be among x1, x2, x3, x4, got {list(config.scales)}")
     if len(set(config.scales)) != len(config.scales):

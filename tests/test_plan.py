@@ -313,7 +313,7 @@ def test_other_events_in_a_positive_window_are_listed_and_skip_is_a_policy():
     assert len(reasons) == 2
     assert any("type 4 fe 310 (line 2)" in d for _, d in reasons.values())
     assert [w.event_fe for w in positives(skip, 20)] == [280]  # TTE 20's LLC window is clean
-    with pytest.raises(ConfigError, match="positives_with_other_events"):
+    with pytest.raises(ConfigError, match="positives-with-other-events"):
         plan_drive(drive, replace(CFG, positives_with_other_events="drop"))
 
 
