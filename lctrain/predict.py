@@ -131,9 +131,12 @@ def sweep_inputs(recipe: Recipe, spec, drive, stride: int = 1) -> tuple[Sweep, I
     """The sweep windows of a parsed drive and an iterator of (extracted window, model inputs),
     in the order windows finish (by last frame). Windows over unreadable frames are counted in
     ``Sweep.failed`` and left out."""
-    from lcprep.prevention import iter_frames
+    from lcprep.prevention import decide_undistort, iter_frames
 
     h = sweep_horizon(recipe, spec)
+    # The build's own per-drive rule (its config's --undistort mode): a raw drive is cut from
+    # undistorted frames, as its training samples were.
+    undistort = decide_undistort(drive, recipe.build.undistort).apply
     sw = Sweep(sweep_drive(drive, recipe.build, h, stride))
     sw.maker = InputMaker(recipe, spec)
 
@@ -144,7 +147,7 @@ def sweep_inputs(recipe: Recipe, spec, drive, stride: int = 1) -> tuple[Sweep, I
         stop = max(w.last for w in sw.windows) + 1
         b = recipe.build
         # The build's ROI size limit too: a window it skips as roi-too-large is skipped here.
-        out = extract(iter_frames(drive, start, stop), sw.windows, (recipe.scale,), b.size,
+        out = extract(iter_frames(drive, start, stop, undistort=undistort), sw.windows, (recipe.scale,), b.size,
                       flow_function(b.flow), b.flow.bound, sw.stats, max_side=max_roi_side(drive.width, drive.height))
         for item in out:
             if isinstance(item, Failed):
