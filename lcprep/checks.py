@@ -23,7 +23,7 @@ from typing import Any
 
 from lcprep.errors import LcprepError, MissingInputError
 from lcprep.format import manifest as mf
-from lcprep.format.sample import NO_FRAMES_TO_EVENT, decode_sample, event_of
+from lcprep.format.sample import NO_FRAMES_TO_EVENT, SampleError, decode_sample, event_of
 from lcprep.format.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_errors
 from lcprep.prevention.model import CLASS_NAMES, NLC
 
@@ -97,13 +97,29 @@ def _safe_member(name: str) -> str | None:
     return None
 
 
-def _samples(tar: tarfile.TarFile, report: Callable[[str, str], None]) -> Iterator[tuple[str, dict[str, bytes]]]:
-    """(key, {extension: bytes}) per sample, in tar order, grouping members as WebDataset does."""
+def member_cap(manifest: Mapping[str, Any]) -> int:
+    """The reader's member cap for this manifest's frames (lcprep.format.tar.member_cap)."""
+    from lcprep.format.tar import member_cap as cap
+
+    return cap(manifest.get("horizon"), manifest.get("size"))
+
+
+def _samples(
+    tar: tarfile.TarFile, report: Callable[[str, str], None], max_member_bytes: int
+) -> Iterator[tuple[str, dict[str, bytes]]]:
+    """(key, {extension: bytes}) per sample, in tar order, grouping members as WebDataset does.
+
+    The reader's caps: a member over ``max_member_bytes`` or a sparse one (a few KB on disk that
+    expand to GBs when read) is reported and skipped unread, so memory stays bounded."""
     key: str | None = None
     members: dict[str, bytes] = {}
     done: set[str] = set()
     for info in tar:
         why = _safe_member(info.name) if info.isreg() else "is not a regular file"
+        if not why and info.issparse():
+            why = "is a sparse file (refused: it expands when read)"
+        if not why and info.size > max_member_bytes:
+            why = f"is {info.size} bytes, over the limit of {max_member_bytes} for this manifest's frames"
         if why:
             report("", f"member {info.name!r} {why}")
             continue
@@ -144,16 +160,24 @@ def _check_sample(
         report(key, f"samples.jsonl says split {row.get('split')!r}, the shard is {shard['split']}")
     try:
         meta = json.loads(members["json"])
+    except RecursionError:
+        report(key, "json member unreadable: nests too deep")
+        return
     except (KeyError, ValueError) as exc:
         report(key, f"json member unreadable: {exc}")
         return
     for err in schema_errors(meta, SAMPLE_SCHEMA):
         report(key, f"json: {err}")
+    if schema_errors(meta, SAMPLE_SCHEMA):
+        return  # reported above; its fields cannot be trusted for the checks below
     try:
         raw = {"__key__": key, **{ext: data for ext, data in members.items()}}
-        sample = decode_sample(raw)
-    except Exception as exc:  # any decoding failure is a finding, never a crash of verify
-        report(key, f"does not decode: {type(exc).__name__}: {exc}")
+        # The manifest's frame count and size: image and npy headers are checked against them
+        # before decoding (a JPEG header can claim 32000 x 32000 px in 100 KB).
+        n, s = manifest.get("horizon"), manifest.get("size")
+        sample = decode_sample(raw, size=s if isinstance(s, int) else None, n_frames=n if isinstance(n, int) else None)
+    except SampleError as exc:
+        report(key, f"does not decode: {exc.why}")
         return
     _agree(key, sample, meta, shard, manifest, row, report)
 
@@ -211,7 +235,7 @@ def _check_shard(loc: str, name: str, shard: Mapping[str, Any], manifest, index,
             reader = _HashingReader(raw)
             try:
                 with tarfile.open(fileobj=reader, mode="r|") as tar:
-                    for key, members in _samples(tar, rep):
+                    for key, members in _samples(tar, rep, member_cap(manifest)):
                         count += 1
                         if key in seen:
                             rep(key, f"key also in {seen[key]}")
@@ -328,15 +352,31 @@ def verify_dataset(
     if not isinstance(manifest, dict):
         report(mf.MANIFEST, "", "is not a JSON object")
         return findings, 0, 0, {}
-    for err in schema_errors(manifest, MANIFEST_SCHEMA):
+    errors = schema_errors(manifest, MANIFEST_SCHEMA)
+    for err in errors:
         report(mf.MANIFEST, "", err)
+
+    def stage(what: str, fn: Callable[[], Any], default: Any = None) -> Any:
+        """Run one group of checks. On a schema-valid manifest it runs as is; on an invalid one
+        (already reported above) a field of the wrong type stops only that group, as a finding,
+        and the others still run: an ill-typed manifest is never a traceback."""
+        if not errors:
+            return fn()
+        try:
+            return fn()
+        except (AttributeError, TypeError, KeyError, ValueError, IndexError) as exc:
+            report(mf.MANIFEST, "", f"{what} not checked: the manifest's fields have the wrong types ({type(exc).__name__})")
+            return default
+
     if name != "." and manifest.get("dataset") != name:
         report(mf.MANIFEST, "", f"dataset {manifest.get('dataset')!r} but the folder is {name}")
     check_shards = shards
-    shards = [sh for sh in manifest.get("shards", []) if isinstance(sh, dict) and "file" in sh and "split" in sh]
-    _check_manifest_totals(manifest, report)
-    index = _check_index(loc, manifest, report)
-    _check_listing(loc, manifest, report)
+    listed = manifest.get("shards")
+    shards = [sh for sh in (listed if isinstance(listed, list) else [])
+              if isinstance(sh, dict) and "file" in sh and "split" in sh]
+    stage("totals", lambda: _check_manifest_totals(manifest, report))
+    index = stage("samples.jsonl", lambda: _check_index(loc, manifest, report), {})
+    stage("folder listing", lambda: _check_listing(loc, manifest, report))
     if not check_shards:
         return findings, 0, 0, manifest
     seen: dict[str, str] = {}
@@ -349,7 +389,7 @@ def verify_dataset(
     for shard in shard_iter:
         if mf.SHARD_RE.match(str(shard["file"])) is None:
             continue  # already reported by the schema; never open a path the manifest made up
-        samples += _check_shard(loc, name, shard, manifest, index, seen, report)
+        samples += stage(f"shard {shard['file']}", lambda shard=shard: _check_shard(loc, name, shard, manifest, index, seen, report), 0)
     for key, row in index.items():
         if row.get("status") == "written" and key not in seen:
             report(mf.SAMPLES_INDEX, key, f"written to {row.get('shard')} per samples.jsonl, but in no shard")

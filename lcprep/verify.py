@@ -35,7 +35,7 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
     build = None
     if names != ["."] and mf.exists(mf.join(root, mf.BUILD_JSON)):
         try:
-            build = mf.read_build_json(root)
+            build = mf.read_build_json(root, confine=False)  # names are checked below, one finding each
         except LcprepError as exc:
             report.findings.append(Finding("", mf.BUILD_JSON, "", str(exc)))
         else:
@@ -43,6 +43,15 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
             extra = sorted(set(build) - set(BUILD_KEYS) - set(OPTIONAL_BUILD_KEYS))
             if missing or extra:
                 report.findings.append(Finding("", mf.BUILD_JSON, "", f"fields missing {missing}, unexpected {extra}"))
+            listed = build.get("datasets")
+            if not isinstance(listed, list):
+                report.findings.append(Finding("", mf.BUILD_JSON, "", f"datasets is {str(listed)[:60]!r}, expected a list"))
+                build["datasets"] = []
+            for d in build["datasets"]:
+                if not isinstance(d, str) or not mf.DATASET_RE.match(d):
+                    # find_datasets never returns it: a name outside roi-x*/tte-* is not followed
+                    report.findings.append(Finding("", mf.BUILD_JSON, "", f"dataset name {str(d)[:80]!r} is not a "
+                                                   "folder roi-xK/tte-T under the build root; not followed"))
     for name in names:
         loc = root if name == "." else mf.join(root, name)
         if not mf.exists(mf.join(loc, mf.MANIFEST)):

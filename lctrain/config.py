@@ -56,6 +56,7 @@ class FitConfig:
     cache: str | None = None  # where shards of a dataset URL are fetched to (None: a temp folder)
     tensorboard: bool = False  # also log each epoch's scalars to OUT/tensorboard/
     decoded_cache: str | None = None  # lctrain.decoded_cache folder (None: decode the shards every epoch)
+    skip_bad_samples: bool = False  # a sample that fails its checks: stop (default) or skip and count
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:

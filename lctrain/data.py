@@ -10,16 +10,18 @@ bounded buffer of raw (still encoded) samples before decoding, which keeps memor
 from __future__ import annotations
 
 import random
+import sys
 import zlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 import numpy as np
 import torch
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
-from lcprep.errors import ConfigError
-from lcprep.format.sample import CodedSample, Sample, decode_coded
+from lcprep.errors import ConfigError, IntegrityError, LcprepError
+from lcprep.format.sample import CodedSample, Sample, SampleError, decode_coded
+from lcprep.format.tar import member_cap as _member_cap
 from lcprep.format.tar import (
     safe_tarfile_to_samples as tarfile_samples,  # no pickle, bounded members
 )
@@ -27,6 +29,51 @@ from lcprep.format.tar import (
 from .manifest import DatasetInfo, ShardInfo
 
 Transform = Callable[[Sample | CodedSample, np.random.Generator], dict[str, Any]]
+
+# The shuffle buffer holds encoded samples; besides its sample count it is bounded by their bytes,
+# so that a shard of huge (valid-looking) members cannot hold GBs per worker.
+SHUFFLE_BUFFER_BYTES = 64 * 1024 * 1024
+
+
+def member_cap(info: DatasetInfo) -> int:
+    """The largest member a sample of this dataset can need; the reader refuses bigger ones
+    before reading them."""
+    return _member_cap(info.horizon, info.size)
+
+
+def _raw_bytes(raw: Any) -> int:
+    """Bytes an item of the shuffle buffer holds: an encoded sample's members (a decoded-cache
+    reference holds none: its arrays are memory-mapped)."""
+    if not isinstance(raw, dict):
+        return 0
+    return sum(len(v) for v in raw.values() if isinstance(v, bytes | bytearray))
+
+
+def bounded_shuffle(
+    stream: Iterable[dict[str, Any]], rng: random.Random, max_items: int, max_bytes: int,
+    size_of: Callable[[dict[str, Any]], int] = _raw_bytes,
+) -> Iterator[dict[str, Any]]:
+    """Buffer-shuffle ``stream`` holding at most ``max_items`` samples and, beyond one sample,
+    at most ``max_bytes`` of them. With small samples (every real dataset) it draws exactly what
+    the count-only buffer drew, so orders are unchanged."""
+    buf: list[dict[str, Any]] = []
+    held = 0
+    for raw in stream:
+        size = size_of(raw)
+        if len(buf) < max_items and (not buf or held + size <= max_bytes):
+            buf.append(raw)
+            held += size
+            continue
+        i = rng.randrange(len(buf))
+        held += size - size_of(buf[i])
+        buf[i], raw = raw, buf[i]
+        yield raw
+        while len(buf) > 1 and held > max_bytes:  # a big sample came in: shrink to fit
+            out = buf.pop(rng.randrange(len(buf)))
+            held -= size_of(out)
+            yield out
+    rng.shuffle(buf)
+    yield from buf
 
 
 def epoch_shards(shards: list[ShardInfo], seed: int, epoch: int, shuffle: bool) -> list[ShardInfo]:
@@ -73,6 +120,8 @@ class ShardStream(IterableDataset):
         rank: int = 0,
         world_size: int = 1,
         decoded_cache: str | None = None,
+        skip_bad: bool = False,
+        shuffle_buffer_bytes: int = SHUFFLE_BUFFER_BYTES,
     ):
         self.info = info
         self.split = split
@@ -83,6 +132,8 @@ class ShardStream(IterableDataset):
         self.shuffle_buffer = shuffle_buffer
         self.rank = rank
         self.world_size = world_size
+        self.skip_bad = skip_bad
+        self.shuffle_buffer_bytes = shuffle_buffer_bytes
         self.epoch = 0
         self.decoded_cache = decoded_cache  # a folder: read decoded shards from lctrain.decoded_cache
 
@@ -109,7 +160,7 @@ class ShardStream(IterableDataset):
     def _items(self, mine: list[ShardInfo]) -> Iterator[Any]:
         """This reader's samples in shard order: raw (encoded) samples, or (cached shard, index)."""
         if self.decoded_cache is None:
-            yield from tarfile_samples({"url": s.url} for s in mine)
+            yield from tarfile_samples(({"url": s.url} for s in mine), max_member_bytes=member_cap(self.info))
             return
         from .decoded_cache import DecodedCache
 
@@ -131,33 +182,74 @@ class ShardStream(IterableDataset):
             yield from stream
             return
         rng = random.Random(f"samples/{self.seed}/{self.epoch}/{reader}")
-        buf: list[Any] = []
-        for raw in stream:
-            if len(buf) < self.shuffle_buffer:
-                buf.append(raw)
-                continue
-            i = rng.randrange(len(buf))
-            buf[i], raw = raw, buf[i]
-            yield raw
-        rng.shuffle(buf)
-        yield from buf
+        yield from bounded_shuffle(stream, rng, self.shuffle_buffer, self.shuffle_buffer_bytes)
 
     def __iter__(self) -> Iterator[dict[str, Any]]:
         pixels = getattr(self.transform, "needs_pixels", True)
         for item in self.raw_samples():
-            if isinstance(item, tuple):
-                sample = item[0].sample(item[1])
-            else:
-                sample = decode_coded(item, pixels=pixels)
+            try:
+                if isinstance(item, tuple):
+                    sample = item[0].sample(item[1])
+                else:
+                    sample = decode_coded(item, pixels=pixels, size=self.info.size, n_frames=self.info.horizon)
+            except SampleError as exc:
+                if not self.skip_bad:
+                    raise
+                # One line per bad sample; the epoch's record counts them (expected - seen).
+                print(f"lctrain: skipping bad sample: {exc}", file=sys.stderr)
+                continue
             out = self.transform(sample, sample_rng(self.seed, self.epoch, sample.key))
             out["key"] = sample.key
             yield out
 
 
+def _one_line(exc: Exception) -> IntegrityError:
+    """A DataLoader worker's error comes back as ``type(msg)`` where msg holds the worker's whole
+    traceback; the CLI prints one line: the original message, the traceback's last line."""
+    text = str(exc)
+    if text.startswith("Caught ") and "DataLoader worker" in text.splitlines()[0]:
+        last = [ln for ln in text.splitlines() if ln.strip()][-1]
+        text = last.split(": ", 1)[1] if ": " in last and last.split(": ", 1)[0].endswith("Error") else last
+    return IntegrityError(text)
+
+
+class _Loader(DataLoader):
+    """A DataLoader whose errors stay one line whether a worker or the main process raised them."""
+
+    def __iter__(self):
+        it = super().__iter__()
+        try:
+            yield from self._batches(it)
+        finally:
+            # An error leaves the iterator (and its worker processes) referenced by the
+            # traceback; shut the workers down now rather than when it is collected.
+            shutdown = getattr(it, "_shutdown_workers", None)
+            if shutdown is not None:
+                shutdown()
+
+    @staticmethod
+    def _batches(it):
+        while True:
+            try:
+                batch = next(it)
+            except StopIteration:
+                return
+            except LcprepError as exc:
+                if str(exc).startswith("Caught "):
+                    raise _one_line(exc) from None
+                raise
+            except RuntimeError as exc:  # an error class DataLoader could not rebuild from msg
+                lines = [ln for ln in str(exc).splitlines() if ln.strip()]
+                if lines and "DataLoader worker" in lines[0] and lines[-1].startswith("lcprep."):
+                    raise _one_line(exc) from None  # type: ignore[arg-type]
+                raise
+            yield batch
+
+
 def make_loader(stream: ShardStream, batch_size: int, workers: int) -> DataLoader:
     """A DataLoader over the stream; checks up front that every reader gets a shard."""
     check_readers(len(stream.shards), stream.world_size * max(1, workers), f"{stream.split} split")
-    return DataLoader(
+    return _Loader(
         stream,
         batch_size=batch_size,
         num_workers=workers,

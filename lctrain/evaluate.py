@@ -45,7 +45,7 @@ def eval_stream(info: DatasetInfo, split: str, cfg: FitConfig, d: Dist) -> tuple
     else:
         return None, 0
     stream = ShardStream(info, split, _transform(cfg), shuffle=False, rank=rank, world_size=world, seed=cfg.seed,
-                         decoded_cache=cfg.decoded_cache)
+                         decoded_cache=cfg.decoded_cache, skip_bad=cfg.skip_bad_samples)
     workers = min(cfg.workers, len(shards) // world)
     return stream, workers
 

@@ -112,7 +112,9 @@ def load_manifest(root: str | os.PathLike) -> DatasetInfo:
         root = root[: -len("manifest.json")].rstrip("/") or "."
     url = _join(root, "manifest.json")
     blob = _read(url)
-    parsed = parse_manifest(blob, url, require=_REQUIRED)  # lcprep's one manifest parser
+    # Every field is used below (sizes decide what is allocated, names what is opened): the
+    # whole manifest follows its schema first (schema=True), or this is one line naming the first violation.
+    parsed = parse_manifest(blob, url, require=_REQUIRED, schema=True)  # lcprep's one manifest parser
     doc = parsed.raw
     shards = [ShardInfo(s.file, s.split, s.samples, _join(root, s.file), s.sha256) for s in parsed.shards]
     counts = {

@@ -87,7 +87,7 @@ class Trainer:
         self.train_stream = ShardStream(
             info, "train", ModelInputs(cfg.input_spec(train=True)), seed=cfg.seed,
             shuffle=True, shuffle_buffer=cfg.shuffle_buffer, rank=d.rank, world_size=d.world_size,
-            decoded_cache=cfg.decoded_cache,
+            decoded_cache=cfg.decoded_cache, skip_bad=cfg.skip_bad_samples,
         )
         self.val_stream, self.val_workers = eval_stream(info, "val", cfg, d)
         self.history: list[dict] = []
@@ -173,6 +173,8 @@ class Trainer:
         cm = all_sum(torch.from_numpy(cm).to(self._reduce_device()), self.d).cpu().numpy()
         n_seen = float(totals[0])
         out = {"samples": int(n_seen), "loss": float(totals[1:].sum() / max(n_seen, 1))}
+        if cfg.skip_bad_samples:  # every sample is read once per epoch: the rest were skipped
+            out["skipped_bad_samples"] = self.info.split_samples("train") - int(n_seen)
         if len(self.parts) > 1:
             out["loss_parts"] = {n: float(totals[i + 1] / max(n_seen, 1)) for i, n in enumerate(self.parts)}
         s = summarise(cm, self.classes)
@@ -199,9 +201,10 @@ class Trainer:
         cm, loss = confusion_and_loss(self.parts, self.val_stream, self.val_workers, self.cfg, self.device,
                                       self.d, len(self.classes), desc="val", loss_weight=self.loss_weight)
         s = summarise(cm, self.classes)
+        extra = {"skipped_bad_samples": self.info.split_samples("val") - int(s["samples"])} if self.cfg.skip_bad_samples else {}
         return {key: s[key] for key in ("samples", "accuracy", "balanced_accuracy", "macro_f1")} | {
             "loss": loss, "confusion_matrix": s["confusion_matrix"]
-        }
+        } | extra
 
 
 def fit(cfg: FitConfig) -> dict:
@@ -272,6 +275,9 @@ def _epochs(cfg: FitConfig, trainer: Trainer, d: Dist, out: Path, last: Path, tb
                 report.write_png(report.curves_png(trainer.history), out / "curves.png")
             v = record["val"]
             msg = f"epoch {epoch + 1}: train loss {record['train']['loss']:.4f}"
+            skipped = record["train"].get("skipped_bad_samples", 0) + (v or {}).get("skipped_bad_samples", 0)
+            if skipped:
+                msg += f", skipped {skipped} bad sample(s)"
             if v:
                 msg += f", val acc {v['accuracy']:.3f} bal.acc {v['balanced_accuracy']:.3f} macro-F1 {v['macro_f1']:.3f}"
             log.info(msg + (" (best)" if improved else ""))

@@ -48,7 +48,14 @@ def pattern(label: int, n_frames: int, size: int, rng: np.random.Generator, nois
     return rgb.astype(np.uint8), flow
 
 
-def sample_meta(key: str, label: int, split: str, n_frames: int, size: int, last: int, tte: int = 20) -> dict:
+def codecs_meta(rgb_codec: str = "jpg", flow_codec: str = "npy") -> dict:
+    """The sample json's ``codecs`` block, as the build writes it (schemas/sample.schema.json)."""
+    return {"rgb": {"member": f"rgb.{rgb_codec}", "codec": rgb_codec, "layout": rgb_codec, "lossy": rgb_codec == "jpg"},
+            "flow": {"member": f"flow.{flow_codec}", "codec": flow_codec, "layout": flow_codec, "lossy": False}}
+
+
+def sample_meta(key: str, label: int, split: str, n_frames: int, size: int, last: int, tte: int = 20,
+                rgb_codec: str = "jpg", flow_codec: str = "npy") -> dict:
     first = last - n_frames + 1
     box = [40.0, 40.0, 80.0, 80.0]
     event = NO_EVENT if label == 0 else {"type": 2 + label, "type_name": CLASSES[label], "f0": last, "fe": last + tte,
@@ -62,7 +69,7 @@ def sample_meta(key: str, label: int, split: str, n_frames: int, size: int, last
         "size": size, "boxes": [box] * n_frames, "roi_boxes": [[0.0, 0.0, 120.0, 120.0]] * n_frames,
         "padding_fraction": [0.0] * n_frames, "interpolated": [False] * n_frames, "n_frames": n_frames,
         "flow": {"algorithm": "farneback", "params": {}, "bound": BOUND, "clipped_fraction": 0.0},
-        "codecs": {"rgb": "jpg", "flow": "npy"}, "jitter": 0, "other_events": [0] * n_frames,
+        "codecs": codecs_meta(rgb_codec, flow_codec), "jitter": 0, "other_events": [0] * n_frames,
         "other_event_types": [0] * n_frames,  # informational only
     }
 
@@ -98,7 +105,8 @@ def write_dataset(
                     label = labels[track % len(labels)] if labels else track % 3
                     key = f"r1d1-v{track:06d}-e{'n' if label == 0 else f'{track + 100:06d}'}-f{track + 50:06d}"
                     rgb, flow = pattern(label, horizon, size, rng, **(pattern_kw or {}))
-                    meta = sample_meta(key, label, split, horizon, size, track + 50)
+                    meta = sample_meta(key, label, split, horizon, size, track + 50, rgb_codec=rgb_codec,
+                                       flow_codec=flow_codec)
                     w.write(encode_sample(key, rgb, quantise_flow(flow, BOUND), label, meta, rgb_codec=rgb_codec,
                                          flow_codec=flow_codec))
                     counts[CLASSES[label]] += 1
@@ -109,14 +117,18 @@ def write_dataset(
         splits[split] = {"samples": n, "shards": k, "classes": counts}
     manifest = {
         "format": "lcprep-dataset", "format_version": 1, "dataset": "roi-x3/tte-20", "roi_scale": 3, "tte": 20,
-        "horizon": horizon, "size": size, "classes": CLASSES, "config": {"horizon": horizon, "size": size},
-        "config_fingerprint": "test", "versions": {"lcprep": "test"}, "inputs": [],
+        "horizon": horizon, "size": size, "classes": CLASSES,
+        "config": {"scales": [3], "ttes": [20], "horizon": horizon, "size": size, "split_by": "track",
+                   "val_fraction": 0.3, "seed": seed, "flow": {}},
+        "config_fingerprint": "0" * 64,
+        "versions": {"lcprep": "test", "python": "3", "numpy": "2", "opencv": "4", "webdataset": "0"},
+        "inputs": [],
         "flow": {"algorithm": "farneback", "params": {}, "bound": BOUND, "dtype": "uint8",
                  "quantisation": "q = clip(round(v / bound * 127) + 128, 1, 255)",
                  "computed_at": "size x size grey crops", "lossy": True},
-        "codecs": {"rgb": {"member": f"rgb.{rgb_codec}", "codec": rgb_codec}, "flow": {"member": f"flow.{flow_codec}", "codec": flow_codec}},
+        "codecs": codecs_meta(rgb_codec, flow_codec),
         "splits": splits, "shards": shards, "skipped": {},
-        "samples_index": {"file": "samples.jsonl", "bytes": 0, "sha256": ""}, "total_samples": n_train + n_val,
+        "samples_index": {"file": "samples.jsonl", "bytes": 0, "sha256": hashlib.sha256(b"").hexdigest()}, "total_samples": n_train + n_val,
     }
     tmp = root / "manifest.json.tmp"
     tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True))

@@ -224,7 +224,9 @@ def tiny_sample(key: str, label: int, split: str, n: int = 3, size: int = 8) -> 
     rng = np.random.default_rng(int(hashlib.sha256(key.encode()).hexdigest()[:8], 16))
     rgb = rng.integers(0, 256, (n, size, size, 3), dtype=np.uint8)
     flow = quantise_flow(rng.normal(0, 2, (n - 1, size, size, 2)).astype(np.float32), 20.0)
-    meta = {"key": key, "n_frames": n, "label": label, "split": split, "flow": {"bound": 20.0}}
+    from lctrain_fixtures import sample_meta  # no torch there
+
+    meta = sample_meta(key, label, split, n, size, last=100 + int(key[-6:]), rgb_codec="png")
     return encode_sample(key, rgb, flow, label, meta, rgb_codec="png")
 
 

@@ -141,7 +141,7 @@ def test_read_errors_name_file_and_line(tmp_path):
     (tmp_path / "manifest.json").write_text('{"format": "something-else"}')
     with pytest.raises(FormatError, match="lcprep-dataset"):
         mf.read_manifest(tmp_path)
-    (tmp_path / "samples.jsonl").write_text('{"key": "a", "status": "written"}\nnot json\n')
+    (tmp_path / "samples.jsonl").write_text('{"key": "a", "status": "written", "split": "train", "label": 0, "shard": "train-000000.tar"}\nnot json\n')
     with pytest.raises(FormatError) as exc:
         mf.read_samples_index(tmp_path)
     assert exc.value.line == 2 and "not json" in str(exc.value)

@@ -10,8 +10,10 @@ import cv2
 import numpy as np
 import pytest
 
-from lcprep.errors import ConfigError, MissingInputError
+from lcprep.config import BuildConfig, FlowConfig
+from lcprep.errors import ConfigError, IntegrityError, MissingInputError
 from lcprep.flowviz import flow_to_rgb
+from lcprep.format import manifest as mf
 from lcprep.format.sample import NO_EVENT, decode_sample, encode_sample, quantise_flow
 from lcprep.mcap.dataset import open_dataset, select
 from lcprep.mcap.readback import read_mcap
@@ -47,7 +49,9 @@ def meta_for(key: str, label: int, split: str, event: dict | None) -> dict:
         "roi_boxes": [list(roi.box)] * N, "padding_fraction": [0.0] * N,
         "interpolated": [f == 27 for f in range(last - N + 1, last + 1)], "n_frames": N,
         "flow": {"algorithm": "farneback", "params": {}, "bound": BOUND, "clipped_fraction": 0.0},
-        "codecs": {}, "jitter": 0, "other_events": [0] * N, "other_event_types": [0] * N,
+        "codecs": {"rgb": {"member": "rgb.jpg", "codec": "jpg", "layout": "jpg", "lossy": True},
+                   "flow": {"member": "flow.npy", "codec": "npy", "layout": "npy", "lossy": False}},
+        "jitter": 0, "other_events": [0] * N, "other_event_types": [0] * N,
     }
 
 
@@ -78,12 +82,25 @@ def make_dataset(folder: Path, name: str = "roi-x3/tte-20") -> Path:
         write_tar(buf, samples)
         (root / shard).write_bytes(buf.getvalue())
     rows.sort(key=lambda r: r["key"])
-    (root / "samples.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    manifest = {"format": "lcprep-dataset", "format_version": 1, "dataset": name, "roi_scale": 3,
-                "tte": 20, "size": S, "flow": {"bound": BOUND}, "config_fingerprint": "f" * 64,
-                "versions": {"lcprep": "test"}, "inputs": []}
-    (root / "manifest.json").write_text(json.dumps(manifest))
+    # A real manifest (schema-valid: readers check it before use), written as the build does.
+    scale, tte = (int(x) for x in name.replace("roi-x", "").replace("tte-", "").split("/"))
+    config = BuildConfig(scales=(scale,), ttes=(tte,), size=S, horizon=N, flow=FlowConfig(bound=BOUND))
+    infos = [mf.ShardEntry.of_file(root / sh, sh.split("-")[0], len(samples)) for sh, samples in shards.items()]
+    mf.write_manifest(root, config=config, scale=scale, tte=tte, inputs=[], shards=infos, rows=rows,
+                      versions_={"lcprep": "test", "python": "3", "numpy": "2", "opencv": "4", "webdataset": "0"})
     return root
+
+
+def _vouch(root: Path) -> None:
+    """Rewrite the manifest's size and sha256 of every shard: a manifest that vouches for the
+    shards as they are now (what an attacker who re-signs a dataset can do)."""
+    import hashlib
+
+    m = json.loads((root / "manifest.json").read_text())
+    for sh in m["shards"]:
+        data = (root / sh["file"]).read_bytes()
+        sh["bytes"], sh["sha256"] = len(data), hashlib.sha256(data).hexdigest()
+    (root / "manifest.json").write_text(json.dumps(m))
 
 
 def decode_png(data: bytes) -> np.ndarray:
@@ -332,11 +349,16 @@ def test_broken_sample_names_its_shard_and_leaves_no_file(tmp_path: Path) -> Non
     buf = io.BytesIO()
     write_tar(buf, [(key, [(k, v) for k, v in enc.items() if k != "__key__"])])
     (root / "val-000000.tar").write_bytes(buf.getvalue())
-    ds = open_dataset(root)
     out = tmp_path / "out" / "samples.mcap"
+    with pytest.raises(IntegrityError, match=r"val-000000\.tar: size or sha256 differs"):
+        export_samples(open_dataset(root), select(open_dataset(root)), out)  # not vouched for: not read
+    _vouch(root)
+    ds = open_dataset(root)
     with pytest.raises(FormatError, match=r"val-000000\.tar: expected 6 boxes .* got '.*: 5 boxes'"):
         export_samples(ds, select(ds), out)
     assert not out.parent.exists() or list(out.parent.iterdir()) == []
     (root / "val-000000.tar").write_bytes(b"not a tar")
-    with pytest.raises(FormatError, match=r"val-000000\.tar: expected a readable tar shard"):
+    _vouch(root)
+    ds = open_dataset(root)
+    with pytest.raises(IntegrityError, match=r"val-000000\.tar: (not a readable|malformed) tar"):
         export_samples(ds, select(ds, keys=[key]), out)

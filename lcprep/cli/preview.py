@@ -47,13 +47,12 @@ def command(source: Path, key, out: Path, frame, roi, frame_offset, undistort, c
             raise ConfigError(f"{source} is a dataset: give the KEY of the sample to preview")
         if frame is not None:
             raise ConfigError("--frame applies to drives; give a drive folder")
-        from lcprep.format.sample import decode_sample
-        from lcprep.mcap.dataset import iter_raw, open_dataset, select
+        from lcprep.mcap.dataset import decode_entry, iter_raw, open_dataset, select
         from lcprep.preview import sample_sheet
 
         ds = open_dataset(source)
         ((_, raw),) = list(iter_raw(ds, select(ds, keys=[key])))
-        sheet = sample_sheet(decode_sample(raw), columns=columns, tile=tile, flow_scale=flow_scale)
+        sheet = sample_sheet(decode_entry(ds, raw), columns=columns, tile=tile, flow_scale=flow_scale)
         write_png(out, sheet)
         click.echo(f"wrote {out}: {key} ({sheet.shape[1]}x{sheet.shape[0]})")
         return

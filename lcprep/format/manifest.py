@@ -47,6 +47,9 @@ SHARD_RE = re.compile(r"^(train|val)-(\d{6})\.tar$")
 MAX_INDEX_BYTES = 1 << 34  # samples.jsonl is read whole; far above any real index
 _SAFE_COMPONENT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,199}$")
 _HEX64 = re.compile(r"^[0-9a-f]{64}$")
+# A dataset folder under a build root (the manifest schema's "dataset" pattern): what build.json
+# may name. Anything else ("../../elsewhere", "/etc", "a/../../b") is never opened.
+DATASET_RE = re.compile(r"^roi-x[1-9][0-9]*/tte-[0-9]+$")
 TMP_SUFFIX = ".tmp"
 FLOW_QUANTISATION = "q = clip(round(v / bound * 127) + 128, 1, 255)"
 
@@ -454,6 +457,8 @@ def parse_json(data: bytes, where: str) -> Any:
         return json.loads(data.decode("utf-8"))
     except UnicodeDecodeError as exc:
         raise FormatError(where, None, repr(data[:40]), "UTF-8 JSON") from exc
+    except RecursionError:
+        raise FormatError(where, None, repr(data[:40]), "JSON nested less than a thousand levels deep") from None
     except json.JSONDecodeError as exc:
         line = data.decode("utf-8").splitlines()[exc.lineno - 1] if exc.lineno else ""
         raise FormatError(where, exc.lineno, line, f"JSON ({exc.msg})") from exc
@@ -526,9 +531,14 @@ class Manifest:
         return files + ([index] if index is not None else [])
 
 
-def parse_manifest(data: bytes, where: str = MANIFEST, require: Sequence[str] = ()) -> Manifest:
+def parse_manifest(
+    data: bytes, where: str = MANIFEST, require: Sequence[str] = (), *, schema: bool = False
+) -> Manifest:
     """The one manifest parser: JSON, the keys a reader ``require``s, format and version, and every
-    listed file safe to fetch and verify (the full schema check is ``lcprep verify``'s job)."""
+    listed file safe to fetch and verify. ``schema=True`` (readers that use every field: sizes
+    decide what is allocated, names what is opened) also checks the whole manifest against
+    schemas/manifest.schema.json, one line naming the first violation; ``lcprep verify`` reports
+    every violation as a finding instead."""
     manifest = parse_json(data, where)
     if not isinstance(manifest, dict):
         raise FormatError(where, None, repr(manifest)[:80], "a JSON object (an lcprep dataset manifest)")
@@ -539,6 +549,10 @@ def parse_manifest(data: bytes, where: str = MANIFEST, require: Sequence[str] = 
         raise FormatError(where, None, repr(manifest.get("format")), f"format '{DATASET_FORMAT}'")
     if manifest.get("format_version") != FORMAT_VERSION:
         raise FormatError(where, None, repr(manifest.get("format_version")), f"format_version {FORMAT_VERSION}")
+    if schema:
+        from lcprep.format.schemas_io import MANIFEST_SCHEMA, require_valid
+
+        require_valid(manifest, MANIFEST_SCHEMA, where, "a dataset manifest")
     # Absent: a manifest that lists no shards (the MCAP export reads a dataset by its samples.jsonl);
     # readers that need the list say so with ``require``.
     listed = manifest.get("shards", [])
@@ -569,29 +583,36 @@ def parse_manifest(data: bytes, where: str = MANIFEST, require: Sequence[str] = 
     return Manifest(manifest, bytes(data), where, tuple(shards))
 
 
-def load_manifest(dir_or_url: str | Path, storage_options: dict | None = None) -> Manifest:
+def load_manifest(dir_or_url: str | Path, storage_options: dict | None = None, *, schema: bool = False) -> Manifest:
     """The parsed manifest of the dataset folder (or URL) ``dir_or_url``."""
     where = join(str(dir_or_url), MANIFEST)
-    return parse_manifest(read_bytes(where, MAX_JSON_BYTES, storage_options), where)
+    return parse_manifest(read_bytes(where, MAX_JSON_BYTES, storage_options), where, schema=schema)
 
 
 def read_manifest(dir_or_url: str | Path) -> dict[str, Any]:
-    """The manifest.json of a dataset folder (or URL) as a dict, parsed by :func:`parse_manifest`."""
-    return load_manifest(dir_or_url).raw
+    """The manifest.json of a dataset folder (or URL) as a dict, parsed by :func:`parse_manifest`
+    and checked against its schema (its callers use every field)."""
+    return load_manifest(dir_or_url, schema=True).raw
 
 
 def read_json(location: str | Path) -> Any:
     return parse_json(read_bytes(str(location), MAX_JSON_BYTES), str(location))
 
 
-def read_build(url: str | Path, storage_options: dict | None = None) -> tuple[dict, bytes]:
-    """(build.json, its exact bytes) of the build root at ``url``; dataset folders checked safe."""
+def read_build(url: str | Path, storage_options: dict | None = None, *, confine: bool = True) -> tuple[dict, bytes]:
+    """(build.json, its exact bytes) of the build root at ``url``; dataset folders checked safe.
+
+    ``confine=False`` checks the format tag only: :func:`find_datasets` then skips (and ``lcprep
+    verify`` reports) each name that is not a folder roi-xK/tte-T under the root, rather than the
+    whole file being refused."""
     where = join(str(url), BUILD_JSON)
     data = read_bytes(where, MAX_JSON_BYTES, storage_options)
     build = parse_json(data, where)
     if not isinstance(build, dict) or build.get("format") != BUILD_FORMAT:
         got = repr(build)[:80] if not isinstance(build, dict) else repr(build.get("format"))
         raise FormatError(where, None, got, f"format '{BUILD_FORMAT}'")
+    if not confine:
+        return build, data
     datasets = build.get("datasets")
     if not isinstance(datasets, list):
         raise FormatError(where, None, repr(datasets)[:80], "a list of dataset folders")
@@ -600,9 +621,32 @@ def read_build(url: str | Path, storage_options: dict | None = None) -> tuple[di
     return build, data
 
 
-def read_build_json(out: str | Path) -> dict[str, Any]:
+def read_build_json(out: str | Path, *, confine: bool = True) -> dict[str, Any]:
     """OUT/build.json as a dict (:func:`read_build`)."""
-    return read_build(out)[0]
+    return read_build(out, confine=confine)[0]
+
+
+_ROW_FIELDS = {
+    "written": {"key": str, "status": str, "split": str, "label": int, "shard": str},
+    "skipped": {"key": str, "status": str, "reason": str, "detail": str, "label": int},
+}
+
+
+def index_row_problem(row: dict[str, Any]) -> str | None:
+    """What a samples.jsonl row lacks to be one the build writes (None when fine): the fields of
+    its status with their types, a label of 0, 1 or 2, a split, a shard name."""
+    fields_ = _ROW_FIELDS.get(row.get("status"))  # type: ignore[arg-type]
+    if fields_ is None:
+        return 'a row whose "status" is "written" or "skipped"'
+    for name, typ in fields_.items():
+        v = row.get(name)
+        if not isinstance(v, typ) or isinstance(v, bool):
+            return f'a {row["status"]} row with "{name}" as {typ.__name__}'
+    if row["label"] not in (0, 1, 2):
+        return 'a row with "label" 0, 1 or 2'
+    if row["status"] == "written" and (row["split"] not in SPLITS or SHARD_RE.match(row["shard"]) is None):
+        return 'a written row with a split (train, val) and a shard name like train-000000.tar'
+    return None
 
 
 def read_samples_index(dir_or_url: str | Path) -> list[dict[str, Any]]:
@@ -614,8 +658,13 @@ def read_samples_index(dir_or_url: str | Path) -> list[dict[str, Any]]:
             row = json.loads(line)
         except json.JSONDecodeError:
             raise FormatError(where, i, line, "one JSON object per line") from None
+        except RecursionError:
+            raise FormatError(where, i, line, "one JSON object per line (not nested a thousand deep)") from None
         if not isinstance(row, dict) or "key" not in row or "status" not in row:
             raise FormatError(where, i, line, 'an object with "key" and "status"')
+        problem = index_row_problem(row)
+        if problem:
+            raise FormatError(where, i, line, problem)
         rows.append(row)
     return rows
 
@@ -637,6 +686,8 @@ def find_datasets(root: str | Path) -> list[str]:
         parts = p.rstrip("/").split("/")
         found.add(f"{parts[-3]}/{parts[-2]}")
     if exists(join(root, BUILD_JSON)):
-        record = read_build_json(root)
-        found.update(str(d) for d in record.get("datasets", []))
+        record = read_build_json(root, confine=False)
+        listed = record.get("datasets")
+        if isinstance(listed, list):
+            found.update(d for d in listed if isinstance(d, str) and DATASET_RE.match(d))
     return sorted(found)

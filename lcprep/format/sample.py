@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -23,6 +24,7 @@ import cv2
 import numpy as np
 
 from lcprep.config import FLOW_CODECS, RGB_CODECS
+from lcprep.errors import IntegrityError
 from lcprep.format import png
 
 LOSSY_CODECS = frozenset({"jpg"})
@@ -160,16 +162,124 @@ def encode_sample(
     }
 
 
+class SampleError(IntegrityError):
+    """One sample cannot be used: names the shard, the key and what is wrong (one line)."""
+
+    def __init__(self, shard: str, key: str, why: str):
+        self.shard, self.key, self.why = shard, key, why
+        super().__init__(f"{shard or '<sample>'}: sample {key!r}: {why}")
+
+
+# Upper bounds that hold whatever the json of a sample says: the sample json and the manifest are
+# checked against their schemas, but a schema allows n_frames = 10**9. A default sample is 20
+# frames of 112 px (0.25 Mpx); a decoded member may hold at most this many pixels (x channels).
+MAX_PIXELS = 64 * 1024 * 1024
+MAX_JSON_BYTES = 1024 * 1024  # a sample json is ~3 KB
+
+
+def _image_header(data: bytes) -> tuple[str, int, int, int]:
+    """(kind, height, width, channels) read from a JPEG's SOF or a PNG's IHDR, without decoding.
+
+    Decoders allocate what the header claims (a 100 KB JPEG can claim 32000 x 32000 px), so the
+    claim is checked against the manifest before any decoder sees the bytes."""
+    if data.startswith(png.SIGNATURE):
+        if len(data) < 33 or data[12:16] != b"IHDR":
+            raise ValueError("a PNG without an IHDR chunk")
+        w, h = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+        depth, colour = data[24], data[25]
+        channels = {0: 1, 2: 3, 4: 2, 6: 4}.get(colour)
+        if depth != 8 or channels is None:
+            raise ValueError(f"a PNG of bit depth {depth}, colour type {colour} (lcprep writes 8-bit grey or RGB)")
+        return "png", h, w, channels
+    if data.startswith(b"\xff\xd8"):
+        i = 2
+        while i + 4 <= len(data):
+            if data[i] != 0xFF:
+                raise ValueError(f"a JPEG with a bad marker at byte {i}")
+            marker = data[i + 1]
+            if marker == 0xFF:  # fill byte
+                i += 1
+                continue
+            if marker in (0x01, *range(0xD0, 0xD8)):  # no length field
+                i += 2
+                continue
+            length = int.from_bytes(data[i + 2:i + 4], "big")
+            if length < 2:
+                raise ValueError(f"a JPEG segment of length {length}")
+            if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):  # start of frame
+                if i + 10 > len(data):
+                    break
+                h = int.from_bytes(data[i + 5:i + 7], "big")
+                w = int.from_bytes(data[i + 7:i + 9], "big")
+                return "jpg", h, w, data[i + 9]
+            if marker in (0xDA, 0xD9):  # scan data or end before any frame header
+                break
+            i += 2 + length
+        raise ValueError("a JPEG without a frame header")
+    raise ValueError("neither a PNG nor a JPEG")
+
+
+def _check_image(data: bytes, ext: str, h: int, w: int, channels: tuple[int, ...], what: str) -> None:
+    kind, hh, ww, cc = _image_header(data)
+    if kind != ext:
+        raise ValueError(f"{what} member .{ext} holds a {kind.upper()}")
+    if (hh, ww) != (h, w) or cc not in channels:
+        raise ValueError(f"{what} image header says {hh}x{ww}x{cc}, the manifest needs {h}x{w}x{channels[0]}")
+
+
+def _npy_array(data: bytes, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """A uint8 .npy of exactly ``shape``, its header read and checked before anything is allocated
+    (np.load would allocate what the header claims; a pickled array is refused here, by dtype)."""
+    from numpy.lib import format as npf
+
+    f = io.BytesIO(data)
+    try:
+        version = npf.read_magic(f)
+        if version == (1, 0):
+            got, fortran, dtype = npf.read_array_header_1_0(f)
+        elif version in ((2, 0), (3, 0)):
+            got, fortran, dtype = npf.read_array_header_2_0(f)
+        else:
+            raise ValueError(f"npy version {version}")
+    except Exception as exc:  # noqa: BLE001 - numpy's header parser (ast.literal_eval, tokenize) raises
+        # SyntaxError, TokenError, ValueError, ... on damaged headers; all mean "not a readable .npy".
+        raise ValueError(f"{what} is not a readable .npy ({str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__})") from None
+    if dtype.hasobject:
+        raise ValueError(f"{what} .npy holds Python objects (a pickle); lcprep never unpickles")
+    if dtype != np.uint8 or fortran:
+        raise ValueError(f"{what} .npy is {dtype}{' fortran-order' if fortran else ''}, expected uint8")
+    if tuple(got) != shape:
+        raise ValueError(f"{what} .npy header says shape {tuple(got)}, the manifest needs {shape}")
+    if len(data) - f.tell() != math.prod(shape):
+        raise ValueError(f"{what} .npy holds {len(data) - f.tell()} data bytes for shape {shape}")
+    return np.frombuffer(data, dtype=np.uint8, offset=f.tell()).reshape(shape).copy()
+
+
 def _member(raw: dict[str, Any], stem: str) -> tuple[str, bytes]:
     for name, value in raw.items():
         if name.startswith(stem + ".") and isinstance(value, bytes | bytearray | memoryview):
             return name.split(".", 1)[1], bytes(value)
-    raise ValueError(f"sample {raw.get('__key__')!r} has no {stem}.* member (members: {sorted(raw)})")
+    raise ValueError(f"has no {stem}.* member (members: {sorted(map(str, raw))[:8]})")
 
 
-def decode_rgb(ext: str, data: bytes, n_frames: int) -> np.ndarray:
+def _frames_fit(n_frames: int, size: int, what: str) -> None:
+    if n_frames * size * size > MAX_PIXELS:
+        raise ValueError(f"{what}: {n_frames} frames of {size} px is over lcprep's bound of {MAX_PIXELS} pixels")
+
+
+def decode_rgb(ext: str, data: bytes, n_frames: int, size: int | None = None) -> np.ndarray:
+    """(N, S, S, 3) RGB frames from a member. ``size`` (the manifest's) is checked against the
+    image header before decoding; without it the strip's own width is taken (trusted callers)."""
     if ext == "npy":
-        return _npy_load(data)
+        if size is None:
+            return _npy_load(data)
+        _frames_fit(n_frames, size, "rgb")
+        return _npy_array(data, (n_frames, size, size, 3), "rgb")
+    if ext not in ("jpg", "png"):
+        raise ValueError(f"rgb member .{ext} is not a codec lcprep writes")
+    if size is not None:
+        _frames_fit(n_frames, size, "rgb")
+        _check_image(data, ext, n_frames * size, size, (3,), "rgb")
     strip = _imdecode(data, cv2.IMREAD_COLOR)
     h, w, _ = strip.shape
     if h != n_frames * w:
@@ -177,9 +287,18 @@ def decode_rgb(ext: str, data: bytes, n_frames: int) -> np.ndarray:
     return np.ascontiguousarray(strip[..., ::-1]).reshape(n_frames, w, w, 3)
 
 
-def decode_flow_codes(ext: str, data: bytes, n_fields: int) -> np.ndarray:
+def decode_flow_codes(ext: str, data: bytes, n_fields: int, size: int | None = None) -> np.ndarray:
+    """(N-1, S, S, 2) uint8 flow codes from a member; ``size`` as in :func:`decode_rgb`."""
     if ext == "npy":
-        return _npy_load(data)
+        if size is None:
+            return _npy_load(data)
+        _frames_fit(n_fields, size, "flow")
+        return _npy_array(data, (n_fields, size, size, 2), "flow")
+    if ext != "png":
+        raise ValueError(f"flow member .{ext} is not a codec lcprep writes")
+    if size is not None:
+        _frames_fit(n_fields, size, "flow")
+        _check_image(data, ext, n_fields * size, 2 * size, (1,), "flow")
     strip = _imdecode(data, cv2.IMREAD_UNCHANGED)
     h, w2 = strip.shape[:2]
     w = w2 // 2
@@ -187,6 +306,35 @@ def decode_flow_codes(ext: str, data: bytes, n_fields: int) -> np.ndarray:
         raise ValueError(f"flow filmstrip of shape {strip.shape} does not hold {n_fields} fields")
     fields = strip.reshape(n_fields, w, 2 * w)
     return np.stack([fields[..., :w], fields[..., w:]], axis=-1)
+
+
+def parse_meta(data: bytes) -> dict[str, Any]:
+    """A sample's json member, parsed and checked against schemas/sample.schema.json: one
+    ValueError line for bytes that are not JSON, nest too deep, or do not follow the schema."""
+    if len(data) > MAX_JSON_BYTES:
+        raise ValueError(f"json member of {len(data)} bytes (a sample json is a few KB)")
+    try:
+        meta = json.loads(data)
+    except RecursionError:
+        raise ValueError("json member nests too deep") from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"json member is not JSON ({str(exc)[:80]})") from None
+    from lcprep.format.schemas_io import SAMPLE_SCHEMA, schema_errors
+
+    errors = schema_errors(meta, SAMPLE_SCHEMA)
+    if errors:
+        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+        raise ValueError(f"json does not follow the sample schema: {errors[0]}{more}")
+    return meta
+
+
+def parse_cls(data: bytes) -> int:
+    """The cls member: one ASCII digit 0, 1 or 2. Anything else (7, -1, "abc") is refused: -1
+    would otherwise index the flip table and silently train as LLC."""
+    text = data.strip()
+    if text not in (b"0", b"1", b"2"):
+        raise ValueError(f"cls member is {bytes(data[:20])!r}, expected 0, 1 or 2")
+    return int(text)
 
 
 @dataclass
@@ -206,34 +354,56 @@ class CodedSample:
     meta: dict[str, Any]
 
 
-def decode_coded(raw: dict[str, Any], *, pixels: bool = True) -> CodedSample:
-    """A raw WebDataset sample -> frames, flow codes, label and metadata (pixels=False: json and cls only)."""
-    key = raw.get("__key__", "")
-    meta = json.loads(_member_exact(raw, "json"))
-    n = int(meta["n_frames"])
-    label = int(_member_exact(raw, "cls").decode().strip())
-    bound = float(meta["flow"]["bound"])
-    if not pixels:
-        empty = np.zeros((0, 0, 0, 0), dtype=np.uint8)
-        return CodedSample(key=key, rgb=empty, flow_codes=empty, flow_bound=bound, label=label, meta=meta)
-    rgb_ext, rgb_data = _member(raw, "rgb")
-    flow_ext, flow_data = _member(raw, "flow")
-    rgb = decode_rgb(rgb_ext, rgb_data, n)
-    q = decode_flow_codes(flow_ext, flow_data, n - 1)
+def decode_coded(
+    raw: dict[str, Any], *, pixels: bool = True, size: int | None = None, n_frames: int | None = None
+) -> CodedSample:
+    """A raw WebDataset sample -> frames, flow codes, label and metadata (pixels=False: json and
+    cls only), with every check of :func:`decode_sample`; any problem is one SampleError."""
+    shard = str(raw.get("__url__", "")) if isinstance(raw, dict) else ""
+    key = str(raw.get("__key__", "")) if isinstance(raw, dict) else ""
+    try:
+        if not isinstance(raw, dict):
+            raise ValueError(f"a sample is a dict of members, got {type(raw).__name__}")
+        meta = parse_meta(_member_exact(raw, "json"))
+        n = int(meta["n_frames"])
+        s = int(meta["size"])
+        if n_frames is not None and n != n_frames:
+            raise ValueError(f"json n_frames {n}, expected {n_frames} (the manifest's horizon)")
+        if size is not None and s != size:
+            raise ValueError(f"json size {s}, expected {size} (the manifest's size)")
+        label = parse_cls(_member_exact(raw, "cls"))
+        if label != meta["label"]:
+            raise ValueError(f"labels disagree: cls {label}, json {meta['label']}")
+        bound = float(meta["flow"]["bound"])
+        if not pixels:
+            empty = np.zeros((0, 0, 0, 0), dtype=np.uint8)
+            return CodedSample(key=key, rgb=empty, flow_codes=empty, flow_bound=bound, label=label, meta=meta)
+        rgb_ext, rgb_data = _member(raw, "rgb")
+        flow_ext, flow_data = _member(raw, "flow")
+        rgb = decode_rgb(rgb_ext, rgb_data, n, s)
+        q = decode_flow_codes(flow_ext, flow_data, n - 1, s)
+    except (ValueError, cv2.error) as exc:
+        raise SampleError(shard, key, str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__) from None
     return CodedSample(key=key, rgb=rgb, flow_codes=q, flow_bound=bound, label=label, meta=meta)
 
 
-def decode_sample(raw: dict[str, Any]) -> Sample:
-    """A raw WebDataset sample (member name -> bytes) -> arrays, label and metadata."""
-    c = decode_coded(raw)
-    flow = dequantise_flow(c.flow_codes, c.flow_bound)
-    return Sample(key=c.key, rgb=c.rgb, flow=flow, label=c.label, meta=c.meta)
+def decode_sample(raw: dict[str, Any], *, size: int | None = None, n_frames: int | None = None) -> Sample:
+    """A raw WebDataset sample (member name -> bytes) -> arrays, label and metadata.
+
+    Shards are untrusted input, so everything is checked before it is used: the json against the
+    sample schema, the cls digit (and that it equals the json's label), the frame count and size
+    against the manifest's (``n_frames`` = its horizon, ``size``; without them the json's own,
+    bounded by MAX_PIXELS), and every image and npy header against those before decoding. Any
+    problem is one :class:`SampleError` naming the shard and key; nothing else is raised.
+    """
+    c = decode_coded(raw, size=size, n_frames=n_frames)
+    return Sample(key=c.key, rgb=c.rgb, flow=dequantise_flow(c.flow_codes, c.flow_bound), label=c.label, meta=c.meta)
 
 
 def _member_exact(raw: dict[str, Any], name: str) -> bytes:
     value = raw.get(name)
-    if value is None:
-        raise ValueError(f"sample {raw.get('__key__')!r} has no {name} member")
+    if not isinstance(value, bytes | bytearray | memoryview):
+        raise ValueError(f"has no {name} member")
     return bytes(value)
 
 

@@ -18,6 +18,15 @@ from lcprep.io.urls import as_lcprep_error, is_url, open_url
 
 DEFAULT_MAX_MEMBER_BYTES = 256 * 1024 * 1024
 
+
+def member_cap(horizon: object, size: object) -> int:
+    """The largest member a sample of a dataset with this horizon and frame size can need: its
+    frames stored raw (npy, the largest codec) plus headers. Readers that know the manifest refuse
+    bigger members before reading them; never above DEFAULT_MAX_MEMBER_BYTES."""
+    if not isinstance(horizon, int) or not isinstance(size, int) or horizon < 1 or size < 1:
+        return DEFAULT_MAX_MEMBER_BYTES
+    return min(DEFAULT_MAX_MEMBER_BYTES, horizon * size * size * 3 + (1 << 16))
+
 # Member types of the sample contract (lcprep/format/sample.py). Anything else is refused unread.
 ALLOWED_MEMBERS: frozenset[str] = frozenset(
     {"rgb.jpg", "rgb.png", "rgb.npy", "flow.npy", "flow.png", "cls", "json"}
@@ -101,6 +110,10 @@ def _tar_stream_samples(raw: BinaryIO, shard: str, max_member_bytes: int) -> Ite
             key, ext = _safe_member_name(member.name, shard)
             if not member.isreg():
                 raise IntegrityError(f"{shard}: member {member.name!r} is not a regular file (links, folders and devices are refused)")
+            if member.issparse():
+                # A GNU sparse member stores a map of holes: a few KB in the tar read back as
+                # hundreds of MB of zeros. lcprep never writes one; refused before it is read.
+                raise IntegrityError(f"{shard}: member {member.name!r} is a sparse file (refused: it expands when read)")
             if member.size > max_member_bytes:
                 raise IntegrityError(
                     f"{shard}: member {member.name!r} is {member.size} bytes, over the limit of {max_member_bytes}"

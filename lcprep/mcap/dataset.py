@@ -8,21 +8,23 @@ few keys cost reading only their shards, never a scan of the dataset. Decoding i
 from __future__ import annotations
 
 import json
-import tarfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from lcprep.errors import ConfigError, FormatError, MissingInputError
+from lcprep.errors import ConfigError, FormatError, IntegrityError, MissingInputError
 from lcprep.format.manifest import (
     BUILD_JSON,
     MANIFEST,
     SAMPLES_INDEX,
+    SHARD_RE,
     find_datasets,
     read_manifest,
     read_samples_index,
 )
+from lcprep.format.tar import iter_tar_samples, member_cap
+from lcprep.io.urls import file_digest
 from lcprep.prevention.model import CLASS_NAMES
 
 
@@ -138,34 +140,54 @@ def select(
     return chosen
 
 
+def shard_path(ds: Dataset, shard: str) -> Path:
+    """The local file of a shard that samples.jsonl names, only if the manifest lists it and the
+    file inside the dataset folder has the size and sha256 the manifest records: samples.jsonl
+    is as untrusted as the shards, so a name in it ("/etc/passwd", "../x.tar") is never opened."""
+    listed = {sh.get("file"): sh for sh in ds.manifest.get("shards", []) if isinstance(sh, dict)}
+    entry = listed.get(shard)
+    if entry is None or SHARD_RE.match(str(shard)) is None:
+        raise IntegrityError(f"{ds.root / SAMPLES_INDEX}: names shard {str(shard)[:80]!r}, which the manifest "
+                             "does not list; not opened")
+    path = ds.root / shard
+    if not path.is_file():
+        raise MissingInputError(f"{path}: shard listed in samples.jsonl is missing")
+    if path.resolve().parent != ds.root.resolve():
+        raise IntegrityError(f"{path}: resolves outside the dataset folder (a link?); not opened")
+    size, digest = file_digest(path)
+    if size != entry.get("bytes") or digest != entry.get("sha256"):
+        raise IntegrityError(f"{path}: size or sha256 differs from the manifest's; not read (run lcprep verify)")
+    return path
+
+
 def iter_raw(ds: Dataset, entries: Sequence[Entry]) -> Iterator[tuple[Entry, dict[str, Any]]]:
-    """(entry, raw sample: ``__key__`` + member name -> bytes), shard by shard.
+    """(entry, raw sample: ``__key__``, ``__url__`` + member type -> bytes), shard by shard.
 
     Shards come in the order their first entry appears, samples of a shard in entry order; each
-    shard is read once, front to back, so memory holds one shard's wanted samples at most.
+    shard is checked against the manifest (:func:`shard_path`) and then read once, front to back,
+    by the safe tar reader (no links, no sparse or oversize members), so memory holds one shard's
+    wanted samples at most.
     """
     by_shard: dict[str, list[Entry]] = {}
     for e in entries:
         by_shard.setdefault(e.shard, []).append(e)
+    horizon, size = ds.manifest.get("horizon"), ds.manifest.get("size")
+    cap = member_cap(horizon, size)
     for shard, group in by_shard.items():
-        path = ds.root / shard
-        if not path.is_file():
-            raise MissingInputError(f"{path}: shard listed in samples.jsonl is missing")
+        path = shard_path(ds, shard)
         wanted = {e.key for e in group}
         found: dict[str, dict[str, Any]] = {}
-        try:
-            with tarfile.open(path, "r:*") as tar:
-                for member in tar:
-                    if not member.isfile():
-                        continue
-                    key, _, ext = member.name.rsplit("/", 1)[-1].partition(".")
-                    if key in wanted and ext:
-                        fh = tar.extractfile(member)
-                        assert fh is not None
-                        found.setdefault(key, {"__key__": key})[ext] = fh.read()
-        except tarfile.TarError as exc:
-            raise FormatError(path, None, str(exc), "a readable tar shard") from exc
+        for raw in iter_tar_samples(path, max_member_bytes=cap, name=str(path)):
+            if raw["__key__"] in wanted:
+                found[raw["__key__"]] = raw
         for e in group:
             if e.key not in found:
                 raise MissingInputError(f"{path}: sample {e.key} listed in samples.jsonl is not in the shard")
             yield e, found.pop(e.key)
+
+
+def decode_entry(ds: Dataset, raw: dict[str, Any]):
+    """``decode_sample`` with the manifest's frame count and size (headers checked before decoding)."""
+    from lcprep.format.sample import decode_sample
+
+    return decode_sample(raw, size=ds.manifest.get("size"), n_frames=ds.manifest.get("horizon"))

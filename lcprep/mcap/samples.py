@@ -20,13 +20,12 @@ from lcprep.errors import FormatError
 from lcprep.flowviz import DEFAULT_MAX_MAGNITUDE, flow_to_rgb
 from lcprep.format.sample import (
     Sample,
-    decode_sample,
     event_of,
     frames_to_event_of,
     interpolated_frames_of,
 )
 from lcprep.mcap import schemas
-from lcprep.mcap.dataset import Dataset, Entry, iter_raw
+from lcprep.mcap.dataset import Dataset, Entry, decode_entry, iter_raw
 from lcprep.mcap.overlay import LANE_CHANGE, VEHICLE, sample_overlay
 from lcprep.mcap.timeline import DEFAULT_FPS
 from lcprep.mcap.writer import McapFile
@@ -164,11 +163,7 @@ def export_samples(
         bar = tqdm(total=len(entries), desc=f"export {ds.name}", unit="sample", file=sys.stderr,
                    disable=None if progress else True)
         for index, (entry, raw) in enumerate(iter_raw(ds, entries)):
-            try:
-                sample = decode_sample(raw)
-            except (ValueError, KeyError) as exc:
-                raise FormatError(ds.root / entry.shard, None, entry.key,
-                                  f"a decodable sample ({exc})") from exc
+            sample = decode_entry(ds, raw)  # a bad sample is one SampleError line (shard, key)
             _check(sample, ds.root / entry.shard)
             end = write_sample(out, sample, index, cursor, entry.shard, flow_scale, period,
                                jpeg_quality)

@@ -62,6 +62,8 @@ TRAINING_OPTIONS = [
                  help="Also log each epoch's scalars to OUT/tensorboard/ (needs: pip install 'lcprep[tensorboard]')."),
     click.option("--cache", type=click.Path(file_okay=False), default=None,
                  help="For a dataset URL (s3://, https://): fetch shards here, kept between runs (default: a temp folder)."),
+    click.option("--skip-bad-samples", is_flag=True,
+                 help="Skip a sample that fails its checks (one line each, counted per epoch) instead of stopping."),
     click.option("--decoded-cache", type=click.Path(file_okay=False), default=None,
                  help="Keep decoded frames and flow codes here (memory-mapped, on local disk), decoded once, shared by runs."),
 ]
@@ -86,7 +88,7 @@ def config_kwargs(opts: dict) -> dict:
         shuffle_buffer=opts["shuffle_buffer"], pretrained_rgb=opts["pretrained_rgb"],
         pretrained_flow=opts["pretrained_flow"], flow_from_rgb=opts["flow_from_rgb"], amp=not opts["no_amp"],
         progress=not opts["quiet"], cache=opts["cache"], tensorboard=opts["tensorboard"],
-        decoded_cache=opts["decoded_cache"],
+        decoded_cache=opts["decoded_cache"], skip_bad_samples=opts["skip_bad_samples"],
     )
 
 
