@@ -44,17 +44,27 @@ def _frames(n: int, size: int, seed: int = 0) -> np.ndarray:
     return np.clip(big.astype(int) + rng.integers(-25, 25, big.shape), 0, 255).astype(np.uint8)
 
 
-def test_a_strip_frame_decodes_as_its_neighbours_strip_and_not_alone() -> None:
+@pytest.mark.parametrize("sampling", ["420", "444"])
+def test_a_strip_frame_decodes_as_its_neighbours_strip(sampling: str) -> None:
     n = 9
     rgb = _frames(n, 112)
-    strip = decode_rgb("jpg", encode_rgb(rgb, "jpg", 90)[1], n)
+
+    def enc(x):
+        return encode_rgb(x, "jpg", 90, sampling)[1]
+
+    strip = decode_rgb("jpg", enc(rgb), n)
     for i in range(1, n - 1):
-        mid = decode_rgb("jpg", encode_rgb(rgb[i - 1 : i + 2], "jpg", 90)[1], 3)[1]
+        mid = decode_rgb("jpg", enc(rgb[i - 1 : i + 2]), 3)[1]
         np.testing.assert_array_equal(mid, strip[i])
-    last = decode_rgb("jpg", encode_rgb(rgb[-2:], "jpg", 90)[1], 2)[1]
+    last = decode_rgb("jpg", enc(rgb[-2:]), 2)[1]
     np.testing.assert_array_equal(last, strip[-1])
-    alone = decode_rgb("jpg", encode_rgb(rgb[-1:], "jpg", 90)[1], 1)[0]
-    assert np.abs(alone.astype(int) - strip[-1]).max() > 10  # why predict round-trips with neighbours
+    alone = np.abs(decode_rgb("jpg", enc(rgb[-1:]), 1)[0].astype(int) - strip[-1]).max()
+    if sampling == "420":
+        # why predict round-trips with neighbours: 4:2:0 chroma upsampling reads across frames
+        assert alone > 10
+    else:
+        # 4:4:4 (the default) has no chroma upsampling: a frame alone decodes as in the strip
+        assert alone == 0
 
 
 def _manifest(**config) -> dict:

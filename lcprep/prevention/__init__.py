@@ -33,7 +33,7 @@ from lcprep.prevention.model import (
 )
 from lcprep.prevention.tracks import build_tracks
 from lcprep.prevention.undistort import UNDISTORT_MODES, UndistortDecision
-from lcprep.prevention.undistort import decide as decide_undistort
+from lcprep.prevention.undistort import decide as _decide_undistort
 from lcprep.prevention.video import VideoInfo, iter_frames, probe_video, read_frame
 
 __all__ = [
@@ -71,3 +71,9 @@ __all__ = [
     "read_lane_changes",
     "read_transform",
 ]
+
+
+def decide_undistort(drive: Drive, mode: str, **kw) -> UndistortDecision:
+    """Whether the frames of ``drive`` are undistorted for ``mode`` (auto/on/off), reading the
+    frames ``auto`` scores with :func:`read_frame`."""
+    return _decide_undistort(drive, mode, read_frame, **kw)

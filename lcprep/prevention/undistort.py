@@ -173,7 +173,13 @@ def score_drive(
     return tot_d / n_points, tot_u / n_points, n_points
 
 
-def decide(drive: Drive, mode: str, *, sample: int = SAMPLE_FRAMES) -> UndistortDecision:
+def decide(
+    drive: Drive,
+    mode: str,
+    read_frame: Callable[..., np.ndarray],
+    *,
+    sample: int = SAMPLE_FRAMES,
+) -> UndistortDecision:
     """Whether frames of ``drive`` are undistorted, for ``mode`` in auto/on/off.
 
     ``on`` needs the intrinsics (ConfigError otherwise). ``auto`` without intrinsics or with zero
@@ -196,8 +202,8 @@ def decide(drive: Drive, mode: str, *, sample: int = SAMPLE_FRAMES) -> Undistort
         return UndistortDecision(
             mode, False, False, "distortion coefficients are all 0: frames used as decoded"
         )
-    from lcprep.prevention.video import read_frame
-
+    # read_frame is passed in (lcprep.prevention.decide_undistort passes video.read_frame): the
+    # video module applies the maps made here, so this module must not import it back.
     frames = sample_frames(drive, sample)
     sd, su, n = score_drive(drive, frames, read_frame) if frames else (0.0, 0.0, 0)
     raw = drive.files.video_kind == "raw"
