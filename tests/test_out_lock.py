@@ -389,12 +389,14 @@ class _Breakable:
 
 def test_a_lease_that_cannot_be_renewed_warns_and_is_lost_at_its_expiry(tmp_path, caplog):
     store = _Breakable(open_store(f"memory://lcprep-renew-{tmp_path.name}/out"))
-    lock = LeaseLock(store, ttl=0.4, settle=0)
+    # ttl 2 s: the renewal thread first wakes at 0.5 s, so a loaded machine still lets it try (and
+    # warn) before the lease expires; the wait polls for what the assertions need.
+    lock = LeaseLock(store, ttl=2.0, settle=0)
     lock.acquire()
     try:
         store.down = True
         with caplog.at_level("WARNING", logger="lcprep.io.lock"):
-            assert wait_for(lambda: lock.lost is not None, 5)
+            assert wait_for(lambda: lock.lost is not None and "lost its lease" in caplog.text, 20)
         assert "cannot renew this build's lease" in caplog.text and "stops before publishing" in caplog.text
         assert "lost its lease: it expired" in caplog.text
         store.down = False  # back, but too late: another build may have taken OUT meanwhile

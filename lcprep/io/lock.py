@@ -318,8 +318,10 @@ class LeaseLock:
                 failing = False
 
     def _lose(self, why: str) -> None:
-        self.lost = why
+        # Announce first, then publish the state: whoever waits on ``lost`` (a test, a build's
+        # check) then finds the warning already logged.
         log.warning("%s: this %s lost its lease: %s; it stops before publishing anything", self.where, self.command, why)
+        self.lost = why
 
     def check(self) -> None:
         """Before publishing: the lease is still ours (read again now, and not expired), or
