@@ -4,11 +4,19 @@ A change that alters output bytes on purpose updates PINNED in its own commit an
 pin covers build.json, every manifest, samples.jsonl and shard of one hand-made drive built at two
 scales and two TTEs (jpg + png, and the npy/png pair at one scale), so both codecs and the shared
 crops/flow across TTEs are covered.
+
+A second pin covers lctrain: a one-epoch `lctrain fit` of a small disjoint net on one of those
+datasets (deterministic CPU, one thread) gives pinned checkpoints, metrics and report, and
+`lctrain predict` of that checkpoint over both drives a pinned prediction table, predict.json and
+MCAP files. JSON records are pinned with their version fields masked (``versions``,
+``lcprep_version``), so a library upgrade does not count as a change; every other file is pinned
+byte for byte.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
 
 import pytest
@@ -88,3 +96,70 @@ def test_build_bytes_are_pinned(tmp_path):
         assert sorted(got[run]) == sorted(files), f"{run}: files differ"
         changed = [name for name in files if got[run][name] != files[name]]
         assert changed == [], f"{run}: bytes changed in {changed}"
+
+
+def _masked(value):
+    if isinstance(value, dict):
+        return {k: "<masked>" if k in ("versions", "lcprep_version") else _masked(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_masked(v) for v in value]
+    return value
+
+
+def _record_digest(p: Path) -> str:
+    """sha256 of a JSON (or JSON lines) record with its version fields masked."""
+    lines = p.read_text().splitlines() if p.suffix == ".jsonl" else [p.read_text()]
+    text = "\n".join(json.dumps(_masked(json.loads(x)), sort_keys=True) for x in lines if x.strip())
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+PINNED_LCTRAIN: dict[str, str] = {
+    "run/best.pt": "43d25dc8d2e91432dbf5084e8ac1409976792aab76e0adfee9ac069d6ddb6fba",
+    "run/last.pt": "43d25dc8d2e91432dbf5084e8ac1409976792aab76e0adfee9ac069d6ddb6fba",
+    "run/metrics.jsonl": "96dec3be8b36dfc926b079cf9897909bb0d990e19af450cd3440d58bf67e84a9",
+    "run/report.json": "fab0d7121fc656f17cba5e07a9569bb30f82cf8684024942c43e39ae5f6ae495",
+    "pred/predict.json": "5c26edaf7fa6c050665af002458c09b7d853c2fb222d258f5857bad7e11a823c",
+    "pred/predictions.parquet": "20afc7e7be3c943b64446415b6642371824d79782f47168607f2140e135f5d29",
+    "pred/r1d1.mcap": "3bfa4976a225397d2b28e2d1ea638e179f5b6d27416bd213bdd97a4faadabbdd",
+    "pred/r2d1.mcap": "0e49849b0856febcaa09054e4736272326e12535ebdb69e997902526a40c99a9",
+}
+
+
+def test_fit_and_predict_bytes_are_pinned(tmp_path, monkeypatch):
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("pyarrow")
+    from lcprep.build import build
+    from lcprep.config import BuildConfig
+    from lctrain.cli import main
+
+    # Relative paths throughout: a run records the dataset and out paths it was given.
+    monkeypatch.chdir(tmp_path)
+    write_mini_drive(Path("src"), 1, 1, n_frames=60, width=160, height=100, seed=3)
+    write_mini_drive(Path("src"), 2, 1, n_frames=60, width=160, height=100, seed=4)
+    cfg = BuildConfig(horizon=6, nlc_stride=8, size=64, min_shards=2, val_fraction=0.5, scales=(1,), ttes=(0,))
+    build([Path("src")], Path("out"), cfg, workers=1)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        for argv in (
+            ["fit", "out/roi-x1/tte-0", "--model", "disjoint", "--horizon", "6", "--epochs", "1", "--width",
+             "0.125", "--flow-fields", "5", "--batch-size", "4", "--workers", "0", "--device", "cpu", "--quiet",
+             "--out", "run"],
+            ["predict", "run/best.pt", "src", "--out", "pred", "--workers", "1", "--threads", "1", "--device", "cpu",
+             "--quiet"],
+        ):
+            try:
+                main(argv)
+            except SystemExit as exc:
+                assert not exc.code, f"lctrain {argv[0]} exited {exc.code}"
+    finally:
+        torch.set_num_threads(threads)
+    got = {
+        p.as_posix(): _record_digest(p) if p.suffix in (".json", ".jsonl") else hashlib.sha256(p.read_bytes()).hexdigest()
+        for folder in ("run", "pred")
+        for p in sorted(Path(folder).rglob("*"))
+        if p.is_file() and p.suffix != ".png"  # the PNGs carry matplotlib's rendering, not ours
+    }
+    assert sorted(got) == sorted(PINNED_LCTRAIN), "files differ"
+    changed = [name for name in PINNED_LCTRAIN if got[name] != PINNED_LCTRAIN[name]]
+    assert changed == [], f"bytes changed in {changed}"
