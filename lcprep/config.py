@@ -27,6 +27,12 @@ POSITIVE_TYPES = {3: 1, 4: 2}  # event type -> class (LLC, RLC)
 # Member codecs a build may choose (lcprep.format.sample encodes and decodes them).
 RGB_CODECS = ("jpg", "png", "npy")
 FLOW_CODECS = ("npy", "png")
+# Where a window's ROI is cut: "vehicle" (the paper's: around each frame's box) or "last" (one ROI
+# for the whole window, around its last frame's box).
+ROI_ANCHORS = ("vehicle", "last")
+# Fields recorded (build.json, manifests, state, fingerprint) only when they differ from these
+# defaults, so that a build without them writes the bytes it wrote before they existed.
+RECORDED_WHEN_USED: dict[str, Any] = {"roi_anchor": "vehicle", "mark_target": False}
 
 
 @dataclass(frozen=True)
@@ -68,9 +74,18 @@ class BuildConfig:
     shard_max_bytes: int = 256 * 1024 * 1024
     min_shards: int = 8  # per split when there are enough samples: enough for 8 readers
     flow: FlowConfig = field(default_factory=FlowConfig)
+    # Liang, Wang & Bhalerao (ECCV-W 2022)'s inputs; both recorded only when used
+    # (RECORDED_WHEN_USED). roi_anchor: ROI_ANCHORS. mark_target: the target's box drawn into each
+    # RGB frame (lcprep.pipeline.mark).
+    roi_anchor: str = "vehicle"
+    mark_target: bool = False
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        for k, default in RECORDED_WHEN_USED.items():
+            if d[k] == default and type(d[k]) is type(default):
+                del d[k]
+        return d
 
     def fingerprint(self) -> str:
         """sha256 of the canonical JSON of the config: same config, same fingerprint."""
@@ -131,6 +146,10 @@ def _plan_problems(config: BuildConfig) -> list[str]:
 def _pixel_problems(config: BuildConfig) -> list[str]:
     """What the extractor and packer need (scales, sizes, codecs, flow, shards)."""
     problems = []
+    if config.roi_anchor not in ROI_ANCHORS:
+        problems.append(f"--roi-anchor must be one of {', '.join(ROI_ANCHORS)}, got {config.roi_anchor!r}")
+    if not isinstance(config.mark_target, bool):
+        problems.append(f"--mark-target must be true or false, got {config.mark_target!r}")
     if config.undistort not in ("auto", "on", "off"):
         problems.append(f"--undistort must be auto, on or off, got {config.undistort!r}")
     if config.jpeg_sampling not in ("444", "420"):

@@ -148,7 +148,8 @@ def sweep_inputs(recipe: Recipe, spec, drive, stride: int = 1) -> tuple[Sweep, I
         b = recipe.build
         # The build's ROI size limit too: a window it skips as roi-too-large is skipped here.
         out = extract(iter_frames(drive, start, stop, undistort=undistort), sw.windows, (recipe.scale,), b.size,
-                      flow_function(b.flow), b.flow.bound, sw.stats, max_side=max_roi_side(drive.width, drive.height))
+                      flow_function(b.flow), b.flow.bound, sw.stats, max_side=max_roi_side(drive.width, drive.height),
+                      roi_anchor=b.roi_anchor, mark=b.mark_target)  # the dataset's ROI anchor and box mark too
         for item in out:
             if isinstance(item, Failed):
                 sw.failed += 1

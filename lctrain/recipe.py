@@ -13,7 +13,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from lcprep.config import BuildConfig, FlowConfig
+from lcprep.config import RECORDED_WHEN_USED, BuildConfig, FlowConfig
 from lcprep.errors import ConfigError, IntegrityError
 
 _TUPLES = ("scales", "ttes", "event_types", "categories")
@@ -49,6 +49,8 @@ class Recipe:
             "frame_offset": b.frame_offset,
             "max_gap": b.max_gap,
             "categories": list(b.categories),
+            # only when used, as in the manifest: predict.json stays as it was without them
+            **{k: getattr(b, k) for k, v in RECORDED_WHEN_USED.items() if getattr(b, k) != v},
         }
 
 
@@ -59,7 +61,8 @@ def build_config(doc: dict[str, Any], where: str) -> BuildConfig:
         raise IntegrityError(f"{where}: the dataset manifest has no build config (a manifest written by lcprep build has one)")
     known = {f.name for f in dataclasses.fields(BuildConfig)}
     extra = sorted(set(cfg) - known)
-    missing = sorted(known - set(cfg))
+    # Options recorded only when used (a manifest without them was built with their defaults).
+    missing = sorted(known - set(cfg) - set(RECORDED_WHEN_USED))
     if extra or missing:
         what = (f"options this lcprep does not know: {', '.join(extra)}" if extra
                 else f"no {', '.join(missing)}")

@@ -64,6 +64,7 @@ Examples:
   lcprep build demo/drives --out demo/shards --roi x3 --tte 20
   lcprep build /data/prevention --out shards --roi x1,x2,x3,x4 --tte 0,10,20 --workers 8
   lcprep build /data/prevention --out shards --roi x3 --tte 20 --dry-run
+  lcprep build demo/drives --out demo/shards-bb --roi x2 --tte 20 --mark-target --roi-anchor last   # Liang et al.'s inputs
   lcprep build /data/prevention --out shards --roi x3 --tte 20 --resume   # after an interruption
   lcprep build /data/prevention --out shards --engine ray --ray-address auto
   lcprep build /data/prevention --out s3://my-bucket/lc --roi x3 --tte 20   # written there directly
@@ -91,6 +92,8 @@ Examples:
 @click.option("--seed", type=click.IntRange(min=0), default=_D.seed, show_default=True, help="Seed of the split and the shard order.")
 @click.option("--frame-offset", type=click.IntRange(-100_000, 100_000), default=_D.frame_offset, show_default=True, help="Video frame = label frame + offset.")
 @click.option("--undistort", type=click.Choice(["auto", "on", "off"]), default=_D.undistort, show_default=True, help="Lens undistortion before cropping: auto decides per drive (contours against edges of sampled frames; raw video is undistorted).")
+@click.option("--roi-anchor", type=click.Choice(["vehicle", "last"]), default=_D.roi_anchor, show_default=True, help="Where a window's ROI is cut: vehicle (the paper's: around each frame's box, the vehicle stays centred) or last (one ROI for the whole window, around the last frame's box, same scale, so the vehicle's drift stays visible; flow then includes its own motion). Recorded only when not vehicle.")
+@click.option("--mark-target", is_flag=True, default=_D.mark_target, help="Draw the target's box into each RGB frame: a green (0,255,0) outline, max(1, round(S/56)) px thick (2 at S=112), inside the box's edges in ROI coordinates (Liang et al. 2022's RGB+BB input); flow stays unmarked. Recorded only when used.")
 @click.option("--positives-with-other-events", type=click.Choice(["keep", "skip"]), default=_D.positives_with_other_events, show_default=True, help="A positive window holding another lane change of the vehicle: keep it (listed in other_events) or skip it.")
 @click.option("--rgb-codec", type=click.Choice(["jpg", "png", "npy"]), default=_D.rgb_codec, show_default=True, help="RGB member codec (jpg is lossy).")
 @click.option("--flow-codec", type=click.Choice(["npy", "png"]), default=_D.flow_codec, show_default=True, help="Flow member codec.")

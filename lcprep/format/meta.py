@@ -13,6 +13,7 @@ from lcprep._version import __version__
 from lcprep.config import BuildConfig
 from lcprep.format.manifest import codecs_record
 from lcprep.format.sample import NO_EVENT, NO_FRAMES_TO_EVENT
+from lcprep.pipeline.mark import mark_record
 from lcprep.prevention.model import CLASS_NAMES, EVENT_TYPES, DriveFiles
 
 if TYPE_CHECKING:  # the extractor's output type, for the signature only
@@ -51,7 +52,7 @@ def sample_meta(
         lo, hi = min(f0, fe, ff), max(f0, fe, ff)
         others = [cur if cur[0] or not lo <= f <= hi else (int(line), int(t))
                   for f, cur in zip(w.frames, others, strict=True)]
-    return {
+    meta = {
         "key": w.key,
         "lcprep_version": __version__,
         "source": {
@@ -92,3 +93,9 @@ def sample_meta(
         "other_events": [o[0] for o in others],
         "other_event_types": [o[1] for o in others],
     }
+    # Recorded only when used: a build without these options writes the json it always wrote.
+    if cfg.roi_anchor != "vehicle":
+        meta["roi_anchor"] = cfg.roi_anchor
+    if ex.marks is not None:
+        meta["mark"] = mark_record(ex.marks, cfg.size)
+    return meta

@@ -7,6 +7,12 @@ pair) and hands the same arrays to every window that overlaps it. A crop or flow
 soon as the last window that needs it is finished, so memory follows the windows in flight, never
 the drive length. Windows are activated at their first frame, so not even the bookkeeping grows
 with the drive.
+
+With ``roi_anchor="last"`` every frame of a window is cut with the last frame's ROI: a crop is
+still keyed by its ROI, so such a window shares crops (and flow) only with windows whose ROI
+rounds to the very same square; memory still follows the windows in flight (each holds at most
+its own horizon of crops). ``mark=True`` draws the target's box (lcprep.pipeline.mark) into the
+window's assembled RGB frames; crops and flow stay unmarked, so they are shared as before.
 """
 
 from __future__ import annotations
@@ -21,7 +27,8 @@ import cv2
 import numpy as np
 
 from lcprep.pipeline.flow import FlowFn, quantise
-from lcprep.pipeline.roi import Roi, crop, square_rois
+from lcprep.pipeline.mark import draw_marks, mark_rects
+from lcprep.pipeline.roi import Roi, crop, window_rois
 from lcprep.pipeline.windows import Window
 
 # (track_id, scale, frame, roi x, roi y, roi side): a crop depends on nothing else, so windows
@@ -58,6 +65,8 @@ class Extracted:
     # same clip get the same arrays and the same number (the one place that decides "same pixels";
     # the unit encodes each clip's image members once by it).
     clip: int = -1
+    # extract(mark=True): the rectangle drawn into each frame, lcprep.pipeline.mark.mark_rect.
+    marks: list[tuple[int, int, int, int]] | None = None
 
 
 @dataclass
@@ -96,6 +105,7 @@ class _Job:
     crops: list[CropKey]
     flows: list[FlowKey]
     bad_frame: int | None = None
+    marks: list[tuple[int, int, int, int]] | None = None
 
 
 @dataclass
@@ -108,13 +118,16 @@ class _State:
     crops: dict[CropKey, _Crop] = field(default_factory=dict)
     encoder: Callable[[np.ndarray], Any] | None = None
     flows: dict[FlowKey, tuple[np.ndarray, int, Any]] = field(default_factory=dict)
+    anchor: str = "vehicle"
+    mark: bool = False
+    size: int = 0
 
 
-def _too_large(window: Window, scale: int, limit: int | None) -> Failed | None:
+def _too_large(window: Window, scale: int, limit: int | None, anchor: str) -> Failed | None:
     """A ``roi-too-large`` failure when an ROI of the window is over ``limit`` pixels a side."""
     if limit is None:
         return None
-    rois = square_rois(window.boxes, scale)
+    rois = window_rois(window.boxes, scale, anchor)
     worst = max(range(len(rois)), key=lambda i: rois[i].side)
     if rois[worst].side <= limit:
         return None
@@ -126,7 +139,8 @@ def _too_large(window: Window, scale: int, limit: int | None) -> Failed | None:
 
 def _activate(st: _State, window: Window, scale: int) -> None:
     cks: list[CropKey] = []
-    for f, roi in zip(window.frames, square_rois(window.boxes, scale), strict=True):
+    rois = window_rois(window.boxes, scale, st.anchor)
+    for f, roi in zip(window.frames, rois, strict=True):
         ck = (window.track_id, scale, f, roi.x, roi.y, roi.side)
         cks.append(ck)
         st.crop_need[f].setdefault(ck, roi)
@@ -135,7 +149,7 @@ def _activate(st: _State, window: Window, scale: int) -> None:
     for fk in fks:
         st.flow_need[fk[1][2]][fk] = None
         st.refs[fk] += 1
-    job = _Job(window, scale, cks, fks)
+    job = _Job(window, scale, cks, fks, marks=mark_rects(window.boxes, rois, st.size) if st.mark else None)
     st.ending[window.last].append(job)
     st.active.append(job)
 
@@ -155,6 +169,8 @@ def _assemble(st: _State, job: _Job) -> Extracted:
     n, s = bgr.shape[:2]
     # cvtColor on the (N*S, S, 3) strip is several times faster than a strided numpy channel flip.
     rgb = cv2.cvtColor(bgr.reshape(n * s, s, 3), cv2.COLOR_BGR2RGB).reshape(bgr.shape)
+    if job.marks is not None:
+        rgb = draw_marks(rgb, job.marks)
     fields = [st.flows[fk] for fk in job.flows]
     codes = np.stack([q for q, _, _ in fields])
     rgb.flags.writeable = codes.flags.writeable = False  # may be shared by several windows
@@ -168,6 +184,7 @@ def _assemble(st: _State, job: _Job) -> Extracted:
         rois=[c.roi for c in parts],
         padding=[c.padding for c in parts],
         flow_encoded=encoded,
+        marks=job.marks,
     )
 
 
@@ -194,6 +211,9 @@ def extract(
     stats: ExtractStats | None = None,
     field_encoder: Callable[[np.ndarray], Any] | None = None,
     max_side: int | None = None,
+    *,
+    roi_anchor: str = "vehicle",
+    mark: bool = False,
 ) -> Iterator[Extracted | Failed]:
     """Yield every (window, scale) as soon as its last frame has been read.
 
@@ -202,10 +222,12 @@ def extract(
     fails with ``unreadable-frame``; one the frames end before, with ``past-video-end``.
     ``field_encoder``, if given, is applied once to each unique flow field's codes; its results
     come with each clip as ``flow_encoded``. ``max_side`` (see :func:`max_roi_side`): a window
-    with a larger ROI fails with ``roi-too-large`` before any pixel of it is cut.
+    with a larger ROI fails with ``roi-too-large`` before any pixel of it is cut. ``roi_anchor``
+    (lcprep.pipeline.roi.window_rois) and ``mark`` (lcprep.pipeline.mark): see the module doc;
+    a build and ``lctrain predict`` pass their BuildConfig's ``roi_anchor`` and ``mark_target``.
     """
     clips = itertools.count()
-    st = _State(encoder=field_encoder)
+    st = _State(encoder=field_encoder, anchor=roi_anchor, mark=mark, size=size)
     stats = stats if stats is not None else ExtractStats()
     todo = sorted(windows, key=lambda w: (w.first, w.last, w.key))
     nxt = 0
@@ -216,7 +238,7 @@ def extract(
             raise ValueError(f"frames start at {f}, after the first frame {w.first} of window {w.key}")
         while nxt < len(todo) and todo[nxt].first == f:
             for s in scales:
-                refused = _too_large(todo[nxt], s, max_side)
+                refused = _too_large(todo[nxt], s, max_side, roi_anchor)
                 if refused is not None:
                     yield refused
                 else:
@@ -257,13 +279,13 @@ def extract(
             st.active = [j for j in st.active if id(j) not in finished]
         # Windows planned for several TTEs with the very same clip (NLC windows) end at the same
         # frame: their pixels are stacked once and the read-only arrays shared.
-        same: dict[tuple[int, tuple[CropKey, ...]], Extracted] = {}  # (scale, crops) -> its clip
+        same: dict[tuple, Extracted] = {}  # (scale, crops, marks) -> its clip
         for job in done:
             if job.bad_frame is not None:
                 yield Failed(job.window, job.scale, "unreadable-frame", f"frame {job.bad_frame} could not be decoded")
             else:
                 stats.emitted += 1
-                ident = (job.scale, tuple(job.crops))
+                ident = (job.scale, tuple(job.crops), None if job.marks is None else tuple(job.marks))
                 first = same.get(ident)
                 if first is None:
                     first = same[ident] = replace(_assemble(st, job), clip=next(clips))

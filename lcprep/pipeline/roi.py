@@ -103,6 +103,19 @@ def square_rois(boxes: np.ndarray, scale: float) -> list[Roi]:
     return [Roi(int(a), int(c), int(s)) for a, c, s in zip(x.tolist(), y.tolist(), side.tolist(), strict=True)]
 
 
+def window_rois(boxes: np.ndarray, scale: float, anchor: str = "vehicle") -> list[Roi]:
+    """The ROI of each frame of a window of (N, 4) boxes. ``vehicle`` (the paper's): each frame's
+    own ``square_roi``, so the vehicle stays centred. ``last``: the last frame's ROI for every
+    frame, so the vehicle's drift across the window stays visible and flow between consecutive
+    crops measures its own motion too."""
+    if anchor == "vehicle":
+        return square_rois(boxes, scale)
+    if anchor == "last":
+        b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+        return square_rois(b[-1:], scale) * len(b)
+    raise ValueError(f"ROI anchor {anchor!r} is not vehicle or last")
+
+
 def cut(frame: np.ndarray, roi: Roi) -> np.ndarray:
     """The ``side x side`` square of ``frame`` (H, W[, C]), zero where it leaves the image."""
     h, w = frame.shape[:2]

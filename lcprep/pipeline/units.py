@@ -169,7 +169,8 @@ def run_unit(spec: UnitSpec) -> UnitResult:
         # png flow: each field's row block is compressed once, however many windows share it.
         encoder = flow_block if cfg.flow_codec == "png" else None
         results = extract(_frames(spec), spec.windows, cfg.scales, cfg.size, flow_fn, cfg.flow.bound, stats, encoder,
-                          max_roi_side(spec.drive.width, spec.drive.height))
+                          max_roi_side(spec.drive.width, spec.drive.height), roi_anchor=cfg.roi_anchor,
+                          mark=cfg.mark_target)
         # The same clip is often planned for several TTEs (NLC windows): the extractor hands them the
         # same pixels under the same clip number, so its image members are encoded once. Such windows
         # finish at the same frame, so a small cache holds them.
