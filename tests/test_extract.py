@@ -177,3 +177,29 @@ def test_a_field_encoder_runs_once_per_unique_field_and_its_result_is_shared():
     # window 15 starts 3 frames after window 12: its first 4 fields are window 12's last 4, same objects
     assert all(a is b for a, b in zip(out[0].flow_encoded[3:], out[1].flow_encoded[:4], strict=True))
     assert run(frames, windows[:1], (2,))[0].flow_encoded is None
+
+
+@pytest.mark.parametrize("n_frames", [120, 480])
+def test_roi_anchor_last_cuts_once_per_distinct_roi_with_memory_of_the_windows_in_flight(n_frames):
+    frames = make_frames(n_frames)
+    windows = [window(1, last, 10) for last in range(12, n_frames, 4)]
+    windows += [window(1, last, 10, tte=10) for last in range(12, n_frames, 4)]  # the same clips again
+    stats = ExtractStats()
+    out = list(extract(enumerate(frames), windows, (1, 2), S, FLOW, BOUND, stats, roi_anchor="last"))
+    assert len(out) == 2 * len(windows) and all(isinstance(o, Extracted) for o in out)
+    keys = set()
+    for o in out[:: max(1, len(out) // 12)]:
+        fixed = square_roi(o.window.boxes[-1], o.scale)
+        assert o.rois == [fixed] * 10
+        bgr = [crop(frames[f], fixed, S) for f in o.window.frames]  # the naive way, one ROI
+        grey = [cv2.cvtColor(b, cv2.COLOR_BGR2GRAY) for b in bgr]
+        np.testing.assert_array_equal(o.rgb, np.stack(bgr)[..., ::-1])
+        np.testing.assert_array_equal(o.flow_codes, np.stack([quantise(FLOW(a, b), BOUND)[0]
+                                                              for a, b in zip(grey[:-1], grey[1:], strict=True)]))
+    for o in out:
+        keys |= {(o.scale, f, r) for f, r in zip(o.window.frames, o.rois, strict=True)}
+    # One crop per distinct (scale, frame, ROI): the TTE-10 copies share every crop and field.
+    assert stats.crops == len(keys)
+    assert stats.flows == len({(s, f, r) for s, f, r in keys if f > 0 and (s, f - 1, r) in keys})
+    # Stride 4, horizon 10: at most 3 windows in flight, each with its own ROI: 3 x 10 crops a scale.
+    assert stats.peak_crops <= 2 * 3 * 10
