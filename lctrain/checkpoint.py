@@ -1,27 +1,37 @@
-"""Checkpoints: everything needed to continue training exactly, written atomically, holding no pickle.
+"""Checkpoints: everything needed to continue training exactly, in one safetensors file.
 
 A checkpoint holds the model parts, their optimisers (and AMP scalers), the epoch just finished,
 the whole fit config, the dataset manifest's sha256, the metric history, the best score so far and
 the RNG states, so ``--resume`` after epoch k computes the same weights as an uninterrupted run.
 
-Checkpoints are shared between machines, so a checkpoint file is untrusted input. ``torch.load``
-unpickles, and unpickling runs whatever code the file names (issue 12: a crafted ``.pt`` ran a
-shell command before any check). This format holds no pickle at all, only JSON and raw tensor
-bytes::
+The file is a safetensors file (no pickle, read by Hugging Face, timm and most tooling). Every tensor
+of the state is a safetensors tensor named by its place in the state (``parts.spatial.conv1.weight``,
+``optimizers.spatial.state.0.exp_avg``, ``rng.torch``); the rest is JSON in the file's metadata::
 
-    MAGIC (8 bytes) | header length (8 bytes, little-endian) | header (UTF-8 JSON) | padding | data
+    format             "lctrain-checkpoint"
+    format_version     "3"
+    state              the state as JSON, each tensor replaced by {"$tensor": name} and each numpy
+                       array by {"$ndarray": [name, dtype]}; tuples, dicts with non-string keys
+                       (optimiser state is keyed by parameter index) and non-finite floats are
+                       tagged objects, so a loaded state equals the saved one value for value
+    tensor_data_sha256 sha256 of every byte after the header (the tensor data)
 
-The header is ``{"format", "format_version", "tree", "arrays"}``: ``tree`` is the state with every
-tensor or numpy array replaced by ``{"$tensor": i}`` / ``{"$ndarray": i}`` and ``arrays[i]`` says
-its dtype (from a fixed list of plain numeric types), shape, offset and byte count. Tuples, dicts
-with non-string keys (optimiser state is keyed by parameter index) and non-finite floats are
-tagged objects too, so a loaded state equals the saved one value for value and type for type.
-Loading checks every size against the file before it allocates, so a hostile header cannot make
-it allocate more than the file holds. A pickle-based file (``torch.save``) is refused in one line.
+so the weights of a run open with safetensors alone (docs/training.md, "Checkpoints")::
+
+    with safe_open("runs/demo/best.pt", "pt") as f:
+        spatial = {k.removeprefix("parts.spatial."): f.get_tensor(k)
+                   for k in f.keys() if k.startswith("parts.spatial.")}
+
+Checkpoints are shared between machines, so a checkpoint file is untrusted input. safetensors checks
+every offset and shape against the file before it allocates; lctrain adds the digest, checked before
+any tensor is read, so a damaged file is refused in one line instead of serving other weights, and
+bytes after the tensor data are refused. Files of the container lctrain wrote before (version 2,
+:mod:`lctrain.checkpoint_v2`) still load; a pickle (``torch.save``) is refused without being unpickled.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -29,27 +39,31 @@ import random
 import shutil
 import struct
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 import numpy as np
+import safetensors.torch
 import torch
+from safetensors import SafetensorError, safe_open
 
 from lcprep.errors import ConfigError, IntegrityError
 from lcprep.io.atomic import atomic_path, atomic_write
 
+from . import checkpoint_v2
+from .checkpoint_v2 import Bad
+
 FORMAT = "lctrain-checkpoint"
-VERSION = 2  # 1 was torch.save (pickle); no longer read
-MAGIC = b"LCTCKPT\x00"
-ALIGN = 64  # tensor data starts on 64-byte boundaries (cheap, and friendly to mmap readers)
-MAX_HEADER_BYTES = 64 * 1024 * 1024  # a full-size run's header is ~100 KB
+VERSION = 3  # 1 was torch.save (pickle; refused), 2 lctrain's own container (still read)
+DIGEST_KEY = "tensor_data_sha256"
+MAX_HEADER_BYTES = 64 * 1024 * 1024  # a full-size run's header is ~200 KB
 MAX_DEPTH = 64  # the state nests 6 deep; a deeper tree is not ours
+_CHUNK = 1 << 20
 
 # Plain numeric dtypes only: nothing that could need an object constructor to rebuild.
-_TORCH_DTYPES = {
-    str(d).removeprefix("torch."): d
-    for d in (torch.float64, torch.float32, torch.float16, torch.bfloat16, torch.int64, torch.int32,
-              torch.int16, torch.int8, torch.uint8, torch.bool, torch.complex64, torch.complex128)
-}
+_TORCH_DTYPES = frozenset(
+    (torch.float64, torch.float32, torch.float16, torch.bfloat16, torch.int64, torch.int32, torch.int16,
+     torch.int8, torch.uint8, torch.uint16, torch.uint32, torch.uint64, torch.bool)
+)
 _NUMPY_DTYPES = frozenset(
     np.dtype(t).str for t in ("<f8", "<f4", "<f2", "<i8", "<i4", "<i2", "|i1", "|u1", "<u2", "<u4", "<u8", "|b1")
 )
@@ -69,15 +83,23 @@ def set_rng_state(state: dict[str, Any]) -> None:
 # -- encoding ----------------------------------------------------------------------------------
 class _Encoder:
     def __init__(self) -> None:
-        self.arrays: list[tuple[dict[str, Any], bytes | memoryview]] = []
-        self.offset = 0
+        self.tensors: dict[str, torch.Tensor] = {}
+        self._storages: set[int] = set()
 
-    def _add(self, meta: dict[str, Any], data: bytes | memoryview) -> int:
-        self.offset = -(-self.offset // ALIGN) * ALIGN
-        meta["offset"], meta["nbytes"] = self.offset, len(data)
-        self.offset += len(data)
-        self.arrays.append((meta, data))
-        return len(self.arrays) - 1
+    def _add(self, t: torch.Tensor, where: str) -> str:
+        name, n = where, 1
+        while name in self.tensors:  # a dict key holding a dot can meet another path
+            n += 1
+            name = f"{where}~{n}"
+        t = t.detach().cpu().contiguous()
+        # safetensors refuses tensors that share memory (views, tied weights): each gets its own bytes
+        storage = t.untyped_storage()
+        if storage.data_ptr() in self._storages or storage.nbytes() != t.numel() * t.element_size():
+            t = t.clone()
+        if t.numel():
+            self._storages.add(t.untyped_storage().data_ptr())
+        self.tensors[name] = t
+        return name
 
     def value(self, v: Any, where: str) -> Any:
         if v is None or isinstance(v, bool | str):
@@ -89,21 +111,18 @@ class _Encoder:
         if isinstance(v, np.generic) and not isinstance(v, np.object_):
             return self.value(v.item(), where)
         if isinstance(v, torch.Tensor):
-            t = v.detach().cpu().contiguous()
-            name = str(t.dtype).removeprefix("torch.")
-            if name not in _TORCH_DTYPES:
-                raise TypeError(f"{where}: tensor dtype {t.dtype} is not storable in a checkpoint")
-            data = t.reshape(-1).view(torch.uint8).numpy().data if t.numel() else b""
-            return {"$tensor": self._add({"dtype": name, "shape": list(t.shape)}, data)}
+            if v.dtype not in _TORCH_DTYPES:
+                raise TypeError(f"{where}: tensor dtype {v.dtype} is not storable in a checkpoint")
+            return {"$tensor": self._add(v, where)}
         if isinstance(v, np.ndarray):
             a = np.ascontiguousarray(v)
             if a.dtype.str not in _NUMPY_DTYPES:
                 raise TypeError(f"{where}: array dtype {a.dtype} is not storable in a checkpoint")
-            return {"$ndarray": self._add({"dtype": a.dtype.str, "shape": list(a.shape)}, a.tobytes())}
+            return {"$ndarray": [self._add(torch.from_numpy(a.copy()), where), a.dtype.str]}
         if isinstance(v, tuple):
-            return {"$tuple": [self.value(x, f"{where}[{i}]") for i, x in enumerate(v)]}
+            return {"$tuple": [self.value(x, f"{where}.{i}") for i, x in enumerate(v)]}
         if isinstance(v, list):
-            return [self.value(x, f"{where}[{i}]") for i, x in enumerate(v)]
+            return [self.value(x, f"{where}.{i}") for i, x in enumerate(v)]
         if isinstance(v, dict):
             if all(isinstance(k, str) and not k.startswith("$") for k in v):
                 return {k: self.value(x, f"{where}.{k}") for k, x in v.items()}
@@ -111,30 +130,29 @@ class _Encoder:
         raise TypeError(f"{where}: a {type(v).__name__} is not storable in a checkpoint")
 
 
-def encode(state: dict[str, Any]) -> tuple[bytes, list[tuple[dict[str, Any], bytes | memoryview]]]:
-    """The header bytes and the (meta, data) of each array, offsets relative to the data start."""
+def _data_start(blob: bytes | memoryview) -> int:
+    return 8 + struct.unpack("<Q", blob[:8])[0]
+
+
+def encode(state: dict[str, Any]) -> bytes:
+    """The checkpoint file's bytes."""
     enc = _Encoder()
-    tree = enc.value({"format": FORMAT, "format_version": VERSION, **state}, "state")
-    header = {"format": FORMAT, "format_version": VERSION, "tree": tree, "arrays": [m for m, _ in enc.arrays]}
+    tree = {k: enc.value(v, k) for k, v in {"format": FORMAT, "format_version": VERSION, **state}.items()}
     # Insertion order, not sorted keys: a state_dict comes back in the order it was saved.
-    return json.dumps(header, separators=(",", ":"), allow_nan=False).encode(), enc.arrays
-
-
-def _write(f: BinaryIO, state: dict[str, Any]) -> None:
-    header, arrays = encode(state)
-    f.write(MAGIC + struct.pack("<Q", len(header)) + header)
-    start = -(-(len(MAGIC) + 8 + len(header)) // ALIGN) * ALIGN
-    pos = len(MAGIC) + 8 + len(header)
-    for meta, data in arrays:
-        at = start + meta["offset"]
-        f.write(b"\0" * (at - pos))
-        f.write(data)
-        pos = at + meta["nbytes"]
+    meta = {"format": FORMAT, "format_version": str(VERSION),
+            "state": json.dumps(tree, separators=(",", ":"), allow_nan=False)}
+    # The data layout depends on the tensors only, so the digest of a first serialisation is the
+    # digest of the final one, whose metadata only adds it.
+    draft = safetensors.torch.save(enc.tensors, meta)
+    digest = hashlib.sha256(memoryview(draft)[_data_start(draft):]).hexdigest()
+    del draft
+    return safetensors.torch.save(enc.tensors, {**meta, DIGEST_KEY: digest})
 
 
 def save(path: str | Path, state: dict[str, Any]) -> None:
     """Write the state to a temp name beside the target, then rename: readers never see half a file."""
-    atomic_write(path, lambda f: _write(f, state))
+    blob = encode(state)
+    atomic_write(path, lambda f: f.write(blob))
 
 
 def keep_as(src: str | Path, dst: str | Path) -> None:
@@ -150,136 +168,143 @@ def keep_as(src: str | Path, dst: str | Path) -> None:
 
 
 # -- decoding ----------------------------------------------------------------------------------
-class _Bad(Exception):
-    """A header that is not one this module writes; becomes one IntegrityError line."""
-
-
-def _int(v: Any, what: str, lo: int = 0, hi: int | None = None) -> int:
-    if not isinstance(v, int) or isinstance(v, bool) or v < lo or (hi is not None and v > hi):
-        raise _Bad(f"{what} {v!r} is not an integer in [{lo}, {hi if hi is not None else 'inf'}]")
-    return v
-
-
 class _Decoder:
-    def __init__(self, f: BinaryIO, arrays: Any, data_start: int, file_size: int):
-        if not isinstance(arrays, list):
-            raise _Bad("'arrays' is not a list")
-        self.f, self.metas, self.start, self.size = f, arrays, data_start, file_size
-        self.used: set[int] = set()
+    def __init__(self, get: Any, names: list[str]):
+        self.get, self.names, self.used = get, set(names), set()
 
-    def _array(self, index: Any, kind: str) -> tuple[bytearray, str, list[int]]:
-        i = _int(index, f"{kind} index", 0, len(self.metas) - 1)
-        if i in self.used:
-            raise _Bad(f"array {i} is referenced twice")
-        self.used.add(i)
-        meta = self.metas[i]
-        if not isinstance(meta, dict) or not isinstance(meta.get("shape"), list):
-            raise _Bad(f"arrays[{i}] has no shape")
-        shape = [_int(d, f"arrays[{i}] dimension", 0, 2**40) for d in meta["shape"]]
-        dtype = meta.get("dtype")
-        if kind == "$tensor":
-            if dtype not in _TORCH_DTYPES:
-                raise _Bad(f"arrays[{i}] tensor dtype {dtype!r} is not one lctrain writes")
-            itemsize = _TORCH_DTYPES[dtype].itemsize
-        else:
-            if dtype not in _NUMPY_DTYPES:
-                raise _Bad(f"arrays[{i}] array dtype {dtype!r} is not one lctrain writes")
-            itemsize = np.dtype(dtype).itemsize
-        offset = _int(meta.get("offset"), f"arrays[{i}] offset", 0, self.size)
-        nbytes = _int(meta.get("nbytes"), f"arrays[{i}] nbytes", 0, self.size)
-        if nbytes != math.prod(shape) * itemsize:
-            raise _Bad(f"arrays[{i}] holds {nbytes} bytes, its shape {shape} of {dtype} needs {math.prod(shape) * itemsize}")
-        if self.start + offset + nbytes > self.size:  # checked before allocating: the file bounds memory
-            raise _Bad(f"arrays[{i}] ends at byte {self.start + offset + nbytes}, past the end of the file ({self.size})")
-        buf = bytearray(nbytes)
-        self.f.seek(self.start + offset)
-        if self.f.readinto(buf) != nbytes:
-            raise _Bad(f"arrays[{i}] is cut short")
-        return buf, dtype, shape
+    def _tensor(self, name: Any) -> torch.Tensor:
+        if not isinstance(name, str) or name not in self.names:
+            raise Bad(f"the state names a tensor {str(name)[:60]!r} the file does not hold")
+        if name in self.used:
+            raise Bad(f"tensor {name[:60]!r} is referenced twice")
+        self.used.add(name)
+        t = self.get(name)
+        if t.dtype not in _TORCH_DTYPES:
+            raise Bad(f"tensor {name[:60]!r} has dtype {t.dtype}, not one lctrain writes")
+        return t
 
     def value(self, v: Any, depth: int = 0) -> Any:
         if depth > MAX_DEPTH:
-            raise _Bad(f"the state nests deeper than {MAX_DEPTH}")
+            raise Bad(f"the state nests deeper than {MAX_DEPTH}")
         if v is None or isinstance(v, bool | int | float | str):
             return v
         if isinstance(v, list):
             return [self.value(x, depth + 1) for x in v]
         if not isinstance(v, dict):
-            raise _Bad(f"unexpected JSON value {type(v).__name__}")
+            raise Bad(f"unexpected JSON value {type(v).__name__}")
         tags = [k for k in v if k.startswith("$")]
         if not tags:
             return {k: self.value(x, depth + 1) for k, x in v.items()}
         if len(v) != 1:
-            raise _Bad(f"tagged object with keys {sorted(v)[:5]}")
+            raise Bad(f"tagged object with keys {sorted(v)[:5]}")
         tag, body = tags[0], v[tags[0]]
         if tag == "$tensor":
-            buf, dtype, shape = self._array(body, tag)
-            if not buf:
-                return torch.empty(shape, dtype=_TORCH_DTYPES[dtype])
-            return torch.frombuffer(buf, dtype=_TORCH_DTYPES[dtype]).reshape(shape)
-        if tag == "$ndarray":
-            buf, dtype, shape = self._array(body, tag)
-            return np.frombuffer(buf, dtype=np.dtype(dtype)).reshape(shape)
+            return self._tensor(body)
+        if tag == "$ndarray" and isinstance(body, list) and len(body) == 2:
+            if body[1] not in _NUMPY_DTYPES:
+                raise Bad(f"array dtype {str(body[1])[:20]!r} is not one lctrain writes")
+            a = self._tensor(body[0]).numpy()
+            if a.dtype.str != body[1]:
+                raise Bad(f"tensor {body[0][:60]!r} holds {a.dtype.str}, its state says {body[1]}")
+            return a
         if tag == "$tuple" and isinstance(body, list):
             return tuple(self.value(x, depth + 1) for x in body)
         if tag == "$dict" and isinstance(body, list):
             out: dict[Any, Any] = {}
             for pair in body:
                 if not isinstance(pair, list) or len(pair) != 2:
-                    raise _Bad("a $dict entry is not a [key, value] pair")
+                    raise Bad("a $dict entry is not a [key, value] pair")
                 key = self.value(pair[0], depth + 1)
                 if not isinstance(key, int | str) or isinstance(key, bool):
-                    raise _Bad(f"a $dict key is a {type(key).__name__}")
+                    raise Bad(f"a $dict key is a {type(key).__name__}")
                 out[key] = self.value(pair[1], depth + 1)
             return out
         if tag == "$float" and body in ("nan", "inf", "-inf"):
             return float(body)
-        raise _Bad(f"unknown tag {tag!r}")
+        raise Bad(f"unknown tag {tag!r}")
+
+
+def _tensor_data_sha256(f: Any, start: int) -> str:
+    h = hashlib.sha256()
+    f.seek(start)
+    while chunk := f.read(_CHUNK):
+        h.update(chunk)
+    return h.hexdigest()
+
+
+def _read(path: Path, f: Any, size: int) -> dict[str, Any]:
+    """The state of a safetensors checkpoint: header bounds, then the digest, then the tensors."""
+    (n,) = struct.unpack("<Q", f.read(8))
+    if n > min(MAX_HEADER_BYTES, size - 8):
+        raise Bad(f"header of {n} bytes in a file of {size}")
+    digest = _tensor_data_sha256(f, 8 + n)
+    try:
+        with safe_open(str(path), "pt") as st:  # validates every offset and shape against the file
+            meta = st.metadata() or {}
+            if meta.get("format") != FORMAT:
+                raise Bad(f"a safetensors file, but not an lctrain checkpoint (format {str(meta.get('format'))[:40]!r})")
+            if meta.get("format_version") != str(VERSION):
+                raise _Unsupported(f"checkpoint format version {str(meta.get('format_version'))[:20]}")
+            if meta.get(DIGEST_KEY) != digest:
+                raise IntegrityError(
+                    f"{path}: damaged checkpoint: its tensor data does not match the sha256 recorded in it "
+                    f"(flipped or lost bytes); use an intact copy"
+                )
+            try:
+                tree = json.loads(meta.get("state", ""))
+            except (json.JSONDecodeError, RecursionError) as exc:
+                raise Bad(f"its state is not JSON ({type(exc).__name__})") from None
+            if not isinstance(tree, dict):
+                raise Bad("its state is not a JSON object")
+            names = list(st.keys())
+            dec = _Decoder(st.get_tensor, names)
+            state = {k: dec.value(v) for k, v in tree.items()}
+            if dec.used != set(names):
+                raise Bad(f"it holds {len(set(names) - dec.used)} tensor(s) its state does not name")
+    except SafetensorError as exc:
+        text = str(exc)
+        if "not fully covered" in text:
+            raise Bad("bytes after (or missing from) its tensor data: the file does not end where its header says") from None
+        raise Bad(f"safetensors: {text[:200]}") from None
+    return state
+
+
+class _Unsupported(Exception):
+    """A format version this lctrain does not read."""
 
 
 def load(path: str | Path) -> dict[str, Any]:
-    """The state saved by :func:`save`. Anything else, and any inconsistency, is one IntegrityError
-    line; a pickle-based file is refused without being unpickled."""
+    """The state saved by :func:`save` (or by lctrain's earlier container). Anything else, damage
+    included, is one IntegrityError line; a pickle-based file is refused without being unpickled."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such checkpoint")
     try:
         with open(path, "rb") as f:
             size = os.fstat(f.fileno()).st_size
-            head = f.read(len(MAGIC) + 8)
-            if not head.startswith(MAGIC):
-                if head.startswith(_PICKLE_SIGNS):
-                    raise IntegrityError(
-                        f"{path}: a pickle-based checkpoint (torch.save); lctrain refuses to unpickle "
-                        f"checkpoints because unpickling can run code: train it again with this lctrain"
-                    )
-                raise IntegrityError(f"{path}: not an lctrain checkpoint (first bytes {head[:8]!r})")
-            if len(head) < len(MAGIC) + 8:
-                raise _Bad("the header length is cut short")
-            (n,) = struct.unpack("<Q", head[len(MAGIC):])
-            if n > min(MAX_HEADER_BYTES, size - len(head)):
-                raise _Bad(f"header of {n} bytes in a file of {size}")
-            try:
-                header = json.loads(f.read(n))
-            except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-                raise _Bad(f"header is not JSON ({type(exc).__name__})") from None
-            if not isinstance(header, dict):
-                raise _Bad("header is not a JSON object")
-            if header.get("format") != FORMAT:
-                raise _Bad(f"format {str(header.get('format'))[:40]!r}")
-            if header.get("format_version") != VERSION:
+            head = f.read(9)
+            f.seek(0)
+            if head.startswith(checkpoint_v2.MAGIC):
+                state = checkpoint_v2.read(f, size, FORMAT, _Unsupported)
+                state["format_version"] = VERSION  # same state, older container
+            elif head[8:9] == b"{":  # safetensors: an 8-byte header length, then the JSON header
+                state = _read(path, f, size)
+            elif head.startswith(_PICKLE_SIGNS):
                 raise IntegrityError(
-                    f"{path}: checkpoint format version {str(header.get('format_version'))[:20]}, this lctrain reads {VERSION}"
+                    f"{path}: a pickle-based checkpoint (torch.save); lctrain refuses to unpickle "
+                    f"checkpoints because unpickling can run code: train it again with this lctrain"
                 )
-            start = -(-(len(head) + n) // ALIGN) * ALIGN
-            state = _Decoder(f, header.get("arrays"), start, size).value(header.get("tree"))
-    except _Bad as exc:
+            else:
+                raise IntegrityError(f"{path}: not an lctrain checkpoint (first bytes {head[:8]!r})")
+    except Bad as exc:
         raise IntegrityError(f"{path}: not a valid lctrain checkpoint: {exc}") from None
+    except _Unsupported as exc:
+        raise IntegrityError(f"{path}: {exc}, this lctrain reads {checkpoint_v2.VERSION} and {VERSION}") from None
     except OSError as exc:
         raise IntegrityError(f"{path}: cannot read the checkpoint ({exc.strerror or exc})") from None
     try:
         check_state(state)
-    except _Bad as exc:
+    except Bad as exc:
         raise IntegrityError(f"{path}: not a valid lctrain checkpoint: {exc}") from None
     return state
 
@@ -287,7 +312,7 @@ def load(path: str | Path) -> dict[str, Any]:
 def _need(state: dict, key: str, types: type | tuple[type, ...]) -> Any:
     v = state.get(key)
     if not isinstance(v, types) or isinstance(v, bool):
-        raise _Bad(f"{key!r} is a {type(v).__name__}, expected {types}")
+        raise Bad(f"{key!r} is a {type(v).__name__}, expected {types}")
     return v
 
 
@@ -341,38 +366,38 @@ def check_config(config: dict) -> None:
             types = _SCALARS.get(str(f.type), (object,))
             ok = isinstance(v, types) and (bool in types or not isinstance(v, bool))
         if not ok:
-            raise _Bad(f"config field {f.name!r} is {str(v)[:40]!r}, expected {f.type}")
+            raise Bad(f"config field {f.name!r} is {str(v)[:40]!r}, expected {f.type}")
 
 
 def check_state(state: Any) -> None:
     """The fields train.py and evaluate.py read, with their types, so that a well-formed file with
     the wrong content fails here in one line and not deep inside a resume."""
     if not isinstance(state, dict) or state.get("format") != FORMAT or state.get("format_version") != VERSION:
-        raise _Bad("its state is not an lctrain state")
+        raise Bad("its state is not an lctrain state")
     _need(state, "epoch", int)
     check_config(_need(state, "config", dict))
     if not isinstance(state.get("input_size", 112), int) or not 1 <= state.get("input_size", 112) <= 4096:
-        raise _Bad(f"'input_size' {state.get('input_size')!r} is not a frame size")
+        raise Bad(f"'input_size' {state.get('input_size')!r} is not a frame size")
     classes = _need(state, "classes", list)
     if not classes or not all(isinstance(c, str) for c in classes):
-        raise _Bad("'classes' is not a list of names")
+        raise Bad("'classes' is not a list of names")
     for group in ("parts", "optimizers", "scalers"):
         for name, sub in _need(state, group, dict).items():
             if not isinstance(sub, dict):
-                raise _Bad(f"{group}[{name!r}] is a {type(sub).__name__}, expected a state dict")
+                raise Bad(f"{group}[{name!r}] is a {type(sub).__name__}, expected a state dict")
     for name, sd in state["parts"].items():
         bad = [k for k, t in sd.items() if not isinstance(t, torch.Tensor)]
         if bad:
-            raise _Bad(f"parts[{name!r}][{bad[0]!r}] is not a tensor")
+            raise Bad(f"parts[{name!r}][{bad[0]!r}] is not a tensor")
     _need(state, "history", list)
     _need(state, "best_macro_f1", (int, float))
     rng = _need(state, "rng", dict)
     t, n, p = rng.get("torch"), rng.get("numpy"), rng.get("python")
     if not (isinstance(t, torch.Tensor) and t.dtype == torch.uint8 and t.dim() == 1):
-        raise _Bad("rng['torch'] is not a byte tensor")
+        raise Bad("rng['torch'] is not a byte tensor")
     if not (isinstance(n, tuple) and len(n) == 5 and n[0] == "MT19937" and isinstance(n[1], np.ndarray)
             and n[1].shape == (624,) and n[1].dtype == np.uint32):
-        raise _Bad("rng['numpy'] is not a numpy MT19937 state")
+        raise Bad("rng['numpy'] is not a numpy MT19937 state")
     if not (isinstance(p, tuple) and len(p) == 3 and isinstance(p[1], tuple) and len(p[1]) == 625
             and all(isinstance(x, int) for x in p[1])):
-        raise _Bad("rng['python'] is not a random.getstate() state")
+        raise Bad("rng['python'] is not a random.getstate() state")

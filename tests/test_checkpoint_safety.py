@@ -1,22 +1,26 @@
 """Checkpoints hold no pickle: a crafted file never runs code, never allocates past its own size,
-and every way of being wrong is one IntegrityError line (issue 12 item 1)."""
+damage is refused rather than served, and every way of being wrong is one IntegrityError line
+(issue 12 item 1, issue 21 D4, issue 23: safetensors)."""
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import math
 import pickle
 import random
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 from lctrain_fixtures import write_dataset
+from safetensors import safe_open
 
 from lcprep.errors import IntegrityError
-from lctrain import checkpoint
+from lctrain import checkpoint, checkpoint_v2
 from lctrain.cli import main
 from lctrain.config import FitConfig
 from lctrain.train import fit
@@ -89,12 +93,12 @@ def _craft(tmp_path, header: dict | bytes, data: bytes = b"", length: int | None
     h = header if isinstance(header, bytes) else json.dumps(header).encode()
     p = tmp_path / "crafted.pt"
     pad = b"\0" * (-(16 + len(h)) % 64)
-    p.write_bytes(checkpoint.MAGIC + struct.pack("<Q", len(h) if length is None else length) + h + pad + data)
+    p.write_bytes(checkpoint_v2.MAGIC + struct.pack("<Q", len(h) if length is None else length) + h + pad + data)
     return p
 
 
 def _hdr(tree, arrays=()):
-    return {"format": checkpoint.FORMAT, "format_version": checkpoint.VERSION, "tree": tree, "arrays": list(arrays)}
+    return {"format": checkpoint.FORMAT, "format_version": checkpoint_v2.VERSION, "tree": tree, "arrays": list(arrays)}
 
 
 @pytest.mark.parametrize("header, length, expect", [
@@ -112,8 +116,128 @@ def _hdr(tree, arrays=()):
     (_hdr({"format": "lctrain-checkpoint", "format_version": 2}), None, "'epoch'"),
     ({**_hdr({}), "format_version": 1}, None, "format version 1"),
 ])
-def test_crafted_headers_are_one_line_errors(tmp_path, header, length, expect):
+def test_crafted_version_2_headers_are_one_line_errors(tmp_path, header, length, expect):
     p = _craft(tmp_path, header, b"\0" * 8, length)
+    with pytest.raises(IntegrityError, match=expect) as exc:
+        checkpoint.load(p)
+    assert len(str(exc.value).splitlines()) == 1
+
+
+FIXTURE_V2 = Path(__file__).parent / "fixtures" / "checkpoint_v2.pt"  # written by lctrain's version-2 writer
+
+
+def test_a_checkpoint_of_the_earlier_container_still_loads():
+    state = checkpoint.load(FIXTURE_V2)
+    assert state["epoch"] == 3 and state["manifest_sha256"] == "ab" * 32
+    part = state["parts"]["trajectory"]
+    assert part["net.0.weight"].shape == (4, 6) and part["count"].item() == 5
+    assert state["optimizers"]["trajectory"]["state"][0]["exp_avg"].tolist() == [[1.0] * 6] * 4
+    assert math.isnan(state["history"][0]["loss"])
+    checkpoint.set_rng_state(state["rng"])  # a usable RNG state
+
+
+def test_a_version_2_checkpoint_converts_by_a_load_and_save(tmp_path):
+    state = checkpoint.load(FIXTURE_V2)
+    checkpoint.save(tmp_path / "c.pt", state)
+    back = checkpoint.load(tmp_path / "c.pt")
+    assert torch.equal(back["parts"]["trajectory"]["net.0.weight"], state["parts"]["trajectory"]["net.0.weight"])
+    assert back["rng"]["python"] == state["rng"]["python"]
+    assert not (tmp_path / "c.pt").read_bytes().startswith(checkpoint_v2.MAGIC)
+
+
+def _saved(tmp_path) -> tuple[Path, dict]:
+    state = _state(parts={"spatial": {"conv.weight": torch.randn(8, 3, 3, 3), "bn.num_batches_tracked": torch.tensor(4)}})
+    p = tmp_path / "c.pt"
+    checkpoint.save(p, state)
+    return p, state
+
+
+def test_the_weights_open_with_safetensors_alone(tmp_path):
+    p, state = _saved(tmp_path)
+    with safe_open(str(p), "pt") as f:
+        spatial = {k.removeprefix("parts.spatial."): f.get_tensor(k) for k in f.keys() if k.startswith("parts.spatial.")}  # noqa: SIM118
+        meta = f.metadata()
+    assert spatial.keys() == state["parts"]["spatial"].keys()
+    assert all(torch.equal(spatial[k], t) for k, t in state["parts"]["spatial"].items())
+    assert meta["format"] == "lctrain-checkpoint" and json.loads(meta["state"])["epoch"] == 1
+    # the recorded digest is the sha256 of every byte after the header, as documented
+    blob = p.read_bytes()
+    n = struct.unpack("<Q", blob[:8])[0]
+    assert meta["tensor_data_sha256"] == hashlib.sha256(blob[8 + n:]).hexdigest()
+
+
+def test_flipped_tensor_bytes_are_refused(tmp_path):
+    p, _ = _saved(tmp_path)
+    blob = bytearray(p.read_bytes())
+    start = 8 + struct.unpack("<Q", blob[:8])[0]
+    for i in range(start, len(blob), 997):  # every 997th data byte (the audit's damage)
+        blob[i] ^= 0xFF
+    p.write_bytes(bytes(blob))
+    with pytest.raises(IntegrityError, match="damaged checkpoint") as exc:
+        checkpoint.load(p)
+    assert len(str(exc.value).splitlines()) == 1
+    # one flipped bit in the last byte is enough
+    (tmp_path / "one").mkdir()
+    p2, _ = _saved(tmp_path / "one")
+    b2 = bytearray(p2.read_bytes())
+    b2[-1] ^= 1
+    p2.write_bytes(bytes(b2))
+    with pytest.raises(IntegrityError, match="damaged checkpoint"):
+        checkpoint.load(p2)
+
+
+@pytest.mark.parametrize("junk", [b"\0", b"x" * (1 << 20)])
+def test_trailing_bytes_are_refused(tmp_path, junk):
+    p, _ = _saved(tmp_path)
+    with open(p, "ab") as f:
+        f.write(junk)
+    with pytest.raises(IntegrityError, match="damaged checkpoint|bytes after") as exc:
+        checkpoint.load(p)
+    assert len(str(exc.value).splitlines()) == 1
+
+
+def _st_file(tmp_path, header: dict, data: bytes, length: int | None = None) -> Path:
+    h = json.dumps(header).encode()
+    h += b" " * (-len(h) % 8)
+    p = tmp_path / "crafted.safetensors"
+    p.write_bytes(struct.pack("<Q", len(h) if length is None else length) + h + data)
+    return p
+
+
+def _st_meta(state: dict | str = "{}", **extra) -> dict:
+    body = extra.pop("data", b"\0" * 16)
+    return {"__metadata__": {"format": checkpoint.FORMAT, "format_version": str(checkpoint.VERSION),
+                             "state": state if isinstance(state, str) else json.dumps(state),
+                             "tensor_data_sha256": extra.pop("digest", hashlib.sha256(body).hexdigest())}, **extra}
+
+
+@pytest.mark.parametrize("header, length, expect", [
+    ({"a": {"dtype": "F32", "shape": [10**6, 10**6], "data_offsets": [0, 16]}}, None, "safetensors"),
+    ({"a": {"dtype": "F32", "shape": [4], "data_offsets": [0, 4 * 10**12]}}, None, "safetensors|bytes after"),
+    ({"a": {"dtype": "F32", "shape": [2], "data_offsets": [0, 8]}, "b": {"dtype": "F32", "shape": [2], "data_offsets": [0, 8]}},
+     None, "safetensors|bytes after"),
+    ({}, 10**15, "header of"),
+    ({"__metadata__": {"format": "something else"}}, None, "not an lctrain checkpoint"),
+])
+def test_lying_safetensors_headers_are_one_line_errors(tmp_path, header, length, expect):
+    p = _st_file(tmp_path, header, b"\0" * 16 if set(header) - {"__metadata__"} else b"", length)
+    with pytest.raises(IntegrityError, match=expect) as exc:
+        checkpoint.load(p)
+    assert len(str(exc.value).splitlines()) == 1
+
+
+@pytest.mark.parametrize("state, tensors, expect", [
+    ({"x": {"$tensor": "missing"}}, {}, "does not hold"),
+    ({"x": {"$tensor": "a"}, "y": {"$tensor": "a"}}, {"a": [0, 16]}, "referenced twice"),
+    ({}, {"a": [0, 16]}, "does not name"),
+    ({"x": {"$pickle": "gASV"}}, {"a": [0, 16]}, "unknown tag"),
+    ({"x": {"$ndarray": ["a", "|O"]}}, {"a": [0, 16]}, "dtype"),
+    ("[" * 100_000 + "]" * 100_000, {"a": [0, 16]}, "not JSON|not a JSON object|nests deeper"),
+])
+def test_lying_checkpoint_states_are_one_line_errors(tmp_path, state, tensors, expect):
+    data = b"\0" * 16 if tensors else b""
+    header = _st_meta(state, data=data, **{k: {"dtype": "F32", "shape": [4], "data_offsets": v} for k, v in tensors.items()})
+    p = _st_file(tmp_path, header, data)
     with pytest.raises(IntegrityError, match=expect) as exc:
         checkpoint.load(p)
     assert len(str(exc.value).splitlines()) == 1
@@ -188,3 +312,21 @@ def test_encoder_refuses_unstorable_values(tmp_path):
     with pytest.raises(TypeError, match="not storable"):
         checkpoint.save(tmp_path / "x.pt", _state(obj=io.BytesIO()))
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_cli_eval_refuses_a_damaged_checkpoint_in_one_line(tiny, tmp_path, capsys):
+    ds, run = tiny
+    blob = bytearray((run / "best.pt").read_bytes())
+    start = 8 + struct.unpack("<Q", blob[:8])[0]
+    for i in range(start, len(blob), 997):
+        blob[i] ^= 0xFF
+    bad = tmp_path / "flipped.pt"
+    bad.write_bytes(bytes(blob))
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes((run / "best.pt").read_bytes() + b"\0" * (1 << 20))
+    for p in (bad, junk):
+        with pytest.raises(SystemExit) as exc:
+            main(["eval", str(p), str(ds), "--out", str(tmp_path / "ev"), "--workers", "0", "--quiet"])
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and str(p) in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "ev").exists()
