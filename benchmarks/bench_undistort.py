@@ -1,71 +1,237 @@
-"""Lens undistortion: decode + undistort against decode alone, per frame, and the auto scores.
+"""Lens undistortion: the build's CPU with --undistort on against off, and where regions stop paying.
 
-Writes one synthetic drive with the raw video (the camera's distorted image) and an undistorted
-mp4, and a second drive of the same scene whose mp4 is distorted. Then, for raw and mp4, it times
-decoding a run of frames sequentially (``lcprep.prevention.iter_frames``) with and without
-``undistort=True`` (the toolkit's ``initUndistortRectifyMap(K, d, I, K)`` + cubic ``remap``, maps
-built once per drive and cached), best of --repeat runs, and prints ms per frame. Last, it prints
-the ``--undistort auto`` decision with both scores for the three videos.
+    python benchmarks/bench_undistort.py [--frames 200] [--repeat 3] [--densities 8,24]
+                                         [--crossover] [--decode] [--auto]
 
-    python benchmarks/bench_undistort.py [--frames 120] [--repeat 3]
+Default (build): for each traffic density (``SynthConfig.vehicles``: 8 is the synth default, 24
+dense traffic), one synthetic raw drive (toolkit layout, raw Bayer video only) is built at x3,
+TTE 20, one worker, OpenCV on one thread, each build in a fresh child process that reports the CPU
+seconds of ``lcprep.build.build`` alone (``time.process_time``); best of ``--repeat``. Three
+builds per density: ``off``; ``on`` (the extractor undistorts the ROIs' image parts, falling back
+to the whole frame above ``FULL_FRAME_SHARE``); and ``on, whole frame`` (FULL_FRAME_SHARE = 0: the
+whole frame of every decoded frame, as before regions). The shards of the two ``on`` builds must
+be byte-identical (checked: sha256 of every shard).
+
+``--crossover``: on one 1920x600 frame with the synthetic lens, CPU ms of the whole-frame remap
+against the regions' remaps for regions covering a growing share of the frame (8 ROI-like squares,
+overlapping, then a whole-height band), so FULL_FRAME_SHARE comes from a measurement.
+``--decode``: decode against decode + whole-frame undistort per frame (``iter_frames``).
+``--auto``: the ``--undistort auto`` decision of a raw, an undistorted mp4 and a distorted mp4.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import os
 import platform
+import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
 
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT)]
+
+CHILD = r"""
+import json, sys, time
 import cv2
+cv2.setNumThreads(1)
+from lcprep.build import build
+from lcprep.config import BuildConfig
+import lcprep.prevention.undistort as u
+src, out, mode, share = sys.argv[1:5]
+if share != "-":
+    u.FULL_FRAME_SHARE = float(share)
+t = time.process_time()
+w = time.perf_counter()
+build([src], out, BuildConfig(scales=(3,), ttes=(20,), undistort=mode), workers=1, progress=False)
+print(json.dumps({"cpu": time.process_time() - t, "wall": time.perf_counter() - w}))
+"""
 
-from lcprep.prevention import decide_undistort, iter_frames, open_drive
-from lcprep.prevention.undistort import format_decision
-from lcprep.synth import SynthConfig, generate
+
+def load() -> str:
+    return " ".join(f"{v:.1f}" for v in os.getloadavg())
 
 
-def per_frame(drive, undistort: bool, repeat: int) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t = time.perf_counter()
-        n = sum(1 for _, f in iter_frames(drive, undistort=undistort) if f is not None)
-        best = min(best, (time.perf_counter() - t) / n)
-    return best * 1e3
+def shard_digests(out: Path) -> dict[str, str]:
+    return {p.relative_to(out).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(out.rglob("*.tar"))}
+
+
+def child_build(src: Path, out: Path, mode: str, share: str) -> dict:
+    res = subprocess.run([sys.executable, "-c", CHILD, str(src), str(out), mode, share], check=True,
+                         capture_output=True, text=True, cwd=ROOT)
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def raw_drive(root: Path, frames: int, vehicles: float, seed: int) -> Path:
+    from lcprep.synth import SynthConfig, generate
+
+    (d,) = generate(root, drives=1, frames=frames, seed=seed, raw=True,
+                    config=replace(SynthConfig(), vehicles=vehicles))
+    (d.path / "video_camera1.mp4").unlink()  # raw only: the build reads the Bayer video
+    return d.path
+
+
+def coverage(src: Path) -> tuple[float, int]:
+    """Mean share of the frame the x3 ROIs' image parts cover on frames with any, and such frames."""
+    from lcprep.config import BuildConfig
+    from lcprep.pipeline.plan import plan_drive
+    from lcprep.pipeline.roi import square_rois
+    from lcprep.prevention import open_drive
+    from lcprep.prevention.undistort import disjoint_rects
+
+    drive = open_drive(src)
+    rects: dict[int, set] = {}
+    for w in plan_drive(drive, BuildConfig(scales=(3,), ttes=(20,)))[20].windows:
+        for f, r in zip(w.frames, square_rois(w.boxes, 3), strict=True):
+            x0, y0 = max(r.x, 0), max(r.y, 0)
+            x1, y1 = min(r.x + r.side, drive.width), min(r.y + r.side, drive.height)
+            if x1 > x0 and y1 > y0:
+                rects.setdefault(f, set()).add((x0, y0, x1, y1))
+    shares = [sum((c - a) * (d - b) for a, b, c, d in disjoint_rects(sorted(rs))) / (drive.width * drive.height)
+              for rs in rects.values()]
+    return (sum(shares) / len(shares) if shares else 0.0), len(shares)
+
+
+def bench_build(args) -> None:
+    print(f"build: {args.frames}-frame raw drive, x3, TTE 20, 1 worker, OpenCV 1 thread, best of {args.repeat}")
+    print(f"load average at start: {load()}")
+    print("| traffic (vehicles) | frames with ROIs | mean share undistorted | off CPU s | on CPU s | "
+          "on, whole frame CPU s | on / off | whole frame / off | shards equal |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        for vehicles in (float(v) for v in args.densities.split(",")):
+            src = raw_drive(Path(tmp) / f"v{vehicles:g}", args.frames, vehicles, args.seed)
+            share, n_frames = coverage(src)
+            best: dict[str, float] = {}
+            digests: dict[str, dict[str, str]] = {}
+            for rep in range(args.repeat):
+                for name, mode, full in (("off", "off", "-"), ("on", "on", "-"), ("whole", "on", "0")):
+                    out = Path(tmp) / f"out-{vehicles:g}-{name}-{rep}"
+                    r = child_build(src, out, mode, full)
+                    best[name] = min(best.get(name, float("inf")), r["cpu"])
+                    digests.setdefault(name, shard_digests(out))
+            same = digests["on"] == digests["whole"] and bool(digests["on"])
+            print(f"| {vehicles:g} | {n_frames} | {share:.1%} | {best['off']:.2f} | {best['on']:.2f} | "
+                  f"{best['whole']:.2f} | **{best['on'] / best['off']:.2f}** | {best['whole'] / best['off']:.2f} | "
+                  f"{'yes' if same else 'NO'} |", flush=True)
+    print(f"load average at end: {load()}")
+
+
+def bench_crossover(args) -> None:
+    import cv2
+    import numpy as np
+
+    from lcprep.prevention.undistort import disjoint_rects, region_undistorter, undistorter
+
+    cv2.setNumThreads(1)
+    from lcprep.prevention import open_drive
+    from lcprep.synth import generate
+
+    with tempfile.TemporaryDirectory() as tmp:  # the synthetic camera's lens, as a drive records it
+        (d,) = generate(Path(tmp), drives=1, frames=12, seed=args.seed)
+        lens = open_drive(d.path).intrinsics
+    w, h = lens.width, lens.height
+    img = np.random.default_rng(0).integers(0, 256, (h, w, 3), dtype=np.uint8)
+    whole, regions = undistorter(lens, w, h), region_undistorter(lens, w, h)
+    import lcprep.prevention.undistort as u
+
+    u.FULL_FRAME_SHARE = 2.0  # never fall back: time the regions at every share
+
+    def cpu_ms(fn, reps: int = 7) -> float:
+        runs = []
+        for _ in range(reps):
+            t = time.process_time()
+            fn()
+            runs.append(time.process_time() - t)
+        return min(runs) * 1e3
+
+    t_whole = cpu_ms(lambda: whole(img))
+    print(f"crossover: one 1920x600 frame, OpenCV {cv2.__version__} on 1 thread, CPU ms best of 7; "
+          f"load average {load()}")
+    print(f"whole-frame remap: {t_whole:.2f} ms")
+    print("| regions | share of the frame | regions ms | regions / whole frame |")
+    print("|---|---:|---:|---:|")
+    for side in (100, 200, 300, 400, 500, 600):
+        # 8 squares along the frame's middle, overlapping where they are wide (like ROIs of a row of vehicles).
+        xs = np.linspace(0, w - side, 8).astype(int)
+        rects = [(int(x), max(0, h // 2 - side // 2), int(x) + side, min(h, h // 2 + side // 2)) for x in xs]
+        share = sum((c - a) * (d - b) for a, b, c, d in disjoint_rects(rects)) / (w * h)
+        t = cpu_ms(lambda rects=rects: regions(img, rects))
+        print(f"| 8 squares of {side} px | {share:.1%} | {t:.2f} | {t / t_whole:.2f} |", flush=True)
+    for frac in (0.5, 0.7, 0.8, 0.85, 0.9, 0.95, 1.0):
+        rects = [(0, 0, int(w * frac), h)]
+        t = cpu_ms(lambda rects=rects: regions(img, rects))
+        print(f"| one band, full height | {frac:.0%} | {t:.2f} | {t / t_whole:.2f} |", flush=True)
+
+
+def bench_decode(args) -> None:
+    from lcprep.prevention import iter_frames, open_drive
+    from lcprep.synth import generate
+
+    def per_frame(drive, undistort: bool) -> float:
+        best = float("inf")
+        for _ in range(args.repeat):
+            t = time.process_time()
+            n = sum(1 for _, f in iter_frames(drive, undistort=undistort) if f is not None)
+            best = min(best, (time.process_time() - t) / n)
+        return best * 1e3
+
+    with tempfile.TemporaryDirectory() as tmp:
+        (d,) = generate(Path(tmp) / "a", drives=1, frames=args.frames, seed=args.seed, raw=True)
+        print(f"decode: {args.frames} frames of 1920x600, CPU ms/frame, best of {args.repeat}; load {load()}")
+        print("| video | decode ms/frame | decode + undistort ms/frame | undistort alone |")
+        print("|---|---:|---:|---:|")
+        for name, drive in (("raw (BayerBG)", open_drive(d.path, video=d.path / "video_camera1.raw")),
+                            ("mp4 (mp4v)", open_drive(d.path))):
+            next(iter_frames(drive, 0, 1, undistort=True))  # build the maps once (cached)
+            a, b = per_frame(drive, False), per_frame(drive, True)
+            print(f"| {name} | {a:.2f} | {b:.2f} | {b - a:.2f} |", flush=True)
+
+
+def bench_auto(args) -> None:
+    from lcprep.prevention import decide_undistort, open_drive
+    from lcprep.prevention.undistort import format_decision
+    from lcprep.synth import SynthConfig, generate
+
+    with tempfile.TemporaryDirectory() as tmp:
+        (d,) = generate(Path(tmp) / "a", drives=1, frames=args.frames, seed=args.seed, raw=True)
+        (dd,) = generate(Path(tmp) / "b", drives=1, frames=args.frames, seed=args.seed,
+                         config=replace(SynthConfig(), mp4_distorted=True))
+        print("| video | auto decision |")
+        print("|---|---|")
+        for name, drive in (("mp4 written undistorted", open_drive(d.path)), ("mp4 written distorted", open_drive(dd.path)),
+                            ("raw", open_drive(d.path, video=d.path / "video_camera1.raw"))):
+            print(f"| {name} | {format_decision(decide_undistort(drive, 'auto').to_dict())} |")
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=120)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--densities", default="8,24", help="SynthConfig.vehicles of each drive")
+    ap.add_argument("--crossover", action="store_true")
+    ap.add_argument("--decode", action="store_true")
+    ap.add_argument("--auto", action="store_true")
     args = ap.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
-        root = Path(tmp)
-        (d,) = generate(root / "a", drives=1, frames=args.frames, seed=args.seed, raw=True)
-        (dd,) = generate(root / "b", drives=1, frames=args.frames, seed=args.seed,
-                         config=replace(SynthConfig(), mp4_distorted=True))
-        raw = open_drive(d.path, video=d.path / "video_camera1.raw")
-        mp4 = open_drive(d.path)
-        mp4d = open_drive(dd.path)
-        print(f"machine: {platform.machine()} {os.cpu_count()} cpus, python {platform.python_version()}, "
-              f"opencv {cv2.__version__} ({cv2.getNumThreads()} threads)")
-        print(f"{args.frames} frames of 1920x600, best of {args.repeat}")
-        print("| video | decode ms/frame | decode + undistort ms/frame | undistort alone |")
-        print("|---|---:|---:|---:|")
-        for name, drive in (("raw (BayerBG)", raw), ("mp4 (mp4v)", mp4)):
-            iter_frames(drive, 0, 1, undistort=True).__next__()  # build the maps once (cached)
-            a = per_frame(drive, False, args.repeat)
-            b = per_frame(drive, True, args.repeat)
-            print(f"| {name} | {a:.2f} | {b:.2f} | {b - a:.2f} |")
-        print()
-        print("| video | auto decision |")
-        print("|---|---|")
-        for name, drive in (("mp4 written undistorted", mp4), ("mp4 written distorted", mp4d),
-                            ("raw", raw)):
-            print(f"| {name} | {format_decision(decide_undistort(drive, 'auto').to_dict())} |")
+    import cv2
+
+    print(f"machine: {platform.machine()} {os.cpu_count()} cpus, python {platform.python_version()}, "
+          f"opencv {cv2.__version__}")
+    if args.crossover:
+        bench_crossover(args)
+    if args.decode:
+        bench_decode(args)
+    if args.auto:
+        bench_auto(args)
+    if not (args.crossover or args.decode or args.auto):
+        bench_build(args)
 
 
 if __name__ == "__main__":

@@ -131,7 +131,7 @@ def sweep_inputs(recipe: Recipe, spec, drive, stride: int = 1) -> tuple[Sweep, I
     """The sweep windows of a parsed drive and an iterator of (extracted window, model inputs),
     in the order windows finish (by last frame). Windows over unreadable frames are counted in
     ``Sweep.failed`` and left out."""
-    from lcprep.prevention import decide_undistort, iter_frames
+    from lcprep.prevention import decide_undistort, drive_region_undistorter, iter_frames
 
     h = sweep_horizon(recipe, spec)
     # The build's own per-drive rule (its config's --undistort mode): a raw drive is cut from
@@ -147,9 +147,11 @@ def sweep_inputs(recipe: Recipe, spec, drive, stride: int = 1) -> tuple[Sweep, I
         stop = max(w.last for w in sw.windows) + 1
         b = recipe.build
         # The build's ROI size limit too: a window it skips as roi-too-large is skipped here.
-        out = extract(iter_frames(drive, start, stop, undistort=undistort), sw.windows, (recipe.scale,), b.size,
+        # Undistorted as a build does it: only the pixels the crops read (the same bytes there).
+        out = extract(iter_frames(drive, start, stop), sw.windows, (recipe.scale,), b.size,
                       flow_function(b.flow), b.flow.bound, sw.stats, max_side=max_roi_side(drive.width, drive.height),
-                      roi_anchor=b.roi_anchor, mark=b.mark_target)  # the dataset's ROI anchor and box mark too
+                      roi_anchor=b.roi_anchor, mark=b.mark_target,  # the dataset's ROI anchor and box mark too
+                      undistort=drive_region_undistorter(drive) if undistort else None)
         for item in out:
             if isinstance(item, Failed):
                 sw.failed += 1

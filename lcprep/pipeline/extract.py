@@ -188,6 +188,17 @@ def _assemble(st: _State, job: _Job) -> Extracted:
     )
 
 
+def _image_parts(rois: Iterable[Roi], width: int, height: int) -> list[tuple[int, int, int, int]]:
+    """The part of each ROI inside the image, (x0, y0, x1, y1) half-open: all a crop reads."""
+    parts = set()
+    for r in rois:
+        x0, y0 = max(r.x, 0), max(r.y, 0)
+        x1, y1 = min(r.x + r.side, width), min(r.y + r.side, height)
+        if x1 > x0 and y1 > y0:
+            parts.add((x0, y0, x1, y1))
+    return sorted(parts)
+
+
 def _contiguous(frames: Iterable[tuple[int, np.ndarray | None]]) -> Iterator[tuple[int, np.ndarray | None]]:
     """Frames in order with no index missing: a frame the source skipped counts as unreadable."""
     expect = None
@@ -214,6 +225,7 @@ def extract(
     *,
     roi_anchor: str = "vehicle",
     mark: bool = False,
+    undistort: Callable[[np.ndarray, list[tuple[int, int, int, int]]], np.ndarray] | None = None,
 ) -> Iterator[Extracted | Failed]:
     """Yield every (window, scale) as soon as its last frame has been read.
 
@@ -224,7 +236,10 @@ def extract(
     come with each clip as ``flow_encoded``. ``max_side`` (see :func:`max_roi_side`): a window
     with a larger ROI fails with ``roi-too-large`` before any pixel of it is cut. ``roi_anchor``
     (lcprep.pipeline.roi.window_rois) and ``mark`` (lcprep.pipeline.mark): see the module doc;
-    a build and ``lctrain predict`` pass their BuildConfig's ``roi_anchor`` and ``mark_target``.
+    a build and ``lctrain predict`` pass their BuildConfig's ``roi_anchor`` and ``mark_target``. ``undistort``
+    (``lcprep.prevention.drive_region_undistorter``), if given, is applied to each frame with the
+    image parts of the ROIs cut from it: only those pixels need the lens correction, and a frame
+    no ROI needs is not corrected at all.
     """
     clips = itertools.count()
     st = _State(encoder=field_encoder, anchor=roi_anchor, mark=mark, size=size)
@@ -254,6 +269,8 @@ def extract(
                     job.bad_frame = f
         else:
             h, w = frame.shape[:2]
+            if undistort is not None and need:
+                frame = undistort(frame, _image_parts(need.values(), w, h))
             for ck, roi in need.items():
                 bgr = crop(frame, roi, size)
                 grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)

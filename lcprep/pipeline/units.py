@@ -136,8 +136,16 @@ def make_units(
 def _frames(spec: UnitSpec) -> Iterator[tuple[int, Any]]:
     # Imported here so that a unit spec names no reader state; the reader seeks once to start.
     prevention = importlib.import_module("lcprep.prevention")
-    # Undistortion maps are built once per drive and process (cached by the reader).
-    return prevention.iter_frames(spec.drive, spec.start, spec.stop, undistort=spec.undistort)
+    # Frames as decoded: the extractor undistorts only the pixels its crops read (_undistort).
+    return prevention.iter_frames(spec.drive, spec.start, spec.stop)
+
+
+def _undistort(spec: UnitSpec) -> Any:
+    """The region undistorter of the unit's drive when its frames are undistorted, else None (maps
+    built once per drive and process, cached)."""
+    if not spec.undistort:
+        return None
+    return importlib.import_module("lcprep.prevention").drive_region_undistorter(spec.drive)
 
 
 def unit_paths(units_dir: str | Path, unit_id: str) -> tuple[Path, Path]:
@@ -170,7 +178,7 @@ def run_unit(spec: UnitSpec) -> UnitResult:
         encoder = flow_block if cfg.flow_codec == "png" else None
         results = extract(_frames(spec), spec.windows, cfg.scales, cfg.size, flow_fn, cfg.flow.bound, stats, encoder,
                           max_roi_side(spec.drive.width, spec.drive.height), roi_anchor=cfg.roi_anchor,
-                          mark=cfg.mark_target)
+                          mark=cfg.mark_target, undistort=_undistort(spec))
         # The same clip is often planned for several TTEs (NLC windows): the extractor hands them the
         # same pixels under the same clip number, so its image members are encoded once. Such windows
         # finish at the same frame, so a small cache holds them.

@@ -32,7 +32,7 @@ from lcprep.prevention.model import (
     Track,
 )
 from lcprep.prevention.tracks import build_tracks
-from lcprep.prevention.undistort import UNDISTORT_MODES, UndistortDecision
+from lcprep.prevention.undistort import UNDISTORT_MODES, UndistortDecision, drive_region_undistorter
 from lcprep.prevention.undistort import decide as _decide_undistort
 from lcprep.prevention.video import VideoInfo, iter_frames, probe_video, read_frame
 
@@ -57,6 +57,7 @@ __all__ = [
     "build_tracks",
     "contour_boxes",
     "decide_undistort",
+    "drive_region_undistorter",
     "find_drives",
     "format_lane_changes",
     "iter_frames",

@@ -11,7 +11,7 @@ and the better wins; when the two cannot be told apart the choice is said to be 
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 import cv2
@@ -77,6 +77,73 @@ def drive_undistorter(drive: Drive) -> Callable[[np.ndarray], np.ndarray]:
     if drive.intrinsics is None:
         raise ConfigError(f"{drive.name}: undistortion needs camera1_intrinsic_calibration.dat")
     return undistorter(drive.intrinsics, drive.width, drive.height)
+
+
+Rect = tuple[int, int, int, int]  # x0, y0, x1, y1: half-open pixel bounds inside the image
+RegionUndistorter = Callable[[np.ndarray, Sequence[Rect]], np.ndarray]
+
+# Above this share of the frame covered by the regions, one remap of the whole frame is done
+# instead of one per region: measured by benchmarks/bench_undistort.py --crossover (the regions'
+# remaps cost what their pixels cost, plus a call and a copy each).
+FULL_FRAME_SHARE = 0.95
+
+
+def disjoint_rects(rects: Sequence[Rect]) -> list[Rect]:
+    """The union of ``rects`` as disjoint rectangles: horizontal bands between the rectangles' top
+    and bottom edges, each band's merged column runs, and runs of bands with the same columns
+    joined again (deterministic; no pixel is remapped twice)."""
+    rs = [r for r in rects if r[2] > r[0] and r[3] > r[1]]
+    ys = sorted({v for r in rs for v in (r[1], r[3])})
+    out: list[Rect] = []
+    open_runs: dict[tuple[int, int], int] = {}  # (x0, x1) -> index in out of the band it extends
+    for top, bottom in zip(ys[:-1], ys[1:], strict=False):
+        spans = sorted((r[0], r[2]) for r in rs if r[1] <= top and r[3] >= bottom)
+        runs: list[tuple[int, int]] = []
+        for x0, x1 in spans:
+            if runs and x0 <= runs[-1][1]:
+                runs[-1] = (runs[-1][0], max(runs[-1][1], x1))
+            else:
+                runs.append((x0, x1))
+        nxt: dict[tuple[int, int], int] = {}
+        for run in runs:
+            i = open_runs.get(run)
+            if i is not None and out[i][3] == top:
+                out[i] = (run[0], out[i][1], run[1], bottom)
+            else:
+                i = len(out)
+                out.append((run[0], top, run[1], bottom))
+            nxt[run] = i
+        open_runs = nxt
+    return out
+
+
+def region_undistorter(intrinsics: Intrinsics, width: int, height: int) -> RegionUndistorter:
+    """A function (frame, regions) -> a frame that equals the toolkit's undistorted frame (the
+    ``undistorter``'s) byte for byte on every pixel of the regions, and is 0 elsewhere.
+
+    Each output pixel of ``remap`` depends only on its own map entries and the whole source frame,
+    so the same call on a window of the maps gives that window of the full remap, bytes included
+    (tested at every border, with the cubic kernel's reach outside the image). When the regions
+    cover more than ``FULL_FRAME_SHARE`` of the frame, the whole frame is remapped at once."""
+    w, h = int(width), int(height)
+    map1, map2 = _maps(intrinsics, w, h)
+
+    def fix(img: np.ndarray, regions: Sequence[Rect]) -> np.ndarray:
+        rects = disjoint_rects(regions)
+        if sum((r[2] - r[0]) * (r[3] - r[1]) for r in rects) > FULL_FRAME_SHARE * w * h:
+            return cv2.remap(img, map1, map2, cv2.INTER_CUBIC)
+        out = np.zeros(img.shape, dtype=img.dtype)
+        for x0, y0, x1, y1 in rects:
+            out[y0:y1, x0:x1] = cv2.remap(img, map1[y0:y1, x0:x1], map2[y0:y1, x0:x1], cv2.INTER_CUBIC)
+        return out
+
+    return fix
+
+
+def drive_region_undistorter(drive: Drive) -> RegionUndistorter:
+    if drive.intrinsics is None:
+        raise ConfigError(f"{drive.name}: undistortion needs camera1_intrinsic_calibration.dat")
+    return region_undistorter(drive.intrinsics, drive.width, drive.height)
 
 
 def edge_map(frame: np.ndarray) -> np.ndarray:

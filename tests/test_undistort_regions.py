@@ -1,0 +1,90 @@
+"""Lens correction of only the pixels the crops read (lcprep.prevention.undistort.region_undistorter):
+the same bytes as the toolkit's whole-frame remap on every pixel of the regions, and the same crops
+and flow out of the extractor."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from test_extract import BOUND, FLOW, S, make_frames, window
+
+from lcprep.pipeline.extract import extract
+from lcprep.prevention.model import Intrinsics
+from lcprep.prevention.undistort import disjoint_rects, region_undistorter, undistorter
+
+W, H = 200, 120
+# Strong barrel distortion: the cubic kernel reaches past the image near every border.
+LENS = Intrinsics(W, H, 150.0, 0.0, 101.3, 150.0, 58.7, -0.45, 0.2, -0.03, 0.002, -0.001)
+
+
+def _mask(rects, w=W, h=H) -> np.ndarray:
+    m = np.zeros((h, w), np.int32)
+    for x0, y0, x1, y1 in rects:
+        m[y0:y1, x0:x1] += 1
+    return m
+
+
+def test_disjoint_rects_cover_the_union_once():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        rects = []
+        for _ in range(int(rng.integers(0, 9))):
+            x0, y0 = int(rng.integers(0, W)), int(rng.integers(0, H))
+            rects.append((x0, y0, int(rng.integers(x0, W + 1)), int(rng.integers(y0, H + 1))))
+        got = disjoint_rects(rects)
+        assert _mask(got).max() <= 1
+        np.testing.assert_array_equal(_mask(got) > 0, _mask(rects) > 0)
+        assert disjoint_rects(rects[::-1]) == got  # deterministic, whatever the order
+    # A stack of equal spans stays one rectangle.
+    assert disjoint_rects([(10, 0, 50, 30), (10, 30, 50, 60), (20, 10, 40, 50)]) == [(10, 0, 50, 60)]
+
+
+@pytest.mark.parametrize("channels", [3, 1])
+def test_regions_are_byte_identical_to_the_whole_frame_remap(channels):
+    rng = np.random.default_rng(1)
+    img = rng.integers(0, 256, (H, W, channels) if channels == 3 else (H, W), dtype=np.uint8)
+    full = undistorter(LENS, W, H)(img)
+    fix = region_undistorter(LENS, W, H)
+    # Corners, edges, single pixels and rows, overlapping boxes, and random ones.
+    cases = [[(0, 0, 1, 1)], [(W - 1, H - 1, W, H)], [(0, 0, W, 1), (0, H - 1, W, H)], [(0, 0, 3, H)],
+             [(5, 5, 60, 40), (30, 20, 90, 110), (150, 0, W, 50)]]
+    for _ in range(40):
+        x0, y0 = int(rng.integers(0, W - 1)), int(rng.integers(0, H - 1))
+        cases.append([(x0, y0, int(rng.integers(x0 + 1, W + 1)), int(rng.integers(y0 + 1, H + 1)))])
+    for rects in cases:
+        out = fix(img, rects)
+        assert out.shape == full.shape and out.dtype == full.dtype
+        inside = _mask(rects) > 0
+        np.testing.assert_array_equal(out[inside], full[inside])
+    # Regions covering most of the frame: the whole frame is remapped, the same bytes everywhere.
+    np.testing.assert_array_equal(fix(img, [(0, 0, W, H - 2)]), full)
+
+
+def test_extract_with_region_undistortion_equals_undistorted_frames():
+    frames = make_frames(30, H, W)
+    # Track 1 inside the image, track 2 at the right border (its ROIs leave the image at x3).
+    windows = [window(1, last, 6, tte=t) for last in range(8, 28, 4) for t in (0, 10)] + [window(2, 20, 6)]
+    full = undistorter(LENS, W, H)
+    want = list(extract(((i, full(f)) for i, f in enumerate(frames)), windows, (1, 3), S, FLOW, BOUND))
+    got = list(extract(enumerate(frames), windows, (1, 3), S, FLOW, BOUND,
+                       undistort=region_undistorter(LENS, W, H)))
+    assert len(got) == len(want) == 2 * len(windows)
+    for a, b in zip(got, want, strict=True):
+        assert (a.window.key, a.scale) == (b.window.key, b.scale)
+        np.testing.assert_array_equal(a.rgb, b.rgb)
+        np.testing.assert_array_equal(a.flow_codes, b.flow_codes)
+    plain = list(extract(enumerate(frames), windows, (1,), S, FLOW, BOUND))
+    assert not np.array_equal(plain[0].rgb, want[0].rgb)  # the lens does move these pixels
+
+
+def test_cubic_remap_of_a_map_window_is_that_window_of_the_full_remap():
+    # The premise, on this process's OpenCV: cv2.remap's output pixel depends on its map entry only.
+    rng = np.random.default_rng(2)
+    img = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+    m1, m2 = cv2.initUndistortRectifyMap(LENS.camera_matrix, LENS.dist_coeffs, None, LENS.camera_matrix, (W, H),
+                                         cv2.CV_32FC1)
+    full = cv2.remap(img, m1, m2, cv2.INTER_CUBIC)
+    for y0, y1, x0, x1 in [(0, 7, 0, 9), (50, 51, 3, 199), (113, 120, 190, 200), (0, H, 17, 18)]:
+        sub = cv2.remap(img, m1[y0:y1, x0:x1], m2[y0:y1, x0:x1], cv2.INTER_CUBIC)
+        np.testing.assert_array_equal(sub, full[y0:y1, x0:x1])
