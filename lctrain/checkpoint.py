@@ -146,7 +146,21 @@ def encode(state: dict[str, Any]) -> bytes:
     draft = safetensors.torch.save(enc.tensors, meta)
     digest = hashlib.sha256(memoryview(draft)[_data_start(draft):]).hexdigest()
     del draft
-    return safetensors.torch.save(enc.tensors, {**meta, DIGEST_KEY: digest})
+    return _metadata_in_order(safetensors.torch.save(enc.tensors, {**meta, DIGEST_KEY: digest}))
+
+
+def _metadata_in_order(blob: bytes) -> bytes:
+    """The same file with its metadata entries in sorted order. safetensors writes them from a
+    hash map whose order changes from process to process, so the same state would give other
+    bytes; the tensors' entries, their offsets and the data are left as written."""
+    start = _data_start(blob)
+    header = json.loads(bytes(blob[8:start]))
+    meta = header.pop("__metadata__", None)
+    if meta is not None:
+        header = {"__metadata__": dict(sorted(meta.items())), **header}
+    text = json.dumps(header, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 8)  # the data stays 8-byte aligned, as safetensors writes it
+    return struct.pack("<Q", len(text)) + text + bytes(memoryview(blob)[start:])
 
 
 def save(path: str | Path, state: dict[str, Any]) -> None:
