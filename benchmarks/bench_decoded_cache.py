@@ -36,10 +36,10 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from lctrain.data import ShardStream  # noqa: E402
-from lctrain.decoded_cache import FOLDER, DecodedCache  # noqa: E402
-from lctrain.manifest import load_manifest  # noqa: E402
-from lctrain.transforms import InputSpec, ModelInputs  # noqa: E402
+from lctrain.data.decoded_cache import FOLDER, DecodedCache  # noqa: E402
+from lctrain.data.manifest import load_manifest  # noqa: E402
+from lctrain.data.stream import ShardStream  # noqa: E402
+from lctrain.data.transforms import InputSpec, ModelInputs  # noqa: E402
 
 
 def epoch(info, model: str, horizon: int, cache: str | None) -> int:
@@ -70,7 +70,7 @@ def decode_only(info, cache: str | None) -> int:
 
 def transform_only(info, model: str, horizon: int, cache: str) -> tuple[int, float]:
     """Seconds for ModelInputs alone over every sample of the split, held in memory beforehand."""
-    from lctrain.data import sample_rng
+    from lctrain.data.stream import sample_rng
 
     samples = []
     for s in info.split_shards("train"):

@@ -28,9 +28,9 @@ import torch  # noqa: E402
 from webdataset.tariterators import tarfile_samples  # noqa: E402
 
 from lcprep.format.sample import decode_sample  # noqa: E402
-from lctrain.data import ShardStream, make_loader  # noqa: E402
-from lctrain.manifest import load_manifest  # noqa: E402
-from lctrain.transforms import InputSpec, ModelInputs  # noqa: E402
+from lctrain.data.manifest import load_manifest  # noqa: E402
+from lctrain.data.stream import ShardStream, make_loader  # noqa: E402
+from lctrain.data.transforms import InputSpec, ModelInputs  # noqa: E402
 
 REPEAT = 2
 

@@ -46,7 +46,7 @@ def setup(frames: int, tmp: Path):
 
 def recipe():
     from lcprep.config import BuildConfig
-    from lctrain.recipe import Recipe
+    from lctrain.predict.recipe import Recipe
 
     b = BuildConfig(scales=(3,))
     return Recipe(b, 3, b.horizon, "roi-x3/tte-20", "")
@@ -79,9 +79,9 @@ def main() -> None:
     import cv2
     import torch
 
-    from lctrain.bundle import build_parts
-    from lctrain.config import FitConfig
-    from lctrain.predict import Model, predict_drive, sweep_inputs
+    from lctrain.fit.config import FitConfig
+    from lctrain.models.bundle import build_parts
+    from lctrain.predict.sweep import Model, predict_drive, sweep_inputs
 
     if a.threads > 0:
         torch.set_num_threads(a.threads)

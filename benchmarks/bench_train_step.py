@@ -18,7 +18,7 @@ from contextlib import nullcontext
 
 import torch
 
-from lctrain.bundle import ModelConfig, build_parts, part_logits, part_loss
+from lctrain.models.bundle import ModelConfig, build_parts, part_logits, part_loss
 
 
 def batch_for(model: str, b: int, frames: int, device) -> dict:

@@ -5,7 +5,7 @@ synthetic drives.
 SYNTHETIC NUMBERS ARE NOT THE PAPER'S. They show whether a configuration fits and generalises on
 rendered highway video (lcprep synth -> lcprep build), nothing about real lane changes.
 
-Every run is `lctrain.train.fit` with the defaults of `lctrain fit` except the options a variant
+Every run is `lctrain.fit.train.fit` with the defaults of `lctrain fit` except the options a variant
 names (and --width, --epochs, --workers, --horizon, --seed given here). Variants:
 
     before          the former defaults: PyTorch's default CNN-M init, crop scale 0.66 placed
@@ -38,8 +38,8 @@ import math
 import time
 from pathlib import Path
 
-from lctrain.config import FitConfig
-from lctrain.train import fit
+from lctrain.fit.config import FitConfig
+from lctrain.fit.train import fit
 
 BEFORE = {"cnn_init": "pytorch", "crop_scale_min": 0.66, "max_shift": 10_000, "dropout": 0.5, "lr": 1e-2,
           "optimizer": "sgd"}
@@ -64,9 +64,9 @@ def lrn_term(dataset: str, width: float) -> float:
 
     from lcprep.format.sample import decode_sample
     from lcprep.format.tar import safe_tarfile_to_samples
-    from lctrain.manifest import load_manifest
+    from lctrain.data.manifest import load_manifest
+    from lctrain.data.transforms import InputSpec, ModelInputs
     from lctrain.models import spatial_stream
-    from lctrain.transforms import InputSpec, ModelInputs
 
     info = load_manifest(dataset)
     mi = ModelInputs(InputSpec("spatial", horizon=info.horizon))
@@ -133,7 +133,7 @@ def majority(counts: list[int], cm: list[list[int]]) -> dict:
     """Always the training split's most frequent class, scored on the evaluated split."""
     import numpy as np
 
-    from lctrain.metrics import majority_baseline
+    from lctrain.fit.metrics import majority_baseline
 
     return majority_baseline(counts, np.array(cm), ["NLC", "LLC", "RLC"])
 
@@ -168,7 +168,7 @@ def main() -> None:
         ap.error(f"unknown variants {unknown}; choose from {', '.join(VARIANTS)}")
     runs = Path(a.runs)
     results = []
-    from lctrain.manifest import load_manifest
+    from lctrain.data.manifest import load_manifest
 
     counts = load_manifest(a.dataset).counts("train")
     for model in a.models.split(","):

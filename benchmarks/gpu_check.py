@@ -69,8 +69,8 @@ def main() -> None:
 
     from lctrain_fixtures import write_dataset
 
-    from lctrain.config import FitConfig
-    from lctrain.train import fit
+    from lctrain.fit.config import FitConfig
+    from lctrain.fit.train import fit
 
     with tempfile.TemporaryDirectory() as tmp:
         n = 16 if a.cpu_smoke else 64
@@ -95,9 +95,9 @@ def predict_check(dev, smoke: bool) -> dict:
     import torch
     from bench_predict import recipe, setup
 
-    from lctrain.bundle import build_parts
-    from lctrain.config import FitConfig
-    from lctrain.predict import Model, predict_drive, sweep_inputs
+    from lctrain.fit.config import FitConfig
+    from lctrain.models.bundle import build_parts
+    from lctrain.predict.sweep import Model, predict_drive, sweep_inputs
 
     frames, width, batch = (30, 0.125, 8) if smoke else (120, 1.0, 64)
     rec = recipe()

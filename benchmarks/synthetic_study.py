@@ -24,9 +24,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from lctrain.config import FitConfig  # noqa: E402
-from lctrain.manifest import load_manifest  # noqa: E402
-from lctrain.train import fit  # noqa: E402
+from lctrain.data.manifest import load_manifest  # noqa: E402
+from lctrain.fit.config import FitConfig  # noqa: E402
+from lctrain.fit.train import fit  # noqa: E402
 
 # Faint cues under heavy noise; 25 % of lane changes carry no cue at all (look like NLC).
 PATTERN = {"noise": 40.0, "bar": 140.0, "v": 0.6, "flow_noise": 1.0, "cue_prob": 0.75}

@@ -1,9 +1,9 @@
-"""A frozen copy of lctrain.transforms.ModelInputs as it was before the decoded-cache speed-up
+"""A frozen copy of lctrain.data.transforms.ModelInputs as it was before the decoded-cache speed-up
 (main at 7d79d6b): the reference that tests/test_lctrain_transform_pin.py holds the fast
 transform to, tensor for tensor (torch.equal) and RNG draw for RNG draw.
 
 Do not "fix" or speed up this file: it is the definition of the transform's results. A change
-of behaviour on purpose changes lctrain/transforms.py, this file and the pinned digests together,
+of behaviour on purpose changes lctrain/data/transforms.py, this file and the pinned digests together,
 in one commit that says why.
 """
 

@@ -17,7 +17,7 @@ pa = pytest.importorskip("pyarrow")
 pq = pytest.importorskip("pyarrow.parquet")
 
 from lcprep.errors import ConfigError, FormatError  # noqa: E402
-from lctrain.anticipation import (  # noqa: E402
+from lctrain.anticipation.score import (  # noqa: E402
     Event,
     Predictions,
     episodes,

@@ -20,10 +20,10 @@ from lctrain_fixtures import write_dataset
 from safetensors import safe_open
 
 from lcprep.errors import IntegrityError
-from lctrain import checkpoint, checkpoint_v2
 from lctrain.cli import main
-from lctrain.config import FitConfig
-from lctrain.train import fit
+from lctrain.fit import checkpoint, checkpoint_v2
+from lctrain.fit.config import FitConfig
+from lctrain.fit.train import fit
 
 pytestmark = pytest.mark.torch
 

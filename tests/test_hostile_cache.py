@@ -15,10 +15,10 @@ from hostile import rewrite_shard
 from lctrain_fixtures import sample_meta, write_dataset
 
 from lcprep.format.sample import SampleError, encode_sample, quantise_flow
-from lctrain.data import ShardStream
-from lctrain.decoded_cache import FOLDER
-from lctrain.manifest import load_manifest
-from lctrain.transforms import InputSpec, ModelInputs
+from lctrain.data.decoded_cache import FOLDER
+from lctrain.data.manifest import load_manifest
+from lctrain.data.stream import ShardStream
+from lctrain.data.transforms import InputSpec, ModelInputs
 
 pytestmark = pytest.mark.torch
 

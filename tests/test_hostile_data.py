@@ -158,7 +158,7 @@ def test_deep_json_anywhere_is_one_line_never_a_recursion_error(tmp_path, capsys
 
 
 def test_shuffle_buffer_is_bounded_by_bytes():
-    from lctrain.data import bounded_shuffle
+    from lctrain.data.stream import bounded_shuffle
 
     pulled = [0]
 

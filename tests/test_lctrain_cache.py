@@ -14,11 +14,11 @@ from lctrain_fixtures import pattern, write_dataset
 
 from lcprep.errors import IntegrityError
 from lcprep.format.sample import CodedSample, Sample, dequantise_flow, quantise_flow
-from lctrain.config import FitConfig
-from lctrain.data import ShardStream
-from lctrain.decoded_cache import DecodedCache
-from lctrain.manifest import load_manifest
-from lctrain.transforms import InputSpec, ModelInputs, box_trajectory
+from lctrain.data.decoded_cache import DecodedCache
+from lctrain.data.manifest import load_manifest
+from lctrain.data.stream import ShardStream
+from lctrain.data.transforms import InputSpec, ModelInputs, box_trajectory
+from lctrain.fit.config import FitConfig
 
 pytestmark = pytest.mark.torch
 
@@ -50,12 +50,12 @@ def test_a_stream_from_the_cache_equals_the_stream_from_the_shards(tmp_path: Pat
     tf = ModelInputs(InputSpec("disjoint", horizon=10, flow_fields=4, augment=True))
     plain = _stream_items(info, None, tf)
     cached = _stream_items(info, str(tmp_path / "cache"), tf)  # fills the cache
-    import lctrain.data
+    import lctrain.data.stream
 
     def no_decoding(*a, **k):
         raise AssertionError("decoded a shard although the cache holds it")
 
-    monkeypatch.setattr(lctrain.data, "decode_coded", no_decoding)
+    monkeypatch.setattr(lctrain.data.stream, "decode_coded", no_decoding)
     again = _stream_items(info, str(tmp_path / "cache"), tf)  # served from the cache alone
     assert [x["key"] for x in plain] == [x["key"] for x in cached] == [x["key"] for x in again]
     for a, b, c in zip(plain, cached, again, strict=True):
@@ -67,7 +67,7 @@ def test_a_stream_from_the_cache_equals_the_stream_from_the_shards(tmp_path: Pat
 
 
 def test_fit_gives_the_same_weights_and_report_with_and_without_the_cache(tmp_path: Path):
-    from lctrain.train import fit
+    from lctrain.fit.train import fit
 
     ds = write_dataset(tmp_path / "ds", n_train=12, n_val=6, train_shards=2, val_shards=1, horizon=12, size=48)
     base = dict(dataset=str(ds), model="temporal", horizon=10, flow_fields=4, epochs=1, width=0.125,
@@ -75,7 +75,7 @@ def test_fit_gives_the_same_weights_and_report_with_and_without_the_cache(tmp_pa
     ra = fit(FitConfig(out=str(tmp_path / "a"), **base))
     rb = fit(FitConfig(out=str(tmp_path / "b"), decoded_cache=str(tmp_path / "cache"), **base))
     assert ra["metrics"] == rb["metrics"]
-    from lctrain import checkpoint
+    from lctrain.fit import checkpoint
 
     wa, wb = (checkpoint.load(tmp_path / r / "last.pt")["parts"]["temporal"] for r in "ab")
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
@@ -107,7 +107,7 @@ def test_a_changed_shard_gets_a_new_entry_and_a_damaged_entry_is_refused(tmp_pat
 
 
 def test_concurrent_readers_decode_a_shard_once(tmp_path: Path, monkeypatch):
-    import lctrain.decoded_cache as dc
+    import lctrain.data.decoded_cache as dc
 
     ds = write_dataset(tmp_path / "ds", n_train=6, n_val=2, train_shards=1, val_shards=1, horizon=6, size=16)
     shard = load_manifest(ds).split_shards("train")[0]

@@ -11,9 +11,9 @@ from servers import http_server  # noqa: F401  (fixture)
 from torch.utils.data import DataLoader
 
 from lcprep.errors import ConfigError, FormatError, MissingInputError
-from lctrain.data import ShardStream, make_loader
-from lctrain.manifest import load_manifest
-from lctrain.transforms import take_horizon
+from lctrain.data.manifest import load_manifest
+from lctrain.data.stream import ShardStream, make_loader
+from lctrain.data.transforms import take_horizon
 
 
 def _label_only(sample, rng):

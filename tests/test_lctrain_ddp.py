@@ -10,7 +10,7 @@ import sys
 import pytest
 from lctrain_fixtures import write_dataset
 
-from lctrain import checkpoint
+from lctrain.fit import checkpoint
 
 pytestmark = [pytest.mark.torch, pytest.mark.slow]
 

@@ -11,7 +11,7 @@ import sys
 import pytest
 
 from lctrain.cli import main
-from lctrain.manifest import load_manifest
+from lctrain.data.manifest import load_manifest
 
 pytestmark = [pytest.mark.torch, pytest.mark.slow]
 

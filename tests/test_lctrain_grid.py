@@ -53,7 +53,7 @@ def full_grid(grid_root, tmp_path_factory) -> Path:
 
 
 def _count_epochs(monkeypatch) -> list[str]:
-    from lctrain.train import Trainer
+    from lctrain.fit.train import Trainer
 
     calls: list[str] = []
     orig = Trainer.train_epoch
@@ -113,7 +113,7 @@ def _root_of(full_grid: Path) -> Path:
 
 
 def test_a_killed_grid_resumes_where_it_was(full_grid: Path, tmp_path: Path, monkeypatch):
-    import lctrain.train as train
+    import lctrain.fit.train as train
 
     orig = train.final_report
     seen = []
@@ -189,9 +189,9 @@ def test_fit_and_eval_on_a_build_root(grid_root: Path, tmp_path: Path, capsys):
 
 
 def test_the_papers_values_sit_beside_the_accuracy_cells():
-    from lctrain import paper
-    from lctrain.grid import Cell
-    from lctrain.tables import CellResult, table_md
+    from lctrain.grid import paper
+    from lctrain.grid.plan import Cell
+    from lctrain.grid.tables import CellResult, table_md
 
     cells = [Cell("disjoint", roi, 0, 20, s, "d") for roi in (3, 4) for s in (0, 1)]
     major = {"accuracy": 0.8, "macro_f1": 0.3, "balanced_accuracy": 1 / 3, "class": "NLC"}
@@ -223,7 +223,7 @@ def test_the_same_grid_on_a_local_ray_gives_the_same_tables(full_grid: Path, tmp
 
 
 def test_a_build_root_lists_only_the_datasets_whose_manifest_is_there(grid_root: Path, tmp_path: Path):
-    from lctrain.buildroot import datasets, resolve
+    from lctrain.data.buildroot import datasets, resolve
 
     root = tmp_path / "root"
     shutil.copytree(grid_root, root)

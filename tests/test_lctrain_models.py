@@ -144,7 +144,7 @@ def test_multiplier_needs_a_unit_b_per_stage():
 
 def test_pretrained_files_reach_the_multiplier_streams(tmp_path):
     from lcprep.errors import ConfigError
-    from lctrain.bundle import ModelConfig, PretrainedSpec, build_parts, load_weights
+    from lctrain.models.bundle import ModelConfig, PretrainedSpec, build_parts, load_weights
 
     torch.manual_seed(1)
     rgb_file = tmp_path / "r.pth"
@@ -169,8 +169,8 @@ def test_every_model_runs_on_its_inputs_at_each_paper_horizon(horizon):
     from lctrain_fixtures import pattern
 
     from lcprep.format.sample import Sample
-    from lctrain.bundle import ModelConfig, build_parts, fused_probs, part_logits
-    from lctrain.transforms import InputSpec, ModelInputs
+    from lctrain.data.transforms import InputSpec, ModelInputs
+    from lctrain.models.bundle import ModelConfig, build_parts, fused_probs, part_logits
 
     rgb, flow = pattern(2, 40, 112, np.random.default_rng(0))
     sample = Sample("k", rgb, flow, 2, {})
@@ -283,7 +283,7 @@ def test_pool_order_is_max_over_time_first_by_default():
 def test_multiplier_loss_weights_and_dropout_default():
     import torch.nn.functional as F
 
-    from lctrain.bundle import DEFAULT_DROPOUT, part_loss
+    from lctrain.models.bundle import DEFAULT_DROPOUT, part_loss
 
     a, m = torch.randn(4, 3), torch.randn(4, 3)
     y = torch.tensor([0, 1, 2, 1])
@@ -351,7 +351,7 @@ def test_cnn_m_default_init_fits_where_pytorchs_stalls():
 
 
 def _drifting_windows(n: int = 48, horizon: int = 20) -> tuple[torch.Tensor, torch.Tensor]:
-    """Box trajectories as lctrain.transforms.box_trajectory gives them, at the scale measured on
+    """Box trajectories as lctrain.data.transforms.box_trajectory gives them, at the scale measured on
     synthetic drives at TTE 20: the first box 0.1 box widths right of the last one for LLC (left
     for RLC, none for NLC), noise of 0.05 widths and size ratios of 1 +- 0.08, all fading to the
     last box."""

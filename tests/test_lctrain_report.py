@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from lctrain import report, tblog
+from lctrain.fit import report, tblog
 
 pytestmark = pytest.mark.torch
 

@@ -11,12 +11,12 @@ import torch
 from lctrain_fixtures import write_dataset
 
 from lcprep.errors import ConfigError, IntegrityError
-from lctrain import checkpoint
 from lctrain.cli import main
-from lctrain.config import FitConfig
-from lctrain.evaluate import evaluate_checkpoint
-from lctrain.metrics import majority_baseline, summarise
-from lctrain.train import class_weights, fit
+from lctrain.fit import checkpoint
+from lctrain.fit.config import FitConfig
+from lctrain.fit.evaluate import evaluate_checkpoint
+from lctrain.fit.metrics import majority_baseline, summarise
+from lctrain.fit.train import class_weights, fit
 
 pytestmark = pytest.mark.torch
 
@@ -129,7 +129,7 @@ def test_metrics_and_majority_baseline_on_the_papers_balance():
 
 
 def test_model_options_are_recorded_and_rebuilt_from_the_checkpoint(small_ds, tmp_path, capsys):
-    from lctrain.evaluate import parts_from_checkpoint
+    from lctrain.fit.evaluate import parts_from_checkpoint
 
     out = tmp_path / "st"
     main(["fit", str(small_ds), "--model", "multiplier", "--epochs", "1", "--width", "0.125", "--resnet-layers",

@@ -13,7 +13,7 @@ from lctrain_fixtures import pattern
 from reference_transform import reference_inputs
 
 from lcprep.format.sample import CodedSample, Sample, dequantise_flow, quantise_flow
-from lctrain.transforms import InputSpec, ModelInputs, crop_resize, resize_channels
+from lctrain.data.transforms import InputSpec, ModelInputs, crop_resize, resize_channels
 
 pytestmark = pytest.mark.torch
 

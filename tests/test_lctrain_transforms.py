@@ -8,7 +8,7 @@ import torch
 from lctrain_fixtures import pattern
 
 from lcprep.format.sample import Sample
-from lctrain.transforms import (
+from lctrain.data.transforms import (
     IMAGENET_MEAN,
     IMAGENET_STD,
     InputSpec,

@@ -17,7 +17,7 @@ pq = pytest.importorskip("pyarrow.parquet")
 from lcprep.format import decode_sample, safe_tarfile_to_samples  # noqa: E402
 from lcprep.prevention import find_drives, open_drive  # noqa: E402
 from lctrain.cli import main  # noqa: E402
-from lctrain.manifest import load_manifest  # noqa: E402
+from lctrain.data.manifest import load_manifest  # noqa: E402
 
 HORIZON = 12  # shorter than the build's 16: predict's windows are the suffix the model reads
 
@@ -88,12 +88,12 @@ def test_online_probabilities_equal_eval_on_every_sample(trained, predicted, bui
 
 def test_inputs_equal_the_decoded_samples_disjoint_and_multiplier(trained, synth_root, built_dataset) -> None:
     """Tensor for tensor: predict's inputs are the eval transform of the stored samples."""
-    from lctrain import checkpoint
-    from lctrain.config import FitConfig
-    from lctrain.inputs import InputMaker
-    from lctrain.predict import sweep_inputs
-    from lctrain.recipe import recipe_from_checkpoint
-    from lctrain.transforms import ModelInputs
+    from lctrain.data.transforms import ModelInputs
+    from lctrain.fit import checkpoint
+    from lctrain.fit.config import FitConfig
+    from lctrain.predict.inputs import InputMaker
+    from lctrain.predict.recipe import recipe_from_checkpoint
+    from lctrain.predict.sweep import sweep_inputs
 
     state = checkpoint.load(trained)
     recipe = recipe_from_checkpoint(state, "ckpt")
@@ -129,7 +129,7 @@ def test_inputs_equal_the_decoded_samples_disjoint_and_multiplier(trained, synth
 
 def test_mcap_holds_the_drive_and_its_predictions(predicted, synth_root) -> None:
     from lcprep.mcap.readback import read_mcap
-    from lctrain.anticipation import read_predictions
+    from lctrain.anticipation.score import read_predictions
 
     c = read_mcap(predicted / "r1d1.mcap")
     drive = open_drive(find_drives(synth_root / "RECORD1" / "DRIVE1")[0])
@@ -190,8 +190,8 @@ def test_options_that_differ_from_the_training_data_are_refused(trained, synth_r
 
 
 def test_checkpoint_without_manifest_needs_the_dataset_manifest(trained, built_dataset, tmp_path, capsys) -> None:
-    from lctrain import checkpoint
-    from lctrain.predict import load_model
+    from lctrain.fit import checkpoint
+    from lctrain.predict.sweep import load_model
 
     state = checkpoint.load(trained)
     del state["dataset_manifest"]
@@ -205,8 +205,8 @@ def test_checkpoint_without_manifest_needs_the_dataset_manifest(trained, built_d
 
 
 def test_in_process_equals_workers(trained, predicted, synth_root, tmp_path) -> None:
-    from lctrain.anticipation import read_predictions
-    from lctrain.predict import predict
+    from lctrain.anticipation.score import read_predictions
+    from lctrain.predict.sweep import predict
 
     rep = predict(trained, [synth_root / "RECORD1" / "DRIVE1"], tmp_path / "one", batch_size=16, workers=1,
                   threads=1, mcap=False, progress=False)

@@ -19,7 +19,7 @@ from lcprep.format import decode_sample, safe_tarfile_to_samples  # noqa: E402
 from lcprep.pipeline.mark import MARK_RGB, mark_thickness, outline_mask  # noqa: E402
 from lcprep.prevention import find_drives, open_drive  # noqa: E402
 from lcprep.synth import generate  # noqa: E402
-from lctrain.manifest import load_manifest  # noqa: E402
+from lctrain.data.manifest import load_manifest  # noqa: E402
 
 OPTIONS = {"mark": ["--mark-target"], "last": ["--roi-anchor", "last"], "both": ["--mark-target", "--roi-anchor", "last"]}
 
@@ -56,10 +56,10 @@ def _stored(ds: Path) -> dict:
 
 @pytest.mark.parametrize("option", sorted(OPTIONS))
 def test_predict_inputs_equal_the_shards_samples(src, tmp_path, option) -> None:
-    from lctrain.config import FitConfig
-    from lctrain.predict import sweep_inputs
-    from lctrain.recipe import recipe_from_manifest
-    from lctrain.transforms import ModelInputs
+    from lctrain.data.transforms import ModelInputs
+    from lctrain.fit.config import FitConfig
+    from lctrain.predict.recipe import recipe_from_manifest
+    from lctrain.predict.sweep import sweep_inputs
 
     ds = _build(src, tmp_path / "shards", OPTIONS[option])
     body = (ds / "manifest.json").read_bytes()
@@ -92,7 +92,7 @@ def test_predict_inputs_equal_the_shards_samples(src, tmp_path, option) -> None:
 
 
 def test_flip_mirrors_the_mark_and_swaps_the_classes(src, tmp_path) -> None:
-    from lctrain.transforms import hflip
+    from lctrain.data.transforms import hflip
 
     samples = _stored(_build(src, tmp_path / "shards", ["--mark-target", "--rgb-codec", "png"]))
     swapped = {0: 0, 1: 2, 2: 1}

@@ -17,7 +17,7 @@ from lcprep.cli import main as lcprep_main  # noqa: E402
 from lcprep.format import decode_sample, safe_tarfile_to_samples  # noqa: E402
 from lcprep.prevention import find_drives, open_drive  # noqa: E402
 from lcprep.synth import generate  # noqa: E402
-from lctrain.manifest import load_manifest  # noqa: E402
+from lctrain.data.manifest import load_manifest  # noqa: E402
 
 FRAMES = 40
 
@@ -42,10 +42,10 @@ def raw_build(tmp_path_factory) -> tuple[Path, Path]:
 
 
 def test_raw_drive_inputs_equal_the_undistorted_training_samples(raw_build) -> None:
-    from lctrain.config import FitConfig
-    from lctrain.predict import sweep_inputs
-    from lctrain.recipe import recipe_from_manifest
-    from lctrain.transforms import ModelInputs
+    from lctrain.data.transforms import ModelInputs
+    from lctrain.fit.config import FitConfig
+    from lctrain.predict.recipe import recipe_from_manifest
+    from lctrain.predict.sweep import sweep_inputs
 
     src, ds = raw_build
     body = (ds / "manifest.json").read_bytes()

@@ -19,9 +19,9 @@ from lctrain_fixtures import write_dataset  # noqa: E402
 from servers import http_server, s3_bucket, s3_server, tar_bytes  # noqa: E402, F401
 
 from lcprep.errors import IntegrityError  # noqa: E402
-from lctrain.data import ShardStream  # noqa: E402
-from lctrain.manifest import load_verified  # noqa: E402
-from lctrain.train import fit  # noqa: E402
+from lctrain.data.manifest import load_verified  # noqa: E402
+from lctrain.data.stream import ShardStream  # noqa: E402
+from lctrain.fit.train import fit  # noqa: E402
 
 pytestmark = pytest.mark.torch
 
@@ -43,7 +43,7 @@ def _upload(ds: Path, url: str) -> None:
 
 
 def test_fit_reads_an_s3_dataset_through_the_cache(ds: Path, s3_bucket: str, tmp_path: Path):
-    from lctrain.config import FitConfig
+    from lctrain.fit.config import FitConfig
 
     url = f"{s3_bucket}/lc/roi-x3/tte-20"
     _upload(ds, url)
@@ -56,7 +56,7 @@ def test_fit_reads_an_s3_dataset_through_the_cache(ds: Path, s3_bucket: str, tmp
 
 
 def test_a_tampered_remote_shard_stops_training_naming_it(ds: Path, http_server, tmp_path: Path):
-    from lctrain.config import FitConfig
+    from lctrain.fit.config import FitConfig
 
     shutil.copytree(ds, http_server.root / "ds")
     shard = http_server.root / "ds" / "train-000001.tar"

@@ -25,7 +25,7 @@ def command(predictions, drives, out, lookahead, threshold) -> None:
     Example:
       lctrain anticipation demo/pred demo/drives/RECORD1/DRIVE1 --out demo/pred/anticipation
     """
-    from lctrain.anticipation_report import run, summary_line
+    from lctrain.anticipation.report import run, summary_line
 
     rep = run(predictions, list(drives), out, lookahead, threshold)
     click.echo(summary_line(rep))

@@ -35,9 +35,9 @@ def command(checkpoint, dataset, out, split, device, workers, batch_size, quiet,
       lctrain eval runs/disjoint/best.pt shards/roi-x3/tte-10 --out runs/disjoint/eval-tte10
       lctrain eval runs/disjoint/best.pt shards/ --roi x3 --tte 10 --out runs/disjoint/eval-tte10
     """
-    from lctrain.buildroot import resolve
-    from lctrain.evaluate import default_eval_dir, evaluate_checkpoint
-    from lctrain.report import format_table
+    from lctrain.data.buildroot import resolve
+    from lctrain.fit.evaluate import default_eval_dir, evaluate_checkpoint
+    from lctrain.fit.report import format_table
 
     rep = evaluate_checkpoint(checkpoint, resolve(dataset, roi, tte), out, split, device, workers, batch_size,
                               progress=not quiet, cache=cache, decoded_cache=decoded_cache)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from lctrain.bundle import MODELS
+from lctrain.models.bundle import MODELS
 
 from .options import RoiScale
 
@@ -115,9 +115,9 @@ def command(dataset, roi, tte, model, horizon, out, resume, seed, **opts) -> Non
       lctrain fit s3://bucket/lc/roi-x3/tte-20 --cache ~/.cache/lcprep --out runs/disjoint
       torchrun --nproc-per-node 2 -m lctrain fit shards/roi-x3/tte-20 --model multiplier --out runs/st
     """
-    from lctrain.buildroot import resolve
-    from lctrain.config import FitConfig
-    from lctrain.train import fit
+    from lctrain.data.buildroot import resolve
+    from lctrain.fit.config import FitConfig
+    from lctrain.fit.train import fit
 
     cfg = FitConfig(dataset=resolve(dataset, roi, tte), out=out, model=model, horizon=horizon, seed=seed,
                     resume=resume, **config_kwargs(opts))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from lctrain.bundle import MODELS
+from lctrain.models.bundle import MODELS
 
 from .fit import config_kwargs, training_options
 from .options import ChoiceList, IntList
@@ -38,13 +38,13 @@ def command(build_root, out, models, horizons, seeds, engine, ray_address, **opt
       lctrain grid shards/ --out runs/grid --models disjoint --horizons 20 --seeds 3 --decoded-cache /scratch/lc
       lctrain grid shards/ --out /shared/runs/grid --engine ray --ray-address auto
     """
-    from lctrain.buildroot import datasets
-    from lctrain.config import FitConfig
-    from lctrain.grid import plan, run_grid
-    from lctrain.manifest import load_manifest
+    from lctrain.data.buildroot import datasets
+    from lctrain.data.manifest import load_manifest
+    from lctrain.fit.config import FitConfig
+    from lctrain.grid import plan_grid, run_grid
 
     refs = datasets(build_root)
-    p = plan(refs, lambda r: load_manifest(r.path).horizon, models, horizons, seeds)
+    p = plan_grid(refs, lambda r: load_manifest(r.path).horizon, models, horizons, seeds)
     for note in p.skipped:
         click.echo(f"grid: skipped {note}", err=True)
     if not p.cells:

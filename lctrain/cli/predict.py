@@ -52,7 +52,7 @@ def command(checkpoint, drives, out, stride, device, batch_size, workers, thread
     Example:
       lctrain predict runs/disjoint/best.pt demo/drives/RECORD1/DRIVE1 --out demo/pred --eval
     """
-    from lctrain.predict import predict
+    from lctrain.predict.sweep import predict
 
     asked = {"--roi": None if roi is None else int(roi[1:]), "--size": size, "--horizon": horizon, "--flow": flow_algorithm,
              "--flow-bound": flow_bound, "--jpeg-quality": jpeg_quality, "--frame-offset": frame_offset}
@@ -63,6 +63,6 @@ def command(checkpoint, drives, out, stride, device, batch_size, workers, thread
     click.echo(f"predicted {rep.rows} vehicle-frames over {len(rep.drives)} drive(s) in {rep.seconds:.1f} s "
                f"({rate:.1f}/s) -> {rep.out / 'predictions.parquet'}")
     if rep.anticipation is not None:
-        from lctrain.anticipation_report import summary_line
+        from lctrain.anticipation.report import summary_line
 
         click.echo(summary_line(rep.anticipation))

@@ -19,7 +19,7 @@ Head per stream, ``pool="time-first"`` (official, ``addPool3D=2``): max over tim
 stage's feature maps, then global spatial average pool, dropout, fc; ``pool="space-first"``
 (Biparva's port) averages over space first, then takes the max over time. The two streams'
 logits are returned; the loss and the prediction (the average of the two softmaxes) are the
-trainer's (lctrain.bundle).
+trainer's (lctrain.models.bundle).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The kinematic baseline: a small MLP on the window's box trajectory alone (no pixels).
 
 Input (B, N, 4): per frame the box centre offset from the last box's centre and the box size, in
-units of the last box (lctrain.transforms.box_trajectory). Two hidden layers are enough for what
+units of the last box (lctrain.data.transforms.box_trajectory). Two hidden layers are enough for what
 it is meant to show: how much of the label lateral box motion alone carries, beside which the
 visual models' gain from appearance and flow can be read.
 

@@ -128,7 +128,7 @@ def recipe_from_checkpoint(state: dict[str, Any], where: str, manifest: str | No
     """
     sha = str(state.get("manifest_sha256", ""))
     if manifest is not None:
-        from .manifest import load_manifest
+        from lctrain.data.manifest import load_manifest
 
         info = load_manifest(manifest)
         if sha and info.sha256 != sha:

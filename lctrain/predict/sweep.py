@@ -6,11 +6,11 @@ stride where the vehicle can be cut as a build cuts it; the one-pass extractor (
 once and computes each crop and flow field once per track, sharing them across the overlapping
 windows (so a stride-1 sweep costs per vehicle-frame, not per window x horizon); ``InputMaker``
 applies the dataset's codec round trip and the eval transform; batches go to the device. Inputs
-are made with the build config of the dataset the checkpoint was trained on (lctrain.recipe).
+are made with the build config of the dataset the checkpoint was trained on (lctrain.predict.recipe).
 
 Drives are spread over ``workers`` processes (lcprep's engine); each loads the checkpoint once.
 Output: PRED/predictions.parquet (drive, track_id, frame, p_NLC, p_LLC, p_RLC; sorted), PRED/
-predict.json (provenance and counts), and PRED/<drive>.mcap (lctrain.predict_mcap).
+predict.json (provenance and counts), and PRED/<drive>.mcap (lctrain.predict.mcap).
 """
 
 from __future__ import annotations
@@ -34,11 +34,11 @@ from lcprep.pipeline.extract import Extracted, ExtractStats, Failed, extract, ma
 from lcprep.pipeline.flow import flow_function
 from lcprep.pipeline.plan import sweep_drive
 from lcprep.prevention.model import DriveFiles
+from lctrain.anticipation.score import CLASSES, COLUMNS, PROB_COLUMNS
+from lctrain.fit import checkpoint as ckpt
+from lctrain.fit.config import FitConfig
+from lctrain.models.bundle import fused_probs, part_logits
 
-from . import checkpoint as ckpt
-from .anticipation import CLASSES, COLUMNS, PROB_COLUMNS
-from .bundle import fused_probs, part_logits
-from .config import FitConfig
 from .inputs import InputMaker, sweep_horizon
 from .recipe import Recipe, recipe_from_checkpoint
 
@@ -55,8 +55,8 @@ class Model:
 
 def load_model(checkpoint: str | Path, device: str = "auto", manifest: str | None = None) -> Model:
     """The checkpoint's parts in eval mode on the device, and the recipe of its training dataset."""
-    from .evaluate import parts_from_checkpoint
-    from .train import resolve_device
+    from lctrain.fit.evaluate import parts_from_checkpoint
+    from lctrain.fit.train import resolve_device
 
     dev = resolve_device(device)
     state = ckpt.load(checkpoint)
@@ -76,7 +76,7 @@ def load_model(checkpoint: str | Path, device: str = "auto", manifest: str | Non
 @torch.no_grad()
 def batch_probs(model: Model, items: Sequence[dict]) -> np.ndarray:
     """Fused class probabilities (n, 3) of a list of transform outputs, as eval computes them."""
-    from .evaluate import autocast
+    from lctrain.fit.evaluate import autocast
 
     batch = {k: torch.stack([it[k] for it in items]).to(model.device) for k in ("spatial", "temporal")
              if k in items[0]}
@@ -229,7 +229,7 @@ def run_drive(job: DriveJob) -> DriveResult:
     res = predict_drive(model, drive, job.stride, job.batch_size)
     # Only the arrays travel back to the parent; the MCAP is written here, beside the drive's data.
     if job.mcap:
-        from .predict_mcap import write_prediction_mcap
+        from .mcap import write_prediction_mcap
 
         path = Path(job.out) / f"{drive.name}.mcap"
         write_prediction_mcap(drive, res, path, model.recipe.scale, job.lookahead_s, job.threshold)
@@ -352,7 +352,7 @@ def predict(
     results.sort(key=lambda r: r.drive)
     table = predictions_table(results)
     write_parquet(table, out / "predictions.parquet")
-    from .report import versions
+    from lctrain.fit.report import versions
 
     record = {
         "format": "lctrain-predictions",
@@ -379,7 +379,7 @@ def predict(
     atomic_write_bytes(out / "predict.json", (json.dumps(record, indent=1, sort_keys=True) + "\n").encode())
     report = PredictReport(out, results, table.num_rows, time.perf_counter() - t0, record)
     if evaluate:
-        from .anticipation_report import run
+        from lctrain.anticipation.report import run
 
         report.anticipation = run(out / "predictions.parquet", sources, out / "anticipation", lookahead_s, threshold)
     return report

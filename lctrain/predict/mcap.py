@@ -22,8 +22,14 @@ import numpy as np
 from lcprep.mcap import schemas
 from lcprep.mcap.drive import export_drive
 from lcprep.mcap.overlay import LANE_CHANGE, VEHICLE, Label, Overlay, Polygon, box_edges, rect
-
-from .anticipation import CLASSES, PROB_COLUMNS, Predictions, evaluate, events_of, row_classes
+from lctrain.anticipation.score import (
+    CLASSES,
+    PROB_COLUMNS,
+    Predictions,
+    evaluate,
+    events_of,
+    row_classes,
+)
 
 PRED_ANNOTATIONS_TOPIC = "/predictions/annotations"
 PREDICTIONS_TOPIC = "/predictions"

@@ -11,14 +11,14 @@ from torch import nn
 from tqdm import tqdm
 
 from lcprep.errors import ConfigError, IntegrityError
+from lctrain.data.manifest import DatasetInfo, load_verified
+from lctrain.data.stream import ShardStream, batches_per_epoch, make_loader
+from lctrain.models.bundle import build_parts, fused_probs, part_logits, part_loss
 
 from . import checkpoint, report
-from .bundle import build_parts, fused_probs, part_logits, part_loss
 from .config import FitConfig
-from .data import ShardStream, batches_per_epoch, make_loader
 from .device import resolve_device
 from .distributed import Dist, all_sum
-from .manifest import DatasetInfo, load_verified
 from .metrics import confusion_matrix
 
 
@@ -51,7 +51,7 @@ def eval_stream(info: DatasetInfo, split: str, cfg: FitConfig, d: Dist) -> tuple
 
 
 def _transform(cfg: FitConfig):
-    from .transforms import ModelInputs
+    from lctrain.data.transforms import ModelInputs
 
     return ModelInputs(cfg.input_spec(train=False))
 

@@ -4,7 +4,7 @@
 the header being ``{"format", "format_version", "tree", "arrays"}``: ``tree`` is the state with every
 tensor or numpy array replaced by ``{"$tensor": i}`` / ``{"$ndarray": i}`` and ``arrays[i]`` its dtype,
 shape, offset and byte count. Runs trained before the move still evaluate, predict and resume; their
-next save is a safetensors file (:mod:`lctrain.checkpoint`). This container had no digest, so damage
+next save is a safetensors file (:mod:`lctrain.fit.checkpoint`). This container had no digest, so damage
 inside its tensor data is not detectable here; every size is still checked against the file before
 anything is allocated.
 """

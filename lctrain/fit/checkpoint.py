@@ -26,7 +26,7 @@ Checkpoints are shared between machines, so a checkpoint file is untrusted input
 every offset and shape against the file before it allocates; lctrain adds the digest, checked before
 any tensor is read, so a damaged file is refused in one line instead of serving other weights, and
 bytes after the tensor data are refused. Files of the container lctrain wrote before (version 2,
-:mod:`lctrain.checkpoint_v2`) still load; a pickle (``torch.save``) is refused without being unpickled.
+:mod:`lctrain.fit.checkpoint_v2`) still load; a pickle (``torch.save``) is refused without being unpickled.
 """
 
 from __future__ import annotations

@@ -14,14 +14,11 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from lcprep.io.store import atomic_write
 
 from . import paper
-
-if TYPE_CHECKING:  # annotations only: grid imports this module to write its tables
-    from .grid import Cell, GridPlan
+from .plan import Cell, GridPlan
 
 CSV_COLUMNS = ("model", "roi", "tte", "horizon", "seed", "accuracy", "balanced_accuracy", "macro_f1", "epochs", "run")
 METRICS = (("accuracy", "Accuracy"), ("macro_f1", "Macro-F1"), ("balanced_accuracy", "Balanced accuracy"))

@@ -18,14 +18,10 @@ from torch import nn
 
 from lcprep.errors import ConfigError
 
-from .models import (
-    SpatioTemporalMultiplier,
-    TrajectoryNet,
-    late_fusion,
-    load_pretrained,
-    spatial_stream,
-    temporal_stream,
-)
+from .multiplier import SpatioTemporalMultiplier
+from .resnet import load_pretrained
+from .trajectory import TrajectoryNet
+from .two_stream import late_fusion, spatial_stream, temporal_stream
 
 MODELS = ("disjoint", "multiplier", "spatial", "temporal", "trajectory")
 # Dropout before the classifier(s) when --dropout is not given: CNN-M as Simonyan & Zisserman's

@@ -22,9 +22,9 @@ import numpy as np
 
 from lcprep.format.sample import Sample, decode_rgb, dequantise_flow, encode_rgb
 from lcprep.pipeline.extract import Extracted
+from lctrain.data.transforms import InputSpec, ModelInputs, anchor_frames
 
 from .recipe import Recipe
-from .transforms import InputSpec, ModelInputs, anchor_frames
 
 JPEG_MCU = 16  # rows of a 4:2:0 MCU: frames of a filmstrip are independent MCU rows when S % 16 == 0
 _CACHE_FRAMES = 4096  # round-tripped frames kept: far more than the tracks in flight need

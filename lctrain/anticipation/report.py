@@ -16,7 +16,7 @@ from typing import Any
 from lcprep.errors import ConfigError
 from lcprep.format.manifest import atomic_write_bytes
 
-from .anticipation import (
+from .score import (
     Evaluation,
     Event,
     Predictions,

@@ -26,17 +26,17 @@ from tqdm import tqdm
 
 from lcprep.errors import ConfigError, IntegrityError
 from lcprep.io.atomic import atomic_write_bytes
+from lctrain.data.manifest import DatasetInfo, load_verified
+from lctrain.data.stream import ShardStream, batches_per_epoch, make_loader
+from lctrain.data.transforms import ModelInputs
+from lctrain.models.bundle import build_parts, fused_probs, load_weights, part_logits, part_loss
 
 from . import checkpoint, report, tblog
-from .bundle import build_parts, fused_probs, load_weights, part_logits, part_loss
 from .config import FitConfig, resume_conflicts
-from .data import ShardStream, batches_per_epoch, make_loader
 from .device import resolve_device
 from .distributed import Dist, all_sum, barrier, setup, teardown
 from .evaluate import autocast, confusion, confusion_and_loss, eval_stream, to_device
-from .manifest import DatasetInfo, load_verified
 from .metrics import confusion_matrix, summarise
-from .transforms import ModelInputs
 
 log = logging.getLogger(__name__)
 

@@ -5,11 +5,10 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields, replace
 
 from lcprep.errors import ConfigError
-
-from .bundle import DEFAULT_DROPOUT, MODELS, ModelConfig, PretrainedSpec
-from .models.cnn_m import INITS
-from .models.multiplier import POOLS
-from .transforms import InputSpec
+from lctrain.data.transforms import InputSpec
+from lctrain.models.bundle import DEFAULT_DROPOUT, MODELS, ModelConfig, PretrainedSpec
+from lctrain.models.cnn_m import INITS
+from lctrain.models.multiplier import POOLS
 
 # Fields that may change on --resume without changing what the run computes.
 RESUME_MAY_CHANGE = frozenset({"dataset", "out", "epochs", "device", "resume", "progress", "cache", "tensorboard",
@@ -58,7 +57,7 @@ class FitConfig:
     progress: bool = True
     cache: str | None = None  # where shards of a dataset URL are fetched to (None: a temp folder)
     tensorboard: bool = False  # also log each epoch's scalars to OUT/tensorboard/
-    decoded_cache: str | None = None  # lctrain.decoded_cache folder (None: decode the shards every epoch)
+    decoded_cache: str | None = None  # lctrain.data.decoded_cache folder (None: decode the shards every epoch)
     skip_bad_samples: bool = False  # a sample that fails its checks: stop (default) or skip and count
 
     def __post_init__(self) -> None:

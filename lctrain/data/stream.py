@@ -135,7 +135,7 @@ class ShardStream(IterableDataset):
         self.skip_bad = skip_bad
         self.shuffle_buffer_bytes = shuffle_buffer_bytes
         self.epoch = 0
-        self.decoded_cache = decoded_cache  # a folder: read decoded shards from lctrain.decoded_cache
+        self.decoded_cache = decoded_cache  # a folder: read decoded shards from lctrain.data.decoded_cache
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch

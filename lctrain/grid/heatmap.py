@@ -9,13 +9,10 @@ from __future__ import annotations
 
 import io
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:  # annotations only: grid imports this module to write its tables
-    from .grid import Cell
-
+from .plan import Cell
 
 PANELS = (("accuracy", "accuracy %"), ("macro_f1", "macro-F1 %"))
 

@@ -1,0 +1,25 @@
+"""Training: the fit config, the trainer and evaluator, checkpoints, reports and metrics, devices,
+distributed runs and the TensorBoard log."""
+
+from .config import FitConfig, resume_conflicts
+from .device import resolve_device
+from .evaluate import default_eval_dir, evaluate_checkpoint, parts_from_checkpoint
+from .metrics import confusion_matrix, majority_baseline, summarise
+from .report import format_table, versions
+from .train import Trainer, fit
+
+__all__ = [
+    "FitConfig",
+    "Trainer",
+    "confusion_matrix",
+    "default_eval_dir",
+    "evaluate_checkpoint",
+    "fit",
+    "format_table",
+    "majority_baseline",
+    "parts_from_checkpoint",
+    "resolve_device",
+    "resume_conflicts",
+    "summarise",
+    "versions",
+]
