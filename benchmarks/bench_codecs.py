@@ -1,6 +1,6 @@
 """Bytes and decode time per sample of the candidate member codecs, on real crops of a drive.
 
-Builds one lossless dataset (rgb.npy, flow.npy) of a synthetic drive with ``lcprep.build``, decodes
+Builds one lossless dataset (rgb.npy, flow.npy) of a synthetic drive with ``lcprep.build.local``, decodes
 its samples back to arrays, then re-encodes each sample with every candidate and times decoding
 it back to arrays the way a trainer does (``lcprep.format.sample``, OpenCV):
 
@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from longdrive import write_long_drive  # noqa: E402
 
-from lcprep.build import build  # noqa: E402
+from lcprep.build.local import build  # noqa: E402
 from lcprep.config import BuildConfig  # noqa: E402
 from lcprep.format.sample import (
     decode_flow_codes,

@@ -3,7 +3,7 @@
 The paper's motion stream reads the flow of the context around a vehicle (the crop follows the
 vehicle, so the road streaming past is what moves). A flat grey road gives Farneback nothing to
 track. This writes the same synthetic scenes twice (``SynthConfig(texture=False)`` and the default
-textured road, verges and guard rails), builds each with ``lcprep.build`` (x3, TTE 20, horizon 16,
+textured road, verges and guard rails), builds each with ``lcprep.build.local`` (x3, TTE 20, horizon 16,
 lossless npy members) and, over every stored sample, averages the flow magnitude (pixels per frame
 at the stored 112 px) on the context pixels: those of the ROI square outside the vehicle's box (the
 box of the sample json, mapped into the crop), and inside the image (not the zero padding).
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lcprep.build import build
+from lcprep.build.local import build
 from lcprep.config import BuildConfig
 from lcprep.format.sample import decode_sample
 from lcprep.format.tar import iter_tar_samples

@@ -29,9 +29,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from longdrive import write_long_drive  # noqa: E402
 
-from lcprep.build import build  # noqa: E402
+from lcprep.build.local import build  # noqa: E402
 from lcprep.config import BuildConfig  # noqa: E402
-from lcprep.engine import InProcessEngine, ProcessEngine  # noqa: E402
+from lcprep.engine.local import InProcessEngine, ProcessEngine  # noqa: E402
 
 CONFIG = BuildConfig(scales=(3,), ttes=(20,), horizon=16, nlc_stride=16, size=112, min_shards=2)
 
@@ -59,7 +59,7 @@ def bench_builds(src: Path, work: Path, chunk_frames: int, repeat: int) -> list[
     timed_build(src, work / "warmup", InProcessEngine(), chunk_frames)
     import ray
 
-    from lcprep.engine_ray import RayEngine
+    from lcprep.engine.ray import RayEngine
 
     best: dict[str, dict] = {}
 
@@ -113,7 +113,7 @@ def bench_reads(dataset: Path, work: Path) -> list[dict]:
 
     from moto.server import ThreadedMotoServer
 
-    from lcprep.io.share import push
+    from lcprep.datasets.share import push
 
     logging.getLogger("werkzeug").setLevel(logging.ERROR)
     port = free_port()

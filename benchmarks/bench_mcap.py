@@ -35,7 +35,7 @@ def png_level_costs(samples, repeat: int) -> list[tuple[int, float, int]]:
     import cv2
     import zstandard
 
-    from lcprep.flowviz import flow_to_rgb
+    from lcprep.mcap.flowviz import flow_to_rgb
 
     imgs = [flow_to_rgb(f) for s in samples for f in s.flow]
     out = []
@@ -74,12 +74,12 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
 
+    from lcprep.datasets.preview import sample_sheet
     from lcprep.format.sample import decode_sample
     from lcprep.mcap.dataset import iter_raw, open_dataset, select
     from lcprep.mcap.drive import export_drive, resolve_range
     from lcprep.mcap.samples import export_samples
     from lcprep.prevention import iter_frames, open_drive
-    from lcprep.preview import sample_sheet
 
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)

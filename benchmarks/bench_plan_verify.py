@@ -32,12 +32,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from lcprep.config import BuildConfig  # noqa: E402
+from lcprep.datasets.verify import verify  # noqa: E402
 from lcprep.format import manifest as mf  # noqa: E402
 from lcprep.format.sample import NO_EVENT, decode_sample, encode_sample, quantise_flow  # noqa: E402
 from lcprep.pipeline.plan import plan_drive  # noqa: E402
 from lcprep.pipeline.windows import sample_key  # noqa: E402
 from lcprep.prevention.model import CLASS_NAMES, Drive, DriveFiles, LaneChange, Track  # noqa: E402
-from lcprep.verify import verify  # noqa: E402
 
 
 def make_drive(n_frames: int, vehicles: int, event_every: int, seed: int = 0) -> Drive:

@@ -31,9 +31,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_distributed import free_port, tree_digest  # noqa: E402
 from longdrive import write_long_drive  # noqa: E402
 
-from lcprep.build import build  # noqa: E402
+from lcprep.build.local import build  # noqa: E402
 from lcprep.config import BuildConfig  # noqa: E402
-from lcprep.engine import InProcessEngine  # noqa: E402
+from lcprep.engine.local import InProcessEngine  # noqa: E402
 from lcprep.io import inputs  # noqa: E402
 
 CONFIG = BuildConfig(scales=(3,), ttes=(20,), horizon=16, nlc_stride=16, size=112, min_shards=2)

@@ -6,7 +6,7 @@ best of ``--repeat`` interleaved rounds, with the in-process engine:
 - a build into a local folder;
 - a build with ``--out s3://...`` on a moto S3 server on 127.0.0.1 (units uploaded to
   OUT/.work/units, read back by the packer, shards and manifests uploaded; nothing kept locally);
-- the old way, ``--staging DIR``: a local build, then ``lcprep push`` of it (lcprep.io.share.publish);
+- the old way, ``--staging DIR``: a local build, then ``lcprep push`` of it (lcprep.datasets.share.publish);
 - ``--resume`` of a finished build at the URL (what a rerun pays to find it complete).
 
 Every URL's objects are checked byte-identical to the local build's files.
@@ -32,10 +32,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_distributed import free_port, tree_digest  # noqa: E402
 from longdrive import write_long_drive  # noqa: E402
 
-from lcprep.build import build  # noqa: E402
+from lcprep.build.local import build  # noqa: E402
 from lcprep.config import BuildConfig  # noqa: E402
-from lcprep.engine import InProcessEngine  # noqa: E402
-from lcprep.io.share import publish  # noqa: E402
+from lcprep.datasets.share import publish  # noqa: E402
+from lcprep.engine.local import InProcessEngine  # noqa: E402
 
 CONFIG = BuildConfig(scales=(3,), ttes=(20,), horizon=16, nlc_stride=16, size=112, min_shards=2)
 CHUNK = 150  # a few units per drive, as a real build has many

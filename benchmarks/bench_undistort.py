@@ -6,7 +6,7 @@
 Default (build): for each traffic density (``SynthConfig.vehicles``: 8 is the synth default, 24
 dense traffic), one synthetic raw drive (toolkit layout, raw Bayer video only) is built at x3,
 TTE 20, one worker, OpenCV on one thread, each build in a fresh child process that reports the CPU
-seconds of ``lcprep.build.build`` alone (``time.process_time``); best of ``--repeat``. Three
+seconds of ``lcprep.build.local.build`` alone (``time.process_time``); best of ``--repeat``. Three
 builds per density: ``off``; ``on`` (the extractor undistorts the ROIs' image parts, falling back
 to the whole frame above ``FULL_FRAME_SHARE``); and ``on, whole frame`` (FULL_FRAME_SHARE = 0: the
 whole frame of every decoded frame, as before regions). The shards of the two ``on`` builds must
@@ -40,7 +40,7 @@ CHILD = r"""
 import json, sys, time
 import cv2
 cv2.setNumThreads(1)
-from lcprep.build import build
+from lcprep.build.local import build
 from lcprep.config import BuildConfig
 import lcprep.prevention.undistort as u
 src, out, mode, share = sys.argv[1:5]

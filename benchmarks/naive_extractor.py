@@ -19,7 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lcprep.build import load_drives
+from lcprep.build.local import load_drives
 from lcprep.config import BuildConfig
 from lcprep.format.manifest import dataset_name
 from lcprep.format.meta import sample_meta

@@ -13,12 +13,12 @@ from pathlib import Path
 import pytest
 
 import lcprep.prevention as prevention
-from lcprep.build import build
+from lcprep.build.local import build
+from lcprep.build.state import BuildState, claim
 from lcprep.config import BuildConfig
 from lcprep.errors import ConfigError, FormatError, MissingInputError
 from lcprep.format.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_errors
 from lcprep.pipeline.pack import iter_tar
-from lcprep.state import BuildState, claim
 
 pytestmark = pytest.mark.slow
 
@@ -218,7 +218,7 @@ def test_verify_passes_on_the_build(reference):
 
 
 def test_lcprep_build_never_imports_torch():
-    code = "import sys, lcprep.build, lcprep.engine, lcprep.pipeline.units, lcprep.cli.build; assert 'torch' not in sys.modules"
+    code = "import sys, lcprep.build.local, lcprep.engine.local, lcprep.pipeline.units, lcprep.cli.build; assert 'torch' not in sys.modules"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 

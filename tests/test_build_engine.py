@@ -1,4 +1,4 @@
-"""Work units and engines (lcprep.pipeline.units, lcprep.engine)."""
+"""Work units and engines (lcprep.pipeline.units, lcprep.engine.local)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from lcprep.config import BuildConfig
-from lcprep.engine import InProcessEngine, ProcessEngine, make_engine
+from lcprep.engine.local import InProcessEngine, ProcessEngine, make_engine
 from lcprep.errors import FormatError
 from lcprep.pipeline.units import load_unit, make_units, unit_paths
 from lcprep.pipeline.windows import Window, sample_key
@@ -82,7 +82,7 @@ def _die(x: int) -> int:
 
 
 def test_a_killed_worker_stops_the_map_instead_of_hanging():
-    from lcprep.engine import WorkerDied
+    from lcprep.engine.local import WorkerDied
 
     with pytest.raises(WorkerDied, match="worker process died.*--resume"):
         list(ProcessEngine(2).map(_die, [1, 2, 3]))

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from lcprep.build import build
+from lcprep.build.local import build
 from lcprep.config import BuildConfig
 from lcprep.errors import ConfigError
 from lcprep.format import decode_sample, safe_tarfile_to_samples

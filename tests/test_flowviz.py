@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lcprep.flowviz import colour_wheel, flow_stack_to_rgb, flow_to_rgb
+from lcprep.mcap.flowviz import colour_wheel, flow_stack_to_rgb, flow_to_rgb
 
 
 def const(dx: float, dy: float, shape=(4, 4)) -> np.ndarray:

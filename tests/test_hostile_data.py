@@ -28,10 +28,10 @@ from lctrain_fixtures import sample_meta
 from servers import write_tiny_dataset
 
 from lcprep.cli import main as lcprep_main
+from lcprep.datasets.verify import verify
 from lcprep.errors import IntegrityError
 from lcprep.format import tar as remote
 from lcprep.format.sample import SampleError, decode_sample, encode_sample, quantise_flow
-from lcprep.verify import verify
 
 N, S = 4, 16
 

@@ -32,7 +32,7 @@ LCTRAIN_MAY_IMPORT = (
     # Beyond DESIGN.md's list, used by `lctrain predict` as landed: the engines it maps drives
     # with, and the MCAP writer of its predictions file (lcprep.mcap). Named here so that any
     # further reach into lcprep fails this test.
-    "lcprep.engine",
+    "lcprep.engine.local",
     "lcprep.mcap",
 )
 
@@ -147,7 +147,7 @@ def test_the_graph_is_read_from_the_sources():
     g = graph()
     # known edges, one of each kind: top level, inside a function, importlib
     assert "lcprep.format.sample" in g["lcprep.pipeline.units"]
-    assert "lcprep.stats" in g["lcprep.cli.stats"]  # imported inside the command function
+    assert "lcprep.datasets.stats" in g["lcprep.cli.stats"]  # imported inside the command function
     assert "lcprep.prevention" in g["lcprep.pipeline.units"]  # importlib.import_module("lcprep.prevention")
 
 
@@ -173,4 +173,4 @@ def test_lctrain_uses_only_the_public_lcprep_surface():
         if target.startswith("lcprep") and not allowed_for_lctrain(target)
     )
     assert bad == []
-    assert not allowed_for_lctrain("lcprep.build") and not allowed_for_lctrain("lcprep.pipeline.pack")
+    assert not allowed_for_lctrain("lcprep.build.local") and not allowed_for_lctrain("lcprep.pipeline.pack")

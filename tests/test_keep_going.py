@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from lcprep.build import build
+from lcprep.build.local import build
 from lcprep.cli import main
 from lcprep.config import BuildConfig
-from lcprep.engine import ProcessEngine
+from lcprep.engine.local import ProcessEngine
 from lcprep.errors import VideoError
 from lcprep.format.schemas_io import MANIFEST_SCHEMA, schema_errors
 from lcprep.pipeline.units import run_unit

@@ -122,7 +122,7 @@ def test_fingerprints_inputs_and_build_json(tmp_path):
 def test_versions_and_no_torch_or_webdataset_import():
     code = (
         "import sys\n"
-        "import lcprep.format.manifest, lcprep.verify, lcprep.pipeline.plan, lcprep.stats, lcprep.pipeline.split, lcprep.format.schemas_io\n"
+        "import lcprep.format.manifest, lcprep.datasets.verify, lcprep.pipeline.plan, lcprep.datasets.stats, lcprep.pipeline.split, lcprep.format.schemas_io\n"
         "v = lcprep.format.manifest.versions()\n"
         "assert set(v) == {'lcprep', 'python', 'numpy', 'opencv', 'zlib', 'webdataset'}, v\n"
         "bad = [m for m in ('torch', 'webdataset') if m in sys.modules]\n"

@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 from servers import s3_bucket, s3_server, write_tiny_dataset  # noqa: F401
 
+from lcprep.datasets import share
+from lcprep.datasets.verify import verify
 from lcprep.errors import IntegrityError
 from lcprep.format import manifest as mf
-from lcprep.io import share
-from lcprep.verify import verify
 
 NAME = "roi-x3/tte-20"
 

@@ -154,7 +154,7 @@ sys.modules["torch"] = None  # any import of torch now raises ImportError
 from lcprep.cli import main
 main(["export-mcap", {str(drive_dir)!r}, "--out", {str(tmp_path / "d.mcap")!r}, "--end", "5", "--quiet"])
 main(["preview", {str(drive_dir)!r}, "--frame", "3", "--out", {str(tmp_path / "f.png")!r}])
-import lcprep.mcap.samples, lcprep.mcap.readback, lcprep.preview
+import lcprep.mcap.samples, lcprep.mcap.readback, lcprep.datasets.preview
 assert "torch" not in [m for m in sys.modules if sys.modules[m] is not None]
 """
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

@@ -12,10 +12,10 @@ import pytest
 
 from lcprep.config import BuildConfig, FlowConfig
 from lcprep.errors import ConfigError, IntegrityError, MissingInputError
-from lcprep.flowviz import flow_to_rgb
 from lcprep.format import manifest as mf
 from lcprep.format.sample import NO_EVENT, decode_sample, encode_sample, quantise_flow
 from lcprep.mcap.dataset import open_dataset, select
+from lcprep.mcap.flowviz import flow_to_rgb
 from lcprep.mcap.readback import read_mcap
 from lcprep.mcap.samples import export_samples
 from lcprep.pipeline.pack import write_tar

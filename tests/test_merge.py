@@ -7,12 +7,12 @@ from pathlib import Path
 
 import pytest
 
-from lcprep.build import build
+from lcprep.build.local import build
+from lcprep.build.tasks import merge, part_path, run_task
 from lcprep.cli import main
 from lcprep.config import BuildConfig
-from lcprep.engine import InProcessEngine
+from lcprep.engine.local import InProcessEngine
 from lcprep.errors import ConfigError, MissingInputError
-from lcprep.merge import merge, part_path, run_task
 
 pytestmark = pytest.mark.slow
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from servers import s3_bucket, s3_server  # noqa: F401
 
-from lcprep.build import build
+from lcprep.build.local import build
 from lcprep.config import BuildConfig
 from lcprep.io.lock import (
     LEASE_OBJECT,
@@ -45,9 +45,9 @@ def cli(*argv: str) -> subprocess.CompletedProcess:
 _PAUSED_BUILD = """
 import sys, time
 from pathlib import Path
-import lcprep.build as b
+import lcprep.build.local as b
 gate = Path(sys.argv[1])
-claim = b.claim  # how lcprep.build claims OUT (lcprep.state.claim)
+claim = b.claim  # how lcprep.build.local claims OUT (lcprep.build.state.claim)
 def paused(*args, **kwargs):
     result = claim(*args, **kwargs)
     (gate / "ready").touch()
@@ -182,9 +182,9 @@ def test_build_to_a_url_held_by_another_build_is_refused(mini_root, s3_bucket):
 _PAUSED_TASK = """
 import sys, time
 from pathlib import Path
-import lcprep.merge as m
+import lcprep.build.tasks as m
 gate = Path(sys.argv[1])
-claim = m.claim  # how lcprep.merge's tasks claim OUT (lcprep.state.claim)
+claim = m.claim  # how lcprep.build.tasks's tasks claim OUT (lcprep.build.state.claim)
 def paused(*args, **kwargs):
     result = claim(*args, **kwargs)
     (gate / "ready").touch()

@@ -8,12 +8,12 @@ import cv2
 import numpy as np
 import pytest
 
-from lcprep.flowviz import flow_to_rgb
+from lcprep.datasets.preview import BACKGROUND, drive_frame_image, sample_sheet, write_png
 from lcprep.format.sample import Sample
+from lcprep.mcap.flowviz import flow_to_rgb
 from lcprep.mcap.overlay import VEHICLE
 from lcprep.pipeline.roi import square_roi
 from lcprep.prevention.model import Drive, DriveFiles, LaneChange, Track
-from lcprep.preview import BACKGROUND, drive_frame_image, sample_sheet, write_png
 
 N, S = 5, 24
 

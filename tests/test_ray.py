@@ -10,10 +10,10 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
-from lcprep.build import build  # noqa: E402
+from lcprep.build.local import build  # noqa: E402
 from lcprep.config import BuildConfig  # noqa: E402
-from lcprep.engine import InProcessEngine  # noqa: E402
-from lcprep.engine_ray import RayEngine, UnitsFailed  # noqa: E402
+from lcprep.engine.local import InProcessEngine  # noqa: E402
+from lcprep.engine.ray import RayEngine, UnitsFailed  # noqa: E402
 from lcprep.errors import ConfigError, VideoError  # noqa: E402
 from lcprep.pipeline.units import run_unit  # noqa: E402
 

@@ -15,9 +15,9 @@ import pytest
 from servers import http_server, s3_bucket, s3_server, tar_bytes, write_tiny_dataset  # noqa: F401
 
 import lcprep.format as remote
+from lcprep.datasets.share import push
 from lcprep.errors import FormatError, IntegrityError, MissingInputError
 from lcprep.format.sample import decode_sample
-from lcprep.io.share import push
 
 
 @pytest.fixture

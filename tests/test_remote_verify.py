@@ -11,13 +11,13 @@ import pytest
 from servers import http_server, s3_bucket, s3_server  # noqa: F401
 
 import lcprep.format as remote
-from lcprep.build import build
+from lcprep.build.local import build
 from lcprep.cli import main
 from lcprep.config import BuildConfig
-from lcprep.engine import InProcessEngine
+from lcprep.datasets.share import push
+from lcprep.datasets.verify import verify
+from lcprep.engine.local import InProcessEngine
 from lcprep.format.sample import decode_sample
-from lcprep.io.share import push
-from lcprep.verify import verify
 
 pytestmark = pytest.mark.slow
 

@@ -11,8 +11,8 @@ import pytest
 from servers import http_server, s3_bucket, s3_server, tree_bytes, write_tiny_dataset  # noqa: F401
 
 from lcprep.cli import main
+from lcprep.datasets import share
 from lcprep.errors import ConfigError, IntegrityError, MissingInputError
-from lcprep.io import share
 
 
 @pytest.fixture

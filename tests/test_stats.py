@@ -9,8 +9,8 @@ from click.testing import CliRunner
 from test_verify import write_dataset
 
 from lcprep.cli import cli
+from lcprep.datasets.stats import collect, format_table, table
 from lcprep.errors import MissingInputError
-from lcprep.stats import collect, format_table, table
 
 
 @pytest.fixture(scope="module")

@@ -15,11 +15,11 @@ from click.testing import CliRunner
 
 from lcprep.cli import cli
 from lcprep.config import BuildConfig
+from lcprep.datasets.verify import verify
 from lcprep.format import manifest as mf
 from lcprep.format.sample import NO_EVENT, encode_sample, quantise_flow
 from lcprep.pipeline.windows import Skipped, sample_key
 from lcprep.prevention.model import CLASS_NAMES
-from lcprep.verify import verify
 
 N, S = 4, 16
 CONFIG = BuildConfig(scales=(3,), ttes=(20,), horizon=N, size=S, shard_max_samples=2)

@@ -1,4 +1,4 @@
-"""A SIGKILLed build leaves nothing running: its workers die with it (lcprep.engine.die_with_parent),
+"""A SIGKILLed build leaves nothing running: its workers die with it (lcprep.engine.local.die_with_parent),
 in the unit phase and in the packing phase; a resume then gives the uninterrupted build's bytes."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from lcprep.build import build
+from lcprep.build.local import build
 from lcprep.config import BuildConfig
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to list processes")
@@ -26,7 +26,7 @@ ARGS = ["--roi", "x1,x3", "--tte", "10", "--horizon", "10", "--nlc-stride", "10"
 _PAUSE_IN_PACKING = """
 import sys, time
 from pathlib import Path
-import lcprep.build as b
+import lcprep.build.local as b
 gate = Path(sys.argv[1])
 pack = b.pack
 calls = []
@@ -140,7 +140,7 @@ def test_a_worker_ends_when_its_parent_is_killed_before_the_pool_is_shut_down():
     # The engine alone, its parent a short-lived process that starts a pool and is SIGKILLed.
     code = (
         "import time\n"
-        "from lcprep.engine import ProcessEngine\n"
+        "from lcprep.engine.local import ProcessEngine\n"
         "for _ in ProcessEngine(2).map(time.sleep, [60] * 4):\n"
         "    pass\n"
     )

@@ -1,4 +1,4 @@
-"""`lcprep build`: a thin layer over lcprep.build.build."""
+"""`lcprep build`: a thin layer over lcprep.build.local.build."""
 
 from __future__ import annotations
 
@@ -136,16 +136,16 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
     The summary warns about a dataset or split without samples and a split without lane changes;
     a dataset without any sample makes the exit code 4 (--allow-empty: 0).
     """
-    from lcprep.build import format_summary
-    from lcprep.merge import TaskReport
-    from lcprep.options import BuildOptions
+    from lcprep.build.local import format_summary
+    from lcprep.build.options import BuildOptions
+    from lcprep.build.route import run_build
+    from lcprep.build.tasks import TaskReport
     from lcprep.pipeline.units import DEFAULT_CHUNK_FRAMES
-    from lcprep.run import run_build
 
     config = config_from_options(options)
     unit_engine = None
     if engine == "ray":
-        from lcprep.engine_ray import make_ray_engine
+        from lcprep.engine.ray import make_ray_engine
 
         unit_engine = make_ray_engine(ray_address, workers or None)
     elif ray_address:

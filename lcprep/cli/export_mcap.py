@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from lcprep.errors import ConfigError
-from lcprep.flowviz import DEFAULT_MAX_MAGNITUDE
+from lcprep.mcap.flowviz import DEFAULT_MAX_MAGNITUDE
 from lcprep.mcap.timeline import CLOCKS
 
 EPILOG = """\b

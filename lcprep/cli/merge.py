@@ -1,4 +1,4 @@
-"""`lcprep merge OUT`: join the tasks of a statically split build (thin layer over lcprep.merge)."""
+"""`lcprep merge OUT`: join the tasks of a statically split build (thin layer over lcprep.build.tasks)."""
 
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ def command(out: str) -> None:
     Checks that every task finished, then packs shards, samples.jsonl, manifest.json and
     build.json exactly as a one-machine build would (byte-identical output).
     """
-    from lcprep.build import format_summary
-    from lcprep.merge import merge
+    from lcprep.build.local import format_summary
+    from lcprep.build.tasks import merge
 
     click.echo(format_summary(merge(out)))

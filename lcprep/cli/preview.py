@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from lcprep.errors import ConfigError
-from lcprep.flowviz import DEFAULT_MAX_MAGNITUDE
+from lcprep.mcap.flowviz import DEFAULT_MAX_MAGNITUDE
 
 EPILOG = """\b
 Examples:
@@ -37,8 +37,8 @@ def command(source: Path, key, out: Path, frame, roi, frame_offset, undistort, c
             flow_scale) -> None:
     """Draw KEY of the dataset SOURCE (RGB frames over their flow, with a header), or, when SOURCE
     is a drive, its frame --frame with every vehicle's contour, box, ROI square and id."""
+    from lcprep.datasets.preview import write_png
     from lcprep.mcap.dataset import is_dataset_path
-    from lcprep.preview import write_png
 
     if columns < 1 or (tile is not None and tile < 8):
         raise ConfigError("--columns must be >= 1 and --tile >= 8")
@@ -47,8 +47,8 @@ def command(source: Path, key, out: Path, frame, roi, frame_offset, undistort, c
             raise ConfigError(f"{source} is a dataset: give the KEY of the sample to preview")
         if frame is not None:
             raise ConfigError("--frame applies to drives; give a drive folder")
+        from lcprep.datasets.preview import sample_sheet
         from lcprep.mcap.dataset import decode_entry, iter_raw, open_dataset, select
-        from lcprep.preview import sample_sheet
 
         ds = open_dataset(source)
         ((_, raw),) = list(iter_raw(ds, select(ds, keys=[key])))
@@ -62,9 +62,9 @@ def command(source: Path, key, out: Path, frame, roi, frame_offset, undistort, c
     if frame is None:
         raise ConfigError("give --frame F to preview a drive frame")
     from lcprep.cli.export_mcap import parse_scale
+    from lcprep.datasets.preview import drive_frame_image
     from lcprep.mcap.drive import resolve_range
     from lcprep.prevention import decide_undistort, open_drive, read_frame
-    from lcprep.preview import drive_frame_image
 
     drive = open_drive(source, frame_offset=frame_offset)
     resolve_range(drive, frame, frame)  # a clear error for a frame outside the video

@@ -1,4 +1,4 @@
-"""`lcprep push` and `lcprep pull`: thin click layer over lcprep.io.share."""
+"""`lcprep push` and `lcprep pull`: thin click layer over lcprep.datasets.share."""
 
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ def _summary(verb: str, report) -> str:
 @click.argument("url")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar, no summary.")
 def push(out: str, url: str, quiet: bool) -> None:
-    from lcprep.io.share import push as do_push
+    from lcprep.datasets.share import push as do_push
 
     report = do_push(out, url, progress=not quiet)
     if not quiet:
@@ -47,7 +47,7 @@ def push(out: str, url: str, quiet: bool) -> None:
 @click.argument("dir", type=click.Path(file_okay=False))
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar, no summary.")
 def pull(url: str, dir: str, quiet: bool) -> None:
-    from lcprep.io.share import pull as do_pull
+    from lcprep.datasets.share import pull as do_pull
 
     report = do_pull(url, dir, progress=not quiet)
     if not quiet:

@@ -19,7 +19,7 @@ def command(location: str, as_json: bool) -> None:
       lcprep stats demo/shards
       lcprep stats demo/shards --json
     """
-    from lcprep.stats import collect, format_table
+    from lcprep.datasets.stats import collect, format_table
 
     records = collect(location)
     if as_json:

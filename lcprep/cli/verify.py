@@ -25,7 +25,7 @@ def command(location: str, max_problems: int, progress: bool, cache: str | None)
       lcprep verify demo/shards/roi-x3/tte-20
       lcprep verify s3://my-bucket/lanechange/v1 --cache /tmp/lc-cache
     """
-    from lcprep.verify import verify
+    from lcprep.datasets.verify import verify
 
     report = verify(location, progress=progress, cache=cache)
     for warning in report.warnings:

@@ -1,6 +1,6 @@
 """What to draw on a drive frame or a sample frame: pure geometry, no pixels, no protobuf.
 
-The MCAP export turns an ``Overlay`` into ``foxglove.ImageAnnotations``; ``lcprep.preview`` draws the
+The MCAP export turns an ``Overlay`` into ``foxglove.ImageAnnotations``; ``lcprep.datasets.preview`` draws the
 same ``Overlay`` with OpenCV, so the PNG and the Foxglove view cannot disagree.
 
 Coordinates follow Foxglove: pixel units, origin at the top-left CORNER of the top-left pixel. A

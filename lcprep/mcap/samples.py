@@ -17,7 +17,6 @@ from tqdm import tqdm
 
 from lcprep._version import __version__
 from lcprep.errors import FormatError
-from lcprep.flowviz import DEFAULT_MAX_MAGNITUDE, flow_to_rgb
 from lcprep.format.sample import (
     Sample,
     event_of,
@@ -26,6 +25,7 @@ from lcprep.format.sample import (
 )
 from lcprep.mcap import schemas
 from lcprep.mcap.dataset import Dataset, Entry, decode_entry, iter_raw
+from lcprep.mcap.flowviz import DEFAULT_MAX_MAGNITUDE, flow_to_rgb
 from lcprep.mcap.overlay import LANE_CHANGE, VEHICLE, sample_overlay
 from lcprep.mcap.timeline import DEFAULT_FPS
 from lcprep.mcap.writer import McapFile

@@ -331,7 +331,7 @@ class Plan:
         return sum(sum(c.values()) for c in self.windows[tte].values())
 
     def records(self) -> list[dict]:
-        """One manifest-like record per (scale, TTE) dataset, for ``lcprep.stats.format_table``."""
+        """One manifest-like record per (scale, TTE) dataset, for ``lcprep.datasets.stats.format_table``."""
         out = []
         for scale in self.scales:
             for tte in self.ttes:
@@ -379,7 +379,7 @@ def plan_drives(drives: Iterable[Drive], config: BuildConfig) -> tuple[dict[str,
 
 def format_plan(plan: Plan) -> str:
     """The ``--dry-run`` report: the table ``lcprep stats`` prints, for windows not yet cut."""
-    from lcprep.stats import format_table
+    from lcprep.datasets.stats import format_table
 
     scales = ",".join(f"x{s}" for s in plan.scales)
     ttes = ",".join(str(t) for t in plan.ttes)

@@ -7,7 +7,7 @@ appends them to a blob file under the units folder. Its index (``UNIT.json``) is
 is the unit's commit marker: a resumed build loads it instead of redoing the unit.
 
 ``run_unit`` is a top-level function of a picklable spec with no global state, so any engine
-(lcprep.pipeline.units, lcprep.engine) can run it.
+(lcprep.pipeline.units, lcprep.engine.local) can run it.
 """
 
 from __future__ import annotations

@@ -313,7 +313,7 @@ def predict(
 ) -> PredictReport:
     """Predict every drive under ``sources`` into ``out`` (see the module doc)."""
     from lcprep._version import __version__
-    from lcprep.engine import InProcessEngine, ProcessEngine
+    from lcprep.engine.local import InProcessEngine, ProcessEngine
 
     from .recipe import refuse_differences
 

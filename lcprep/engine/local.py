@@ -2,7 +2,7 @@
 
 An engine maps a top-level function over picklable items (lcprep.pipeline.units.run_unit over
 UnitSpecs): :class:`InProcessEngine` (``--workers 1``), :class:`ProcessEngine` (local processes, the
-default), or a distributed engine offering the same ``map`` (lcprep.engine_ray).
+default), or a distributed engine offering the same ``map`` (lcprep.engine.ray).
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from lcprep.checks import verify_dataset
+from lcprep.datasets.check import verify_dataset
 from lcprep.errors import ConfigError, IntegrityError, MissingInputError
 from lcprep.format.manifest import BUILD_JSON, MANIFEST, Manifest, load_manifest, read_build
 from lcprep.io.atomic import atomic_path, atomic_write_bytes

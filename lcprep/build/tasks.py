@@ -21,19 +21,25 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from lcprep.build import BuildReport, DatasetReport, finish_dataset, input_records, load_drives
+from lcprep.build.local import (
+    BuildReport,
+    DatasetReport,
+    finish_dataset,
+    input_records,
+    load_drives,
+)
+from lcprep.build.options import BuildOptions
+from lcprep.build.state import STATE, UNITS, WORK, BuildState, claim
 from lcprep.config import BuildConfig
-from lcprep.engine import make_engine
+from lcprep.engine.local import make_engine
 from lcprep.errors import ConfigError, FormatError, IntegrityError, MissingInputError
 from lcprep.format import manifest as mf
 from lcprep.io.atomic import atomic_write, sync_dir
 from lcprep.io.lock import FolderLock
-from lcprep.options import BuildOptions
 from lcprep.pipeline import plan as planner
 from lcprep.pipeline.blobs import BlobReader
 from lcprep.pipeline.units import UnitResult, UnitSpec, load_unit, make_units
 from lcprep.pipeline.windows import Skipped
-from lcprep.state import STATE, UNITS, WORK, BuildState, claim
 
 PARTS = "parts"
 PART_FORMAT = "lcprep-build-part"
@@ -81,7 +87,7 @@ def run_task(
     **overrides: Any,
 ) -> TaskReport:
     """Run task ``options.task_index`` of ``options.num_tasks`` of the build of ``sources`` into
-    ``out``; keyword ``overrides`` replace fields of ``options`` (lcprep.options.BuildOptions)."""
+    ``out``; keyword ``overrides`` replace fields of ``options`` (lcprep.build.options.BuildOptions)."""
     opts = replace(options or BuildOptions(), **overrides)
     num_tasks, task_index = opts.num_tasks, opts.task_index
     if num_tasks is None or task_index is None:

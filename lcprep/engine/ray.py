@@ -1,6 +1,6 @@
 """The Ray engine: the build's work units as Ray tasks, on an existing cluster or a local one.
 
-Same interface as the local engines in :mod:`lcprep.engine` (``map(fn, items)``, results in any
+Same interface as the local engines in :mod:`lcprep.engine.local` (``map(fn, items)``, results in any
 order), so planner, extractor and packer are the very same code; only where a unit runs changes.
 A task whose worker process dies (killed, out of memory, node lost) is retried by Ray
 (``max_retries``). A unit that fails with an error of its own is not retried: the other units
@@ -16,7 +16,7 @@ import os
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
-from lcprep.engine import Failure, Outcome, UnitsFailed, guarded
+from lcprep.engine.local import Failure, Outcome, UnitsFailed, guarded
 from lcprep.errors import ConfigError
 
 T = TypeVar("T")
@@ -128,17 +128,17 @@ class RayEngine:
         if self._started and self._ray.is_initialized():
             self._ray.shutdown()
             self._started = False
-        from lcprep import ray_reaper
+        from lcprep.engine import reaper as ray_reaper
 
         ray_reaper.stop(self._reaper)  # after the shutdown: a clean end, nothing to kill
         self._reaper = None
 
 
 def _start_reaper(ray: Any):
-    """A reaper (lcprep.ray_reaper) for the processes of the local Ray this process just started,
+    """A reaper (lcprep.engine.reaper) for the processes of the local Ray this process just started,
     so that they end with the build even when it is SIGKILLed. Only processes this Ray node
     started are watched (its GCS, raylet, log monitor, ... and their descendants)."""
-    from lcprep import ray_reaper
+    from lcprep.engine import reaper as ray_reaper
 
     try:
         node = ray._private.worker._global_node  # Ray's own record of what ray.init started

@@ -18,7 +18,7 @@ class BuildOptions:
     dry_run: bool = False  # plan only: BuildReport.plan_text, nothing written
     chunk_frames: int = DEFAULT_CHUNK_FRAMES  # frames per work unit
     progress: bool = False  # progress bars on stderr
-    engine: Any = None  # an lcprep.engine.Engine (e.g. lcprep.engine_ray's); None: local processes
+    engine: Any = None  # an lcprep.engine.local.Engine (e.g. lcprep.engine.ray's); None: local processes
     run: Callable[[UnitSpec], UnitResult] = run_unit  # what a unit does (tests inject failures)
     keep_going: bool = False  # drop a drive that fails for good instead of stopping
     staging: str | None = None  # with OUT at a URL: build in this folder, then push it there

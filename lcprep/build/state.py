@@ -1,6 +1,6 @@
 """A build's state in OUT (``OUT/.work/state.json``) and the one way to claim OUT for a build.
 
-Both a local build (lcprep.build) and the tasks of a statically split build (lcprep.merge) claim
+Both a local build (lcprep.build.local) and the tasks of a statically split build (lcprep.build.tasks) claim
 OUT with :func:`claim`: a finished identical build is a no-op, a different one is refused (or
 cleared with ``overwrite``), an unfinished one is resumed when its state matches. The state records
 what ``--resume`` (and a split build's other tasks) must match: config, inputs, chunking.

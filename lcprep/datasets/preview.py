@@ -12,9 +12,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lcprep.flowviz import DEFAULT_MAX_MAGNITUDE, colour_wheel, flow_to_rgb
 from lcprep.format.sample import Sample, event_of, frames_to_event_of
 from lcprep.io.atomic import atomic_write_bytes
+from lcprep.mcap.flowviz import DEFAULT_MAX_MAGNITUDE, colour_wheel, flow_to_rgb
 from lcprep.mcap.overlay import LANE_CHANGE, VEHICLE, DriveOverlays, Overlay, sample_overlay
 from lcprep.prevention.model import CLASS_NAMES, Drive
 

@@ -14,7 +14,7 @@ process beside the Ray it started itself (never for a cluster it joined with an 
 * it reads a pipe from the build: the kernel closes it when the build dies, so end of file
   without a ``stop`` line first means "the build is gone": then it SIGKILLs every process of the
   set still alive, again until none is left (at most :data:`KILL_SECONDS`), and exits;
-* a clean end of the build (:meth:`lcprep.engine_ray.RayEngine.close`, after ``ray.shutdown()``)
+* a clean end of the build (:meth:`lcprep.engine.ray.RayEngine.close`, after ``ray.shutdown()``)
   writes ``stop``: the reaper exits and kills nothing.
 
 It ignores SIGINT, SIGHUP and SIGTERM, so a Ctrl-C or a hang-up that ends the build's process
@@ -135,7 +135,7 @@ def start(driver_pid: int, roots: list[int]) -> subprocess.Popen | None:
     if not supported() or not roots:
         return None
     return subprocess.Popen(
-        [sys.executable, "-m", "lcprep.ray_reaper", str(driver_pid), *map(str, roots)],
+        [sys.executable, "-m", "lcprep.engine.reaper", str(driver_pid), *map(str, roots)],
         stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, close_fds=True,
     )
 

@@ -1,16 +1,16 @@
 """``lcprep verify``: recheck a build root (every dataset, and build.json) or one dataset folder
-against manifests, pins and schemas (the per-dataset checks are :mod:`lcprep.checks`). A remote
-root is copied first (:func:`lcprep.io.share.local_copy`) and the copy is checked.
+against manifests, pins and schemas (the per-dataset checks are :mod:`lcprep.datasets.check`). A remote
+root is copied first (:func:`lcprep.datasets.share.local_copy`) and the copy is checked.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from lcprep.checks import BUILD_KEYS, OPTIONAL_BUILD_KEYS, Finding, Report, verify_dataset
+from lcprep.datasets.check import BUILD_KEYS, OPTIONAL_BUILD_KEYS, Finding, Report, verify_dataset
+from lcprep.datasets.share import local_copy
 from lcprep.errors import LcprepError, MissingInputError
 from lcprep.format import manifest as mf
-from lcprep.io.share import local_copy
 from lcprep.io.urls import filesystem, is_local_fs, is_url
 
 
@@ -18,7 +18,7 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
     """Check a build root (every dataset under it, and build.json) or one dataset folder.
 
     A remote ``root`` (``s3://``, ``https://``, ...) is first copied, manifest first, into
-    ``cache`` (a temporary folder when None) by :func:`lcprep.io.share.local_copy`; the copy is checked.
+    ``cache`` (a temporary folder when None) by :func:`lcprep.datasets.share.local_copy`; the copy is checked.
     """
     root = str(root)
     if is_url(root) and not is_local_fs(filesystem(root)[0]):

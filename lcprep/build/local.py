@@ -32,21 +32,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from lcprep.build.options import BuildOptions
+from lcprep.build.state import INPUTS, UNITS, WORK, BuildState, claim
 from lcprep.config import BuildConfig
-from lcprep.engine import Engine, Failure, UnitsFailed, make_engine
+from lcprep.engine.local import Engine, Failure, UnitsFailed, make_engine
 from lcprep.errors import ConfigError, DriveError, LcprepError, MissingInputError
 from lcprep.format import manifest as mf
 from lcprep.io import inputs as remote_inputs
 from lcprep.io.lock import LOCK_NAMES, out_lock
 from lcprep.io.store import LocalStore, Store, local_cache_for, open_store
 from lcprep.io.urls import join
-from lcprep.options import BuildOptions
 from lcprep.pipeline import plan as planner
 from lcprep.pipeline.blobs import BlobReader, Entry
 from lcprep.pipeline.pack import layout, pack, remove_markers
 from lcprep.pipeline.units import UnitResult, UnitSpec, load_unit, make_units
 from lcprep.prevention.model import Drive
-from lcprep.state import INPUTS, UNITS, WORK, BuildState, claim
 
 log = logging.getLogger(__name__)
 
@@ -75,11 +75,11 @@ class BuildReport:
     crops: int = 0
     seconds: float = 0.0
     datasets: list[DatasetReport] = field(default_factory=list)
-    pushed: Any = None  # lcprep.io.share.TransferReport of a build staged locally, then pushed
+    pushed: Any = None  # lcprep.datasets.share.TransferReport of a build staged locally, then pushed
     undistort: dict[str, dict[str, Any]] = field(default_factory=dict)  # drive -> decision
 
     def records(self) -> list[dict[str, Any]]:
-        from lcprep.stats import dataset_record
+        from lcprep.datasets.stats import dataset_record
 
         return [dataset_record(d.manifest) for d in self.datasets]
 
@@ -254,7 +254,7 @@ def build(
 ) -> BuildReport:
     """Build every (scale, TTE) dataset of ``config`` from the drives under ``sources`` into ``out``.
 
-    ``options`` says how (lcprep.options.BuildOptions); keyword ``overrides`` replace its fields
+    ``options`` says how (lcprep.build.options.BuildOptions); keyword ``overrides`` replace its fields
     (``build(src, out, cfg, workers=1)``). ``sources`` may be fsspec URLs
     (``s3://bucket/prevention``): see :mod:`lcprep.io.inputs`.
     ``keep_going``: a drive that fails for good (at opening, or in any of its units after the
@@ -495,7 +495,7 @@ def finish_dataset(
 
 def format_summary(report: BuildReport) -> str:
     """The table printed at the end of a build: samples per split and class, skips, time."""
-    from lcprep.stats import format_table
+    from lcprep.datasets.stats import format_table
 
     head = f"built {len(report.datasets)} dataset(s) in {report.out}"
     if report.already_complete:

@@ -10,14 +10,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from lcprep.build import BuildReport, build
+from lcprep.build.local import BuildReport, build
+from lcprep.build.options import BuildOptions
+from lcprep.build.tasks import TaskReport, run_task
 from lcprep.config import BuildConfig
+from lcprep.datasets.share import publish, staging_for
 from lcprep.errors import ConfigError
 from lcprep.io.inputs import is_remote
-from lcprep.io.share import publish, staging_for
 from lcprep.io.store import is_remote_out
-from lcprep.merge import TaskReport, run_task
-from lcprep.options import BuildOptions
 
 
 def run_build(

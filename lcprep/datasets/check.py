@@ -8,8 +8,8 @@ the json, the manifest and samples.jsonl. Files on disk that the manifest does n
 shards, leftover ``*.tmp``) are problems too. A build root is checked dataset by dataset, plus
 build.json. Files are read through ``lcprep.format.manifest.filesystem``, so URLs work where fsspec does.
 
-:mod:`lcprep.verify` runs these over a build root (and build.json); ``lcprep push`` runs them
-before publishing (lcprep.io.share), which is why they sit apart from the root-level command.
+:mod:`lcprep.datasets.verify` runs these over a build root (and build.json); ``lcprep push`` runs them
+before publishing (lcprep.datasets.share), which is why they sit apart from the root-level command.
 """
 
 from __future__ import annotations
