@@ -41,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from longdrive import write_long_drive  # noqa: E402
 from naive_extractor import naive_build  # noqa: E402
 
-from lcprep.build.local import build, load_drives  # noqa: E402
+from lcprep.build import build, load_drives  # noqa: E402
 from lcprep.config import BuildConfig  # noqa: E402
 from lcprep.pipeline import units  # noqa: E402
 from lcprep.pipeline.flow import flow_function  # noqa: E402

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lcprep.build.local import build
+from lcprep.build import build
 from lcprep.config import BuildConfig
 from lcprep.format.sample import decode_sample
 from lcprep.format.tar import iter_tar_samples

@@ -26,7 +26,7 @@ CHILD = r"""
 import json, resource, sys, time
 import cv2
 cv2.setNumThreads(1)
-from lcprep.build.local import build
+from lcprep.build import build
 from lcprep.config import BuildConfig
 t = time.perf_counter()
 rep = build([sys.argv[1]], sys.argv[2], BuildConfig(scales=(3,), ttes=(20,)), workers=1)

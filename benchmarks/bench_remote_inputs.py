@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_distributed import free_port, tree_digest  # noqa: E402
 from longdrive import write_long_drive  # noqa: E402
 
-from lcprep.build.local import build  # noqa: E402
+from lcprep.build import build  # noqa: E402
 from lcprep.config import BuildConfig  # noqa: E402
 from lcprep.engine.local import InProcessEngine  # noqa: E402
 from lcprep.io import inputs  # noqa: E402

@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_build import write_drive  # noqa: E402
 
-from lcprep.build.local import load_drives  # noqa: E402
+from lcprep.build import load_drives  # noqa: E402
 from lcprep.config import BuildConfig  # noqa: E402
 from lcprep.pipeline.roi import Roi, cut, resize_square, square_roi  # noqa: E402
 from lcprep.prevention import iter_frames  # noqa: E402

@@ -19,13 +19,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lcprep.build.local import load_drives
+from lcprep.build import load_drives
 from lcprep.config import BuildConfig
 from lcprep.format.manifest import dataset_name
-from lcprep.format.meta import sample_meta
 from lcprep.format.sample import encode_sample
 from lcprep.pipeline.extract import Extracted
 from lcprep.pipeline.flow import flow_function, quantise
+from lcprep.pipeline.meta import sample_meta
 from lcprep.pipeline.pack import write_tar
 from lcprep.pipeline.plan import plan_drives
 from lcprep.pipeline.roi import crop, square_roi

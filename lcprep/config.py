@@ -8,8 +8,8 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from lcprep.errors import ConfigError
-from lcprep.pipeline.split import SPLIT_BY
 
+SPLIT_BY = ("track", "drive")  # what keeps windows together on one side of the train/val split
 # Farneback defaults used by MMAction2 / video2dataset, fit for 112 px crops.
 FARNEBACK_DEFAULTS: dict[str, float | int] = {
     "pyr_scale": 0.5,

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 import lcprep.prevention as prevention
-from lcprep.build.local import build
+from lcprep.build import build
 from lcprep.build.state import BuildState, claim
 from lcprep.config import BuildConfig
 from lcprep.errors import ConfigError, FormatError, MissingInputError

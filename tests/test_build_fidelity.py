@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lcprep.build.local import build
+from lcprep.build import build
 from lcprep.cli import main
 from lcprep.config import BuildConfig
 from lcprep.synth import SynthConfig, generate

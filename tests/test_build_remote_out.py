@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from servers import s3_bucket, s3_server  # noqa: F401
 
-from lcprep.build.local import build
+from lcprep.build import build
 from lcprep.cli import main
 from lcprep.config import BuildConfig
 from lcprep.errors import ConfigError

@@ -34,7 +34,7 @@ def _digests(out: Path) -> dict[str, str]:
 
 
 def _build(tmp_path: Path, **overrides) -> dict[str, str]:
-    from lcprep.build.local import build
+    from lcprep.build import build
     from lcprep.config import BuildConfig
 
     src = tmp_path / "src"
@@ -128,7 +128,7 @@ PINNED_LCTRAIN: dict[str, str] = {
 def test_fit_and_predict_bytes_are_pinned(tmp_path, monkeypatch):
     torch = pytest.importorskip("torch")
     pytest.importorskip("pyarrow")
-    from lcprep.build.local import build
+    from lcprep.build import build
     from lcprep.config import BuildConfig
     from lctrain.cli import main
 

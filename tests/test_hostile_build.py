@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from minidrive import write_mini_drive
 
-from lcprep.build.local import build
+from lcprep.build import build
 from lcprep.config import BuildConfig, FlowConfig
 from lcprep.errors import DriveError
 from lcprep.pipeline import extract as extract_mod

@@ -155,6 +155,33 @@ def test_no_import_cycles():
     assert cycles(graph()) == []
 
 
+def package_of(module: str) -> str:
+    """A module's package row: its first two components (lcprep.build.local -> lcprep.build)."""
+    return ".".join(module.split(".")[:2])
+
+
+def package_graph(g: dict[str, set[str]]) -> dict[str, set[str]]:
+    """The module graph collapsed to packages: an edge a -> b for any import from a module of a
+    into a module of b (imports inside one package are not edges)."""
+    out: dict[str, set[str]] = {}
+    for name, targets in g.items():
+        src = package_of(name)
+        out.setdefault(src, set()).update(package_of(t) for t in targets if package_of(t) != src)
+    return out
+
+
+def test_no_package_import_loops():
+    # Data flows down: no package reaches back into one that imports it, even through others.
+    assert cycles(package_graph(graph())) == []
+
+
+def test_package_loop_finder_finds_a_loop():
+    # no module-level cycle here (x.m -> y.n, y.k -> x.z), but the packages x and y form a loop
+    g = {"p.x.m": {"p.y.n"}, "p.y.n": set(), "p.y.k": {"p.x.z"}, "p.x.z": set()}
+    assert cycles(g) == []
+    assert cycles(package_graph(g)) == [["p.x", "p.y"]]
+
+
 def test_cycle_finder_finds_a_cycle():
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 

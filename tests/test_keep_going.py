@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from lcprep.build.local import build
+from lcprep.build import build
 from lcprep.cli import main
 from lcprep.config import BuildConfig
 from lcprep.engine.local import ProcessEngine

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from lcprep.build import skipped_row
 from lcprep.config import BuildConfig
 from lcprep.errors import FormatError, IntegrityError, MissingInputError
 from lcprep.format import manifest as mf
@@ -27,8 +28,8 @@ def rows_and_shards():
         mf.written_row("r1d1-v000002-en-f000100", "train", 0, "train-000000.tar"),
         mf.written_row("r1d1-v000001-e000130-f000110", "train", 1, "train-000000.tar"),
         mf.written_row("r1d1-v000009-e000300-f000280", "val", 2, "val-000000.tar"),
-        mf.skipped_row(Skipped("r1d1-v000004-en-f000040", "r1d1", 4, 0, 20, 40, "gap", "5 missing frames")),
-        mf.skipped_row(Skipped("r1d1-v000005-e000010-f000000", "r1d1", 5, 1, 10, 0, "before-video-start")),
+        skipped_row(Skipped("r1d1-v000004-en-f000040", "r1d1", 4, 0, 20, 40, "gap", "5 missing frames")),
+        skipped_row(Skipped("r1d1-v000005-e000010-f000000", "r1d1", 5, 1, 10, 0, "before-video-start")),
     ]
     shards = [mf.ShardEntry("val-000000.tar", "val", 1, 2048, H), mf.ShardEntry("train-000000.tar", "train", 2, 4096, H)]
     return rows, shards

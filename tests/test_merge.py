@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from lcprep.build.local import build
+from lcprep.build import build
 from lcprep.build.tasks import merge, part_path, run_task
 from lcprep.cli import main
 from lcprep.config import BuildConfig

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from servers import s3_bucket, s3_server  # noqa: F401
 
-from lcprep.build.local import build
+from lcprep.build import build
 from lcprep.config import BuildConfig
 from lcprep.io.lock import (
     LEASE_OBJECT,

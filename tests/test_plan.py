@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lcprep.build import format_plan
 from lcprep.config import BuildConfig
 from lcprep.errors import ConfigError, FormatError, LcprepError
 from lcprep.pipeline.plan import (
     check_unique_keys,
-    format_plan,
     plan_drive,
     plan_drives,
     spread,

@@ -10,7 +10,7 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
-from lcprep.build.local import build  # noqa: E402
+from lcprep.build import build  # noqa: E402
 from lcprep.config import BuildConfig  # noqa: E402
 from lcprep.engine.local import InProcessEngine  # noqa: E402
 from lcprep.engine.ray import RayEngine, UnitsFailed  # noqa: E402

@@ -11,7 +11,7 @@ import pytest
 from servers import http_server, s3_bucket, s3_server  # noqa: F401
 
 import lcprep.format as remote
-from lcprep.build.local import build
+from lcprep.build import build
 from lcprep.cli import main
 from lcprep.config import BuildConfig
 from lcprep.datasets.share import push

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from lcprep.build import skipped_row
 from lcprep.cli import cli
 from lcprep.config import BuildConfig
 from lcprep.datasets.verify import verify
@@ -102,8 +103,8 @@ def write_dataset(out: Path, scale: int = 3, tte: int = 20, mutate: Mutate | Non
             write_tar(d / name, chunk)
             shards.append(mf.ShardEntry.of_file(d / name, split, len(chunk)))
             rows += [mf.written_row(s["__key__"], split, int(s["cls"]), name) for s in chunk]
-    rows.append(mf.skipped_row(Skipped(sample_key(1, 1, 30, 400, 380), "r1d1", 30, 1, tte, 380, "gap", "5 missing")))
-    rows.append(mf.skipped_row(Skipped(sample_key(1, 1, 31, None, 50), "r1d1", 31, 0, tte, 50, "past-video-end")))
+    rows.append(skipped_row(Skipped(sample_key(1, 1, 30, 400, 380), "r1d1", 30, 1, tte, 380, "gap", "5 missing")))
+    rows.append(skipped_row(Skipped(sample_key(1, 1, 31, None, 50), "r1d1", 31, 0, tte, 50, "past-video-end")))
     mf.write_manifest(d, config=CONFIG, scale=scale, tte=tte, inputs=[], shards=shards, rows=rows,
                       versions_=VERSIONS)
     if build_json:

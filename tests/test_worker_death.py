@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from lcprep.build.local import build
+from lcprep.build import build
 from lcprep.config import BuildConfig
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to list processes")

@@ -28,7 +28,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,153 +36,20 @@ from lcprep.build.options import BuildOptions
 from lcprep.build.state import INPUTS, UNITS, WORK, BuildState, claim
 from lcprep.config import BuildConfig
 from lcprep.engine.local import Engine, Failure, UnitsFailed, make_engine
-from lcprep.errors import ConfigError, DriveError, LcprepError, MissingInputError
+from lcprep.errors import ConfigError, LcprepError
 from lcprep.format import manifest as mf
 from lcprep.io import inputs as remote_inputs
 from lcprep.io.lock import LOCK_NAMES, out_lock
 from lcprep.io.store import LocalStore, Store, local_cache_for, open_store
-from lcprep.io.urls import join
 from lcprep.pipeline import plan as planner
 from lcprep.pipeline.blobs import BlobReader, Entry
-from lcprep.pipeline.pack import layout, pack, remove_markers
 from lcprep.pipeline.units import UnitResult, UnitSpec, load_unit, make_units
-from lcprep.prevention.model import Drive
+
+from .finish import finish_dataset, skipped_row
+from .report import BuildReport, DatasetReport, format_plan
+from .sources import drive_warnings, load_drives
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class DatasetReport:
-    name: str
-    manifest: dict[str, Any]
-    shards_kept: int = 0
-    manifest_bytes: bytes = b""  # exactly as written: build.json pins their sha256
-
-
-@dataclass
-class BuildReport:
-    out: Path | str  # a folder, or the URL the build was written to
-    plan_text: str
-    dry_run: bool = False
-    already_complete: bool = False
-    failed_inputs: list[dict[str, str]] = field(default_factory=list)  # drives dropped (--keep-going)
-    warnings: list[str] = field(default_factory=list)  # drives' warning-level problems, one line each
-    videos_fetched: int = 0  # remote SRC: videos copied into the input cache by this run
-    units: int = 0
-    units_resumed: int = 0
-    frames_decoded: int = 0
-    flows: int = 0
-    crops: int = 0
-    seconds: float = 0.0
-    datasets: list[DatasetReport] = field(default_factory=list)
-    pushed: Any = None  # lcprep.datasets.share.TransferReport of a build staged locally, then pushed
-    undistort: dict[str, dict[str, Any]] = field(default_factory=dict)  # drive -> decision
-
-    def records(self) -> list[dict[str, Any]]:
-        from lcprep.datasets.stats import dataset_record
-
-        return [dataset_record(d.manifest) for d in self.datasets]
-
-    def empty_datasets(self) -> list[str]:
-        """Datasets with no sample at all (the CLI exits non-zero unless --allow-empty)."""
-        return [d.name for d in self.datasets if not d.manifest.get("total_samples")]
-
-    def dataset_warnings(self) -> list[str]:
-        """What a user should not miss: an empty dataset, a split with no samples or with no
-        lane change (a model trained or scored there learns or says nothing about LLC/RLC)."""
-        out = []
-        for rec in self.records():
-            name = rec["dataset"]
-            if not rec["total_samples"]:
-                out.append(f"{name}: no samples written (every window skipped or none planned; see skip columns)")
-                continue
-            for split in mf.SPLITS:
-                info = rec["splits"].get(split, {})
-                classes = info.get("classes", {})
-                if not info.get("samples"):
-                    out.append(f"{name}: the {split} split has no samples")
-                elif not (classes.get("LLC", 0) + classes.get("RLC", 0)):
-                    out.append(f"{name}: the {split} split has no lane changes (NLC only)")
-        return out
-
-
-# ------------------------------------------------------------------------------ inputs
-
-
-@dataclass
-class Source:
-    drive: Drive
-    root: str  # the SRC argument it was found under (input paths are recorded relative to it)
-    undistort: Any = None  # lcprep.prevention.UndistortDecision of the drive's frames
-
-    def record(self) -> dict[str, Any]:
-        """The drive's entry in build.json's and the manifests' ``inputs``."""
-        return mf.input_record(self.drive.files, self.root, facts=drive_facts(self.drive, self.undistort))
-
-
-def drive_facts(drive: Drive, undistort: Any) -> dict[str, Any]:
-    """What the reader decided about a drive's odd parts, recorded with its files."""
-    return {
-        "undistort": None if undistort is None else undistort.to_dict(),
-        "ids": {"negative_rows": drive.negative_id_rows, "zero_rows": drive.zero_id_rows},
-        "odd_event_rows": sum(1 for e in drive.events if e.odd),
-        "partial_frame_bytes": drive.partial_frame_bytes,
-    }
-
-
-def load_drives(
-    sources: Sequence[str | Path], config: BuildConfig, failed: list[tuple[Any, str, str]] | None = None
-) -> list[Source]:
-    """Find and parse every drive under the SRC arguments (strict: errors name file and line).
-
-    With ``failed`` (a list, ``--keep-going``), a drive that cannot be opened (corrupt video, bad
-    label file) is appended to it as ``(DriveFiles, root, error)`` instead of stopping the build.
-
-    A drive with a problem that ``lcprep info`` calls an error (events on unknown tracks, event
-    frames out of order, a video too small to be one) is refused like a malformed file
-    (:func:`check_drive`): its windows would be silently wrong or missing. Warnings go into the
-    build's report (``drive_warnings``), which the CLI prints.
-    """
-    from lcprep import prevention
-
-    if not sources:
-        raise MissingInputError("no SRC given: name at least one drive, record or root folder")
-    found: list[Source] = []
-    for src in sources:
-        for files in prevention.find_drives(src):
-            try:
-                drive = prevention.open_drive(files, frame_offset=config.frame_offset)
-                check_drive(drive)
-                # Decided once per drive, before any unit: every chunk then cuts the same pixels.
-                decision = prevention.decide_undistort(drive, config.undistort)
-            except LcprepError as exc:
-                if failed is None:
-                    raise
-                failed.append((files, str(src), str(exc)))
-                continue
-            found.append(Source(drive, str(src), decision))
-    found.sort(key=lambda s: (s.drive.files.record, s.drive.files.drive, s.drive.name))
-    return found
-
-
-def check_drive(drive: Drive) -> None:
-    """DriveError (one line) when the drive has error-level problems, as ``lcprep info`` shows them."""
-    errors = [p for p in drive.problems if p.level == "error"]
-    if errors:
-        listed = "; ".join(f"{p.code}: {p.message}" for p in errors)
-        raise DriveError(
-            f"{drive.files.drive_dir}: {listed} (lcprep info lists the drive's problems; fix the drive's files, "
-            "or pass --keep-going to build without this drive)"
-        )
-
-
-def drive_warnings(sources: Sequence[Source]) -> list[str]:
-    """One line per warning-level problem of each drive (``lcprep info`` has the details)."""
-    return [f"{s.drive.name}: {p.code}: {p.message}" for s in sources for p in s.drive.problems if p.level == "warning"]
-
-
-def input_records(sources: Sequence[Source]) -> list[dict[str, Any]]:
-    return [s.record() for s in sources]
 
 
 def _check_out_target(out: Path) -> None:
@@ -332,7 +199,7 @@ def _build(
     drives = load_drives(sources, config, load_failed if opts.keep_going else None)
     report.undistort = {s.drive.name: s.undistort.to_dict() for s in drives if s.undistort is not None}
     plans, summary = planner.plan_drives([s.drive for s in drives], config)
-    report.plan_text = planner.format_plan(summary)
+    report.plan_text = format_plan(summary)
     report.warnings = drive_warnings(drives)
     if opts.dry_run:
         return report
@@ -418,7 +285,7 @@ def _build(
         for e in r.entries:
             entries[e.dataset].append(e)
         for ds, sk in r.failed:
-            failed[ds].append(mf.skipped_row(sk))
+            failed[ds].append(skipped_row(sk))
     kept_plans = {name: p for name, p in plans.items() if name not in failed_inputs}
 
     reader = BlobReader(units_dir)
@@ -446,69 +313,4 @@ def _build(
     report.seconds = time.perf_counter() - t0
     return report
 
-
-def finish_dataset(
-    out: str | Path | Store,
-    name: str,
-    scale: int,
-    tte: int,
-    config: BuildConfig,
-    plans: Mapping[str, Any],
-    entries: list[Entry],
-    failed: list[dict[str, Any]],
-    inputs: list[dict[str, Any]],
-    reader: BlobReader,
-    resume: bool,
-    failed_inputs: Sequence[Mapping[str, str]] = (),
-    progress: Callable[[int], None] | None = None,
-    before_publish: Callable[[], None] | None = None,
-) -> DatasetReport:
-    """Pack one dataset into ``out/name`` (a folder or a URL): shards, then samples.jsonl, then
-    manifest.json last, each committed (renamed or uploaded whole) before the next.
-    ``progress(n)`` is called with the samples of each shard packed (or kept);
-    ``before_publish()`` right before the manifest is written (the OUT lock's check: a build
-    that lost its lease raises there and publishes nothing)."""
-    folder = open_store(out).child(*name.split("/"))
-    folder.makedirs()
-    shard_plans = layout(entries, config.seed, config.shard_max_samples, config.shard_max_bytes, config.min_shards)
-    wanted = {p.file for p in shard_plans}
-    for file in folder.names():
-        if file.endswith(".tar") and file not in wanted:  # left by an attempt that was planned differently
-            folder.remove(file)
-    infos, kept = pack(folder, shard_plans, reader, resume=resume, progress=progress)
-    rows: list[dict[str, Any]] = []
-    for p in shard_plans:
-        rows += [mf.written_row(e.key, e.split, e.label, p.file) for e in p.entries]
-    rows += failed
-    for dp in plans.values():
-        rows += [mf.skipped_row(s) for s in dp[tte].skipped]
-    if before_publish is not None:
-        before_publish()
-    mf.write_manifest(
-        folder, config=config, scale=scale, tte=tte, inputs=inputs, shards=infos, rows=rows, failed_inputs=failed_inputs
-    )
-    remove_markers(folder)
-    folder.sync()
-    data = folder.read_bytes(mf.MANIFEST) or b""
-    return DatasetReport(name, mf.parse_manifest(data, join(folder.location, mf.MANIFEST)).raw, kept, data)
-
-
-def format_summary(report: BuildReport) -> str:
-    """The table printed at the end of a build: samples per split and class, skips, time."""
-    from lcprep.datasets.stats import format_table
-
-    head = f"built {len(report.datasets)} dataset(s) in {report.out}"
-    if report.already_complete:
-        head = f"{report.out} already holds this build; nothing to do"
-    lines = [head, format_table(report.records())]
-    lines += [f"warning: {w}" for w in report.dataset_warnings()]
-    from lcprep.prevention.undistort import format_decision
-
-    lines += [f"undistort {name}: {format_decision(d)}" for name, d in sorted(report.undistort.items())]
-    lines.append(
-        f"units: {report.units} ({report.units_resumed} kept from an earlier run); "
-        f"frames decoded: {report.frames_decoded}; crops: {report.crops}; flow fields: {report.flows}; "
-        f"time: {report.seconds:.1f} s"
-    )
-    return "\n".join(lines)
 

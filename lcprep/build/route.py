@@ -10,7 +10,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from lcprep.build.local import BuildReport, build
 from lcprep.build.options import BuildOptions
 from lcprep.build.tasks import TaskReport, run_task
 from lcprep.config import BuildConfig
@@ -18,6 +17,9 @@ from lcprep.datasets.share import publish, staging_for
 from lcprep.errors import ConfigError
 from lcprep.io.inputs import is_remote
 from lcprep.io.store import is_remote_out
+
+from .local import build
+from .report import BuildReport
 
 
 def run_build(

@@ -21,13 +21,6 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from lcprep.build.local import (
-    BuildReport,
-    DatasetReport,
-    finish_dataset,
-    input_records,
-    load_drives,
-)
 from lcprep.build.options import BuildOptions
 from lcprep.build.state import STATE, UNITS, WORK, BuildState, claim
 from lcprep.config import BuildConfig
@@ -40,6 +33,10 @@ from lcprep.pipeline import plan as planner
 from lcprep.pipeline.blobs import BlobReader
 from lcprep.pipeline.units import UnitResult, UnitSpec, load_unit, make_units
 from lcprep.pipeline.windows import Skipped
+
+from .finish import finish_dataset, skipped_row
+from .report import BuildReport, DatasetReport
+from .sources import input_records, load_drives
 
 PARTS = "parts"
 PART_FORMAT = "lcprep-build-part"
@@ -236,7 +233,7 @@ def _merge(out: Path) -> BuildReport:
         for e in r.entries:
             entries[e.dataset].append(e)
         for ds, sk in r.failed:
-            failed[ds].append(mf.skipped_row(sk))
+            failed[ds].append(skipped_row(sk))
     skips = parts[0]["planned_skips"]
     inputs = state.inputs
     reader = BlobReader(units_dir)

@@ -136,7 +136,7 @@ def command(src, out, workers, chunk_frames, resume, overwrite, dry_run, quiet, 
     The summary warns about a dataset or split without samples and a split without lane changes;
     a dataset without any sample makes the exit code 4 (--allow-empty: 0).
     """
-    from lcprep.build.local import format_summary
+    from lcprep.build import format_summary
     from lcprep.build.options import BuildOptions
     from lcprep.build.route import run_build
     from lcprep.build.tasks import TaskReport

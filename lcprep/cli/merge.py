@@ -34,7 +34,7 @@ def command(out: str) -> None:
     Checks that every task finished, then packs shards, samples.jsonl, manifest.json and
     build.json exactly as a one-machine build would (byte-identical output).
     """
-    from lcprep.build.local import format_summary
+    from lcprep.build import format_summary
     from lcprep.build.tasks import merge
 
     click.echo(format_summary(merge(out)))

@@ -2,7 +2,7 @@
 
 ``sample``: the sample codec (``decode_sample`` is the one decoder); ``tar``: the safe shard reader;
 ``manifest``: dataset and build records; ``dataset``: a dataset at a URL or path, every shard
-verified before it is read; ``meta``: the per-sample json; ``png``: the flow.png writer;
+verified before it is read; ``png``: the flow.png writer;
 ``schemas_io``: the JSON Schemas.
 """
 

@@ -33,7 +33,6 @@ from lcprep.errors import FormatError, IntegrityError, MissingInputError
 from lcprep.io.atomic import atomic_write_bytes
 from lcprep.io.store import LocalStore, Store, open_store
 from lcprep.io.urls import MAX_JSON_BYTES, exists, file_digest, filesystem, join, read_bytes
-from lcprep.pipeline.windows import Skipped
 from lcprep.prevention.model import CLASS_NAMES, FILE_ROLES, DriveFiles
 
 BUILD_FORMAT = "lcprep-build"
@@ -245,17 +244,6 @@ def _written(store: Store, name: str) -> Path | str:
 def written_row(key: str, split: str, label: int, shard: str) -> dict[str, Any]:
     """samples.jsonl row of a window that was packed into ``shard``."""
     return {"key": key, "status": "written", "split": split, "label": int(label), "shard": shard}
-
-
-def skipped_row(skipped: Skipped) -> dict[str, Any]:
-    """samples.jsonl row of a window the planner or the extractor skipped."""
-    return {
-        "key": skipped.key,
-        "status": "skipped",
-        "reason": skipped.reason,
-        "detail": skipped.detail,
-        "label": int(skipped.label),
-    }
 
 
 def samples_index_bytes(rows: Iterable[Mapping[str, Any]]) -> bytes:

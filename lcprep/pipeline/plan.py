@@ -377,19 +377,6 @@ def plan_drives(drives: Iterable[Drive], config: BuildConfig) -> tuple[dict[str,
     return plans, summarise(plans, config)
 
 
-def format_plan(plan: Plan) -> str:
-    """The ``--dry-run`` report: the table ``lcprep stats`` prints, for windows not yet cut."""
-    from lcprep.datasets.stats import format_table
-
-    scales = ",".join(f"x{s}" for s in plan.scales)
-    ttes = ",".join(str(t) for t in plan.ttes)
-    head = (
-        f"plan: {len(plan.drives)} drive(s), horizon {plan.horizon}, ROI {scales}, TTE {ttes} "
-        "(windows do not depend on the ROI scale)"
-    )
-    return head + "\n" + format_table(plan.records())
-
-
 # ------------------------------------------------------------------------------- sweep (predict)
 
 

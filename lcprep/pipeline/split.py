@@ -10,9 +10,8 @@ from __future__ import annotations
 
 import hashlib
 
+from lcprep.config import SPLIT_BY
 from lcprep.errors import ConfigError
-
-SPLIT_BY = ("track", "drive")
 
 
 def group_of(drive: str, track_id: int, split_by: str = "track") -> str:

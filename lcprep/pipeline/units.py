@@ -24,12 +24,12 @@ import numpy as np
 
 from lcprep.config import BuildConfig
 from lcprep.format.manifest import dataset_name
-from lcprep.format.meta import sample_meta
 from lcprep.format.sample import encode_sample, flow_block
 from lcprep.io.store import open_store
 from lcprep.pipeline.blobs import BlobWriter, Entry
 from lcprep.pipeline.extract import ExtractStats, Failed, extract, max_roi_side
 from lcprep.pipeline.flow import flow_function
+from lcprep.pipeline.meta import sample_meta
 from lcprep.pipeline.windows import Skipped, Window
 from lcprep.prevention.model import Drive
 

@@ -1,4 +1,4 @@
-"""The sample json member (schemas/sample.schema.json): what one stored clip says about itself.
+"""The sample json member (schemas/sample.schema.json) a build writes: what one stored clip says about itself.
 
 Beside the sample codec (lcprep.format.sample), which encodes this dict as the ``json`` member.
 """
