@@ -46,3 +46,13 @@ class DriveError(LcprepError):
 
 class OutputError(LcprepError):
     """An output cannot be written (disk full, quota, read-only): names the file."""
+
+
+def needs_extra(what: str, package: str, extra: str) -> ConfigError:
+    """The one-line error for a missing optional package: what needs it and the extra that brings it."""
+    from ._version import __version__
+
+    return ConfigError(
+        f"{what} needs {package}, which the [{extra}] extra installs: pip install -e '.[{extra}]' in a clone "
+        f"of the project, or pip install 'dist/lcprep-{__version__}-py3-none-any.whl[{extra}]' (README: Installing)"
+    )

@@ -4,3 +4,5 @@ Imports lcprep's sample decoding (``lcprep.format.sample``) and error classes, n
 """
 
 CLASSES = ("NLC", "LLC", "RLC")
+# The model kinds (lctrain.bundle builds them); here so the CLI names them without importing torch.
+MODELS = ("disjoint", "multiplier", "spatial", "temporal", "trajectory")

@@ -84,7 +84,7 @@ def test_a_failing_unit_is_named_with_its_error_and_the_others_complete(local_ra
 
 def test_ray_missing_is_a_clear_config_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
-    with pytest.raises(ConfigError, match=r"pip install 'lcprep\[ray\]'"):
+    with pytest.raises(ConfigError, match=r"needs ray, which the \[ray\] extra installs"):
         RayEngine()
 
 

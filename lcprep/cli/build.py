@@ -107,7 +107,7 @@ Examples:
 @click.option("--min-shards", type=click.IntRange(min=1), default=_D.min_shards, show_default=True, help="Shards per split at least (given enough samples).")
 @click.option("--workers", "-j", type=click.IntRange(min=0), default=0, show_default=True, help="Local worker processes (0 = all cores, 1 = in-process).")
 @click.option("--chunk-frames", default=None, type=click.IntRange(min=1), help="Frames per work unit (does not change the output).")
-@click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True, help="Where work units run: local processes, or Ray tasks (pip install 'lcprep[ray]').")
+@click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True, help="Where work units run: local processes, or Ray tasks (needs the [ray] extra).")
 @click.option("--ray-address", default=None, metavar="ADDRESS", help="Ray cluster to join (auto, ray://host:10001); default: a local Ray.")
 @click.option("--num-tasks", type=click.IntRange(min=1), default=None, help="Static split: this build is one of K tasks (then run lcprep merge OUT).")
 @click.option("--task-index", type=click.IntRange(min=0), default=None, help="Static split: which task this is, 0..K-1 (e.g. $SLURM_ARRAY_TASK_ID).")

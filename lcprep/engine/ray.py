@@ -7,7 +7,7 @@ A task whose worker process dies (killed, out of memory, node lost) is retried b
 still run to completion (their commit markers stay valid for a resume), then every failed unit is
 reported by name with its error.
 
-Ray is an optional extra (``pip install 'lcprep[ray]'``); nothing else in lcprep imports it.
+Ray is an optional extra ([ray]); nothing else in lcprep imports it.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
 from lcprep.engine.local import Failure, Outcome, UnitsFailed, guarded
-from lcprep.errors import ConfigError
+from lcprep.errors import ConfigError, needs_extra
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -29,7 +29,7 @@ def _import_ray():
     try:
         import ray
     except ImportError as exc:
-        raise ConfigError("--engine ray needs Ray: pip install 'lcprep[ray]'") from exc
+        raise needs_extra("--engine ray", "ray", "ray") from exc
     return ray
 
 

@@ -21,7 +21,7 @@ from typing import Any, BinaryIO
 
 from fsspec.core import url_to_fs
 
-from lcprep.errors import IntegrityError, LcprepError, MissingInputError
+from lcprep.errors import IntegrityError, LcprepError, MissingInputError, needs_extra
 from lcprep.io.atomic import atomic_path
 
 MAX_JSON_BYTES = 64 * 1024 * 1024  # a manifest of a million shards is ~150 MB; ours are far smaller
@@ -198,7 +198,15 @@ def filesystem(location: str | os.PathLike, storage_options: dict | None = None)
         return fs, path
     except (ImportError, ValueError) as exc:
         # fsspec raises ImportError for a scheme whose package (s3fs, gcsfs, aiohttp) is missing.
+        scheme = str(location).partition("://")[0].lower()
+        if isinstance(exc, ImportError) and scheme in _EXTRAS:
+            package, extra = _EXTRAS[scheme]
+            raise needs_extra(f"{location}: a {scheme}:// location", package, extra) from exc
         raise RemoteError(f"{location}: cannot open this kind of location: {exc}") from exc
+
+
+# scheme -> (the package fsspec needs for it, the extra of pyproject.toml that installs it)
+_EXTRAS = {"http": ("aiohttp", "http"), "https": ("aiohttp", "http"), "s3": ("s3fs", "s3")}
 
 
 def is_local_fs(fs) -> bool:

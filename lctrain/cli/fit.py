@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from lctrain.models.bundle import MODELS
+from lctrain import MODELS
 
 from .options import RoiScale
 
@@ -60,7 +60,7 @@ TRAINING_OPTIONS = [
     click.option("--no-amp", is_flag=True, help="Full precision on CUDA (AMP is never used on CPU)."),
     click.option("--quiet", is_flag=True, help="No progress bars."),
     click.option("--tensorboard", is_flag=True,
-                 help="Also log each epoch's scalars to OUT/tensorboard/ (needs: pip install 'lcprep[tensorboard]')."),
+                 help="Also log each epoch's scalars to OUT/tensorboard/ (needs the [tensorboard] extra)."),
     click.option("--cache", type=click.Path(file_okay=False), default=None,
                  help="For a dataset URL (s3://, https://): fetch shards here, kept between runs (default: a temp folder)."),
     click.option("--skip-bad-samples", is_flag=True,

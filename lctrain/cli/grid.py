@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from lctrain.models.bundle import MODELS
+from lctrain import MODELS
 
 from .fit import config_kwargs, training_options
 from .options import ChoiceList, IntList

@@ -86,7 +86,7 @@ def write(rep: dict, out: str | Path) -> None:
 
 
 def warn_no_plots() -> None:
-    log.warning("matplotlib is not installed: no confusion.png / curves.png (pip install 'lcprep[train]')")
+    log.warning("no confusion.png / curves.png: matplotlib is not installed (it comes with the [train] extra)")
 
 
 def format_table(rep: dict) -> str:

@@ -1,6 +1,6 @@
 """TensorBoard scalars of each epoch (``lctrain fit --tensorboard``), from the metrics.jsonl record.
 
-Optional: needs the ``tensorboard`` package (``pip install 'lcprep[tensorboard]'``). metrics.jsonl
+Optional: needs the ``tensorboard`` package (the [tensorboard] extra). metrics.jsonl
 stays the record of the run; the event files under RUN/tensorboard/ are a view of it for people
 who watch runs in TensorBoard (``tensorboard --logdir runs``).
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from lcprep.errors import ConfigError
+from lcprep.errors import needs_extra
 
 # metrics.jsonl keys drawn, per part (train, val)
 SCALARS = ("loss", "accuracy", "balanced_accuracy", "macro_f1")
@@ -21,7 +21,7 @@ def require() -> None:
     try:
         import tensorboard  # noqa: F401
     except ImportError:
-        raise ConfigError("--tensorboard needs the tensorboard package: pip install 'lcprep[tensorboard]'") from None
+        raise needs_extra("--tensorboard", "tensorboard", "tensorboard") from None
 
 
 def open_writer(run: str | Path) -> Any:

@@ -23,7 +23,7 @@ import sys
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
-from lcprep.errors import ConfigError, LcprepError
+from lcprep.errors import ConfigError, LcprepError, needs_extra
 from lctrain.fit.config import FitConfig, resume_conflicts
 
 from .plan import Cell, GridPlan
@@ -117,7 +117,7 @@ def run_ray(cfgs: Sequence[tuple[Cell, FitConfig]], address: str | None = None, 
     try:
         import ray
     except ImportError as exc:
-        raise ConfigError("--engine ray needs Ray: pip install 'lcprep[ray]'") from exc
+        raise needs_extra("--engine ray", "ray", "ray") from exc
     started = False
     if not ray.is_initialized():
         try:

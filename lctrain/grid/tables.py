@@ -180,7 +180,7 @@ def write_all(plan_: GridPlan, runs: Path, log: Callable[[str], None] = print) -
         try:
             png = heatmap_png(title, cells, res, row_name, row_key)
         except ImportError:
-            log("grid: heatmaps skipped (matplotlib is not installed: pip install 'lcprep[train]')")
+            log("grid: heatmaps skipped (matplotlib is not installed; it comes with the [train] extra)")
             continue
         written.append(atomic_write_bytes(runs / f"{stem}.png", png))
     return written

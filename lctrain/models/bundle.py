@@ -17,13 +17,13 @@ import torch.nn.functional as F
 from torch import nn
 
 from lcprep.errors import ConfigError
+from lctrain import MODELS
 
 from .multiplier import SpatioTemporalMultiplier
 from .resnet import load_pretrained
 from .trajectory import TrajectoryNet
 from .two_stream import late_fusion, spatial_stream, temporal_stream
 
-MODELS = ("disjoint", "multiplier", "spatial", "temporal", "trajectory")
 # Dropout before the classifier(s) when --dropout is not given: CNN-M as Simonyan & Zisserman's
 # spatial net, the multiplier as the official st-resnet (STMulNet.m: dropout 0.8).
 DEFAULT_DROPOUT = {"disjoint": 0.5, "spatial": 0.5, "temporal": 0.5, "multiplier": 0.8, "trajectory": 0.5}
