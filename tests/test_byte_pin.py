@@ -114,8 +114,8 @@ def _record_digest(p: Path) -> str:
 
 
 PINNED_LCTRAIN: dict[str, str] = {
-    "run/best.pt": "0978c9c1826fc633e810b80876ae1c4217b50e00c982a0d3249105fdf78ff21d",
-    "run/last.pt": "0978c9c1826fc633e810b80876ae1c4217b50e00c982a0d3249105fdf78ff21d",
+    "run/best.pt": "27f65488dc49be67d9e8bae0051d0571568d10dfef112ca6ae4fc071ed88155e",
+    "run/last.pt": "27f65488dc49be67d9e8bae0051d0571568d10dfef112ca6ae4fc071ed88155e",
     "run/metrics.jsonl": "96dec3be8b36dfc926b079cf9897909bb0d990e19af450cd3440d58bf67e84a9",
     "run/report.json": "fab0d7121fc656f17cba5e07a9569bb30f82cf8684024942c43e39ae5f6ae495",
     "pred/predict.json": "5c26edaf7fa6c050665af002458c09b7d853c2fb222d258f5857bad7e11a823c",

@@ -159,11 +159,25 @@ def test_the_weights_open_with_safetensors_alone(tmp_path):
         meta = f.metadata()
     assert spatial.keys() == state["parts"]["spatial"].keys()
     assert all(torch.equal(spatial[k], t) for k, t in state["parts"]["spatial"].items())
-    assert meta["format"] == "lctrain-checkpoint" and json.loads(meta["state"])["epoch"] == 1
+    doc = json.loads(meta["lctrain"])
+    assert doc["format"] == "lctrain-checkpoint" and doc["state"]["epoch"] == 1
     # the recorded digest is the sha256 of every byte after the header, as documented
     blob = p.read_bytes()
     n = struct.unpack("<Q", blob[:8])[0]
-    assert meta["tensor_data_sha256"] == hashlib.sha256(blob[8 + n:]).hexdigest()
+    assert doc["tensor_data_sha256"] == hashlib.sha256(blob[8 + n:]).hexdigest()
+
+
+def test_the_same_state_gives_the_same_bytes_in_every_process(tmp_path):
+    import subprocess
+    import sys
+
+    code = ("import torch; from lctrain import checkpoint; from lctrain.config import FitConfig; "
+            "torch.manual_seed(0); s = {'epoch': 1, 'config': FitConfig('d', 'o').to_dict(), 'parts': "
+            "{'p': {'w': torch.randn(3)}}, 'history': [{'a': 1.0}], 'rng': torch.get_rng_state()}; "
+            "import sys; checkpoint.save(sys.argv[1], s)")
+    for i in range(3):  # safetensors writes metadata keys in a per-process hash order
+        subprocess.run([sys.executable, "-c", code, str(tmp_path / f"{i}.pt")], check=True, timeout=120)
+    assert len({(tmp_path / f"{i}.pt").read_bytes() for i in range(3)}) == 1
 
 
 def test_flipped_tensor_bytes_are_refused(tmp_path):
@@ -206,9 +220,10 @@ def _st_file(tmp_path, header: dict, data: bytes, length: int | None = None) -> 
 
 def _st_meta(state: dict | str = "{}", **extra) -> dict:
     body = extra.pop("data", b"\0" * 16)
-    return {"__metadata__": {"format": checkpoint.FORMAT, "format_version": str(checkpoint.VERSION),
-                             "state": state if isinstance(state, str) else json.dumps(state),
-                             "tensor_data_sha256": extra.pop("digest", hashlib.sha256(body).hexdigest())}, **extra}
+    doc = json.dumps({"format": checkpoint.FORMAT, "format_version": checkpoint.VERSION,
+                      "tensor_data_sha256": hashlib.sha256(body).hexdigest(), "state": "@STATE@"})
+    return {"__metadata__": {"lctrain": doc.replace('"@STATE@"', state if isinstance(state, str) else json.dumps(state))},
+            **extra}
 
 
 @pytest.mark.parametrize("header, length, expect", [
@@ -217,7 +232,9 @@ def _st_meta(state: dict | str = "{}", **extra) -> dict:
     ({"a": {"dtype": "F32", "shape": [2], "data_offsets": [0, 8]}, "b": {"dtype": "F32", "shape": [2], "data_offsets": [0, 8]}},
      None, "safetensors|bytes after"),
     ({}, 10**15, "header of"),
-    ({"__metadata__": {"format": "something else"}}, None, "not an lctrain checkpoint"),
+    ({"__metadata__": {"format": "pt"}}, None, "not an lctrain checkpoint"),
+    ({"__metadata__": {"lctrain": '{"format": "other"}'}}, None, "not an lctrain checkpoint"),
+    ({"__metadata__": {"lctrain": "{" * 10}}, None, "not JSON"),
 ])
 def test_lying_safetensors_headers_are_one_line_errors(tmp_path, header, length, expect):
     p = _st_file(tmp_path, header, b"\0" * 16 if set(header) - {"__metadata__"} else b"", length)

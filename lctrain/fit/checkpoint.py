@@ -6,15 +6,17 @@ the RNG states, so ``--resume`` after epoch k computes the same weights as an un
 
 The file is a safetensors file (no pickle, read by Hugging Face, timm and most tooling). Every tensor
 of the state is a safetensors tensor named by its place in the state (``parts.spatial.conv1.weight``,
-``optimizers.spatial.state.0.exp_avg``, ``rng.torch``); the rest is JSON in the file's metadata::
+``optimizers.spatial.state.0.exp_avg``, ``rng.torch``); the rest is one JSON document, the value of
+the metadata key ``lctrain`` (one key: safetensors writes its metadata in hash order, so several
+keys would make the same state give different bytes)::
 
     format             "lctrain-checkpoint"
-    format_version     "3"
-    state              the state as JSON, each tensor replaced by {"$tensor": name} and each numpy
-                       array by {"$ndarray": [name, dtype]}; tuples, dicts with non-string keys
-                       (optimiser state is keyed by parameter index) and non-finite floats are
-                       tagged objects, so a loaded state equals the saved one value for value
+    format_version     3
     tensor_data_sha256 sha256 of every byte after the header (the tensor data)
+    state              the state, each tensor replaced by {"$tensor": name} and each numpy array by
+                       {"$ndarray": [name, dtype]}; tuples, dicts with non-string keys (optimiser
+                       state is keyed by parameter index) and non-finite floats are tagged
+                       objects, so a loaded state equals the saved one value for value
 
 so the weights of a run open with safetensors alone (docs/training.md, "Checkpoints")::
 
@@ -54,6 +56,7 @@ from .checkpoint_v2 import Bad
 
 FORMAT = "lctrain-checkpoint"
 VERSION = 3  # 1 was torch.save (pickle; refused), 2 lctrain's own container (still read)
+META_KEY = "lctrain"
 DIGEST_KEY = "tensor_data_sha256"
 MAX_HEADER_BYTES = 64 * 1024 * 1024  # a full-size run's header is ~200 KB
 MAX_DEPTH = 64  # the state nests 6 deep; a deeper tree is not ours
@@ -138,29 +141,17 @@ def encode(state: dict[str, Any]) -> bytes:
     """The checkpoint file's bytes."""
     enc = _Encoder()
     tree = {k: enc.value(v, k) for k, v in {"format": FORMAT, "format_version": VERSION, **state}.items()}
-    # Insertion order, not sorted keys: a state_dict comes back in the order it was saved.
-    meta = {"format": FORMAT, "format_version": str(VERSION),
-            "state": json.dumps(tree, separators=(",", ":"), allow_nan=False)}
+    def meta(digest: str) -> dict[str, str]:
+        # Insertion order, not sorted keys: a state_dict comes back in the order it was saved.
+        doc = {"format": FORMAT, "format_version": VERSION, DIGEST_KEY: digest, "state": tree}
+        return {META_KEY: json.dumps(doc, separators=(",", ":"), allow_nan=False)}
+
     # The data layout depends on the tensors only, so the digest of a first serialisation is the
     # digest of the final one, whose metadata only adds it.
-    draft = safetensors.torch.save(enc.tensors, meta)
+    draft = safetensors.torch.save(enc.tensors, meta(""))
     digest = hashlib.sha256(memoryview(draft)[_data_start(draft):]).hexdigest()
     del draft
-    return _metadata_in_order(safetensors.torch.save(enc.tensors, {**meta, DIGEST_KEY: digest}))
-
-
-def _metadata_in_order(blob: bytes) -> bytes:
-    """The same file with its metadata entries in sorted order. safetensors writes them from a
-    hash map whose order changes from process to process, so the same state would give other
-    bytes; the tensors' entries, their offsets and the data are left as written."""
-    start = _data_start(blob)
-    header = json.loads(bytes(blob[8:start]))
-    meta = header.pop("__metadata__", None)
-    if meta is not None:
-        header = {"__metadata__": dict(sorted(meta.items())), **header}
-    text = json.dumps(header, separators=(",", ":")).encode()
-    text += b" " * (-len(text) % 8)  # the data stays 8-byte aligned, as safetensors writes it
-    return struct.pack("<Q", len(text)) + text + bytes(memoryview(blob)[start:])
+    return safetensors.torch.save(enc.tensors, meta(digest))
 
 
 def save(path: str | Path, state: dict[str, Any]) -> None:
@@ -254,20 +245,23 @@ def _read(path: Path, f: Any, size: int) -> dict[str, Any]:
     digest = _tensor_data_sha256(f, 8 + n)
     try:
         with safe_open(str(path), "pt") as st:  # validates every offset and shape against the file
-            meta = st.metadata() or {}
-            if meta.get("format") != FORMAT:
-                raise Bad(f"a safetensors file, but not an lctrain checkpoint (format {str(meta.get('format'))[:40]!r})")
-            if meta.get("format_version") != str(VERSION):
-                raise _Unsupported(f"checkpoint format version {str(meta.get('format_version'))[:20]}")
-            if meta.get(DIGEST_KEY) != digest:
+            text = (st.metadata() or {}).get(META_KEY)
+            if text is None:
+                raise Bad(f"a safetensors file, but not an lctrain checkpoint (no {META_KEY!r} metadata)")
+            try:
+                doc = json.loads(text)
+            except (json.JSONDecodeError, RecursionError) as exc:
+                raise Bad(f"its {META_KEY!r} metadata is not JSON ({type(exc).__name__})") from None
+            if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+                raise Bad(f"a safetensors file, but not an lctrain checkpoint ({META_KEY!r} metadata of another format)")
+            if doc.get("format_version") != VERSION:
+                raise _Unsupported(f"checkpoint format version {str(doc.get('format_version'))[:20]}")
+            if doc.get(DIGEST_KEY) != digest:
                 raise IntegrityError(
                     f"{path}: damaged checkpoint: its tensor data does not match the sha256 recorded in it "
                     f"(flipped or lost bytes); use an intact copy"
                 )
-            try:
-                tree = json.loads(meta.get("state", ""))
-            except (json.JSONDecodeError, RecursionError) as exc:
-                raise Bad(f"its state is not JSON ({type(exc).__name__})") from None
+            tree = doc.get("state")
             if not isinstance(tree, dict):
                 raise Bad("its state is not a JSON object")
             names = list(st.keys())
