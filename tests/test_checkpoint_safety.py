@@ -171,7 +171,7 @@ def test_the_same_state_gives_the_same_bytes_in_every_process(tmp_path):
     import subprocess
     import sys
 
-    code = ("import torch; from lctrain import checkpoint; from lctrain.config import FitConfig; "
+    code = ("import torch; from lctrain.fit import checkpoint; from lctrain.fit.config import FitConfig; "
             "torch.manual_seed(0); s = {'epoch': 1, 'config': FitConfig('d', 'o').to_dict(), 'parts': "
             "{'p': {'w': torch.randn(3)}}, 'history': [{'a': 1.0}], 'rng': torch.get_rng_state()}; "
             "import sys; checkpoint.save(sys.argv[1], s)")

@@ -9,14 +9,15 @@ import pytest
 import torch
 from lctrain_fixtures import write_dataset
 
-from lctrain import MODELS, checkpoint
+from lctrain import MODELS
 from lctrain.cli import main
-from lctrain.config import FitConfig
-from lctrain.distributed import Dist
-from lctrain.evaluate import eval_stream, parts_from_checkpoint
-from lctrain.export import FusedModel, input_shapes, run_onnx
-from lctrain.manifest import load_verified
-from lctrain.train import fit
+from lctrain.data.manifest import load_verified
+from lctrain.fit import checkpoint
+from lctrain.fit.config import FitConfig
+from lctrain.fit.distributed import Dist
+from lctrain.fit.evaluate import eval_stream, parts_from_checkpoint
+from lctrain.fit.export import FusedModel, input_shapes, run_onnx
+from lctrain.fit.train import fit
 
 pytestmark = [pytest.mark.torch, pytest.mark.slow]
 onnx = pytest.importorskip("onnx", reason="the [onnx] extra is not installed")

@@ -22,7 +22,7 @@ def command(checkpoint, onnx_path, opset, no_check) -> None:
     Example:
       lctrain export runs/demo/best.pt --onnx runs/demo/model.onnx
     """
-    from lctrain.export import export_onnx
+    from lctrain.fit.export import export_onnx
 
     ex = export_onnx(checkpoint, onnx_path, opset=opset, check=not no_check)
     click.echo(f"export: {ex.path} ({ex.model}; classes {', '.join(ex.classes)})")

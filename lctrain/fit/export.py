@@ -23,9 +23,9 @@ from torch import nn
 
 from lcprep.errors import ConfigError, needs_extra
 from lcprep.io.atomic import atomic_path
+from lctrain.models.bundle import fused_probs, part_logits
 
 from . import checkpoint
-from .bundle import fused_probs, part_logits
 from .config import FitConfig
 
 OUTPUT = "probs"
