@@ -58,7 +58,7 @@ def test_decision_and_counts_are_recorded_and_odd_rows_named(scene, capsys):
         assert not exc.code
     err = capsys.readouterr()
     assert "warning: r1d1: event-unknown-type" in err.err and "warning: r1d1: zero-ids" in err.err
-    assert "undistort r1d1: auto: undistorted" in err.out
+    assert "undistort r1d1: frames undistorted" in err.out
     build_json = json.loads((out / "build.json").read_text())
     assert build_json["config"]["undistort"] == "auto"
     assert build_json["config"]["positives_with_other_events"] == "keep"

@@ -95,16 +95,23 @@ def test_every_table_number_is_its_cells_report(full_grid: Path):
     assert not (full_grid / "table2.md").exists()  # no TTE 10/20 dataset in this build root
 
 
-def test_a_rerun_trains_nothing_and_writes_the_same_tables(full_grid: Path, tmp_path: Path, monkeypatch):
+def test_a_rerun_trains_nothing_and_writes_the_same_tables(full_grid: Path, tmp_path: Path, monkeypatch, capsys):
     before = {n: (full_grid / n).read_bytes() for n in TABLES}
     calls = _count_epochs(monkeypatch)
     runs = tmp_path / "runs"
     shutil.copytree(full_grid, runs)
     for n in TABLES:
         (runs / n).unlink()
+    capsys.readouterr()
     assert run(["grid", str(_root_of(full_grid)), "--out", str(runs), *GRID_ARGS]) == 0
     assert calls == []
     assert {n: (runs / n).read_bytes() for n in before} == before
+    # the grid names only files it wrote: this root has TTE 0 only, so Table I and no Table II
+    out = capsys.readouterr()
+    (wrote,) = [line for line in out.err.splitlines() if line.startswith("grid: wrote ")]
+    named = [Path(p) for p in wrote.removeprefix("grid: wrote ").split(", ")]
+    assert sorted(p.name for p in named) == sorted(TABLES) and all(p.is_file() for p in named)
+    assert "table2" not in out.out + out.err
 
 
 def _root_of(full_grid: Path) -> Path:

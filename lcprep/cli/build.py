@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from lcprep.clikit import RoiOption
 from lcprep.config import BuildConfig, FlowConfig
 from lcprep.errors import ConfigError
 
@@ -12,17 +13,13 @@ EXIT_FAILED_INPUTS = 3  # --keep-going: datasets written, but some drives were d
 EXIT_EMPTY = 4  # a dataset holds no sample (written, but useless); --allow-empty accepts it
 
 
-def _int_list(text: str, option: str, prefix: str = "") -> tuple[int, ...]:
+def _int_list(text: str, option: str) -> tuple[int, ...]:
     values = []
     for part in text.split(","):
-        part = part.strip()
-        if prefix and part.lower().startswith(prefix):
-            part = part[len(prefix) :]
         try:
-            values.append(int(part))
+            values.append(int(part.strip()))
         except ValueError:
-            example = "x3 or x1,x2,x3,x4" if prefix else "20 or 0,10,20"
-            raise ConfigError(f"{option}: expected a comma-separated list like {example}, got {text!r}") from None
+            raise ConfigError(f"{option}: expected a comma-separated list like 20 or 0,10,20, got {text!r}") from None
     return tuple(values)
 
 
@@ -44,9 +41,8 @@ def config_from_options(o: dict) -> BuildConfig:
             continue
         key = _RENAMED.get(name, name)
         default = getattr(_D, key)
-        if isinstance(default, tuple):
-            prefix = "x" if name == "roi" else ""
-            value = _int_list(value, "--" + name.replace("_", "-"), prefix)
+        if isinstance(default, tuple) and not isinstance(value, tuple):
+            value = _int_list(value, "--" + name.replace("_", "-"))
         values[key] = value
     params = parse_flow_params(o["flow_param"], o["flow"])
     return BuildConfig(**values, flow=FlowConfig(algorithm=o["flow"], params=params, bound=o["flow_bound"]))
@@ -76,7 +72,8 @@ Examples:
 )
 @click.argument("src", nargs=-1, required=True, type=click.Path())
 @click.option("--out", "-o", required=True, type=click.Path(file_okay=False), help="Output folder (OUT).")
-@click.option("--roi", default=_csv(f"x{s}" for s in _D.scales), show_default=True, help="ROI scales, e.g. x3 or x1,x2,x3,x4.")
+@click.option("--roi", type=RoiOption(multiple=True), default=_csv(f"x{s}" for s in _D.scales), show_default=True,
+              help="ROI scales, e.g. x3 or x1,x2,x3,x4.")
 @click.option("--tte", default=_csv(_D.ttes), show_default=True, help="Times to event in frames, e.g. 20 or 0,10,20.")
 @click.option("--horizon", type=click.IntRange(min=2), default=_D.horizon, show_default=True, help="Frames per window (observation horizon).")
 @click.option("--size", type=click.IntRange(min=8), default=_D.size, show_default=True, help="Side S of the stored square crops.")

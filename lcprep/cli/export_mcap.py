@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from lcprep.clikit import RoiOption
 from lcprep.errors import ConfigError
 from lcprep.mcap.flowviz import DEFAULT_MAX_MAGNITUDE
 from lcprep.mcap.timeline import CLOCKS
@@ -21,14 +22,6 @@ docs/inspect.md for the panels and topics.
 """
 
 
-def parse_scale(text: str) -> int:
-    """'x3' or '3' -> 3."""
-    t = text.strip().lower().removeprefix("x")
-    if not t.isdigit() or not 1 <= int(t) <= 8:
-        raise ConfigError(f"--roi: expected a scale like x3 (1..8), got {text!r}")
-    return int(t)
-
-
 def _keys(values: tuple[str, ...]) -> list[str]:
     return [k for v in values for k in v.replace(",", " ").split() if k]
 
@@ -39,8 +32,8 @@ def _keys(values: tuple[str, ...]) -> list[str]:
               help="MCAP file to write (appears only when complete).")
 @click.option("--start", type=click.IntRange(min=0), help="Drive: first label frame (default: first of the video).")
 @click.option("--end", type=click.IntRange(min=0), help="Drive: last label frame, inclusive (default: last).")
-@click.option("--roi", "roi", default="x3", show_default=True,
-              help="Drive: ROI scale drawn around each vehicle.")
+@click.option("--roi", "roi", type=RoiOption(), default="x3", show_default=True,
+              help="Drive: ROI scale drawn around each vehicle (x1..x4).")
 @click.option("--clock", type=click.Choice(CLOCKS), default="auto", show_default=True,
               help="Drive: log times from the frame index at 10 Hz, or the camera log's t_0.")
 @click.option("--frame-offset", type=click.IntRange(-100_000, 100_000), default=0, show_default=True,
@@ -88,7 +81,7 @@ def command(source: Path, out: Path, start, end, roi, clock, frame_offset, undis
     from lcprep.prevention.undistort import format_decision
 
     drive = open_drive(source, frame_offset=frame_offset)
-    scale = parse_scale(roi)
+    scale = roi
     resolve_range(drive, start, end)  # a bad range is refused before any frame is decoded
     decision = decide_undistort(drive, undistort)
     res = export_drive(drive, out, start=start, end=end, roi_scale=scale, clock=clock,

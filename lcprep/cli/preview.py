@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from lcprep.clikit import RoiOption
 from lcprep.errors import ConfigError
 from lcprep.mcap.flowviz import DEFAULT_MAX_MAGNITUDE
 
@@ -23,7 +24,7 @@ Examples:
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="PNG file to write.")
 @click.option("--frame", type=click.IntRange(min=0), help="Drive: the label frame to draw.")
-@click.option("--roi", "roi", default="x3", show_default=True, help="Drive: ROI scale drawn.")
+@click.option("--roi", "roi", type=RoiOption(), default="x3", show_default=True, help="Drive: ROI scale drawn (x1..x4).")
 @click.option("--frame-offset", type=click.IntRange(-100_000, 100_000), default=0, show_default=True,
               help="Drive: video frame = label frame + offset.")
 @click.option("--undistort", type=click.Choice(["auto", "on", "off"]), default="auto",
@@ -61,7 +62,6 @@ def command(source: Path, key, out: Path, frame, roi, frame_offset, undistort, c
                           "for a drive use --frame F")
     if frame is None:
         raise ConfigError("give --frame F to preview a drive frame")
-    from lcprep.cli.export_mcap import parse_scale
     from lcprep.datasets.preview import drive_frame_image
     from lcprep.mcap.drive import resolve_range
     from lcprep.prevention import decide_undistort, open_drive, read_frame
@@ -70,7 +70,7 @@ def command(source: Path, key, out: Path, frame, roi, frame_offset, undistort, c
     resolve_range(drive, frame, frame)  # a clear error for a frame outside the video
     decision = decide_undistort(drive, undistort)
     img = drive_frame_image(drive, frame, read_frame(drive, frame, undistort=decision.apply),
-                            parse_scale(roi))
+                            roi)
     write_png(out, img)
     state = "undistorted" if decision.apply else "as decoded"
     click.echo(f"wrote {out}: {drive.name} frame {frame} ({img.shape[1]}x{img.shape[0]}, {state})")

@@ -297,10 +297,15 @@ def decide(
 
 
 def format_decision(d: dict) -> str:
-    """One line for ``lcprep info`` and the build summary, from ``UndistortDecision.to_dict()``."""
-    applied = "undistorted" if d["apply"] else "as decoded"
-    scores = ""
-    if d.get("score_decoded") is not None:
-        scores = (f" (edge score as decoded {d['score_decoded']:.3f}, undistorted "
-                  f"{d['score_undistorted']:.3f}, {d['points']} points on {len(d['frames'])} frames)")
-    return f"{d['mode']}: {applied}; {d['reason']}{scores}"
+    """One line for ``lcprep info`` and the build summary, from ``UndistortDecision.to_dict()``:
+    what was done to the frames and why, as information (the scores are in build.json)."""
+    applied = "undistorted" if d["apply"] else "used as decoded"
+    reason = d["reason"].removesuffix(": frames used as decoded")
+    if d["mode"] in ("on", "off"):
+        return f"frames {applied} (--undistort {d['mode']})"
+    if reason.startswith("cannot tell: "):
+        # An undecided auto is the normal case on footage with few vehicles near the image's edges.
+        detail, _, default = reason.removeprefix("cannot tell: ").rpartition("; ")
+        why = "as the toolkit does for raw video" if default.startswith("raw video") else "the default"
+        return f"frames {applied}, {why} ({d['mode']}: the contours alone do not settle it: {detail})"
+    return f"frames {applied} ({d['mode']}: {reason})"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .options import RoiScale
+from lcprep.clikit import RoiOption
 
 
 @click.command("eval", short_help="Evaluate a checkpoint on a split of a dataset.")
@@ -18,7 +18,7 @@ from .options import RoiScale
 @click.option("--batch-size", type=click.IntRange(min=1), default=None, help="Defaults to the training batch size.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.option("--cache", type=click.Path(file_okay=False), default=None, help="For a dataset URL: fetch shards here.")
-@click.option("--roi", type=RoiScale(), default=None, help="With a build root holding several datasets: its ROI scale (x3).")
+@click.option("--roi", type=RoiOption(), default=None, help="With a build root holding several datasets: its ROI scale (x3).")
 @click.option("--tte", type=click.IntRange(0, 10_000), default=None, help="With a build root holding several datasets: its TTE.")
 @click.option("--decoded-cache", type=click.Path(file_okay=False), default=None,
               help="Read decoded frames and flow codes from this cache (filled on first use).")

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import click
 
+from lcprep.clikit import RoiOption
 from lctrain import MODELS
-
-from .options import RoiScale
 
 
 def _layers(ctx, param, value: str) -> tuple[int, ...]:
@@ -95,7 +94,7 @@ def config_kwargs(opts: dict) -> dict:
 
 @click.command("fit", short_help="Train a model on a dataset.")
 @click.argument("dataset")
-@click.option("--roi", type=RoiScale(), default=None, help="With a build root holding several datasets: its ROI scale (x3).")
+@click.option("--roi", type=RoiOption(), default=None, help="With a build root holding several datasets: its ROI scale (x3).")
 @click.option("--tte", type=click.IntRange(0, 10_000), default=None, help="With a build root holding several datasets: its TTE.")
 @click.option("--model", type=click.Choice(MODELS), default="disjoint", show_default=True,
               help="disjoint two-stream CNN-M, ST multiplier ResNet-50, one stream alone, or the box-trajectory baseline.")

@@ -55,5 +55,5 @@ def command(build_root, out, models, horizons, seeds, engine, ray_address, **opt
     click.echo(f"grid: {len(p.cells)} run(s) on {len(refs)} dataset(s): Table I {len(p.table1)}, Table II {len(p.table2)}",
                err=True)
     base = FitConfig(dataset=build_root, out=out, **config_kwargs(opts))
-    run_grid(p, base, out, engine=engine, ray_address=ray_address)
-    click.echo(f"grid: done; tables in {out}/table1.md, {out}/table2.md, {out}/grid.csv")
+    status = run_grid(p, base, out, engine=engine, ray_address=ray_address)  # names the tables it wrote
+    click.echo(f"grid: done: {len(status)} run(s) under {out}")

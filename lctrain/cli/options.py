@@ -1,31 +1,11 @@
-"""Option types shared by lctrain commands: ROI scales and comma-separated lists, range-checked."""
+"""Option types shared by lctrain commands: comma-separated lists, range-checked (--roi is
+lcprep.clikit.RoiOption, the one ROI syntax of both command lines)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
 import click
-
-MAX_ROI = 16
-
-
-class RoiScale(click.ParamType):
-    """``x3`` (as lcprep build writes it) or ``3``: an ROI scale from 1 to MAX_ROI."""
-
-    name = "xK"
-
-    def convert(self, value, param, ctx) -> int:
-        if isinstance(value, int):
-            k = value
-        else:
-            text = str(value).strip().lower()
-            text = text[1:] if text.startswith("x") else text
-            if not text.isdigit():
-                self.fail(f"{value!r}: expected an ROI scale like x3", param, ctx)
-            k = int(text)
-        if not 1 <= k <= MAX_ROI:
-            self.fail(f"{value!r}: the ROI scale must be x1..x{MAX_ROI}", param, ctx)
-        return k
 
 
 class IntList(click.ParamType):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from lcprep.clikit import RoiOption
+
 
 @click.command("predict", short_help="Predict every vehicle at every frame of drives.")
 @click.argument("checkpoint", type=click.Path(dir_okay=False))
@@ -28,7 +30,7 @@ import click
 @click.option("--no-mcap", is_flag=True, help="Skip the per-drive MCAP files.")
 @click.option("--manifest", type=click.Path(dir_okay=False), default=None,
               help="manifest.json of the training dataset, for checkpoints that do not record it.")
-@click.option("--roi", type=click.Choice(["x1", "x2", "x3", "x4"]), default=None,
+@click.option("--roi", type=RoiOption(), default=None,
               help="Only checked: the ROI scale the training dataset used (refused if different).")
 @click.option("--size", type=click.IntRange(min=8), default=None, help="Only checked, like --roi.")
 @click.option("--horizon", type=click.IntRange(min=2), default=None, help="Only checked, like --roi.")
@@ -54,7 +56,7 @@ def command(checkpoint, drives, out, stride, device, batch_size, workers, thread
     """
     from lctrain.predict.sweep import predict
 
-    asked = {"--roi": None if roi is None else int(roi[1:]), "--size": size, "--horizon": horizon, "--flow": flow_algorithm,
+    asked = {"--roi": roi, "--size": size, "--horizon": horizon, "--flow": flow_algorithm,
              "--flow-bound": flow_bound, "--jpeg-quality": jpeg_quality, "--frame-offset": frame_offset}
     rep = predict(checkpoint, list(drives), out, stride=stride, device=device, batch_size=batch_size,
                   workers=workers, mcap=not no_mcap, manifest=manifest, asked=asked, evaluate=evaluate,
