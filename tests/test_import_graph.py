@@ -11,29 +11,21 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("lcprep", "lctrain")
 
-# What lctrain may import of lcprep: the dataset format, the shared errors/CLI helper/version, the
-# one atomic-write helper, and (for `lctrain predict`, DESIGN.md) the reader, planner and extractor.
-LCTRAIN_MAY_IMPORT = (
-    "lcprep.format",  # the package and everything in it: sample codec, safe tar reader, manifest, dataset
+# The faces of lcprep that lctrain may import from (docs/design.md names each, with what lctrain
+# takes from it): the kernel modules at lcprep's root, and the package faces (``__init__``), never a
+# module inside a package and never a private name.
+LCPREP_FACES = (
+    "lcprep",  # __version__
     "lcprep.errors",
-    "lcprep._version",
+    "lcprep.config",
     "lcprep.clikit",
-    "lcprep.logs",  # the shared --log-level option and logging set-up of both CLIs
-    "lcprep.io.atomic",  # the one atomic-write helper (checkpoints, reports, history)
-    "lcprep.io.store",  # which uses it (atomic_write is importable from there too)
-    "lcprep.config",  # BuildConfig: what a predict run plans with
+    "lcprep.logs",
+    "lcprep.format",  # the dataset format: sample codec, safe tar reader, manifest, dataset
+    "lcprep.io",  # the one atomic-write helper
     "lcprep.prevention",  # predict: the reader
-    "lcprep.pipeline.plan",  # predict: the planner
-    "lcprep.pipeline.windows",
-    "lcprep.pipeline.split",
-    "lcprep.pipeline.roi",  # predict: the extractor and its parts
-    "lcprep.pipeline.flow",
-    "lcprep.pipeline.extract",
-    # Beyond DESIGN.md's list, used by `lctrain predict` as landed: the engines it maps drives
-    # with, and the MCAP writer of its predictions file (lcprep.mcap). Named here so that any
-    # further reach into lcprep fails this test.
-    "lcprep.engine.local",
-    "lcprep.mcap",
+    "lcprep.pipeline",  # predict: the sweep (cut and extract a drive's windows for a recipe)
+    "lcprep.engine",  # predict: the engines it maps drives with
+    "lcprep.mcap",  # predict: a drive's MCAP export, which its predictions file extends
 )
 
 
@@ -186,18 +178,54 @@ def test_cycle_finder_finds_a_cycle():
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 
 
-def allowed_for_lctrain(target: str) -> bool:
-    # a package above an allowed module is imported on the way to it (lcprep.io for lcprep.io.store)
-    return any(target == a or target.startswith(a + ".") or a.startswith(target + ".") for a in LCTRAIN_MAY_IMPORT)
+def lcprep_imports_of_lctrain() -> list[tuple[str, str, str]]:
+    """(lctrain module, lcprep module, name) of every ``from lcprep... import name`` in lctrain
+    (``import lcprep.x`` gives name ``""``)."""
+    out = []
+    for name, path in modules().items():
+        if not name.startswith("lctrain"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.ImportFrom) and not node.level and (node.module or "").split(".")[0] == "lcprep":
+                out += [(name, node.module, alias.name) for alias in node.names]
+            elif isinstance(node, ast.Import):
+                out += [(name, alias.name, "") for alias in node.names if alias.name.split(".")[0] == "lcprep"]
+    return out
 
 
-def test_lctrain_uses_only_the_public_lcprep_surface():
+def face_exports(face: str) -> set[str] | None:
+    """The names a package face exports (its ``__all__``); None for a kernel module (any public name)."""
+    path = modules()[face]
+    if path.name != "__init__.py":
+        return None
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets):
+            return set(ast.literal_eval(node.value))
+    return set()
+
+
+def test_lctrain_imports_lcprep_only_through_its_faces():
+    found = lcprep_imports_of_lctrain()
+    assert found  # the walk sees them
+    bad = sorted(f"{src} imports {mod}{'.' + n if n else ''}" for src, mod, n in found
+                 if mod not in LCPREP_FACES or not n or (n.startswith("_") and not n.endswith("__"))
+                 or (face_exports(mod) is not None and n not in face_exports(mod)))
+    assert bad == []
+
+
+def test_lctrain_reaches_lcprep_only_through_the_faces_in_the_graph():
+    # the graph view of the same rule: function-level and importlib imports included
     bad = sorted(
         f"{name} imports {target}"
         for name, targets in graph().items()
         if name.startswith("lctrain")
         for target in targets
-        if target.startswith("lcprep") and not allowed_for_lctrain(target)
+        if target.startswith("lcprep") and target not in LCPREP_FACES
     )
     assert bad == []
-    assert not allowed_for_lctrain("lcprep.build.local") and not allowed_for_lctrain("lcprep.pipeline.pack")
+
+
+def test_design_md_names_every_face_lctrain_uses():
+    design = (ROOT / "docs" / "design.md").read_text()
+    used = {mod for _, mod, _ in lcprep_imports_of_lctrain()}
+    assert sorted(f for f in used if f"`{f}`" not in design) == []

@@ -7,20 +7,39 @@ verified before it is read; ``png``: the flow.png writer;
 """
 
 from lcprep.format.dataset import RemoteDataset, open_dataset
-from lcprep.format.sample import CodedSample, Sample, decode_coded, decode_sample
-from lcprep.format.tar import ALLOWED_MEMBERS, iter_tar_samples, safe_tarfile_to_samples
-from lcprep.io.urls import RemoteError, is_url
+from lcprep.format.manifest import find_datasets, parse_manifest
+from lcprep.format.sample import (
+    CodedSample,
+    Sample,
+    SampleError,
+    decode_coded,
+    decode_rgb,
+    decode_sample,
+    dequantise_flow,
+    encode_rgb,
+)
+from lcprep.format.tar import ALLOWED_MEMBERS, iter_tar_samples, member_cap, safe_tarfile_to_samples
+from lcprep.io.urls import RemoteError, exists, is_url, join
 
 __all__ = [
     "ALLOWED_MEMBERS",
+    "CodedSample",
     "RemoteDataset",
     "RemoteError",
-    "CodedSample",
     "Sample",
+    "SampleError",
     "decode_coded",
+    "decode_rgb",
     "decode_sample",
+    "dequantise_flow",
+    "encode_rgb",
+    "exists",
+    "find_datasets",
     "is_url",
     "iter_tar_samples",
+    "join",
+    "member_cap",
     "open_dataset",
+    "parse_manifest",
     "safe_tarfile_to_samples",
 ]

@@ -1,3 +1,9 @@
 """Where bytes come from and go to: ``urls`` (fsspec locations, fetch with sha256 check),
 ``store`` (a build's output folder, local or at a URL, with the one atomic-write helper),
-``inputs`` (drives read from a URL into a local cache), ``lock`` (one build per OUT)."""
+``inputs`` (drives read from a URL into a local cache), ``lock`` (one build per OUT).
+
+The face holds the one atomic-write helper (``atomic``), which every output goes through."""
+
+from lcprep.io.atomic import atomic_path, atomic_write, atomic_write_bytes
+
+__all__ = ["atomic_path", "atomic_write", "atomic_write_bytes"]

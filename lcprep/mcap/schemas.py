@@ -23,7 +23,7 @@ from google.protobuf.timestamp_pb2 import Timestamp
 
 from lcprep.mcap.overlay import Overlay
 
-_TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
+TIME_SCHEMA = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
 
 EVENT_SCHEMA: dict = {
     "title": "lcprep.LaneChangeEvent",
@@ -43,7 +43,7 @@ EVENT_SCHEMA: dict = {
         "blinker": {"type": "integer"},
         "id_l": {"type": "number", "description": "id in labels.txt, -1 when none"},
         "source_line": {"type": "integer"},
-        "time": _TIME,
+        "time": TIME_SCHEMA,
     },
 }
 
@@ -71,7 +71,7 @@ LABEL_SCHEMA: dict = {
         "padding_fraction": {"type": "number"},
         "interpolated": {"type": "boolean"},
         "event_type": {"type": "string"},
-        "source_time": dict(_TIME, description="the frame's time in its drive at 10 Hz "
+        "source_time": dict(TIME_SCHEMA, description="the frame's time in its drive at 10 Hz "
                             "(frame index x 100 ms), not this file's timeline"),
     },
 }

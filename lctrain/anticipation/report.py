@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from lcprep.errors import ConfigError
-from lcprep.format.manifest import atomic_write_bytes
+from lcprep.io import atomic_write_bytes
 
 from .score import (
     Evaluation,

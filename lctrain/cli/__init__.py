@@ -12,7 +12,7 @@ import importlib
 
 import click
 
-from lcprep._version import __version__
+from lcprep import __version__
 from lcprep.clikit import run_cli
 from lcprep.errors import needs_extra
 from lcprep.logs import options as log_options

@@ -12,8 +12,7 @@ import re
 from dataclasses import dataclass
 
 from lcprep.errors import ConfigError, MissingInputError
-from lcprep.format import is_url
-from lcprep.format.manifest import exists, find_datasets, join
+from lcprep.format import exists, find_datasets, is_url, join
 
 _NAME = re.compile(r"^roi-x([0-9]+)/tte-([0-9]+)$")
 

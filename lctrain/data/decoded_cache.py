@@ -42,8 +42,13 @@ from typing import Any
 import numpy as np
 
 from lcprep.errors import IntegrityError
-from lcprep.format.sample import CodedSample, SampleError, decode_coded
-from lcprep.format.tar import member_cap, safe_tarfile_to_samples
+from lcprep.format import (
+    CodedSample,
+    SampleError,
+    decode_coded,
+    member_cap,
+    safe_tarfile_to_samples,
+)
 
 from .manifest import ShardInfo
 

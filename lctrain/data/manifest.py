@@ -14,7 +14,7 @@ from typing import Any
 from webdataset.gopen import gopen
 
 from lcprep.errors import MissingInputError
-from lcprep.format.manifest import parse_manifest
+from lcprep.format import parse_manifest
 
 _REQUIRED = ("format", "format_version", "dataset", "horizon", "size", "classes", "splits", "shards")
 

@@ -20,11 +20,9 @@ import torch
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from lcprep.errors import ConfigError, IntegrityError, LcprepError
-from lcprep.format.sample import CodedSample, Sample, SampleError, decode_coded
-from lcprep.format.tar import member_cap as _member_cap
-from lcprep.format.tar import (
-    safe_tarfile_to_samples as tarfile_samples,  # no pickle, bounded members
-)
+from lcprep.format import CodedSample, Sample, SampleError, decode_coded
+from lcprep.format import member_cap as _member_cap
+from lcprep.format import safe_tarfile_to_samples as tarfile_samples  # no pickle, bounded members
 
 from .manifest import DatasetInfo, ShardInfo
 

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from lcprep.errors import ConfigError
-from lcprep.format.sample import CodedSample, Sample, dequantise_flow
+from lcprep.format import CodedSample, Sample, dequantise_flow
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)

@@ -49,7 +49,7 @@ import torch
 from safetensors import SafetensorError, safe_open
 
 from lcprep.errors import ConfigError, IntegrityError
-from lcprep.io.atomic import atomic_path, atomic_write
+from lcprep.io import atomic_path, atomic_write
 
 from . import checkpoint_v2
 from .checkpoint_v2 import Bad

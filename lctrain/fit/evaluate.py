@@ -173,7 +173,7 @@ PREDICTIONS_CSV = "predictions.csv"
 
 def write_predictions_csv(rows: list, classes: tuple[str, ...], path: Path) -> None:
     """Per-sample predictions, sorted by key: ``key,label,p_NLC,p_LLC,p_RLC`` (9 significant digits)."""
-    from lcprep.format.manifest import atomic_write_bytes
+    from lcprep.io import atomic_write_bytes
 
     head = ",".join(["key", "label", *(f"p_{c}" for c in classes)])
     lines = [head] + [",".join([k, str(int(lab)), *(f"{p:.9g}" for p in probs)])

@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lcprep.io.atomic import atomic_write
+from lcprep.io import atomic_write
 
 from .metrics import majority_baseline, summarise
 
@@ -53,7 +53,7 @@ def versions() -> dict[str, str]:
 
     import torch
 
-    from lcprep._version import __version__
+    from lcprep import __version__
 
     out = {"lctrain": __version__, "torch": torch.__version__, "numpy": np.__version__,
            "opencv": cv2.__version__, "python": platform.python_version()}

@@ -25,7 +25,7 @@ from torch.nn.parallel import DistributedDataParallel as DDP
 from tqdm import tqdm
 
 from lcprep.errors import ConfigError, IntegrityError
-from lcprep.io.atomic import atomic_write_bytes
+from lcprep.io import atomic_write_bytes
 from lctrain.data.manifest import DatasetInfo, load_verified
 from lctrain.data.stream import ShardStream, batches_per_epoch, make_loader
 from lctrain.data.transforms import ModelInputs

@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from lcprep.io.store import atomic_write
+from lcprep.io import atomic_write
 
 from . import paper
 from .plan import Cell, GridPlan

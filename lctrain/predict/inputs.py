@@ -20,8 +20,8 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from lcprep.format.sample import Sample, decode_rgb, dequantise_flow, encode_rgb
-from lcprep.pipeline.extract import Extracted
+from lcprep.format import Sample, decode_rgb, dequantise_flow, encode_rgb
+from lcprep.pipeline import Extracted
 from lctrain.data.transforms import InputSpec, ModelInputs, anchor_frames
 
 from .recipe import Recipe

@@ -19,9 +19,21 @@ from pathlib import Path
 
 import numpy as np
 
-from lcprep.mcap import schemas
-from lcprep.mcap.drive import export_drive
-from lcprep.mcap.overlay import LANE_CHANGE, VEHICLE, Label, Overlay, Polygon, box_edges, rect
+from lcprep.mcap import (
+    LANE_CHANGE,
+    TIME_SCHEMA,
+    VEHICLE,
+    Label,
+    Overlay,
+    Polygon,
+    box_edges,
+    export_drive,
+    image_annotations,
+    log,
+    rect,
+    resolve_range,
+    time_dict,
+)
 from lctrain.anticipation.score import (
     CLASSES,
     PROB_COLUMNS,
@@ -51,7 +63,7 @@ PREDICTIONS_SCHEMA: dict = {
     "properties": {
         "drive": {"type": "string"},
         "frame": {"type": "integer"},
-        "time": schemas._TIME,
+        "time": TIME_SCHEMA,
         "vehicles": {"type": "array", "items": _VEHICLE},
     },
 }
@@ -96,17 +108,15 @@ def write_prediction_mcap(drive, res, path: str | Path, roi_scale: int, lookahea
                                              "lookahead_s": str(lookahead_s), "episodes": str(len(ev.episodes))})
         rows = at.get(frame, [])
         if rows:
-            out.proto(PRED_ANNOTATIONS_TOPIC, schemas.image_annotations(_overlay(rows), ns), ns)
+            out.proto(PRED_ANNOTATIONS_TOPIC, image_annotations(_overlay(rows), ns), ns)
         out.json(PREDICTIONS_TOPIC, PREDICTIONS_SCHEMA, {
-            "drive": drive.name, "frame": frame, "time": schemas.time_dict(ns),
+            "drive": drive.name, "frame": frame, "time": time_dict(ns),
             "vehicles": [{"track_id": tid, "class_name": CLASSES[c],
                           **{name: round(float(v), 6) for name, v in zip(PROB_COLUMNS, p, strict=True)}}
                          for tid, p, c, _ in rows],
         }, ns)
         for text in marks.get(frame, ()):
-            out.proto(PREDICTED_EVENTS_TOPIC, schemas.log(ns, text, f"lctrain.predict.{drive.name}"), ns)
-
-    from lcprep.mcap.drive import resolve_range
+            out.proto(PREDICTED_EVENTS_TOPIC, log(ns, text, f"lctrain.predict.{drive.name}"), ns)
 
     first_frame = resolve_range(drive, None, None).start
     export_drive(drive, path, roi_scale=roi_scale, extra=extra)

@@ -78,8 +78,8 @@ def build_config(doc: dict[str, Any], where: str) -> BuildConfig:
 
 def _check_inputs(b: BuildConfig) -> None:
     """What predict relies on to make pixels (lctrain uses lcprep's pipeline, never its build)."""
-    from lcprep.format.sample import FLOW_CODECS, RGB_CODECS
-    from lcprep.pipeline.flow import parse_flow_params
+    from lcprep.config import FLOW_CODECS, RGB_CODECS
+    from lcprep.pipeline import parse_flow_params
 
     ints = {"size": b.size, "jpeg_quality": b.jpeg_quality, "frame_offset": b.frame_offset, "max_gap": b.max_gap,
             "horizon": b.horizon}

@@ -29,11 +29,9 @@ import numpy as np
 import torch
 
 from lcprep.errors import ConfigError
-from lcprep.format.manifest import atomic_write_bytes
-from lcprep.pipeline.extract import Extracted, ExtractStats, Failed, extract, max_roi_side
-from lcprep.pipeline.flow import flow_function
-from lcprep.pipeline.plan import sweep_drive
-from lcprep.prevention.model import DriveFiles
+from lcprep.io import atomic_write_bytes
+from lcprep.pipeline import Extracted, ExtractStats, Failed, extract_windows, sweep_drive
+from lcprep.prevention import DriveFiles
 from lctrain.anticipation.score import CLASSES, COLUMNS, PROB_COLUMNS
 from lctrain.fit import checkpoint as ckpt
 from lctrain.fit.config import FitConfig
@@ -131,27 +129,14 @@ def sweep_inputs(recipe: Recipe, spec, drive, stride: int = 1) -> tuple[Sweep, I
     """The sweep windows of a parsed drive and an iterator of (extracted window, model inputs),
     in the order windows finish (by last frame). Windows over unreadable frames are counted in
     ``Sweep.failed`` and left out."""
-    from lcprep.prevention import decide_undistort, drive_region_undistorter, iter_frames
-
     h = sweep_horizon(recipe, spec)
-    # The build's own per-drive rule (its config's --undistort mode): a raw drive is cut from
-    # undistorted frames, as its training samples were.
-    undistort = decide_undistort(drive, recipe.build.undistort).apply
     sw = Sweep(sweep_drive(drive, recipe.build, h, stride))
     sw.maker = InputMaker(recipe, spec)
+    # Cut exactly as the training dataset's build cut (its ROI size limit, anchor, box mark and
+    # undistortion): a window it skips as roi-too-large is skipped here.
+    out = extract_windows(drive, sw.windows, recipe.build, recipe.scale, sw.stats)
 
     def run() -> Iterator[tuple[Extracted, dict]]:
-        if not sw.windows:
-            return
-        start = min(w.first for w in sw.windows)
-        stop = max(w.last for w in sw.windows) + 1
-        b = recipe.build
-        # The build's ROI size limit too: a window it skips as roi-too-large is skipped here.
-        # Undistorted as a build does it: only the pixels the crops read (the same bytes there).
-        out = extract(iter_frames(drive, start, stop), sw.windows, (recipe.scale,), b.size,
-                      flow_function(b.flow), b.flow.bound, sw.stats, max_side=max_roi_side(drive.width, drive.height),
-                      roi_anchor=b.roi_anchor, mark=b.mark_target,  # the dataset's ROI anchor and box mark too
-                      undistort=drive_region_undistorter(drive) if undistort else None)
         for item in out:
             if isinstance(item, Failed):
                 sw.failed += 1
@@ -312,8 +297,8 @@ def predict(
     progress: bool = True,
 ) -> PredictReport:
     """Predict every drive under ``sources`` into ``out`` (see the module doc)."""
-    from lcprep._version import __version__
-    from lcprep.engine.local import InProcessEngine, ProcessEngine
+    from lcprep import __version__
+    from lcprep.engine import InProcessEngine, ProcessEngine
 
     from .recipe import refuse_differences
 

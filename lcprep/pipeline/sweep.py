@@ -1,0 +1,39 @@
+"""What an online predictor sees of a drive: every window it would read, cut and extracted exactly
+as a build of the same config cuts its samples (``lctrain predict`` is the user).
+
+The public entry for "cut and extract the windows of a drive for a recipe": the planner's sweep
+(:func:`lcprep.pipeline.plan.sweep_drive`: every track, every frame on the stride) and the
+extractor over the drive's frames, with the config's ROI size limit, ROI anchor, box mark and
+undistortion, so a window the build would skip is skipped here too.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+
+from lcprep.config import BuildConfig
+from lcprep.pipeline.extract import Extracted, ExtractStats, Failed, extract, max_roi_side
+from lcprep.pipeline.flow import flow_function
+from lcprep.pipeline.windows import Window
+from lcprep.prevention.model import Drive
+
+
+def extract_windows(
+    drive: Drive, windows: Sequence[Window], config: BuildConfig, scale: int, stats: ExtractStats | None = None
+) -> Iterator[Extracted | Failed]:
+    """The windows of a parsed drive at ROI scale ``scale``, extracted as a build of ``config`` does
+    (one sequential decode over the frames they span), in the order windows finish. ``stats`` is
+    filled while the iterator is consumed."""
+    from lcprep.prevention import decide_undistort, drive_region_undistorter, iter_frames
+
+    # The build's own per-drive rule (its config's --undistort mode): a raw drive is cut from
+    # undistorted frames, as a build's samples are; only the pixels the crops read.
+    undistort = decide_undistort(drive, config.undistort).apply
+    if not windows:
+        return iter(())
+    start = min(w.first for w in windows)
+    stop = max(w.last for w in windows) + 1
+    return extract(iter_frames(drive, start, stop), windows, (scale,), config.size, flow_function(config.flow),
+                   config.flow.bound, stats, max_side=max_roi_side(drive.width, drive.height),
+                   roi_anchor=config.roi_anchor, mark=config.mark_target,
+                   undistort=drive_region_undistorter(drive) if undistort else None)
