@@ -22,7 +22,7 @@ import torch
 from torch import nn
 
 from lcprep.errors import ConfigError, needs_extra
-from lcprep.io.atomic import atomic_path
+from lcprep.io import atomic_path
 from lctrain.models.bundle import fused_probs, part_logits
 
 from . import checkpoint
