@@ -226,7 +226,7 @@ def test_sigkill_of_a_ray_build_leaves_no_process_of_its_ray_running(mini_root, 
 # agents do), gives the child to a reaper, then waits to be killed or says stop and exits.
 _REAPED = """
 import subprocess, sys, time
-from lcprep import ray_reaper
+from lcprep.engine import reaper as ray_reaper
 child = subprocess.Popen([sys.executable, "-c",
     "import subprocess, sys, time; subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)']); time.sleep(60)"])
 reaper = ray_reaper.start(__import__("os").getpid(), [child.pid])
