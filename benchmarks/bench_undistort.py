@@ -17,6 +17,9 @@ against the regions' remaps for regions covering a growing share of the frame (8
 overlapping, then a whole-height band), so FULL_FRAME_SHARE comes from a measurement.
 ``--decode``: decode against decode + whole-frame undistort per frame (``iter_frames``).
 ``--auto``: the ``--undistort auto`` decision of a raw, an undistorted mp4 and a distorted mp4.
+``--opencv DIR``: whole-frame undistortion of 10 frames of a synthetic raw drive with this OpenCV
+and with the one installed in DIR (``pip install --target DIR opencv-python-headless==4.14.0.94``):
+CPU ms per frame of each, and how their frames differ (max |d|, share of equal values, PSNR).
 """
 
 from __future__ import annotations
@@ -210,6 +213,49 @@ def bench_auto(args) -> None:
             print(f"| {name} | {format_decision(decide_undistort(drive, 'auto').to_dict())} |")
 
 
+OTHER = r"""
+import sys, time, numpy as np, cv2
+cv2.setNumThreads(1)
+from lcprep.prevention import iter_frames, open_drive
+d = open_drive(sys.argv[1], video=sys.argv[1] + "/video_camera1.raw")
+frames = [f for _, f in iter_frames(d, 0, 10)]
+from lcprep.prevention.undistort import undistorter
+fix = undistorter(d.intrinsics, d.width, d.height)
+fix(frames[0])
+t = time.process_time()
+out = np.stack([fix(f) for f in frames])
+ms = (time.process_time() - t) / len(frames) * 1e3
+np.save(sys.argv[2], out)
+print(cv2.__version__, ms)
+"""
+
+
+def bench_opencv(args) -> None:
+    import numpy as np
+
+    with tempfile.TemporaryDirectory() as tmp:
+        src = raw_drive(Path(tmp) / "d", 12, 8.0, args.seed)
+        runs = []
+        for path in ("", args.opencv):
+            env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (path, str(ROOT)) if p))
+            out = Path(tmp) / f"u{len(runs)}.npy"
+            r = subprocess.run([sys.executable, "-c", OTHER, str(src), str(out)], check=True, capture_output=True,
+                               text=True, env=env, cwd=ROOT)
+            version, ms = r.stdout.split()
+            runs.append((version, float(ms), np.load(out).astype(np.int16)))
+        (va, ma, a), (vb, mb, b) = runs
+        d = np.abs(a - b)
+        mse = float((d.astype(np.float64) ** 2).mean())
+        psnr = float("inf") if mse == 0 else 10 * np.log10(255.0 ** 2 / mse)
+        print(f"whole-frame undistortion of 10 synthetic raw frames (1920x600), CPU ms/frame, 1 thread; load {load()}")
+        print("| OpenCV | ms/frame |")
+        print("|---|---:|")
+        print(f"| {va} | {ma:.2f} |")
+        print(f"| {vb} | {mb:.2f} |")
+        print(f"{va} against {vb}: max |d| {int(d.max())}, {float((d == 0).mean()):.1%} of values equal, "
+              f"PSNR {psnr:.1f} dB")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=200)
@@ -219,6 +265,7 @@ def main() -> None:
     ap.add_argument("--crossover", action="store_true")
     ap.add_argument("--decode", action="store_true")
     ap.add_argument("--auto", action="store_true")
+    ap.add_argument("--opencv", metavar="DIR", help="compare with the OpenCV installed in DIR")
     args = ap.parse_args()
     import cv2
 
@@ -230,7 +277,9 @@ def main() -> None:
         bench_decode(args)
     if args.auto:
         bench_auto(args)
-    if not (args.crossover or args.decode or args.auto):
+    if args.opencv:
+        bench_opencv(args)
+    if not (args.crossover or args.decode or args.auto or args.opencv):
         bench_build(args)
 
 

@@ -216,4 +216,4 @@ def test_in_process_equals_workers(trained, predicted, synth_root, tmp_path) -> 
     mine = both.drive == "r1d1"
     np.testing.assert_array_equal(one.track_id, both.track_id[mine])
     np.testing.assert_array_equal(one.frame, both.frame[mine])
-    np.testing.assert_allclose(one.probs, both.probs[mine], atol=1e-6)
+    np.testing.assert_array_equal(one.probs, both.probs[mine])  # the same units and batches for any --workers

@@ -298,3 +298,23 @@ def test_build_json_fields_are_checked(build):
     (build / "build.json").write_text(json.dumps(b))
     msgs = messages(verify(build))
     assert any(m.startswith("build.json") and "['versions']" in m and "['created']" in m for m in msgs), msgs
+
+
+@pytest.mark.parametrize(("opencv", "apply", "warned"), [("4.10.0", True, True), ("5.0.0", True, False),
+                                                         ("4.10.0", False, False)])
+def test_undistorted_drives_built_under_another_cubic_remap_are_named(build, monkeypatch, opencv, apply, warned):
+    # What a rebuild would change is said, not failed: the build is still valid as built.
+    import cv2
+
+    monkeypatch.setattr(cv2, "__version__", "5.1.0")
+    names = json.loads((build / "build.json").read_text())["datasets"]
+    inputs = [{"drive": "r1d1", "undistort": {"mode": "auto", "apply": apply}}, {"drive": "r1d2", "undistort": None}]
+    manifests = {n: (build / n / "manifest.json").read_bytes() for n in names}
+    mf.write_build_json(build, CONFIG, inputs, names, versions_={**VERSIONS, "opencv": opencv}, manifests=manifests)
+    r = verify(build)
+    assert r.ok, messages(r)
+    lens = [w for w in r.warnings if "undistorted with OpenCV" in w]
+    if warned:
+        assert len(lens) == 1 and "1 drive(s)" in lens[0] and "4.10.0" in lens[0] and "5.1.0" in lens[0], lens
+    else:
+        assert not lens

@@ -47,6 +47,7 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
             if not isinstance(listed, list):
                 report.findings.append(Finding("", mf.BUILD_JSON, "", f"datasets is {str(listed)[:60]!r}, expected a list"))
                 build["datasets"] = []
+            _note_lens_opencv(report, build)
             for d in build["datasets"]:
                 if not isinstance(d, str) or not mf.DATASET_RE.match(d):
                     # find_datasets never returns it: a name outside roi-x*/tte-* is not followed
@@ -70,6 +71,24 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
                 report.findings.append(Finding(name, mf.MANIFEST, "", "config_fingerprint differs from build.json"))
             _check_pin(report, build, name, loc)
     return report
+
+
+def _note_lens_opencv(report: Report, build: dict) -> None:
+    """A warning when drives were undistorted under another cubic remap than this OpenCV's: a
+    rebuild here would give other pixels for them (nothing else in the build depends on it)."""
+    import cv2
+
+    from lcprep.prevention.undistort import remap_family
+
+    inputs = build.get("inputs") if isinstance(build.get("inputs"), list) else []
+    lens = [i for i in inputs if isinstance(i, dict) and isinstance(i.get("undistort"), dict) and i["undistort"].get("apply")]
+    versions = build.get("versions") if isinstance(build.get("versions"), dict) else {}
+    built = str(versions.get("opencv", "unknown"))
+    if lens and remap_family(built) != remap_family(cv2.__version__):
+        report.warnings.append(
+            f"warning: {mf.BUILD_JSON}: {len(lens)} drive(s) were undistorted with OpenCV {built} (cubic remap "
+            f"{remap_family(built)}); this is OpenCV {cv2.__version__} ({remap_family(cv2.__version__)}), so a rebuild "
+            "here would give their crops other pixels (a few grey levels; docs/performance.md); other bytes are the same")
 
 
 def _check_pin(report: Report, build: dict, name: str, loc: str) -> None:

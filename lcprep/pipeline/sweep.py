@@ -19,16 +19,19 @@ from lcprep.prevention.model import Drive
 
 
 def extract_windows(
-    drive: Drive, windows: Sequence[Window], config: BuildConfig, scale: int, stats: ExtractStats | None = None
+    drive: Drive, windows: Sequence[Window], config: BuildConfig, scale: int, stats: ExtractStats | None = None,
+    *, undistort: bool | None = None,
 ) -> Iterator[Extracted | Failed]:
     """The windows of a parsed drive at ROI scale ``scale``, extracted as a build of ``config`` does
     (one sequential decode over the frames they span), in the order windows finish. ``stats`` is
-    filled while the iterator is consumed."""
+    filled while the iterator is consumed. ``undistort``: the drive's decision when the caller has
+    made it already (None: decided here)."""
     from lcprep.prevention import decide_undistort, drive_region_undistorter, iter_frames
 
     # The build's own per-drive rule (its config's --undistort mode): a raw drive is cut from
     # undistorted frames, as a build's samples are; only the pixels the crops read.
-    undistort = decide_undistort(drive, config.undistort).apply
+    if undistort is None:
+        undistort = decide_undistort(drive, config.undistort).apply
     if not windows:
         return iter(())
     start = min(w.first for w in windows)

@@ -140,6 +140,22 @@ def region_undistorter(intrinsics: Intrinsics, width: int, height: int) -> Regio
     return fix
 
 
+# OpenCV 5.0 changed cubic ``remap`` with float maps: the toolkit's OpenCV (3.4-4.x, byte-identical
+# to one another) and 5.x differ by up to 1-3 grey levels on some pixels (about 62-65 dB on a frame,
+# benchmarks/bench_undistort.py --opencv). Only undistorted frames depend on it; every other byte
+# of a build is the same under both (tests/test_byte_pin.py). Measured and chosen in issue 22.
+REMAP_CHANGED_MAJOR = 5
+
+
+def remap_family(opencv_version: str) -> str:
+    """Which cubic remap an OpenCV version computes: "3.4-4.x" (the toolkit's) or "5.x"."""
+    try:
+        major = int(str(opencv_version).split(".")[0])
+    except ValueError:
+        return "unknown"
+    return "5.x" if major >= REMAP_CHANGED_MAJOR else "3.4-4.x"
+
+
 def drive_region_undistorter(drive: Drive) -> RegionUndistorter:
     if drive.intrinsics is None:
         raise ConfigError(f"{drive.name}: undistortion needs camera1_intrinsic_calibration.dat")

@@ -18,9 +18,9 @@ from lcprep.clikit import RoiOption
 @click.option("--batch-size", type=click.IntRange(min=1), default=None,
               help="Windows per forward pass; defaults to the training batch size.")
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Processes the drives are spread over (each loads the checkpoint once).")
+              help="Extractor processes feeding the model (frame chunks of every drive; 1: all in this process).")
 @click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True,
-              help="Torch threads per process (0: torch's default in-process, cores / workers with --workers).")
+              help="Torch threads of the model (0: torch's default with --workers 1, else the cores the workers leave).")
 @click.option("--eval", "evaluate", is_flag=True,
               help="Run `lctrain anticipation` on the predictions right after (into OUT/anticipation).")
 @click.option("--lookahead", type=click.FloatRange(min=0, min_open=True), default=4.0, show_default=True,

@@ -20,7 +20,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from lcprep.format import Sample, decode_rgb, dequantise_flow, encode_rgb
+from lcprep.format import CodedSample, decode_rgb, encode_rgb
 from lcprep.pipeline import Extracted
 from lctrain.data.transforms import InputSpec, ModelInputs, anchor_frames
 
@@ -75,7 +75,9 @@ class InputMaker:
             if n != self.recipe.stored_horizon:
                 raise ValueError(f"a {n}-frame window cannot be round-tripped as the stored {self.recipe.stored_horizon}-frame strip")
             return self._jpeg(ex.rgb)
-        out = np.array(ex.rgb)
+        # Only the frames the eval transform reads are written (it reads no other): the rest of
+        # the window is left unset rather than copied, a window's frames being ~20x those read.
+        out = np.empty_like(ex.rgb)
         for i in frames_read(self.spec, n):
             last = i == n - 1  # a window ends where its stored window ends: no frame below
             lo = i - 1
@@ -98,8 +100,10 @@ class InputMaker:
         return out
 
     def __call__(self, ex: Extracted) -> dict:
-        flow = dequantise_flow(ex.flow_codes, float(self.recipe.build.flow.bound))
-        sample = Sample(ex.window.key, self.rgb(ex), flow, 0, {})
+        # The stored codes as a reader of the dataset hands them over: the transform dequantises
+        # only the fields it uses (elementwise, so the tensors equal those of the whole window
+        # dequantised first).
+        sample = CodedSample(ex.window.key, self.rgb(ex), ex.flow_codes, float(self.recipe.build.flow.bound), 0, {})
         return self.transform(sample, self.rng)
 
     def items(self, extracted: Iterator[Extracted]) -> Iterator[tuple[Extracted, dict]]:

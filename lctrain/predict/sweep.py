@@ -2,15 +2,20 @@
 
 For each drive: the reader parses it; the planner's sweep (``lcprep.pipeline.plan.sweep_drive``) lists, for
 every track of a kept category, the window of the model's horizon ending at each frame on the
-stride where the vehicle can be cut as a build cuts it; the one-pass extractor (with the build's ROI size limit) decodes the video
-once and computes each crop and flow field once per track, sharing them across the overlapping
-windows (so a stride-1 sweep costs per vehicle-frame, not per window x horizon); ``InputMaker``
-applies the dataset's codec round trip and the eval transform; batches go to the device. Inputs
-are made with the build config of the dataset the checkpoint was trained on (lctrain.predict.recipe).
+stride where the vehicle can be cut as a build cuts it; the windows are cut into units by the
+chunk of ``CHUNK_FRAMES`` frames their last frame falls in. Per unit, the one-pass extractor (with
+the build's ROI size limit and its lens correction of only the pixels the crops read) decodes the
+unit's frames once and computes each crop and flow field once per track, sharing them across the
+overlapping windows (so a stride-1 sweep costs per vehicle-frame, not per window x horizon);
+``InputMaker`` applies the dataset's codec round trip and the eval transform, and the unit's
+windows are stacked into batches. Inputs are made with the build config of the dataset the
+checkpoint was trained on (lctrain.predict.recipe).
 
-Drives are spread over ``workers`` processes (lcprep's engine); each loads the checkpoint once.
-Output: PRED/predictions.parquet (drive, track_id, frame, p_NLC, p_LLC, p_RLC; sorted), PRED/
-predict.json (provenance and counts), and PRED/<drive>.mcap (lctrain.predict.mcap).
+With ``workers`` > 1 the units run in that many DataLoader worker processes (one core each) that
+feed the model in this process, so a GPU does not wait on one core; units and batches are the same
+for any ``workers``, and so are the predictions. Output: PRED/predictions.parquet (drive,
+track_id, frame, p_NLC, p_LLC, p_RLC; sorted), PRED/predict.json (provenance and counts), and
+PRED/<drive>.mcap (lctrain.predict.mcap).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch.utils.data import IterableDataset
 
 from lcprep.errors import ConfigError
 from lcprep.io import atomic_write_bytes
@@ -71,13 +77,17 @@ def load_model(checkpoint: str | Path, device: str = "auto", manifest: str | Non
     return Model(cfg, parts, recipe, dev, str(checkpoint), int(state.get("epoch", 0)))
 
 
-@torch.no_grad()
 def batch_probs(model: Model, items: Sequence[dict]) -> np.ndarray:
     """Fused class probabilities (n, 3) of a list of transform outputs, as eval computes them."""
+    return forward(model, {k: torch.stack([it[k] for it in items]) for k in ("spatial", "temporal") if k in items[0]})
+
+
+@torch.no_grad()
+def forward(model: Model, batch: dict[str, Any]) -> np.ndarray:
+    """Fused class probabilities (n, 3) of a batch of stacked ``spatial`` / ``temporal`` inputs."""
     from lctrain.fit.evaluate import autocast
 
-    batch = {k: torch.stack([it[k] for it in items]).to(model.device) for k in ("spatial", "temporal")
-             if k in items[0]}
+    batch = {k: batch[k].to(model.device) for k in ("spatial", "temporal") if k in batch}
     logits: list[torch.Tensor] = []
     with autocast(model.device, model.cfg.amp):
         for name, m in model.parts.items():
@@ -102,17 +112,6 @@ class DriveResult:
     @property
     def rows(self) -> int:
         return len(self.frame)
-
-
-def _batched(items: Iterator[tuple[Extracted, dict]], size: int) -> Iterator[list[tuple[Extracted, dict]]]:
-    batch: list[tuple[Extracted, dict]] = []
-    for it in items:
-        batch.append(it)
-        if len(batch) == size:
-            yield batch
-            batch = []
-    if batch:
-        yield batch
 
 
 @dataclass
@@ -146,79 +145,164 @@ def sweep_inputs(recipe: Recipe, spec, drive, stride: int = 1) -> tuple[Sweep, I
     return sw, run()
 
 
-def predict_drive(model: Model, drive, stride: int = 1, batch_size: int = 32) -> DriveResult:
-    """Probabilities of every sweep window of one parsed drive."""
-    t0 = time.perf_counter()
-    sw, items = sweep_inputs(model.recipe, model.cfg.input_spec(train=False), drive, stride)
-    tracks, frames, probs, boxes = [], [], [], []
-    for batch in _batched(items, batch_size):
-        probs.append(batch_probs(model, [it for _, it in batch]))
-        for ex, _ in batch:
-            tracks.append(ex.window.track_id)
-            frames.append(ex.window.last)
-            boxes.append(ex.window.boxes[-1])
-    return DriveResult(
-        drive=drive.name,
-        track_id=np.asarray(tracks, dtype=np.int64),
-        frame=np.asarray(frames, dtype=np.int64),
-        probs=np.concatenate(probs).astype(np.float32) if probs else np.zeros((0, 3), np.float32),
-        boxes=np.asarray(boxes, dtype=np.float32).reshape(-1, 4),
-        windows=len(sw.windows),
-        failed=sw.failed,
-        stats={k: int(v) for k, v in vars(sw.stats).items()},
-        round_trips=sw.maker.round_trips if sw.maker else 0,
-        seconds=time.perf_counter() - t0,
-    )
-
-
-# ----------------------------------------------------------------------------- drives over workers
+# Label frames per work unit: a unit predicts the windows whose last frame falls in its chunk and
+# decodes from the first frame they need, so the horizon's frames before the chunk are decoded, cut
+# and flowed twice (19 of 400 frames at horizon 20: ~5 % more extractor work for any --workers).
+# Units and their batches do not depend on --workers, so neither do the predictions.
+CHUNK_FRAMES = 400
 
 
 @dataclass(frozen=True)
-class DriveJob:
-    """One drive's work for a worker process: picklable, names files only."""
+class DriveSweep:
+    """A drive's sweep cut into units: what a worker needs to make the inputs of any unit."""
 
-    files: DriveFiles
-    checkpoint: str
-    manifest: str | None
-    device: str
-    stride: int
-    batch_size: int
-    out: str
-    mcap: bool
-    threads: int  # torch threads in this worker (0: leave torch's default)
-    lookahead_s: float
-    threshold: float | None
+    index: int  # the drive's place in the run
+    drive: Any  # lcprep Drive (parsed)
+    undistort: bool  # the build's per-drive rule, decided once
+    units: tuple[tuple[int, tuple], ...]  # (chunk, windows of that chunk in sweep order)
+    windows: int
 
 
-_MODELS: dict[tuple, Model] = {}  # per process: a worker loads the checkpoint once
+def drive_sweep(recipe: Recipe, spec, drive, stride: int = 1, index: int = 0) -> DriveSweep:
+    """The drive's sweep windows, by the chunk of frames their last frame falls in."""
+    from lcprep.prevention import decide_undistort
+
+    # The build's own per-drive rule (its config's --undistort mode): a raw drive is cut from
+    # undistorted frames, as its training samples were.
+    undistort = decide_undistort(drive, recipe.build.undistort).apply
+    windows = sweep_drive(drive, recipe.build, sweep_horizon(recipe, spec), stride)
+    chunks: dict[int, list] = {}
+    for w in windows:
+        chunks.setdefault(w.last // CHUNK_FRAMES, []).append(w)
+    return DriveSweep(index, drive, undistort, tuple((c, tuple(chunks[c])) for c in sorted(chunks)), len(windows))
 
 
-def _model_for(job: DriveJob) -> Model:
-    key = (job.checkpoint, os.stat(job.checkpoint).st_mtime_ns, job.manifest, job.device)
-    m = _MODELS.get(key)
-    if m is None:
-        _MODELS.clear()
-        m = _MODELS[key] = load_model(job.checkpoint, job.device, job.manifest)
-    return m
+def unit_batches(recipe: Recipe, spec, ds: DriveSweep, unit: int, batch_size: int) -> Iterator[dict[str, Any]]:
+    """The model's input batches of one unit, then a last item with its counts (``"end"``).
+
+    Each batch: ``drive``, ``unit``, ``seq`` (its place in the unit), ``track_id``, ``frame`` and
+    ``boxes`` of its rows, and the stacked ``spatial`` / ``temporal`` tensors. Batches are cut
+    from the unit's windows in the order they finish, so a unit's batches are always the same."""
+    _, windows = ds.units[unit]
+    maker = InputMaker(recipe, spec)
+    stats = ExtractStats()
+    # Cut exactly as the training dataset's build cut (its ROI size limit, anchor, box mark and
+    # undistortion, decided once per drive): a window it skips as roi-too-large is skipped here.
+    out = extract_windows(ds.drive, windows, recipe.build, recipe.scale, stats, undistort=ds.undistort)
+    failed, seq, rows, inputs = 0, 0, [], []
+
+    def batch() -> dict[str, Any]:
+        item: dict[str, Any] = {
+            "drive": ds.index, "unit": unit, "seq": seq,
+            "track_id": torch.tensor([w.track_id for w in rows], dtype=torch.int64),
+            "frame": torch.tensor([w.last for w in rows], dtype=torch.int64),
+            "boxes": torch.from_numpy(np.asarray([w.boxes[-1] for w in rows], dtype=np.float32).reshape(-1, 4)),
+        }
+        for k in ("spatial", "temporal"):
+            if k in inputs[0]:
+                item[k] = torch.stack([it[k] for it in inputs])
+        return item
+
+    for ex in out:
+        if isinstance(ex, Failed):
+            failed += 1
+            continue
+        rows.append(ex.window)
+        inputs.append(maker(ex))
+        if len(rows) == batch_size:
+            yield batch()
+            seq, rows, inputs = seq + 1, [], []
+    if rows:
+        yield batch()
+    yield {"drive": ds.index, "unit": unit, "end": True, "failed": failed, "round_trips": maker.round_trips,
+           "stats": {k: int(v) for k, v in vars(stats).items()}}
 
 
-def run_drive(job: DriveJob) -> DriveResult:
-    """Open, predict and (optionally) export one drive; runs in a worker process or in-process."""
-    from lcprep.prevention import open_drive
+class UnitStream(IterableDataset):
+    """Every unit of some drives' sweeps, as ``unit_batches`` items. In DataLoader worker processes
+    each worker takes the next unit not yet taken (a counter shared through fork), so units spread
+    by their cost; the parent sorts what comes back by (drive, unit, seq)."""
 
-    if job.threads > 0:
-        torch.set_num_threads(job.threads)
-    model = _model_for(job)
-    drive = open_drive(job.files, frame_offset=model.recipe.build.frame_offset)
-    res = predict_drive(model, drive, job.stride, job.batch_size)
-    # Only the arrays travel back to the parent; the MCAP is written here, beside the drive's data.
-    if job.mcap:
-        from .mcap import write_prediction_mcap
+    def __init__(self, recipe: Recipe, spec, sweeps: Sequence[DriveSweep], batch_size: int):
+        import multiprocessing as mp
 
-        path = Path(job.out) / f"{drive.name}.mcap"
-        write_prediction_mcap(drive, res, path, model.recipe.scale, job.lookahead_s, job.threshold)
-        res.mcap = path.name
+        self.recipe, self.spec, self.batch_size = recipe, spec, batch_size
+        self.sweeps = list(sweeps)
+        self.todo = [(i, u) for i, ds in enumerate(self.sweeps) for u in range(len(ds.units))]
+        self.next = mp.get_context("fork").Value("l", 0)
+
+    def __iter__(self) -> Iterator[dict[str, Any]]:
+        while True:
+            with self.next.get_lock():
+                k = self.next.value
+                self.next.value = k + 1
+            if k >= len(self.todo):
+                return
+            i, u = self.todo[k]
+            yield from unit_batches(self.recipe, self.spec, self.sweeps[i], u, self.batch_size)
+
+
+def _init_extractor(_: int) -> None:
+    # One core per worker: parallelism comes from the processes.
+    import cv2
+
+    cv2.setNumThreads(1)
+    torch.set_num_threads(1)
+
+
+def run_sweeps(model: Model, sweeps: Sequence[DriveSweep], batch_size: int, workers: int = 1,
+               on_batch: Any = None) -> list[DriveResult]:
+    """Predict every unit of ``sweeps``: the extractor and input making in ``workers`` processes
+    (1: in this one) feeding the model here. One DriveResult per sweep, rows in unit order."""
+    from lctrain.data.stream import _Loader
+
+    spec = model.cfg.input_spec(train=False)
+    stream = UnitStream(model.recipe, spec, sweeps, batch_size)
+    if workers > 1:
+        items: Any = _Loader(stream, batch_size=None, num_workers=workers, worker_init_fn=_init_extractor,
+                             multiprocessing_context="fork", prefetch_factor=2, in_order=False)
+    else:
+        items = iter(stream)
+    got: dict[int, list[tuple[int, int, dict]]] = {i: [] for i in range(len(sweeps))}
+    ends: dict[int, list[dict]] = {i: [] for i in range(len(sweeps))}
+    t0 = time.perf_counter()
+    for it in items:
+        d = int(it["drive"])
+        if it.get("end"):
+            ends[d].append(it)
+            continue
+        probs = forward(model, it)
+        got[d].append((int(it["unit"]), int(it["seq"]), {"track_id": it["track_id"].numpy(),
+                                                          "frame": it["frame"].numpy(),
+                                                          "boxes": it["boxes"].numpy(), "probs": probs}))
+        if on_batch is not None:
+            on_batch(len(probs))
+    results = []
+    for i, ds in enumerate(sweeps):
+        parts = [p for _, _, p in sorted(got[i], key=lambda x: (x[0], x[1]))]
+
+        def cat(k: str, shape: tuple, dtype, parts=parts) -> np.ndarray:
+            return np.concatenate([p[k] for p in parts]).astype(dtype) if parts else np.zeros(shape, dtype)
+
+        stats: dict[str, int] = {}
+        for e in ends[i]:
+            for k, v in e["stats"].items():
+                v = int(v)
+                stats[k] = max(stats.get(k, 0), v) if k.startswith("peak_") else stats.get(k, 0) + v
+        results.append(DriveResult(
+            drive=ds.drive.name, track_id=cat("track_id", (0,), np.int64), frame=cat("frame", (0,), np.int64),
+            probs=cat("probs", (0, 3), np.float32), boxes=cat("boxes", (0, 4), np.float32), windows=ds.windows,
+            failed=sum(int(e["failed"]) for e in ends[i]), stats=stats,
+            round_trips=sum(int(e["round_trips"]) for e in ends[i]), seconds=time.perf_counter() - t0))
+    return results
+
+
+def predict_drive(model: Model, drive, stride: int = 1, batch_size: int = 32, workers: int = 1) -> DriveResult:
+    """Probabilities of every sweep window of one parsed drive."""
+    t0 = time.perf_counter()
+    ds = drive_sweep(model.recipe, model.cfg.input_spec(train=False), drive, stride)
+    res = run_sweeps(model, [ds], batch_size, workers)[0]
+    res.seconds = time.perf_counter() - t0
     return res
 
 
@@ -298,7 +382,6 @@ def predict(
 ) -> PredictReport:
     """Predict every drive under ``sources`` into ``out`` (see the module doc)."""
     from lcprep import __version__
-    from lcprep.engine import InProcessEngine, ProcessEngine
 
     from .recipe import refuse_differences
 
@@ -313,27 +396,39 @@ def predict(
     out.mkdir(parents=True, exist_ok=True)
     bs = batch_size or model.cfg.batch_size
     cores = max(1, len(os.sched_getaffinity(0))) if hasattr(os, "sched_getaffinity") else max(1, os.cpu_count() or 1)
-    workers = max(1, min(workers, len(files) or 1))
-    # Torch's intra-op threads: each worker gets its share of the cores unless told (0 = torch's
-    # default in-process). On a loaded machine one thread per process is much faster than two.
-    threads = threads if threads > 0 else (0 if workers == 1 else max(1, cores // workers))
-    jobs = [DriveJob(f, checkpoint, manifest, device, stride, bs, str(out), mcap, threads, lookahead_s, threshold)
-            for f in files]
-    if workers == 1:
-        if threads > 0:
-            torch.set_num_threads(threads)
-        _MODELS.clear()
-        _MODELS[(checkpoint, os.stat(checkpoint).st_mtime_ns, manifest, device)] = model
-        engine: Any = InProcessEngine()
-    else:
-        engine = ProcessEngine(workers)
+    # Torch's intra-op threads for the model in this process: the cores the extractor workers leave
+    # (0 = torch's default when the extractor runs here too). Workers run one thread each.
+    threads = threads if threads > 0 else (0 if workers == 1 else max(1, cores - workers))
+    if threads > 0:
+        torch.set_num_threads(threads)
+    from lcprep.prevention import open_drive
+
+    spec = model.cfg.input_spec(train=False)
     results: list[DriveResult] = []
-    for res in engine.map(run_drive, jobs):
-        results.append(res)
-        if progress:
-            rate = res.rows / res.seconds if res.seconds > 0 else 0.0
-            print(f"predict {res.drive}: {res.rows} vehicle-frames of {len(set(res.track_id.tolist()))} tracks "
-                  f"in {res.seconds:.1f} s ({rate:.1f}/s)", file=sys.stderr)
+
+    def finish(group: list[DriveSweep]) -> None:
+        for ds, res in zip(group, run_sweeps(model, group, bs, workers), strict=True):
+            if mcap:
+                from .mcap import write_prediction_mcap
+
+                path = out / f"{ds.drive.name}.mcap"
+                write_prediction_mcap(ds.drive, res, path, model.recipe.scale, lookahead_s, threshold)
+                res.mcap = path.name
+            results.append(res)
+            if progress:
+                rate = res.rows / res.seconds if res.seconds > 0 else 0.0
+                print(f"predict {res.drive}: {res.rows} vehicle-frames of {len(set(res.track_id.tolist()))} tracks "
+                      f"in {res.seconds:.1f} s ({rate:.1f}/s)", file=sys.stderr)
+
+    # Drives go to the workers in groups of enough units to keep them all busy; only a group's
+    # drives are held parsed at a time.
+    group: list[DriveSweep] = []
+    for i, f in enumerate(files):
+        drive = open_drive(f, frame_offset=model.recipe.build.frame_offset)
+        group.append(drive_sweep(model.recipe, spec, drive, stride, index=len(group)))
+        if sum(len(g.units) for g in group) >= 4 * workers or i == len(files) - 1:
+            finish(group)
+            group = []
     results.sort(key=lambda r: r.drive)
     table = predictions_table(results)
     write_parquet(table, out / "predictions.parquet")
