@@ -1,20 +1,25 @@
-"""Vehicle-frames per second of `lctrain predict` against the extractor alone (docs/performance.md).
+"""`lctrain predict`: CPU vehicle-frames/s per core of each stage, and the end-to-end rate with --workers N.
 
-    python benchmarks/bench_predict.py [--frames 60] [--models disjoint,multiplier] [--width 1.0]
-                                       [--device cpu] [--batch-size 16] [--threads 0] [--repeat 1]
-                                       [--skip-extractor] [--json FILE]
+    python benchmarks/bench_predict.py [--frames 800] [--model disjoint] [--width 0.25] [--workers 1,2]
+                                       [--batch-size 16] [--repeat 1] [--json FILE]
 
-One synthetic drive (``lcprep synth``, seed 0) is swept at stride 1 with the default build recipe
-(ROI x3, 112 px, Farneback, JPEG 90 round trip) and the default fit config (horizon 20; the
-multiplier's 5 anchor frames of 10 fields). Measured, each on the whole sweep, best of ``--repeat``:
+One synthetic drive (``lcprep synth``, seed 0, default traffic) is swept at stride 1 with the default
+build recipe (ROI x3, 112 px, Farneback, JPEG 90 round trip, 4:4:4) and the default fit config
+(horizon 20). A vehicle-frame is one (track, frame) row of the predictions table.
 
-- ``extractor``: reader + planner sweep + one-pass extractor (decode, crops, flow), no model;
-- ``inputs``: the same plus predict's input making (JPEG round trip, dequantise, eval transform);
-- ``predict <model>``: the whole of ``predict_drive`` (random weights: throughput does not depend
-  on them), for each model at ``--width`` (1.0 = the paper's CNN-M-2048 / ResNet-50).
+Per stage, from one in-process run of ``predict_drive`` (``--workers 1``, OpenCV and torch on one
+thread), CPU seconds of this process (``time.process_time``), each stage timed where it runs:
 
-A vehicle-frame is one (track, frame) row of the predictions table. Every track's first
-horizon - 1 frames are cut and flowed but give no row, so short drives understate the rate.
+- ``decode``: the drive's frames read alone (``iter_frames``), as a reference;
+- ``extractor``: decode, crops and flow fields of every unit (the run's CPU minus the two below);
+- ``inputs``: input making (``InputMaker``: JPEG round trip of the frames read, the eval transform
+  of the stored codes);
+- ``model``: the forward passes (random weights at ``--width``: throughput does not depend on them).
+
+End to end: wall seconds of ``predict_drive(..., workers=N)`` for each N of ``--workers`` (the units
+of ``lctrain.predict.sweep.CHUNK_FRAMES`` frames in N DataLoader worker processes, the model in
+this one), with the CPU of this process and of its workers; the load average is printed beside it,
+since wall time on a shared machine includes the wait for a core.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import sys
 import tempfile
 import time
@@ -33,116 +39,137 @@ sys.path[:0] = [str(ROOT)]
 
 
 def setup(frames: int, tmp: Path):
-    from lcprep.cli import main as lcprep
     from lcprep.prevention import find_drives, open_drive
+    from lcprep.synth import generate
 
-    try:
-        lcprep(["synth", str(tmp / "drives"), "--records", "1", "--drives", "1", "--frames", str(frames), "--seed", "0"])
-    except SystemExit as exc:
-        if exc.code:
-            raise
+    generate(tmp / "drives", records=1, drives=1, frames=frames, seed=0)
     return open_drive(find_drives(tmp / "drives")[0])
 
 
 def recipe():
     from lcprep.config import BuildConfig
-    from lctrain.predict.recipe import Recipe
+    from lctrain.predict import Recipe
 
     b = BuildConfig(scales=(3,))
     return Recipe(b, 3, b.horizon, "roi-x3/tte-20", "")
 
 
-def best(fn, repeat: int) -> tuple[float, float, int]:
-    """(wall s, CPU s of this process, rows) of the quickest run. CPU time is the steadier figure
-    on a shared machine: wall time adds the wait for a free core."""
-    runs, rows = [], 0
-    for _ in range(repeat):
-        t, c = time.perf_counter(), time.process_time()
-        rows = fn()
-        runs.append((time.perf_counter() - t, time.process_time() - c))
-    wall, cpu = min(runs)
-    return wall, cpu, rows
+def children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def load() -> str:
+    return " ".join(f"{v:.1f}" for v in os.getloadavg())
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--frames", type=int, default=60)
-    ap.add_argument("--models", default="disjoint,multiplier")
-    ap.add_argument("--width", type=float, default=1.0)
-    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--frames", type=int, default=800)
+    ap.add_argument("--model", default="disjoint")
+    ap.add_argument("--width", type=float, default=0.25)
+    ap.add_argument("--workers", default="1,2")
     ap.add_argument("--batch-size", type=int, default=16)
-    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    ap.add_argument("--device", default="cpu")
     ap.add_argument("--repeat", type=int, default=1)
-    ap.add_argument("--skip-extractor", action="store_true", help="time the models only")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     import cv2
     import torch
 
+    import lctrain.predict.inputs as inputs_mod
+    import lctrain.predict.sweep as sweep
+    from lcprep.prevention import iter_frames
     from lctrain.fit.config import FitConfig
     from lctrain.models.bundle import build_parts
-    from lctrain.predict.sweep import Model, predict_drive, sweep_inputs
+    from lctrain.predict import Model, predict_drive
 
-    if a.threads > 0:
-        torch.set_num_threads(a.threads)
+    cv2.setNumThreads(1)
+    torch.set_num_threads(1)
     dev = torch.device(a.device)
     rec = recipe()
-    out = {"machine": f"{platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__} "
-                      f"({torch.get_num_threads()} threads), OpenCV {cv2.__version__}",
-           "device": torch.cuda.get_device_name(0) if dev.type == "cuda" else "cpu",
-           "frames": a.frames, "width": a.width, "batch_size": a.batch_size}
+    out: dict = {"machine": f"{platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__}, "
+                            f"OpenCV {cv2.__version__}", "frames": a.frames, "model": a.model, "width": a.width,
+                 "batch_size": a.batch_size, "chunk_frames": sweep.CHUNK_FRAMES}
     with tempfile.TemporaryDirectory() as tmp:
         drive = setup(a.frames, Path(tmp))
-        spec = FitConfig("-", "-", model="disjoint").input_spec(train=False)
+        cfg = FitConfig("-", "-", model=a.model, width=a.width, batch_size=a.batch_size)
+        parts = build_parts(cfg.model_config(3, rec.build.size))
+        for m in parts.values():
+            m.to(dev).eval()
+        mdl = Model(cfg, parts, rec, dev, "", 0)
+        print(f"# {out['machine']}; {a.frames}-frame synthetic drive; {a.model} at width {a.width:g}, batch "
+              f"{a.batch_size}; load average at start {load()}", flush=True)
 
-        def extractor() -> int:
-            sw, _ = sweep_inputs(rec, spec, drive)
-            from lcprep.pipeline.extract import Failed, extract, max_roi_side
-            from lcprep.pipeline.flow import flow_function
-            from lcprep.prevention import iter_frames
+        # Stages, in process: wrap the two timed calls where predict makes them.
+        spent = {"inputs": 0.0, "model": 0.0}
+        real_call, real_forward = inputs_mod.InputMaker.__call__, sweep.forward
 
-            b = rec.build
-            start, stop = min(w.first for w in sw.windows), max(w.last for w in sw.windows) + 1
-            return sum(not isinstance(x, Failed) for x in extract(
-                iter_frames(drive, start, stop), sw.windows, (3,), b.size, flow_function(b.flow), b.flow.bound,
-                max_side=max_roi_side(drive.width, drive.height)))
+        def timed_call(self, ex):
+            t = time.process_time()
+            r = real_call(self, ex)
+            spent["inputs"] += time.process_time() - t
+            return r
 
-        def inputs() -> int:
-            _, items = sweep_inputs(rec, spec, drive)
-            return sum(1 for _ in items)
+        def timed_forward(model, batch):
+            t = time.process_time()
+            r = real_forward(model, batch)
+            spent["model"] += time.process_time() - t
+            return r
 
+        best = None
+        for _ in range(a.repeat):
+            spent.update(inputs=0.0, model=0.0)
+            inputs_mod.InputMaker.__call__, sweep.forward = timed_call, timed_forward
+            try:
+                t = time.process_time()
+                res = predict_drive(mdl, drive, 1, a.batch_size)
+                total = time.process_time() - t
+            finally:
+                inputs_mod.InputMaker.__call__, sweep.forward = real_call, real_forward
+            run = (total, dict(spent), res)
+            best = run if best is None or total < best[0] else best
+        total, spent_best, res = best
+        rows = res.rows
+        t = time.process_time()
+        n_frames = sum(1 for _, f in iter_frames(drive) if f is not None)
+        decode = time.process_time() - t
+        stages = {"decode (reference)": decode * res.stats["frames"] / max(n_frames, 1),
+                  "extractor": total - spent_best["inputs"] - spent_best["model"],
+                  "inputs": spent_best["inputs"], "model": spent_best["model"]}
+        out["rows"], out["tracks"], out["units"] = rows, len(set(res.track_id.tolist())), None
+        out["stats"] = res.stats
+        print(f"{rows} vehicle-frames of {out['tracks']} tracks; {res.stats['frames']} frames decoded, "
+              f"{res.stats['crops']} crops, {res.stats['flows']} flow fields (units of {sweep.CHUNK_FRAMES} frames)")
+        print("| stage | CPU s | CPU ms per vehicle-frame | vehicle-frames per CPU s (one core) | x extractor |")
+        print("|---|---:|---:|---:|---:|")
+        for name, sec in stages.items():
+            print(f"| {name} | {sec:.2f} | {sec / rows * 1e3:.2f} | {rows / sec:.1f} | "
+                  f"{sec / stages['extractor']:.2f} |")
+        feed = stages["extractor"] + stages["inputs"]
+        print(f"| extractor + inputs (what a worker does) | {feed:.2f} | {feed / rows * 1e3:.2f} | {rows / feed:.1f} | |")
+        out["stages_cpu_s"] = stages
         results = {}
-        sw, _ = sweep_inputs(rec, spec, drive)
-        out["tracks"] = len({w.track_id for w in sw.windows})
-        names = [] if a.skip_extractor else [("extractor", extractor), ("inputs", inputs)]
-        for name, fn in names:
-            s, c, rows = best(fn, a.repeat)
-            results[name] = {"seconds": s, "cpu_seconds": c, "rows": rows, "vehicle_frames_per_s": rows / s,
-                             "vehicle_frames_per_cpu_s": rows / c}
-            print(f"{name}: {rows} vehicle-frames in {s:.2f} s ({c:.2f} CPU s) = {rows / s:.1f}/s", flush=True)
-        for model in a.models.split(","):
-            cfg = FitConfig("-", "-", model=model, width=a.width, batch_size=a.batch_size)
-            parts = build_parts(cfg.model_config(3, rec.build.size))
-            for m in parts.values():
-                m.to(dev).eval()
-            mdl = Model(cfg, parts, rec, dev, "", 0)
-            stats = {}
-
-            def run(mdl=mdl, stats=stats) -> int:
-                r = predict_drive(mdl, drive, 1, a.batch_size)
-                stats.update(r.stats)
-                return r.rows
-
-            s, c, rows = best(run, a.repeat)
-            results[f"predict {model}"] = {"seconds": s, "cpu_seconds": c, "rows": rows,
-                                           "vehicle_frames_per_s": rows / s, "vehicle_frames_per_cpu_s": rows / c,
-                                           "crops": stats.get("crops"), "flows": stats.get("flows")}
-            print(f"predict {model} (width {a.width:g}): {rows} vehicle-frames in {s:.2f} s ({c:.2f} CPU s) "
-                  f"= {rows / s:.1f}/s; {stats.get('crops')} crops, {stats.get('flows')} flow fields", flush=True)
-        out["results"] = results
-    print(json.dumps(out, indent=1))
+        for n in (int(v) for v in a.workers.split(",")):
+            runs = []
+            for _ in range(a.repeat):
+                c0, k0, w0 = time.process_time(), children_cpu(), time.perf_counter()
+                r = predict_drive(mdl, drive, 1, a.batch_size, workers=n)
+                runs.append((time.perf_counter() - w0, time.process_time() - c0, children_cpu() - k0, r.rows))
+            wall, cpu, kids, got = min(runs)
+            assert got == rows
+            results[n] = {"wall_s": wall, "cpu_s": cpu, "workers_cpu_s": kids, "vehicle_frames_per_s": rows / wall,
+                          "load": load()}
+            print(f"end to end, --workers {n}: {rows / wall:.1f} vehicle-frames/s ({wall:.1f} s wall; CPU {cpu:.1f} s "
+                  f"here + {kids:.1f} s in workers); load average {load()}", flush=True)
+        if len(results) > 1:
+            base = results[min(results)]["vehicle_frames_per_s"]
+            for n, r in results.items():
+                print(f"--workers {n}: {r['vehicle_frames_per_s'] / base:.2f}x --workers {min(results)}")
+        out["end_to_end"] = results
+    print(json.dumps(out, indent=1, default=str))
     if a.json:
-        Path(a.json).write_text(json.dumps(out, indent=1) + "\n")
+        Path(a.json).write_text(json.dumps(out, indent=1, default=str) + "\n")
 
 
 if __name__ == "__main__":

@@ -55,7 +55,11 @@ def quantise_flow(flow: np.ndarray, bound: float) -> np.ndarray:
 
 
 def dequantise_flow(q: np.ndarray, bound: float) -> np.ndarray:
-    return (q.astype(np.float32) - FLOW_ZERO) * np.float32(bound / FLOW_STEPS)
+    """Codes -> float32 pixels: ``(q - FLOW_ZERO) * (bound / FLOW_STEPS)`` in float32, computed in one
+    buffer (the loader's transform calls it per sample; a uint8 -> float32 table is slower)."""
+    out = np.subtract(q, np.float32(FLOW_ZERO), dtype=np.float32)
+    np.multiply(out, np.float32(bound / FLOW_STEPS), out=out)
+    return out
 
 
 def _npy_bytes(a: np.ndarray) -> bytes:

@@ -299,19 +299,6 @@ class ModelInputs:
         return {"label": int(label), "trajectory": torch.from_numpy(feats)}
 
 
-_FLOW_LUTS: dict[float, np.ndarray] = {}
-
-
-def _flow_lut(bound: float) -> np.ndarray:
-    """dequantise_flow of every code 0..255 (a dataset has one bound: one table per process)."""
-    lut = _FLOW_LUTS.get(bound)
-    if lut is None:
-        if len(_FLOW_LUTS) > 64:
-            _FLOW_LUTS.clear()
-        lut = _FLOW_LUTS[bound] = np.ascontiguousarray(dequantise_flow(np.arange(256, dtype=np.uint8), bound)[None])
-    return lut
-
-
 def _rgb_input(rgb: np.ndarray, frame_idx: np.ndarray, crop: tuple[int, int, int] | None, flip: bool,
                size: int) -> np.ndarray:
     """Frames ``frame_idx`` of (N, S, S, 3) uint8 -> (T, 3, S, S) float32: cropped and resized back,
@@ -373,7 +360,7 @@ def _flow_planar(sample: Sample | CodedSample, idx: np.ndarray, crop: tuple[int,
     x0, y0, side = crop if crop is not None else (0, 0, size)
     hwc = _fields_side_by_side(src[_as_index(idx), y0 : y0 + side, x0 : x0 + side])  # (side, side, 2M)
     if coded:
-        hwc = cv2.LUT(hwc.reshape(side, side * 2 * m), _flow_lut(sample.flow_bound)).reshape(side, side, 2 * m)
+        hwc = dequantise_flow(hwc, sample.flow_bound)  # only the fields used, in one buffer
     if crop is not None:
         hwc = resize_channels(hwc, size)
     planar = cv2.transpose(hwc.reshape(size * size, 2 * m))  # (2M, S*S): channels first
