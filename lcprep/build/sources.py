@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -66,7 +66,9 @@ def load_drives(
                 continue
             found.append(Source(drive, str(src), decision))
     found.sort(key=lambda s: (s.drive.files.record, s.drive.files.drive, s.drive.name))
-    return found
+    # A drive the frames alone could not decide takes its record's pooled evidence (same camera).
+    pooled = prevention.pool_by_record([(s.drive.name, prevention.record_key(s.drive), s.undistort) for s in found])
+    return [replace(s, undistort=d) for s, d in zip(found, pooled, strict=True)]
 
 
 def check_drive(drive: Drive) -> None:
@@ -82,7 +84,11 @@ def check_drive(drive: Drive) -> None:
 
 def drive_warnings(sources: Sequence[Source]) -> list[str]:
     """One line per warning-level problem of each drive (``lcprep info`` has the details)."""
-    return [f"{s.drive.name}: {p.code}: {p.message}" for s in sources for p in s.drive.problems if p.level == "warning"]
+    from lcprep.prevention import calibration_warning
+
+    out = [f"{s.drive.name}: {p.code}: {p.message}" for s in sources for p in s.drive.problems if p.level == "warning"]
+    # A raw drive undistorted although its scores say "as decoded": the calibration is suspect.
+    return out + [w for s in sources if s.undistort is not None and (w := calibration_warning(s.drive, s.undistort))]
 
 
 def input_records(sources: Sequence[Source]) -> list[dict[str, Any]]:

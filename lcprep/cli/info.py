@@ -14,6 +14,8 @@ from lcprep.prevention import (
     decide_undistort,
     find_drives,
     open_drive,
+    pool_by_record,
+    record_key,
 )
 from lcprep.prevention.summary import format_summary, summarize
 
@@ -74,7 +76,7 @@ def command(
       lcprep info demo/drives --json > drives.json
     """
     files = find_drives(drive, require_video=not no_video)
-    summaries = []
+    opened, decisions = [], []
     for f in tqdm(files, desc="drives", unit="drive", file=sys.stderr, disable=True if len(files) < 2 else None):
         d = open_drive(
             f,
@@ -84,8 +86,11 @@ def command(
             probe_video=not no_video,
             count_frames=count_frames,
         )
-        decision = None if no_video else decide_undistort(d, undistort)
-        summaries.append(summarize(d, decision))
+        opened.append(d)
+        decisions.append(None if no_video else decide_undistort(d, undistort))
+    if not no_video:  # as the build does: an undecided drive takes its record's pooled evidence
+        decisions = pool_by_record([(d.name, record_key(d), dec) for d, dec in zip(opened, decisions, strict=True)])
+    summaries = [summarize(d, dec) for d, dec in zip(opened, decisions, strict=True)]
     if as_json:
         click.echo(json.dumps({"drives": summaries}, indent=2, sort_keys=False))
     else:

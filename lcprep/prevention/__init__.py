@@ -32,7 +32,14 @@ from lcprep.prevention.model import (
     Track,
 )
 from lcprep.prevention.tracks import build_tracks
-from lcprep.prevention.undistort import UNDISTORT_MODES, UndistortDecision, drive_region_undistorter
+from lcprep.prevention.undistort import (
+    UNDISTORT_MODES,
+    UndistortDecision,
+    calibration_warning,
+    drive_region_undistorter,
+    pool_by_record,
+    record_key,
+)
 from lcprep.prevention.undistort import decide as _decide_undistort
 from lcprep.prevention.video import VideoInfo, iter_frames, probe_video, read_frame
 
@@ -56,12 +63,16 @@ __all__ = [
     "VideoInfo",
     "build_tracks",
     "contour_boxes",
+    "calibration_warning",
     "decide_undistort",
+    "decide_undistort_drives",
     "drive_region_undistorter",
     "find_drives",
     "format_lane_changes",
     "iter_frames",
     "open_drive",
+    "pool_by_record",
+    "record_key",
     "probe_video",
     "read_camera_log",
     "read_detections",
@@ -78,3 +89,9 @@ def decide_undistort(drive: Drive, mode: str, **kw) -> UndistortDecision:
     """Whether the frames of ``drive`` are undistorted for ``mode`` (auto/on/off), reading the
     frames ``auto`` scores with :func:`read_frame`."""
     return _decide_undistort(drive, mode, read_frame, **kw)
+
+
+def decide_undistort_drives(drives: list[Drive], mode: str, **kw) -> list[UndistortDecision]:
+    """:func:`decide_undistort` of each drive, then the undecided ``auto`` mp4 drives decided by
+    the pooled evidence of their record where it can tell (``pool_by_record``)."""
+    return pool_by_record([(d.name, record_key(d), decide_undistort(d, mode, **kw)) for d in drives])

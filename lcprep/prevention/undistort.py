@@ -6,13 +6,22 @@ the web release's mp4 is already undistorted is documented nowhere, so ``auto`` 
 from the data: labelled contours lie on image edges, and they line up better with the edges of the
 frame that is in the labels' geometry. A sample of frames is scored as decoded and as undistorted,
 and the better wins; when the two cannot be told apart the choice is said to be undecided.
+
+Evidence is gathered before giving up (issue 22): when the first sample holds too few telling
+contour points or the scores are too close, more frames are scored (``SAMPLE_FRAMES`` more, then
+twice as many, ...; the whole drive if need be, up to ``MAX_SCORED_FRAMES``). A drive still
+undecided then takes the pooled evidence of its record (``pool_by_record``): the drives of one
+record with the same intrinsics share the camera and, presumably, the processing. A raw video is
+the sensor's image, distorted by definition: it is always undistorted, and a score that says
+otherwise only raises a warning that the calibration may be wrong.
 """
 
 from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
+from typing import Any
 
 import cv2
 import numpy as np
@@ -26,6 +35,10 @@ SAMPLE_FRAMES = 16  # frames scored per drive by ``auto``
 # principal point both geometries coincide and those points would only dilute the score.
 MIN_SHIFT = 3.0
 MIN_POINTS = 60  # such points in the sample below which ``auto`` cannot tell
+# While undecided, more frames are scored until this many telling points are in (or the drive, or
+# MAX_SCORED_FRAMES, runs out): with 4x MIN_POINTS the scores are as close as they will get.
+ENOUGH_POINTS = 4 * MIN_POINTS
+MAX_SCORED_FRAMES = 256  # bounds auto's cost on a long drive (about 0.1 s a frame at 1920x600)
 # Relative score difference below which the two are taken as indistinguishable. Measured on
 # synthetic drives (benchmarks/bench_undistort.py, tests): the right geometry wins by 16-50 %.
 MARGIN = 0.10
@@ -48,11 +61,22 @@ class UndistortDecision:
     score_undistorted: float | None = None
     frames: tuple[int, ...] = ()
     points: int = 0
+    # Decided by the pooled evidence of these drives of its record (pool_by_record); recorded
+    # only when so (a drive decided alone has the record it always had).
+    record_drives: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["frames"] = list(self.frames)
+        if self.record_drives:
+            d["record_drives"] = list(self.record_drives)
+        else:
+            del d["record_drives"]
         return d
+
+    @property
+    def by_record(self) -> bool:
+        return bool(self.record_drives)
 
 
 def has_distortion(intrinsics: Intrinsics | None) -> bool:
@@ -217,27 +241,25 @@ def _frame_points(drive: Drive) -> dict[int, list[np.ndarray]]:
     return out
 
 
-def sample_frames(drive: Drive, n: int = SAMPLE_FRAMES) -> list[int]:
-    """Up to ``n`` label frames spread over the drive, each the frame with the most telling
-    contour points in its stretch (deterministic)."""
+def sample_frames(drive: Drive, n: int = SAMPLE_FRAMES, exclude: frozenset[int] = frozenset()) -> list[int]:
+    """Up to ``n`` label frames spread over the drive (less ``exclude``), each the frame with the
+    most telling contour points in its stretch (deterministic); frames without any are never
+    picked."""
     count = {f: len(telling_points(drive.intrinsics, np.concatenate(cs)))
-             for f, cs in _frame_points(drive).items()}
-    frames = sorted(count)
+             for f, cs in _frame_points(drive).items() if f not in exclude}
+    frames = sorted(f for f, c in count.items() if c)
     if not frames:
         return []
     chunks = np.array_split(np.asarray(frames), min(n, len(frames)))
     return [int(max(c.tolist(), key=lambda f: (count[f], -f))) for c in chunks if c.size]
 
 
-def score_drive(
-    drive: Drive, frames: list[int], read: Callable[[Drive, int], np.ndarray]
-) -> tuple[float, float, int]:
-    """(score as decoded, score undistorted, points scored) over ``frames``: the mean relative
-    edge strength under the telling contour points."""
+def frame_sums(drive: Drive, frames: list[int], read: Callable[[Drive, int], np.ndarray]) -> dict[int, tuple[float, float, int]]:
+    """Per frame of ``frames`` with telling points: (sum of edge strength under them as decoded,
+    the same undistorted, their number). Unreadable frames are left out."""
     fix = drive_undistorter(drive)
     points_of = _frame_points(drive)
-    tot_d = tot_u = 0.0
-    n_points = 0
+    out: dict[int, tuple[float, float, int]] = {}
     for f in frames:
         if f not in points_of:
             continue
@@ -250,10 +272,55 @@ def score_drive(
             continue  # an unreadable frame says nothing either way
         sd, n = contour_score(edge_map(img), pts)
         su, _ = contour_score(edge_map(fix(img)), pts)
-        tot_d, tot_u, n_points = tot_d + sd, tot_u + su, n_points + n
-    if n_points == 0:
-        return 0.0, 0.0, 0
-    return tot_d / n_points, tot_u / n_points, n_points
+        out[f] = (sd, su, n)
+    return out
+
+
+def _means(sums: dict[int, tuple[float, float, int]]) -> tuple[float, float, int]:
+    tot_d = sum(v[0] for v in sums.values())
+    tot_u = sum(v[1] for v in sums.values())
+    n = sum(v[2] for v in sums.values())
+    return (tot_d / n, tot_u / n, n) if n else (0.0, 0.0, 0)
+
+
+def score_drive(
+    drive: Drive, frames: list[int], read: Callable[[Drive, int], np.ndarray]
+) -> tuple[float, float, int]:
+    """(score as decoded, score undistorted, points scored) over ``frames``: the mean relative
+    edge strength under the telling contour points."""
+    return _means(frame_sums(drive, frames, read))
+
+
+def verdict(sd: float, su: float, n: int) -> tuple[bool | None, float]:
+    """(undistort?, relative difference) of the scores: None when they cannot be told apart
+    (fewer than MIN_POINTS points, or within MARGIN)."""
+    rel = (su - sd) / max(su, sd, 1e-9)
+    if n < MIN_POINTS or abs(rel) < MARGIN:
+        return None, rel
+    return su > sd, rel
+
+
+def gather(drive: Drive, read: Callable[[Drive, int], np.ndarray], sample: int = SAMPLE_FRAMES
+           ) -> tuple[float, float, int, tuple[int, ...]]:
+    """(score as decoded, score undistorted, points, frames scored): ``sample`` frames first, then,
+    while the scores cannot tell and fewer than ENOUGH_POINTS points are in, ``sample`` more
+    frames, then twice as many, ... until the drive's frames with telling points (or
+    MAX_SCORED_FRAMES) run out."""
+    sums: dict[int, tuple[float, float, int]] = {}
+    tried: set[int] = set()
+    batch = sample
+    while True:
+        frames = sample_frames(drive, min(batch, MAX_SCORED_FRAMES - len(tried)), frozenset(tried))
+        if not frames:
+            break
+        tried.update(frames)
+        sums.update(frame_sums(drive, frames, read))
+        sd, su, n = _means(sums)
+        if n >= ENOUGH_POINTS or verdict(sd, su, n)[0] is not None or len(tried) >= MAX_SCORED_FRAMES:
+            break
+        batch = max(sample, len(tried))  # doubles the frames scored each round
+    sd, su, n = _means(sums)
+    return sd, su, n, tuple(sorted(tried))
 
 
 def decide(
@@ -266,10 +333,12 @@ def decide(
     """Whether frames of ``drive`` are undistorted, for ``mode`` in auto/on/off.
 
     ``on`` needs the intrinsics (ConfigError otherwise). ``auto`` without intrinsics or with zero
-    coefficients uses the frames as decoded (undistortion would be the identity). Otherwise it
-    scores a sample of frames; when the scores are within ``MARGIN`` of each other or too few
-    contour points fall on the sample, it says so and uses the frames as decoded, except a raw
-    video, which the toolkit always undistorts.
+    coefficients uses the frames as decoded (undistortion would be the identity). A raw video is
+    always undistorted (the sensor's image, as the toolkit does); its scores are still computed,
+    and when they say "as decoded" the reason says the calibration is suspect (``warning``). For
+    an mp4 it gathers evidence (``gather``); when the scores are within ``MARGIN`` of each other
+    or too few contour points fall on the frames scored, it says so and uses the frames as
+    decoded (``pool_by_record`` may then decide from the drive's record).
     """
     if mode not in UNDISTORT_MODES:
         raise ConfigError(f"undistort must be one of {', '.join(UNDISTORT_MODES)}, not {mode!r}")
@@ -287,29 +356,92 @@ def decide(
         )
     # read_frame is passed in (lcprep.prevention.decide_undistort passes video.read_frame): the
     # video module applies the maps made here, so this module must not import it back.
-    frames = sample_frames(drive, sample)
-    sd, su, n = score_drive(drive, frames, read_frame) if frames else (0.0, 0.0, 0)
     raw = drive.files.video_kind == "raw"
-    fallback = (True, "raw video: undistorted, as the toolkit does") if raw else (
-        False, "frames used as decoded")
+    if raw:
+        frames = sample_frames(drive, sample)  # the score only checks the calibration here
+        sd, su, n = score_drive(drive, frames, read_frame) if frames else (0.0, 0.0, 0)
+    else:
+        sd, su, n, scored = gather(drive, read_frame, sample)
+        frames = list(scored)
     scores = dict(score_decoded=round(sd, 6), score_undistorted=round(su, 6), frames=tuple(frames), points=n)
-    if n < MIN_POINTS:
-        return UndistortDecision(
-            mode, fallback[0], False,
-            f"cannot tell: {n} contour points the lens moves by >= {MIN_SHIFT:g} px on "
-            f"{len(frames)} sampled frames (< {MIN_POINTS}); "
-            + fallback[1], **scores)
-    rel = (su - sd) / max(su, sd, 1e-9)
-    if abs(rel) < MARGIN:
-        return UndistortDecision(
-            mode, fallback[0], False,
-            f"cannot tell: scores within {abs(rel):.1%} (< {MARGIN:.0%}); " + fallback[1], **scores)
-    if su > sd:
+    undistort, rel = verdict(sd, su, n)
+    if raw:
+        # The toolkit undistorts every raw frame: a raw file is the sensor's image.
+        if undistort is False:
+            return UndistortDecision(
+                mode, True, True, "raw video: undistorted, as the toolkit does; but the contours fit the frames "
+                f"as decoded better (+{-rel:.1%}): the calibration may be wrong", **scores)
+        told = (f"contours fit the undistorted frames better, +{rel:.1%}" if undistort
+                else "the scores cannot tell the two apart")
+        return UndistortDecision(mode, True, True, f"raw video: undistorted, as the toolkit does ({told})", **scores)
+    if undistort is None:
+        why = (f"{n} contour points the lens moves by >= {MIN_SHIFT:g} px on {len(frames)} scored frames "
+               f"(< {MIN_POINTS})") if n < MIN_POINTS else f"scores within {abs(rel):.1%} (< {MARGIN:.0%})"
+        return UndistortDecision(mode, False, False, f"cannot tell: {why}; frames used as decoded", **scores)
+    if undistort:
         return UndistortDecision(
             mode, True, True, f"contours fit the undistorted frames better (+{rel:.1%})", **scores)
     return UndistortDecision(
         mode, False, True, f"contours fit the frames as decoded better (+{-rel:.1%}): already undistorted",
         **scores)
+
+
+def calibration_warning(drive: Drive, d: UndistortDecision) -> str | None:
+    """One line when a raw drive's scores disagree with undistorting it (the calibration file and
+    the scores), else None."""
+    if drive.files.video_kind != "raw" or d.mode != "auto" or d.score_decoded is None or not d.apply:
+        return None
+    if verdict(d.score_decoded, d.score_undistorted or 0.0, d.points)[0] is not False:
+        return None
+    calib = drive.files.intrinsics or "the intrinsics file"
+    return (f"{drive.name}: raw video undistorted with {calib}, but its contours fit the frames as decoded "
+            f"better (edge score as decoded {d.score_decoded:.3f}, undistorted {d.score_undistorted:.3f}, "
+            f"{d.points} points): check the calibration")
+
+
+def record_key(drive: Drive) -> tuple[int, Intrinsics] | None:
+    """The pool an mp4 drive's ``auto`` evidence may join (its record and intrinsics: the same
+    camera); None for a raw drive (always undistorted) or one without intrinsics."""
+    if drive.files.video_kind == "raw" or drive.intrinsics is None:
+        return None
+    return (int(drive.files.record), drive.intrinsics)
+
+
+def pool_by_record(members: Sequence[tuple[str, Any, UndistortDecision]]) -> list[UndistortDecision]:
+    """``(drive name, record_key, decision)`` of each drive -> the decisions, with every undecided
+    ``auto`` drive decided, where the pooled evidence can tell, by its record: the drives of the same
+    key, their telling contour points summed (score x points). Drives of the record that decided
+    alone keep their decision; pooling is refused when they disagree (their processing differs).
+    A pooled decision names the drives pooled (``record_drives``)."""
+    groups: dict[Any, list[int]] = {}
+    for i, (_, key, d) in enumerate(members):
+        if key is not None and d.mode == "auto" and d.score_decoded is not None:
+            groups.setdefault(key, []).append(i)
+    out = [d for _, _, d in members]
+    for idx in groups.values():
+        ds = [members[i][2] for i in idx]
+        if len(idx) < 2 or all(d.decided for d in ds):
+            continue
+        alone = {d.apply for d in ds if d.decided}
+        n = sum(d.points for d in ds)
+        tot_d = sum((d.score_decoded or 0.0) * d.points for d in ds)
+        tot_u = sum((d.score_undistorted or 0.0) * d.points for d in ds)
+        names = tuple(sorted(members[i][0] for i in idx))
+        undistort, rel = verdict(tot_d / n, tot_u / n, n) if n else (None, 0.0)
+        for i in idx:
+            d = members[i][2]
+            if d.decided:
+                continue
+            if len(alone) > 1:
+                out[i] = replace(d, reason=d.reason + f"; its record's drives ({', '.join(names)}) that decided alone "
+                                 "disagree, so their evidence is not pooled")
+            elif undistort is not None and alone <= {undistort}:
+                how = "undistorted frames" if undistort else "frames as decoded"
+                out[i] = replace(d, apply=undistort, decided=True, record_drives=names,
+                                 reason=f"decided by its record: the {n} contour points of {', '.join(names)} fit the "
+                                        f"{how} better (+{abs(rel):.1%}; this drive alone: "
+                                        f"{d.reason.removesuffix('; frames used as decoded')})")
+    return out
 
 
 def format_decision(d: dict) -> str:

@@ -124,16 +124,18 @@ class Sweep:
     maker: InputMaker | None = None
 
 
-def sweep_inputs(recipe: Recipe, spec, drive, stride: int = 1) -> tuple[Sweep, Iterator[tuple[Extracted, dict]]]:
+def sweep_inputs(recipe: Recipe, spec, drive, stride: int = 1,
+                 undistort: bool | None = None) -> tuple[Sweep, Iterator[tuple[Extracted, dict]]]:
     """The sweep windows of a parsed drive and an iterator of (extracted window, model inputs),
     in the order windows finish (by last frame). Windows over unreadable frames are counted in
-    ``Sweep.failed`` and left out."""
+    ``Sweep.failed`` and left out. ``undistort``: the drive's decision when the caller has made it
+    (``undistort_decisions``, pooled by record); None: the build's rule for this drive alone."""
     h = sweep_horizon(recipe, spec)
     sw = Sweep(sweep_drive(drive, recipe.build, h, stride))
     sw.maker = InputMaker(recipe, spec)
     # Cut exactly as the training dataset's build cut (its ROI size limit, anchor, box mark and
     # undistortion): a window it skips as roi-too-large is skipped here.
-    out = extract_windows(drive, sw.windows, recipe.build, recipe.scale, sw.stats)
+    out = extract_windows(drive, sw.windows, recipe.build, recipe.scale, sw.stats, undistort=undistort)
 
     def run() -> Iterator[tuple[Extracted, dict]]:
         for item in out:
@@ -163,13 +165,16 @@ class DriveSweep:
     windows: int
 
 
-def drive_sweep(recipe: Recipe, spec, drive, stride: int = 1, index: int = 0) -> DriveSweep:
-    """The drive's sweep windows, by the chunk of frames their last frame falls in."""
+def drive_sweep(recipe: Recipe, spec, drive, stride: int = 1, index: int = 0,
+                undistort: bool | None = None) -> DriveSweep:
+    """The drive's sweep windows, by the chunk of frames their last frame falls in. ``undistort``:
+    the drive's decision when the caller has made it (``undistort_decisions``); None: decided here."""
     from lcprep.prevention import decide_undistort
 
     # The build's own per-drive rule (its config's --undistort mode): a raw drive is cut from
     # undistorted frames, as its training samples were.
-    undistort = decide_undistort(drive, recipe.build.undistort).apply
+    if undistort is None:
+        undistort = decide_undistort(drive, recipe.build.undistort).apply
     windows = sweep_drive(drive, recipe.build, sweep_horizon(recipe, spec), stride)
     chunks: dict[int, list] = {}
     for w in windows:
@@ -362,6 +367,21 @@ def find_drive_files(sources: Sequence[str | Path]) -> list[DriveFiles]:
     return [found[k] for k in sorted(found)]
 
 
+def undistort_decisions(files: Sequence[DriveFiles], recipe: Recipe) -> dict[str, bool]:
+    """Drive name -> frames undistorted, as the build decides: each drive alone, then the
+    undecided ``auto`` mp4 drives by the pooled evidence of their record
+    (lcprep.prevention.pool_by_record), over the drives given to predict. Each drive is parsed
+    here and let go (only its decision is kept)."""
+    from lcprep.prevention import decide_undistort, open_drive, pool_by_record, record_key
+
+    b = recipe.build
+    members = []
+    for f in files:
+        drive = open_drive(f, frame_offset=b.frame_offset)
+        members.append((drive.name, record_key(drive), decide_undistort(drive, b.undistort)))
+    return {name: d.apply for (name, _, _), d in zip(members, pool_by_record(members), strict=True)}
+
+
 def predict(
     checkpoint: str | Path,
     sources: Sequence[str | Path],
@@ -420,12 +440,15 @@ def predict(
                 print(f"predict {res.drive}: {res.rows} vehicle-frames of {len(set(res.track_id.tolist()))} tracks "
                       f"in {res.seconds:.1f} s ({rate:.1f}/s)", file=sys.stderr)
 
+    # auto decides per record as the build does: a drive the frames alone cannot decide takes its
+    # record's pooled evidence, so every drive is decided before any is predicted.
+    pooled = undistort_decisions(files, model.recipe) if model.recipe.build.undistort == "auto" else {}
     # Drives go to the workers in groups of enough units to keep them all busy; only a group's
     # drives are held parsed at a time.
     group: list[DriveSweep] = []
     for i, f in enumerate(files):
         drive = open_drive(f, frame_offset=model.recipe.build.frame_offset)
-        group.append(drive_sweep(model.recipe, spec, drive, stride, index=len(group)))
+        group.append(drive_sweep(model.recipe, spec, drive, stride, index=len(group), undistort=pooled.get(drive.name)))
         if sum(len(g.units) for g in group) >= 4 * workers or i == len(files) - 1:
             finish(group)
             group = []

@@ -1,0 +1,139 @@
+"""``--undistort auto`` on hard mp4 drives: how many it decides right, leaves undecided, or gets wrong.
+
+The hard cases (issue 22, item 4) are those an outside stress test found undecided: traffic near
+the image centre, where the lens moves contour points by under 3 px; one track in the drive;
+drives of 10-20 frames; scores a few percent apart. This script generates such records with
+``lcprep synth`` and then cuts each drive down to one track:
+
+* a record has 2-4 drives (one camera, one intrinsics file), 10-20 frames each (one record in
+  four: 60-120 frames, where sampling more frames matters), 4-9 vehicles on average;
+* each drive keeps the one track, of those spanning at least half the longest, whose median lens
+  shift is closest to a target drawn from 1-3 px (near the centre), and no lane changes;
+* three records in four have an mp4 written through the lens (right answer: undistort), one in
+  four an undistorted mp4 (right answer: as decoded).
+
+Each drive is decided alone (``decide_undistort``) and, where this lcprep has it, with its
+record's pooled evidence (``pool_by_record``, what ``lcprep build`` does). Counts per
+drive: right (decided, and right), undecided (then used as decoded), wrong (decided, and wrong: a
+confident mistake). Run it on an older checkout (PYTHONPATH) to compare: without pooling the
+second table is left out.
+
+    python benchmarks/bench_undistort_auto.py [--records 24] [--seed 0] [--keep DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import tempfile
+import time
+from collections import Counter
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from lcprep import prevention
+from lcprep.prevention.undistort import distort_points
+from lcprep.synth import SynthConfig, generate
+
+
+def _shifts(intrinsics, line_groups: list[str]) -> np.ndarray:
+    pts = []
+    for ln in line_groups:
+        p = ln.split()
+        n = int(p[8])
+        pts += [(float(p[9 + 2 * i]), float(p[10 + 2 * i])) for i in range(n)]
+    a = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+    return np.hypot(*(distort_points(intrinsics, a) - a).T)
+
+
+def keep_one_track(drive_dir: Path, intrinsics, target_px: float) -> int:
+    """Cut the drive's detections down to one track near the image centre (median lens shift
+    closest to ``target_px``) and drop its lane changes; returns the track kept."""
+    det = drive_dir / "processed_data" / "detection_camera1"
+    by: dict[int, list[str]] = {}
+    for ln in (det / "detections_tracked.txt").read_text().splitlines():
+        if ln.strip():
+            by.setdefault(int(ln.split()[1]), []).append(ln)
+    longest = max(len(v) for v in by.values())
+    candidates = sorted(t for t, v in by.items() if len(v) * 2 >= longest)
+    tid = min(candidates, key=lambda t: (abs(float(np.median(_shifts(intrinsics, by[t]))) - target_px), t))
+    (det / "detections_tracked.txt").write_text("\n".join(by[tid]) + "\n")
+    (det / "lane_changes.txt").write_text("")
+    return tid
+
+
+def hard_record(root: Path, seed: int, index: int) -> tuple[bool, list]:
+    """One record of hard drives under ``root``; returns (frames through the lens?, drive files)."""
+    rng = np.random.default_rng([seed, index])
+    through_lens = bool(rng.random() < 0.75)
+    drives = int(rng.integers(2, 5))
+    frames = int(rng.integers(60, 121)) if rng.random() < 0.25 else int(rng.integers(10, 21))
+    cfg = replace(SynthConfig(), vehicles=float(rng.uniform(4.0, 9.0)), mp4_distorted=through_lens)
+    out = root / f"case{index:03d}"
+    generate(out, records=1, drives=drives, frames=frames, seed=seed * 1000 + index, config=cfg)
+    files = prevention.find_drives(out)
+    for f in files:
+        keep_one_track(f.drive_dir, prevention.open_drive(f).intrinsics, float(rng.uniform(1.0, 3.0)))
+    return through_lens, files
+
+
+def outcome(decision, truth: bool) -> str:
+    if not decision.decided:
+        return "undecided"
+    return "right" if decision.apply == truth else "wrong"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--records", type=int, default=24)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--keep", type=Path, default=None, help="write the cases here (default: a temporary folder)")
+    args = ap.parse_args()
+    pooling = hasattr(prevention, "pool_by_record")
+    alone: Counter = Counter()
+    pooled: Counter = Counter()
+    rescued = Counter()  # what pooling made of the drives undecided alone
+    rows = []
+    cpu = 0.0
+    with tempfile.TemporaryDirectory() as tmp:
+        root = args.keep or Path(tmp)
+        for i in range(args.records):
+            truth, files = hard_record(root, args.seed, i)
+            drives = [prevention.open_drive(f) for f in files]
+            t0 = time.process_time()
+            own = [prevention.decide_undistort(d, "auto") for d in drives]
+            cpu += time.process_time() - t0
+            # what decide_undistort_drives (and lcprep build) does, without deciding each drive again
+            rec = (prevention.pool_by_record([(d.name, prevention.record_key(d), a) for d, a in zip(drives, own, strict=True)])
+                   if pooling else own)
+            for d, a, p in zip(drives, own, rec, strict=True):
+                alone[outcome(a, truth)] += 1
+                pooled[outcome(p, truth)] += 1
+                if not a.decided:
+                    rescued[outcome(p, truth)] += 1
+                rows.append((f"case{i:03d}", d.name, d.n_frames, "lens" if truth else "undistorted", a.points,
+                             outcome(a, truth), outcome(p, truth) if pooling else "-"))
+    print(f"{args.records} records, {len(rows)} drives, seed {args.seed}; lcprep {prevention.__name__} from "
+          f"{Path(prevention.__file__).parents[1]}; load {os.getloadavg()[0]:.2f}")
+    print("| case | drive | frames | mp4 | points | alone | with its record |")
+    print("|---|---|---:|---|---:|---|---|")
+    for r in rows:
+        print("| " + " | ".join(str(v) for v in r) + " |")
+    print()
+    print("| decision | right | undecided | wrong |")
+    print("|---|---:|---:|---:|")
+    print(f"| each drive alone | {alone['right']} | {alone['undecided']} | {alone['wrong']} |")
+    if pooling:
+        print(f"| with its record's evidence | {pooled['right']} | {pooled['undecided']} | {pooled['wrong']} |")
+        print(f"| of the {sum(rescued.values())} undecided alone | {rescued['right']} | {rescued['undecided']} | "
+              f"{rescued['wrong']} |")
+    self_cpu = resource.getrusage(resource.RUSAGE_SELF)
+    print(f"\nauto's CPU per drive alone: {cpu / max(1, len(rows)) * 1e3:.0f} ms (process time); "
+          f"whole script {self_cpu.ru_utime + self_cpu.ru_stime:.0f} s CPU")
+
+
+if __name__ == "__main__":
+    main()
