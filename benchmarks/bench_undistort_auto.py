@@ -1,16 +1,20 @@
 """``--undistort auto`` on hard mp4 drives: how many it decides right, leaves undecided, or gets wrong.
 
-The hard cases (issue 22, item 4) are those an outside stress test found undecided: traffic near
-the image centre, where the lens moves contour points by under 3 px; one track in the drive;
-drives of 10-20 frames; scores a few percent apart. This script generates such records with
-``lcprep synth`` and then cuts each drive down to one track:
+The hard cases (issue 22, item 4) are those an outside stress test found undecided, for one or
+more of four causes: traffic near the image centre, where the lens moves contour points by under
+3 px; one track in the drive; drives of 10-20 frames; scores a few percent apart. This script
+generates records with ``lcprep synth`` (its default density, 40-100 frames, 2-4 drives of one
+camera and intrinsics file) and gives each record a random non-empty set of those causes, each
+drawn with probability 1/2 (seeded):
 
-* a record has 2-4 drives (one camera, one intrinsics file), 10-20 frames each (one record in
-  four: 60-120 frames, where sampling more frames matters), 4-9 vehicles on average;
-* each drive keeps the one track, of those spanning at least half the longest, whose median lens
-  shift is closest to a target drawn from 1-3 px (near the centre), and no lane changes;
-* three records in four have an mp4 written through the lens (right answer: undistort), one in
-  four an undistorted mp4 (right answer: as decoded).
+* ``centre``: only tracks whose median lens shift is under 3 px are kept;
+* ``one-track``: one track is kept (of those spanning at least half the longest: the one nearest
+  the image centre under ``centre``, else one drawn at random);
+* ``short``: 10-20 frames;
+* ``weak-lens``: the lens's coefficients scaled by 0.3-0.5, so the scores end closer together;
+
+and no lane changes are kept (they do not matter here). Three records in four have an mp4 written
+through the lens (right answer: undistort), one in four an undistorted mp4 (right: as decoded).
 
 Each drive is decided alone (``decide_undistort``) and, where this lcprep has it, with its
 record's pooled evidence (``pool_by_record``, what ``lcprep build`` does). Counts per
@@ -49,35 +53,48 @@ def _shifts(intrinsics, line_groups: list[str]) -> np.ndarray:
     return np.hypot(*(distort_points(intrinsics, a) - a).T)
 
 
-def keep_one_track(drive_dir: Path, intrinsics, target_px: float) -> int:
-    """Cut the drive's detections down to one track near the image centre (median lens shift
-    closest to ``target_px``) and drop its lane changes; returns the track kept."""
+def keep_tracks(drive_dir: Path, intrinsics, causes: frozenset[str], rng: np.random.Generator) -> int:
+    """Cut the drive's detections as ``causes`` say (``centre``, ``one-track``) and drop its lane
+    changes; returns the number of tracks kept."""
     det = drive_dir / "processed_data" / "detection_camera1"
     by: dict[int, list[str]] = {}
     for ln in (det / "detections_tracked.txt").read_text().splitlines():
         if ln.strip():
             by.setdefault(int(ln.split()[1]), []).append(ln)
-    longest = max(len(v) for v in by.values())
-    candidates = sorted(t for t, v in by.items() if len(v) * 2 >= longest)
-    tid = min(candidates, key=lambda t: (abs(float(np.median(_shifts(intrinsics, by[t]))) - target_px), t))
-    (det / "detections_tracked.txt").write_text("\n".join(by[tid]) + "\n")
+    median = {t: float(np.median(_shifts(intrinsics, v))) for t, v in by.items()}
+    keep = sorted(by)
+    if "centre" in causes:
+        keep = [t for t in keep if median[t] < 3.0] or [min(keep, key=lambda t: (median[t], t))]
+    if "one-track" in causes:
+        longest = max(len(by[t]) for t in keep)
+        candidates = [t for t in keep if len(by[t]) * 2 >= longest]
+        keep = [min(candidates, key=lambda t: (median[t], t)) if "centre" in causes
+                else candidates[int(rng.integers(len(candidates)))]]
+    (det / "detections_tracked.txt").write_text("".join(ln + "\n" for t in keep for ln in by[t]))
     (det / "lane_changes.txt").write_text("")
-    return tid
+    return len(keep)
 
 
-def hard_record(root: Path, seed: int, index: int) -> tuple[bool, list]:
-    """One record of hard drives under ``root``; returns (frames through the lens?, drive files)."""
+CAUSES = ("centre", "one-track", "short", "weak-lens")
+
+
+def hard_record(root: Path, seed: int, index: int) -> tuple[bool, frozenset[str], list]:
+    """One record under ``root``: (frames through the lens?, its causes, its drive files)."""
     rng = np.random.default_rng([seed, index])
     through_lens = bool(rng.random() < 0.75)
+    causes = frozenset(c for c in CAUSES if rng.random() < 0.5) or frozenset([CAUSES[int(rng.integers(4))]])
     drives = int(rng.integers(2, 5))
-    frames = int(rng.integers(60, 121)) if rng.random() < 0.25 else int(rng.integers(10, 21))
-    cfg = replace(SynthConfig(), vehicles=float(rng.uniform(4.0, 9.0)), mp4_distorted=through_lens)
+    frames = int(rng.integers(10, 21)) if "short" in causes else int(rng.integers(40, 101))
+    lens = SynthConfig().distortion
+    if "weak-lens" in causes:
+        lens = tuple(c * float(rng.uniform(0.3, 0.5)) for c in lens)
+    cfg = replace(SynthConfig(), distortion=lens, mp4_distorted=through_lens)
     out = root / f"case{index:03d}"
     generate(out, records=1, drives=drives, frames=frames, seed=seed * 1000 + index, config=cfg)
     files = prevention.find_drives(out)
     for f in files:
-        keep_one_track(f.drive_dir, prevention.open_drive(f).intrinsics, float(rng.uniform(1.0, 3.0)))
-    return through_lens, files
+        keep_tracks(f.drive_dir, prevention.open_drive(f).intrinsics, causes, rng)
+    return through_lens, causes, files
 
 
 def outcome(decision, truth: bool) -> str:
@@ -101,7 +118,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = args.keep or Path(tmp)
         for i in range(args.records):
-            truth, files = hard_record(root, args.seed, i)
+            truth, causes, files = hard_record(root, args.seed, i)
             drives = [prevention.open_drive(f) for f in files]
             t0 = time.process_time()
             own = [prevention.decide_undistort(d, "auto") for d in drives]
@@ -114,12 +131,13 @@ def main() -> None:
                 pooled[outcome(p, truth)] += 1
                 if not a.decided:
                     rescued[outcome(p, truth)] += 1
-                rows.append((f"case{i:03d}", d.name, d.n_frames, "lens" if truth else "undistorted", a.points,
+                rows.append((f"case{i:03d}", ",".join(sorted(causes)), d.name, d.n_frames, len(d.tracks),
+                             "lens" if truth else "undistorted", a.points,
                              outcome(a, truth), outcome(p, truth) if pooling else "-"))
     print(f"{args.records} records, {len(rows)} drives, seed {args.seed}; lcprep {prevention.__name__} from "
           f"{Path(prevention.__file__).parents[1]}; load {os.getloadavg()[0]:.2f}")
-    print("| case | drive | frames | mp4 | points | alone | with its record |")
-    print("|---|---|---:|---|---:|---|---|")
+    print("| case | causes | drive | frames | tracks | mp4 | points | alone | with its record |")
+    print("|---|---|---|---:|---:|---|---:|---|---|")
     for r in rows:
         print("| " + " | ".join(str(v) for v in r) + " |")
     print()
