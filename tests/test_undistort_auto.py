@@ -202,8 +202,8 @@ def test_predict_decides_by_record_as_the_build_does(record_with_a_blind_drive) 
     pytest.importorskip("torch")
     from lcprep.config import BuildConfig
     from lcprep.engine import InProcessEngine
-    from lctrain.predict import undistort_decisions
-    from lctrain.recipe import Recipe
+    from lctrain.predict.recipe import Recipe
+    from lctrain.predict.sweep import undistort_decisions
 
     recipe = Recipe(BuildConfig(), 3, 40, "roi-x3/tte-20", "0" * 64)
     got = undistort_decisions(find_drives(record_with_a_blind_drive), recipe, InProcessEngine())
