@@ -139,7 +139,7 @@ def test_an_undecided_drive_takes_its_records_pooled_evidence() -> None:
         assert d.apply and d.decided and d.by_record and d.record_drives == ("r1d1", "r1d2", "r1d3")
         assert d.reason.startswith("decided by its record") and "320 contour points" in d.reason
         assert d.to_dict()["record_drives"] == ["r1d1", "r1d2", "r1d3"]
-        assert "decided by its record" in und.format_decision(d.to_dict())
+        assert "frames undistorted (auto: decided by its record" in und.format_decision(d.to_dict())
     assert got[1].points == 20 and got[1].score_undistorted == d2.score_undistorted  # its own evidence kept
     assert "record_drives" not in d1.to_dict()  # recorded only when used
 
@@ -188,7 +188,8 @@ def test_the_build_decides_a_blind_drive_by_its_record_and_says_so(record_with_a
     summary, _ = _cli(["build", str(record_with_a_blind_drive), "--out", str(out), "--roi", "x3", "--tte", "0",
                        "--horizon", "8", "--workers", "1", "-q", "--allow-empty"], capsys)
     lines = [ln for ln in summary.splitlines() if ln.startswith("undistort r1d2")]
-    assert len(lines) == 1 and "undistorted; decided by its record" in lines[0] and "r1d1, r1d2" in lines[0]
+    assert len(lines) == 1 and "frames undistorted (auto: decided by its record" in lines[0]
+    assert "r1d1, r1d2" in lines[0]
     manifest = json.loads((out / "roi-x3" / "tte-0" / "manifest.json").read_text())
     assert schema_errors(manifest, MANIFEST_SCHEMA) == []
     by = {i["drive"]: i["undistort"] for i in manifest["inputs"]}
