@@ -116,9 +116,3 @@ def summary_text(path: str | Path) -> str:
         lines.append(f"  metadata {name}: " + ", ".join(f"{k}={v}" for k, v in sorted(record.items())))
     return "\n".join(lines)
 
-
-if __name__ == "__main__":
-    import sys
-
-    for arg in sys.argv[1:]:
-        print(summary_text(arg))

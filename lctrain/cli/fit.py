@@ -116,8 +116,12 @@ def command(dataset, roi, tte, model, horizon, out, resume, seed, **opts) -> Non
     """
     from lctrain.data.buildroot import resolve
     from lctrain.fit.config import FitConfig
+    from lctrain.fit.distributed import is_main_process
+    from lctrain.fit.report import format_table
     from lctrain.fit.train import fit
 
     cfg = FitConfig(dataset=resolve(dataset, roi, tte), out=out, model=model, horizon=horizon, seed=seed,
                     resume=resume, **config_kwargs(opts))
-    fit(cfg)
+    rep = fit(cfg)
+    if is_main_process():  # under torchrun, one table
+        click.echo(format_table(rep))

@@ -9,8 +9,8 @@ bounded buffer of raw (still encoded) samples before decoding, which keeps memor
 
 from __future__ import annotations
 
+import logging
 import random
-import sys
 import zlib
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
@@ -25,6 +25,8 @@ from lcprep.format import member_cap as _member_cap
 from lcprep.format import safe_tarfile_to_samples as tarfile_samples  # no pickle, bounded members
 
 from .manifest import DatasetInfo, ShardInfo
+
+log = logging.getLogger(__name__)
 
 Transform = Callable[[Sample | CodedSample, np.random.Generator], dict[str, Any]]
 
@@ -194,7 +196,7 @@ class ShardStream(IterableDataset):
                 if not self.skip_bad:
                     raise
                 # One line per bad sample; the epoch's record counts them (expected - seen).
-                print(f"lctrain: skipping bad sample: {exc}", file=sys.stderr)
+                log.info("lctrain: skipping bad sample: %s", exc)
                 continue
             out = self.transform(sample, sample_rng(self.seed, self.epoch, sample.key))
             out["key"] = sample.key

@@ -28,6 +28,11 @@ class Dist:
         return self.rank == 0
 
 
+def is_main_process() -> bool:
+    """True in a plain run and in rank 0 of ``torchrun`` (read from the environment torchrun sets)."""
+    return int(os.environ.get("RANK", "0")) == 0
+
+
 def setup(device: torch.device) -> Dist:
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world <= 1:

@@ -208,7 +208,8 @@ class Trainer:
 
 
 def fit(cfg: FitConfig) -> dict:
-    """Train as configured; returns the final report (also written under cfg.out)."""
+    """Train as configured; returns the final report (also written under cfg.out; the command
+    line prints its table)."""
     device = resolve_device(cfg.device)
     d = setup(device)
     if device.type == "cuda" and d.enabled:
@@ -301,5 +302,4 @@ def final_report(cfg: FitConfig, info: DatasetInfo, device: torch.device, d: Dis
     rep["notes"] = state.get("notes", [])
     if d.is_main:
         report.write(rep, out)
-        print(report.format_table(rep))
     return rep

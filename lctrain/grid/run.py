@@ -16,10 +16,9 @@ when the cluster has GPUs), the engine ``lcprep build --engine ray`` uses.
 
 from __future__ import annotations
 
-import contextlib
 import json
+import logging
 import os
-import sys
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
@@ -27,6 +26,8 @@ from lcprep.errors import ConfigError, LcprepError, needs_extra
 from lctrain.fit.config import FitConfig, resume_conflicts
 
 from .plan import Cell, GridPlan
+
+_log = logging.getLogger(__name__)
 
 
 def cell_config(base: FitConfig, cell: Cell, runs: str | os.PathLike) -> FitConfig:
@@ -58,8 +59,7 @@ def run_cell(cfg: FitConfig) -> str:
     from lctrain.fit.train import fit
 
     resume = (Path(cfg.out) / "last.pt").is_file()  # an interrupted run: continue it
-    with contextlib.redirect_stdout(sys.stderr):  # fit's per-run table; the grid prints its own
-        fit(cfg.with_(resume=resume))
+    fit(cfg.with_(resume=resume))
     return "trained"
 
 
@@ -81,11 +81,7 @@ class GridFailed(LcprepError):
 Log = Callable[[str], None]
 
 
-def _stderr(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
-
-
-def run_local(cfgs: Sequence[tuple[Cell, FitConfig]], log: Log = _stderr) -> tuple[dict[str, str], list[tuple[str, str]]]:
+def run_local(cfgs: Sequence[tuple[Cell, FitConfig]], log: Log = _log.info) -> tuple[dict[str, str], list[tuple[str, str]]]:
     """Cells one after another in this process; returns (status per run, failures)."""
     status: dict[str, str] = {}
     failures: list[tuple[str, str]] = []
@@ -110,7 +106,7 @@ def _ray_cell(cfg_dict: dict) -> tuple[str, str]:
 
 
 def run_ray(cfgs: Sequence[tuple[Cell, FitConfig]], address: str | None = None, max_retries: int = 2,
-            log: Log = _stderr) -> tuple[dict[str, str], list[tuple[str, str]]]:
+            log: Log = _log.info) -> tuple[dict[str, str], list[tuple[str, str]]]:
     """One Ray task per cell (1 GPU each when the cluster has GPUs). A worker that dies (OOM, node
     lost) is retried by Ray and resumes the cell from its last.pt. RUNS must be a folder every
     node sees (a shared filesystem) on a multi-node cluster."""
@@ -158,7 +154,7 @@ def run_ray(cfgs: Sequence[tuple[Cell, FitConfig]], address: str | None = None, 
 
 
 def run_grid(plan_: GridPlan, base: FitConfig, runs: str | os.PathLike, engine: str = "local",
-             ray_address: str | None = None, log: Log = _stderr) -> dict[str, str]:
+             ray_address: str | None = None, log: Log = _log.info) -> dict[str, str]:
     """Run (or skip, or resume) every cell, then write the tables; raises GridFailed at the end if
     any cell failed (the tables then hold the others)."""
     from . import tables

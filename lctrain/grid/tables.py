@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import logging
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -19,6 +20,8 @@ from lcprep.io import atomic_write
 
 from . import paper
 from .plan import Cell, GridPlan
+
+_log = logging.getLogger(__name__)
 
 CSV_COLUMNS = ("model", "roi", "tte", "horizon", "seed", "accuracy", "balanced_accuracy", "macro_f1", "epochs", "run")
 METRICS = (("accuracy", "Accuracy"), ("macro_f1", "Macro-F1"), ("balanced_accuracy", "Balanced accuracy"))
@@ -156,7 +159,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> Path:
     return atomic_write(path, lambda f: f.write(data))
 
 
-def write_all(plan_: GridPlan, runs: Path, log: Callable[[str], None] = print) -> list[Path]:
+def write_all(plan_: GridPlan, runs: Path, log: Callable[[str], None] = _log.info) -> list[Path]:
     """grid.csv, table1.md, table2.md and (with matplotlib) table1.png, table2.png under runs."""
     res1 = collect(plan_.table1, runs)
     res2 = collect(plan_.table2, runs)

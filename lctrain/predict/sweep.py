@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import io
 import json
+import logging
 import os
-import sys
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -45,6 +45,8 @@ from lctrain.models.bundle import fused_probs, part_logits
 
 from .inputs import InputMaker, sweep_horizon
 from .recipe import Recipe, recipe_from_checkpoint
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -437,8 +439,8 @@ def predict(
             results.append(res)
             if progress:
                 rate = res.rows / res.seconds if res.seconds > 0 else 0.0
-                print(f"predict {res.drive}: {res.rows} vehicle-frames of {len(set(res.track_id.tolist()))} tracks "
-                      f"in {res.seconds:.1f} s ({rate:.1f}/s)", file=sys.stderr)
+                log.info("predict %s: %d vehicle-frames of %d tracks in %.1f s (%.1f/s)", res.drive, res.rows,
+                         len(set(res.track_id.tolist())), res.seconds, rate)
 
     # auto decides per record as the build does: a drive the frames alone cannot decide takes its
     # record's pooled evidence, so every drive is decided before any is predicted.
