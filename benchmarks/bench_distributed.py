@@ -15,19 +15,21 @@ Prints a Markdown table (the one in docs/performance.md) and the raw figures as 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import json
 import os
 import platform
-import socket
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from longdrive import write_long_drive  # noqa: E402
+from servers import moto_s3  # noqa: E402
 
 from lcprep.build import build  # noqa: E402
 from lcprep.config import BuildConfig  # noqa: E402
@@ -86,12 +88,6 @@ def bench_builds(src: Path, work: Path, chunk_frames: int, repeat: int) -> list[
     return list(best.values())
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def read_all(url: str, cache: Path | None) -> dict:
     from lcprep.format.dataset import open_dataset
     from lcprep.format.sample import decode_sample
@@ -109,18 +105,10 @@ def read_all(url: str, cache: Path | None) -> dict:
 
 
 def bench_reads(dataset: Path, work: Path) -> list[dict]:
-    import logging
-
-    from moto.server import ThreadedMotoServer
-
     from lcprep.datasets.share import push
 
-    logging.getLogger("werkzeug").setLevel(logging.ERROR)
-    port = free_port()
-    server = ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
-    server.start()
-    os.environ.update(AWS_ACCESS_KEY_ID="bench", AWS_SECRET_ACCESS_KEY="bench", AWS_DEFAULT_REGION="us-east-1",
-                      AWS_ENDPOINT_URL=f"http://127.0.0.1:{port}")
+    s3 = contextlib.ExitStack()
+    s3.enter_context(moto_s3())  # the tests' S3 set-up (tests/servers.py)
     try:
         import s3fs
 
@@ -137,7 +125,7 @@ def bench_reads(dataset: Path, work: Path) -> list[dict]:
                      "bytes": rows[0]["bytes"]})
         return rows
     finally:
-        server.stop()
+        s3.close()
 
 
 def markdown(builds: list[dict], reads: list[dict]) -> str:

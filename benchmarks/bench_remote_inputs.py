@@ -16,8 +16,8 @@ Every build's files are checked byte-identical to the local build's.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
-import logging
 import os
 import platform
 import shutil
@@ -27,9 +27,11 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from bench_distributed import free_port, tree_digest  # noqa: E402
+from bench_distributed import tree_digest  # noqa: E402
 from longdrive import write_long_drive  # noqa: E402
+from servers import moto_s3  # noqa: E402
 
 from lcprep.build import build  # noqa: E402
 from lcprep.config import BuildConfig  # noqa: E402
@@ -64,14 +66,8 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
-    from moto.server import ThreadedMotoServer
-
-    logging.getLogger("werkzeug").setLevel(logging.ERROR)
-    port = free_port()
-    server = ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
-    server.start()
-    os.environ.update(AWS_ACCESS_KEY_ID="bench", AWS_SECRET_ACCESS_KEY="bench", AWS_DEFAULT_REGION="us-east-1",
-                      AWS_ENDPOINT_URL=f"http://127.0.0.1:{port}")
+    s3 = contextlib.ExitStack()
+    s3.enter_context(moto_s3())  # the tests' S3 set-up (tests/servers.py)
     best: dict[str, dict] = {}
 
     def keep(name: str, row: dict) -> None:
@@ -98,7 +94,7 @@ def main() -> None:
                 keep("warm input cache re-checked (--resume)", _fetch(url, cache))
                 shutil.rmtree(cache)
     finally:
-        server.stop()
+        s3.close()
     rows = list(best.values())
     ref = best["local disk"]["digest"]
     print("| case | s | inputs (MB) | fetched MB/s | videos fetched | output |")

@@ -1,7 +1,8 @@
 """Loopback servers for tests, started and stopped by the tests themselves.
 
 - ``s3_server``: moto's S3 server (``ThreadedMotoServer``) on 127.0.0.1 at a free port, reached
-  through s3fs with dummy keys and ``AWS_ENDPOINT_URL`` set for the session.
+  through s3fs with dummy keys and ``AWS_ENDPOINT_URL`` set for the session (:func:`moto_s3`,
+  which the benchmarks use too).
 - ``s3_bucket``: a fresh bucket per test, as ``s3://name``.
 - ``http_server``: a plain ``http.server`` serving a temporary folder on 127.0.0.1.
 - :class:`FaultyProxy`: a TCP proxy on 127.0.0.1 in front of another loopback server that, at
@@ -24,6 +25,7 @@ import hashlib
 import io
 import itertools
 import logging
+import os
 import socket
 import tarfile
 import threading
@@ -47,31 +49,46 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+@contextlib.contextmanager
+def moto_s3() -> Iterator[str]:
+    """A moto S3 server on loopback with the AWS environment pointing at it until the block ends
+    (dummy keys, ``AWS_ENDPOINT_URL``); yields its endpoint URL. The tests' ``s3_server`` fixture
+    and the benchmarks both run their S3 through this."""
+    import s3fs
+    from moto.server import ThreadedMotoServer
+
+    logging.getLogger("werkzeug").setLevel(logging.ERROR)  # one request log line per call otherwise
+    port = free_port()
+    server = ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
+    server.start()
+    endpoint = f"http://127.0.0.1:{port}"
+    names = ("AWS_PROFILE", "AWS_SESSION_TOKEN", "AWS_ENDPOINT_URL_S3", "AWS_ACCESS_KEY_ID", "AWS_SECRET_ACCESS_KEY",
+             "AWS_DEFAULT_REGION", "AWS_ENDPOINT_URL")
+    saved = {name: os.environ.get(name) for name in names}
+    for name in names[:3]:
+        os.environ.pop(name, None)
+    os.environ.update(AWS_ACCESS_KEY_ID="testing", AWS_SECRET_ACCESS_KEY="testing", AWS_DEFAULT_REGION="us-east-1",
+                      AWS_ENDPOINT_URL=endpoint)
+    s3fs.S3FileSystem.clear_instance_cache()  # an instance made before would talk to AWS
+    try:
+        yield endpoint
+    finally:
+        s3fs.S3FileSystem.clear_instance_cache()
+        server.stop()
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
 @pytest.fixture(scope="session")
 def s3_server() -> Iterator[str]:
     """Endpoint URL of a moto S3 server on loopback; AWS env points at it for the session."""
     pytest.importorskip("s3fs")
-    moto_server = pytest.importorskip("moto.server")
-    logging.getLogger("werkzeug").setLevel(logging.ERROR)  # one request log line per call otherwise
-    port = free_port()
-    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
-    server.start()
-    endpoint = f"http://127.0.0.1:{port}"
-    with pytest.MonkeyPatch.context() as mp:
-        for name in ("AWS_PROFILE", "AWS_SESSION_TOKEN", "AWS_ENDPOINT_URL_S3"):
-            mp.delenv(name, raising=False)
-        mp.setenv("AWS_ACCESS_KEY_ID", "testing")
-        mp.setenv("AWS_SECRET_ACCESS_KEY", "testing")
-        mp.setenv("AWS_DEFAULT_REGION", "us-east-1")
-        mp.setenv("AWS_ENDPOINT_URL", endpoint)
-        import s3fs
-
-        s3fs.S3FileSystem.clear_instance_cache()  # an instance made before would talk to AWS
-        try:
-            yield endpoint
-        finally:
-            s3fs.S3FileSystem.clear_instance_cache()
-            server.stop()
+    pytest.importorskip("moto.server")
+    with moto_s3() as endpoint:
+        yield endpoint
 
 
 _buckets = itertools.count()
