@@ -48,7 +48,7 @@ def setup(frames: int, tmp: Path):
 
 def recipe():
     from lcprep.config import BuildConfig
-    from lctrain.predict import Recipe
+    from lctrain.data import Recipe
 
     b = BuildConfig(scales=(3,))
     return Recipe(b, 3, b.horizon, "roi-x3/tte-20", "")

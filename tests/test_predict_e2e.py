@@ -88,11 +88,11 @@ def test_online_probabilities_equal_eval_on_every_sample(trained, predicted, bui
 
 def test_inputs_equal_the_decoded_samples_disjoint_and_multiplier(trained, synth_root, built_dataset) -> None:
     """Tensor for tensor: predict's inputs are the eval transform of the stored samples."""
+    from lctrain.data.recipe import recipe_from_checkpoint
     from lctrain.data.transforms import ModelInputs
     from lctrain.fit import checkpoint
     from lctrain.fit.config import FitConfig
     from lctrain.predict.inputs import InputMaker
-    from lctrain.predict.recipe import recipe_from_checkpoint
     from lctrain.predict.sweep import sweep_inputs
 
     state = checkpoint.load(trained)

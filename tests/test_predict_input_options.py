@@ -56,9 +56,9 @@ def _stored(ds: Path) -> dict:
 
 @pytest.mark.parametrize("option", sorted(OPTIONS))
 def test_predict_inputs_equal_the_shards_samples(src, tmp_path, option) -> None:
+    from lctrain.data.recipe import recipe_from_manifest
     from lctrain.data.transforms import ModelInputs
     from lctrain.fit.config import FitConfig
-    from lctrain.predict.recipe import recipe_from_manifest
     from lctrain.predict.sweep import sweep_inputs
 
     ds = _build(src, tmp_path / "shards", OPTIONS[option])

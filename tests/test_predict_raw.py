@@ -42,9 +42,9 @@ def raw_build(tmp_path_factory) -> tuple[Path, Path]:
 
 
 def test_raw_drive_inputs_equal_the_undistorted_training_samples(raw_build) -> None:
+    from lctrain.data.recipe import recipe_from_manifest
     from lctrain.data.transforms import ModelInputs
     from lctrain.fit.config import FitConfig
-    from lctrain.predict.recipe import recipe_from_manifest
     from lctrain.predict.sweep import sweep_inputs
 
     src, ds = raw_build

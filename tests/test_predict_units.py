@@ -76,9 +76,9 @@ def _manifest(**config) -> dict:
 
 
 def test_recipe_from_a_manifest_and_hostile_ones() -> None:
+    from lctrain.data.recipe import recipe_from_manifest, refuse_differences
     from lctrain.data.transforms import InputSpec
     from lctrain.predict.inputs import sweep_horizon
-    from lctrain.predict.recipe import recipe_from_manifest, refuse_differences
 
     r = recipe_from_manifest(_manifest(), "abc", "m.json")
     assert (r.scale, r.build.size, r.stored_horizon, r.jpeg, r.build.jpeg_quality) == (3, 112, 16, True, 90)

@@ -202,7 +202,7 @@ def test_the_build_decides_a_blind_drive_by_its_record_and_says_so(record_with_a
 def test_predict_decides_by_record_as_the_build_does(record_with_a_blind_drive) -> None:
     pytest.importorskip("torch")
     from lcprep.config import BuildConfig
-    from lctrain.predict.recipe import Recipe
+    from lctrain.data.recipe import Recipe
     from lctrain.predict.sweep import undistort_decisions
 
     recipe = Recipe(BuildConfig(), 3, 40, "roi-x3/tte-20", "0" * 64)

@@ -6,11 +6,13 @@ from .device import resolve_device
 from .evaluate import default_eval_dir, evaluate_checkpoint, parts_from_checkpoint
 from .metrics import confusion_matrix, majority_baseline, summarise
 from .report import format_table, versions
+from .state import TrainingState
 from .train import Trainer, fit
 
 __all__ = [
     "FitConfig",
     "Trainer",
+    "TrainingState",
     "confusion_matrix",
     "default_eval_dir",
     "evaluate_checkpoint",

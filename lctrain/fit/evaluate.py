@@ -10,16 +10,17 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from lcprep.errors import ConfigError, IntegrityError
+from lcprep.errors import ConfigError
 from lctrain.data.manifest import DatasetInfo, load_verified
 from lctrain.data.stream import ShardStream, batches_per_epoch, make_loader
-from lctrain.models.bundle import build_parts, fused_probs, part_logits, part_loss
+from lctrain.models.bundle import fused_probs, part_logits, part_loss
 
-from . import checkpoint, report
+from . import report
 from .config import FitConfig
 from .device import resolve_device
 from .distributed import Dist, all_sum
 from .metrics import confusion_matrix
+from .state import TrainingState
 
 
 def to_device(batch: dict, device: torch.device) -> dict:
@@ -116,17 +117,9 @@ def confusion_and_loss(
 
 
 def parts_from_checkpoint(state: dict, device: torch.device) -> tuple[FitConfig, dict[str, nn.Module]]:
-    try:
-        cfg = FitConfig.from_dict(state["config"])
-    except ConfigError as exc:
-        raise IntegrityError(f"checkpoint records an invalid fit config: {exc}") from None
-    mcfg = cfg.model_config(len(state["classes"]), int(state.get("input_size", 112)))
-    checkpoint.check_model_size(build_parts, mcfg, state)
-    parts = build_parts(mcfg)
-    for name, m in parts.items():
-        checkpoint.restore_into(m, state["parts"].get(name), f"model part {name!r}")
-        m.to(device)
-    return cfg, parts
+    """The fit config and model parts of a loaded checkpoint state (TrainingState does the work)."""
+    ts = TrainingState(state)
+    return ts.config(), ts.parts(device)
 
 
 def evaluate_checkpoint(
@@ -145,8 +138,8 @@ def evaluate_checkpoint(
 
     ``out`` None writes to ``default_eval_dir`` (``eval-<dataset>-<split>/`` beside the checkpoint)."""
     dev = resolve_device(device)
-    state = checkpoint.load(ckpt)
-    cfg, parts = parts_from_checkpoint(state, dev)
+    state = TrainingState.load(ckpt)
+    cfg, parts = state.config(), state.parts(dev)
     cfg = cfg.with_(workers=workers, progress=progress, batch_size=batch_size or cfg.batch_size,
                     decoded_cache=decoded_cache)
     info = load_verified(dataset, cache)
@@ -154,13 +147,13 @@ def evaluate_checkpoint(
         raise ConfigError(f"{dataset}: stores {info.horizon}-frame windows; the checkpoint was trained on --horizon {cfg.horizon}")
     if not info.has_split(split):
         raise ConfigError(f"{dataset}: has no samples in split {split!r} (splits: {sorted({s.split for s in info.shards})})")
-    classes = tuple(state.get("classes", info.classes))
+    classes = state.classes or tuple(info.classes)
     stream, w = eval_stream(info, split, cfg, Dist())
     rows: list = []
     cm = confusion(parts, stream, w, cfg, dev, Dist(), len(classes), rows=rows)
     rep = report.build_report(
-        cm, classes, state.get("train_counts") or info.counts("train") or info.counts(split), cfg,
-        dataset=info, split=split, checkpoint=str(ckpt), epoch=int(state["epoch"]),
+        cm, classes, state.train_counts or info.counts("train") or info.counts(split), cfg,
+        dataset=info, split=split, checkpoint=str(ckpt), epoch=state.epoch,
     )
     folder = Path(out) if out is not None else default_eval_dir(ckpt, info.name, split)
     report.write(rep, folder)

@@ -37,6 +37,7 @@ from .device import resolve_device
 from .distributed import Dist, all_sum, barrier, setup, teardown
 from .evaluate import autocast, confusion, confusion_and_loss, eval_stream, to_device
 from .metrics import confusion_matrix, summarise
+from .state import TrainingState
 
 log = logging.getLogger(__name__)
 
@@ -115,21 +116,21 @@ class Trainer:
             "versions": report.versions(),
         }
 
-    def restore(self, state: dict) -> None:
-        if state["manifest_sha256"] != self.info.sha256:
+    def restore(self, state: TrainingState) -> None:
+        if state.manifest_sha256 != self.info.sha256:
             raise IntegrityError(
-                f"the checkpoint was trained on a dataset whose manifest sha256 is {state['manifest_sha256'][:12]}..., "
+                f"the checkpoint was trained on a dataset whose manifest sha256 is {state.manifest_sha256[:12]}..., "
                 f"this dataset's is {self.info.sha256[:12]}...: resume on the same dataset"
             )
         for n, m in self.parts.items():
-            checkpoint.restore_into(m, state["parts"].get(n), f"model part {n!r}")
-            checkpoint.restore_into(self.optimizers[n], state["optimizers"].get(n), f"the {n!r} optimiser")
-            checkpoint.restore_into(self.scalers[n], state["scalers"].get(n), f"the {n!r} AMP scaler")
-        self.history = list(state["history"])
-        self.best = float(state["best_macro_f1"])
-        self.start_epoch = int(state["epoch"])
-        self.notes = list(state.get("notes", []))
-        checkpoint.set_rng_state(state["rng"])
+            checkpoint.restore_into(m, state.part_state("parts", n), f"model part {n!r}")
+            checkpoint.restore_into(self.optimizers[n], state.part_state("optimizers", n), f"the {n!r} optimiser")
+            checkpoint.restore_into(self.scalers[n], state.part_state("scalers", n), f"the {n!r} AMP scaler")
+        self.history = state.history
+        self.best = state.best_macro_f1
+        self.start_epoch = state.epoch
+        self.notes = state.notes
+        checkpoint.set_rng_state(state.rng)
 
     # -- one epoch -----------------------------------------------------------------------------
     def train_epoch(self, epoch: int) -> dict:
@@ -234,8 +235,8 @@ def _fit(cfg: FitConfig, device: torch.device, d: Dist) -> dict:
     last = out / "last.pt"
     saved = None
     if cfg.resume:
-        saved = checkpoint.load(last)
-        conflicts = resume_conflicts(type(cfg).from_dict(saved["config"]), cfg)
+        saved = TrainingState.load(last)
+        conflicts = resume_conflicts(type(cfg).from_dict(saved.config_dict), cfg)
         if conflicts:
             raise ConfigError(f"--resume: {last} was trained with different {', '.join(conflicts)}; use the same options")
     elif last.exists():
@@ -290,16 +291,14 @@ def _epochs(cfg: FitConfig, trainer: Trainer, d: Dist, out: Path, last: Path, tb
 def final_report(cfg: FitConfig, info: DatasetInfo, device: torch.device, d: Dist, out: Path) -> dict:
     """Evaluate best.pt on the validation split (the training split when there is none)."""
     best = out / "best.pt"
-    state = checkpoint.load(best if best.exists() else out / "last.pt")
-    from .evaluate import parts_from_checkpoint
-
-    _, parts = parts_from_checkpoint(state, device)
+    state = TrainingState.load(best if best.exists() else out / "last.pt")
+    parts = state.parts(device)
     split = "val" if info.has_split("val") else "train"
     stream, workers = eval_stream(info, split, cfg, d)
     cm = confusion(parts, stream, workers, cfg, device, d, len(info.classes), desc=f"report [{split}]")
     rep = report.build_report(cm, info.classes, info.counts("train"), cfg, dataset=info, split=split,
-                              checkpoint=str(best), epoch=int(state["epoch"]))
-    rep["notes"] = state.get("notes", [])
+                              checkpoint=str(best), epoch=state.epoch)
+    rep["notes"] = state.notes
     if d.is_main:
         report.write(rep, out)
     return rep

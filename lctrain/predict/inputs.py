@@ -22,9 +22,8 @@ import numpy as np
 
 from lcprep.format import CodedSample, decode_rgb, encode_rgb
 from lcprep.pipeline import Extracted
+from lctrain.data.recipe import Recipe
 from lctrain.data.transforms import InputSpec, ModelInputs, anchor_frames
-
-from .recipe import Recipe
 
 JPEG_MCU = 16  # rows of a 4:2:0 MCU: frames of a filmstrip are independent MCU rows when S % 16 == 0
 _CACHE_FRAMES = 4096  # round-tripped frames kept: far more than the tracks in flight need

@@ -9,7 +9,7 @@ unit's frames once and computes each crop and flow field once per track, sharing
 overlapping windows (so a stride-1 sweep costs per vehicle-frame, not per window x horizon);
 ``InputMaker`` applies the dataset's codec round trip and the eval transform, and the unit's
 windows are stacked into batches. Inputs are made with the build config of the dataset the
-checkpoint was trained on (lctrain.predict.recipe).
+checkpoint was trained on (lctrain.data.recipe).
 
 With ``workers`` > 1 the units run in that many DataLoader worker processes (one core each) that
 feed the model in this process, so a GPU does not wait on one core; units and batches are the same
@@ -39,12 +39,12 @@ from lcprep.io import atomic_write_bytes
 from lcprep.pipeline import Extracted, ExtractStats, Failed, extract_windows, sweep_drive
 from lcprep.prevention import DriveFiles
 from lctrain.anticipation.score import CLASSES, COLUMNS, PROB_COLUMNS
-from lctrain.fit import checkpoint as ckpt
+from lctrain.data.recipe import Recipe
 from lctrain.fit.config import FitConfig
+from lctrain.fit.state import TrainingState
 from lctrain.models.bundle import fused_probs, part_logits
 
 from .inputs import InputMaker, sweep_horizon
-from .recipe import Recipe, recipe_from_checkpoint
 
 log = logging.getLogger(__name__)
 
@@ -61,22 +61,21 @@ class Model:
 
 def load_model(checkpoint: str | Path, device: str = "auto", manifest: str | None = None) -> Model:
     """The checkpoint's parts in eval mode on the device, and the recipe of its training dataset."""
-    from lctrain.fit.evaluate import parts_from_checkpoint
     from lctrain.fit.train import resolve_device
 
     dev = resolve_device(device)
-    state = ckpt.load(checkpoint)
-    classes = tuple(state.get("classes", ()))
+    state = TrainingState.load(checkpoint)
+    classes = state.classes
     if classes != CLASSES:
         raise ConfigError(f"{checkpoint}: predicts classes {list(classes)}; predict writes p_NLC, p_LLC, p_RLC "
                           f"and needs a model of exactly {list(CLASSES)}")
-    recipe = recipe_from_checkpoint(state, str(checkpoint), manifest)
-    cfg, parts = parts_from_checkpoint(state, dev)
+    recipe = state.recipe(manifest)
+    cfg, parts = state.config(), state.parts(dev)
     for m in parts.values():
         m.eval()
     if cfg.horizon > recipe.stored_horizon:
         raise ConfigError(f"{checkpoint}: trained on --horizon {cfg.horizon} but its dataset stores {recipe.stored_horizon} frames")
-    return Model(cfg, parts, recipe, dev, str(checkpoint), int(state.get("epoch", 0)))
+    return Model(cfg, parts, recipe, dev, str(checkpoint), state.epoch)
 
 
 def batch_probs(model: Model, items: Sequence[dict]) -> np.ndarray:
@@ -404,8 +403,7 @@ def predict(
 ) -> PredictReport:
     """Predict every drive under ``sources`` into ``out`` (see the module doc)."""
     from lcprep import __version__
-
-    from .recipe import refuse_differences
+    from lctrain.data.recipe import refuse_differences
 
     t0 = time.perf_counter()
     checkpoint = str(checkpoint)
