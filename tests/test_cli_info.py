@@ -132,4 +132,4 @@ def test_info_reports_odd_rows_ids_and_partial_frames(tmp_path):
     assert "ids <= 0    1 rows with a negative id, 1 with id 0 (never a track)" in text
     assert "odd rows    1 events" in text
     assert "partial     7 bytes of a cut-off last frame ignored" in text
-    assert "undistort   auto: " in text
+    assert "undistort   frames used as decoded (auto: distortion coefficients are all 0)" in text
