@@ -35,6 +35,7 @@ from lcprep.config import BuildConfig  # noqa: E402
 from lcprep.datasets.verify import verify  # noqa: E402
 from lcprep.format import manifest as mf  # noqa: E402
 from lcprep.format.sample import NO_EVENT, decode_sample, encode_sample, quantise_flow  # noqa: E402
+from lcprep.io import atomic_write_bytes  # noqa: E402
 from lcprep.pipeline.plan import plan_drive  # noqa: E402
 from lcprep.pipeline.windows import sample_key  # noqa: E402
 from lcprep.prevention.model import CLASS_NAMES, Drive, DriveFiles, LaneChange, Track  # noqa: E402
@@ -117,7 +118,7 @@ def write_dataset(d: Path, n: int, per_shard: int = 64) -> None:
                     info.size, info.mtime, info.mode = len(data), 0, 0o444
                     tar.addfile(info, io.BytesIO(data))
                 rows.append(mf.written_row(key, "train", 0, name))
-        mf.atomic_write_bytes(d / name, buf.getvalue())
+        atomic_write_bytes(d / name, buf.getvalue())
         shards.append(mf.ShardEntry.of_file(d / name, "train", min(n, si + per_shard) - si))
     mf.write_manifest(d, config=cfg, scale=3, tte=20, inputs=[], shards=shards, rows=rows)
 

@@ -7,7 +7,6 @@ REPORT/false_alarms_vs_threshold.png. Every file is written whole, then renamed 
 
 from __future__ import annotations
 
-import io
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -15,6 +14,7 @@ from typing import Any
 
 from lcprep.errors import ConfigError
 from lcprep.io import atomic_write_bytes
+from lctrain.fit.report import figure_png
 
 from .score import (
     Evaluation,
@@ -49,13 +49,6 @@ def drive_events(sources: Sequence[str | Path]) -> dict[str, list[Event]]:
     return out
 
 
-def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    # No Software/date chunks: the same report gives the same bytes.
-    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
-    return buf.getvalue()
-
-
 def recall_png(rep: dict[str, Any]) -> bytes:
     import matplotlib
 
@@ -75,7 +68,7 @@ def recall_png(rep: dict[str, Any]) -> bytes:
     ax.set_title(f"{s['anticipated']}/{s['events']} events anticipated ({rule})")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    return _png(fig)
+    return figure_png(fig)
 
 
 def false_alarm_png(rep: dict[str, Any]) -> bytes:
@@ -100,7 +93,7 @@ def false_alarm_png(rep: dict[str, Any]) -> bytes:
     ax.set_title("false alarms and recall against the threshold")
     fig.legend(loc="upper right")
     fig.tight_layout()
-    return _png(fig)
+    return figure_png(fig)
 
 
 def _f(v: Any, digits: int = 2) -> str:

@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lcprep.io import atomic_write
+from lcprep.io import atomic_write, atomic_write_bytes
 
 from .metrics import majority_baseline, summarise
 
@@ -70,7 +70,7 @@ def write_json(obj, path: str | Path) -> None:
 
 
 def write_png(png: bytes, path: str | Path) -> None:
-    atomic_write(path, lambda f: f.write(png))
+    atomic_write_bytes(path, png)
 
 
 def write(rep: dict, out: str | Path) -> None:
@@ -119,10 +119,12 @@ def _figure(width_in: float, height_in: float):
     return fig
 
 
-def _png_bytes(fig) -> bytes:
+def figure_png(fig) -> bytes:
+    """A matplotlib figure as PNG bytes at 100 dpi: lctrain's one way to make a plot's file (fit's
+    curves and confusion matrix, anticipation's curves, the grid's heatmaps). No Software or
+    timestamp chunk, so the same data give the same bytes (with the same matplotlib)."""
     buf = io.BytesIO()
-    # No Software/timestamp chunks: the same history gives the same bytes (same matplotlib).
-    fig.savefig(buf, format="png", metadata={"Software": None})
+    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
     return buf.getvalue()
 
 
@@ -155,7 +157,7 @@ def confusion_png(cm: np.ndarray, classes: Sequence[str], title: str | None = No
     ax.set_ylabel("true class (samples)")
     ax.set_title(title or "confusion matrix (rows sum to 100 %)", fontsize=10)
     fig.colorbar(im, ax=ax, shrink=0.8, label="share of the true class")
-    return _png_bytes(fig)
+    return figure_png(fig)
 
 
 def _series(history: Sequence[dict], part: str, key: str) -> list[float | None]:
@@ -202,4 +204,4 @@ def curves_png(history: Sequence[dict]) -> bytes:
         ax.grid(True, alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
-    return _png_bytes(fig)
+    return figure_png(fig)

@@ -7,10 +7,11 @@ software/date metadata, so the same results give the same bytes.
 
 from __future__ import annotations
 
-import io
 from collections.abc import Callable, Sequence
 
 import numpy as np
+
+from lctrain.fit.report import figure_png
 
 from .plan import Cell
 
@@ -52,6 +53,4 @@ def heatmap_png(title: str, cells: Sequence[Cell], results: Sequence, row_name: 
             fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", metadata={"Software": None})
-    return buf.getvalue()
+    return figure_png(fig)

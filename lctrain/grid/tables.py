@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from lcprep.io import atomic_write
+from lcprep.io import atomic_write_bytes
 
 from . import paper
 from .plan import Cell, GridPlan
@@ -153,10 +153,6 @@ def table_md(title: str, intro: str, cells: Sequence[Cell], results: Sequence[Ce
             lines.append(f"| {MODEL_NAMES.get(model, model)} | {rk} | " + " | ".join(vals) + " |")
     lines.append("")
     return "\n".join(lines)
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> Path:
-    return atomic_write(path, lambda f: f.write(data))
 
 
 def write_all(plan_: GridPlan, runs: Path, log: Callable[[str], None] = _log.info) -> list[Path]:
