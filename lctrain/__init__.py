@@ -7,4 +7,4 @@ commands. lcprep is reached only through its faces (docs/design.md, "The lcprep 
 
 CLASSES = ("NLC", "LLC", "RLC")
 # The model kinds (lctrain.models.bundle builds them); here so the CLI names them without importing torch.
-MODELS = ("disjoint", "multiplier", "spatial", "temporal", "trajectory")
+MODELS = ("disjoint", "multiplier", "spatial", "temporal", "trajectory", "framepool", "r2plus1d", "fused")

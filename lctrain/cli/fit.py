@@ -36,6 +36,12 @@ TRAINING_OPTIONS = [
     click.option("--resnet-layers", default="3,4,6,3", show_default=True, callback=_layers, help="Units per ResNet stage (multiplier)."),
     click.option("--flow-fields", type=click.IntRange(min=1), default=10, show_default=True, help="L: flow fields per stack (2L channels)."),
     click.option("--frames", type=click.IntRange(min=1), default=5, show_default=True, help="T: frames per clip for the multiplier net."),
+    click.option("--clip-frames", type=click.IntRange(min=1), default=8, show_default=True,
+                 help="T of framepool, r2plus1d and fused: the horizon's last T frames (a 1.5 Hz lamp is lit in 3-4 of 7)."),
+    click.option("--fused-visual", type=click.Choice(["framepool", "r2plus1d"]), default="framepool", show_default=True,
+                 help="The clip net of --model fused (its logits are added to the trajectory MLP's)."),
+    click.option("--init-from", type=click.Path(dir_okay=False, exists=True), default=None,
+                 help="Start from this checkpoint's weights (same model; e.g. the TTE-0 run's best.pt for a TTE curriculum)."),
     click.option("--dropout", type=click.FloatRange(0, 1, max_open=True), default=None,
                  help="Dropout before the classifier(s) [default: 0.5 for CNN-M, 0.8 for the multiplier (official st-resnet)]."),
     click.option("--cnn-init", type=click.Choice(["kaiming", "pytorch"]), default="kaiming", show_default=True,
@@ -53,7 +59,9 @@ TRAINING_OPTIONS = [
     click.option("--flow-scale", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True, help="Divide mean-subtracted flow (pixels) by this."),
     click.option("--no-augment", is_flag=True, help="Disable the centred scale jitter, shift and flip."),
     click.option("--shuffle-buffer", type=click.IntRange(min=1), default=64, show_default=True, help="Encoded samples held per reader for shuffling (1 = shards shuffled, samples not)."),
-    click.option("--pretrained-rgb", type=click.Path(dir_okay=False), help="torchvision-style ResNet-50 state_dict for the appearance stream."),
+    click.option("--pretrained-rgb", "--pretrained", "pretrained_rgb", type=click.Path(dir_okay=False),
+                 help="torchvision-style state_dict: ResNet-50 for the multiplier's appearance stream, R(2+1)D-18 "
+                      "(e.g. Kinetics-400, --width 1) for r2plus1d and fused --fused-visual r2plus1d."),
     click.option("--pretrained-flow", type=click.Path(dir_okay=False), help="ResNet-50 state_dict with a 2L-channel conv1 for the motion stream."),
     click.option("--flow-from-rgb", is_flag=True, help="Cross-modality init: motion conv1 = mean of the RGB conv1 filters, replicated."),
     click.option("--no-amp", is_flag=True, help="Full precision on CUDA (AMP is never used on CPU)."),
@@ -81,7 +89,8 @@ def config_kwargs(opts: dict) -> dict:
         epochs=opts["epochs"], batch_size=opts["batch_size"], lr=opts["lr"], optimizer=opts["optimizer"],
         weight_decay=opts["weight_decay"], device=opts["device"], workers=opts["workers"],
         class_weights=opts["class_weights"], width=opts["width"], resnet_layers=opts["resnet_layers"],
-        flow_fields=opts["flow_fields"], frames=opts["frames"], dropout=opts["dropout"], cnn_init=opts["cnn_init"],
+        flow_fields=opts["flow_fields"], frames=opts["frames"], clip_frames=opts["clip_frames"],
+        fused_visual=opts["fused_visual"], init_from=opts["init_from"], dropout=opts["dropout"], cnn_init=opts["cnn_init"],
         st_pool=opts["st_pool"], appearance_loss_weight=opts["appearance_loss_weight"],
         crop_scale_min=opts["crop_scale_min"], max_shift=opts["max_shift"],
         spatial_frame=opts["spatial_frame"], flow_scale=opts["flow_scale"], augment=not opts["no_augment"],
@@ -97,7 +106,9 @@ def config_kwargs(opts: dict) -> dict:
 @click.option("--roi", type=RoiOption(), default=None, help="With a build root holding several datasets: its ROI scale (x3).")
 @click.option("--tte", type=click.IntRange(0, 10_000), default=None, help="With a build root holding several datasets: its TTE.")
 @click.option("--model", type=click.Choice(MODELS), default="disjoint", show_default=True,
-              help="disjoint two-stream CNN-M, ST multiplier ResNet-50, one stream alone, or the box-trajectory baseline.")
+              help="disjoint two-stream CNN-M, ST multiplier ResNet-50, one stream alone, the box-trajectory baseline, "
+                   "a clip net (framepool: 2D CNN max-pooled over space and time; r2plus1d: R(2+1)D-18), or fused "
+                   "(a clip net + the trajectory MLP).")
 @click.option("--horizon", type=click.IntRange(min=2), default=20, show_default=True, help="Observation horizon: the last N frames of each stored window.")
 @click.option("--out", required=True, help="Run folder: checkpoints, metrics.jsonl, report.json, PNGs.")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last.pt.")

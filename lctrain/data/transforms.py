@@ -10,6 +10,9 @@ Inputs (all at the stored size S, 112 by default):
   channels x0, y0, x1, y1, ... and divided by ``flow_scale`` (pixels at size S; default 1).
 - multiplier net: T anchor frames spread evenly over the horizon; for each, its RGB frame and the
   stack of the L consecutive flow fields that end at it: (T, 3, S, S) and (T, 2L, S, S).
+- clip nets (framepool, r2plus1d): the horizon's last ``clip_frames`` RGB frames, consecutive,
+  as (T, 3, S, S) under "spatial" (a 1.5 Hz lamp at 10 fps is lit in 3-4 of any 7); the fused
+  model reads that clip and the box trajectory, mirrored together.
 
 Training-only augmentation, one draw per sample applied to every frame and field alike. The ROIs
 are cut around the vehicle, so the vehicle is at the centre of every stored crop (the paper's
@@ -36,6 +39,11 @@ from lcprep.format import CodedSample, Sample, dequantise_flow
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 FLIP_LABEL = (0, 2, 1)  # NLC stays, LLC <-> RLC
+CLIP_MODELS = ("framepool", "r2plus1d", "fused")  # as lctrain.bundle.CLIP_MODELS (no torch model import here)
+
+
+def reads_flow(model: str) -> bool:
+    return model in ("disjoint", "temporal", "multiplier")
 
 # uint8 -> normalised float32 as a table: the same float32 operations as normalise_rgb on each of
 # the 256 values, so looking a pixel up gives exactly what computing it gives (tested).
@@ -47,10 +55,11 @@ _CV_MAX_CHANNELS = 128  # OpenCV 5's CV_CN_MAX (4.x: 512): the most channels cv2
 
 @dataclass(frozen=True)
 class InputSpec:
-    model: str  # disjoint | spatial | temporal | multiplier | trajectory
+    model: str  # disjoint | spatial | temporal | multiplier | trajectory | framepool | r2plus1d | fused
     horizon: int = 20
     flow_fields: int = 10  # L
     frames: int = 5  # T, multiplier only
+    clip_frames: int = 8  # T of the clip models
     spatial_frame: str = "last"  # last | random (random only while training)
     flow_scale: float = 1.0
     augment: bool = False
@@ -61,7 +70,9 @@ class InputSpec:
     def validate(self, stored_horizon: int) -> None:
         if not 2 <= self.horizon <= stored_horizon:
             raise ConfigError(f"--horizon {self.horizon}: the dataset stores windows of {stored_horizon} frames; choose 2..{stored_horizon}")
-        if self.model != "trajectory" and self.flow_fields > self.horizon - 1:
+        if self.model in CLIP_MODELS and not 1 <= self.clip_frames <= self.horizon:
+            raise ConfigError(f"--clip-frames {self.clip_frames}: choose 1..{self.horizon} (the horizon)")
+        if reads_flow(self.model) and self.flow_fields > self.horizon - 1:
             raise ConfigError(f"--flow-fields {self.flow_fields} needs a horizon of at least {self.flow_fields + 1} frames")
         if self.spatial_frame not in ("last", "random"):
             raise ConfigError(f"--spatial-frame {self.spatial_frame!r}: choose last or random")
@@ -222,6 +233,8 @@ class ModelInputs:
         if spec.model == "multiplier":
             anchors = anchor_frames(n, spec.frames, spec.flow_fields)
             return anchors + off, [np.arange(a - spec.flow_fields, a) for a in anchors], off
+        if spec.model in CLIP_MODELS:
+            return np.arange(n - spec.clip_frames, n) + off, [np.zeros(0, dtype=np.int64)], off
         if spec.spatial_frame == "random" and spec.augment:
             frame = int(rng.integers(0, n))
         else:
@@ -232,12 +245,12 @@ class ModelInputs:
         spec = self.spec
         if spec.model == "trajectory":
             return self._trajectory(sample, rng)
-        if spec.spatial_frame == "random" and spec.augment and spec.model != "multiplier":
+        if spec.spatial_frame == "random" and spec.augment and spec.model in ("disjoint", "spatial", "temporal"):
             frame_idx, stacks, off = self.plan(sample.rgb.shape[0], rng)  # draws the frame
             used = self._layout(sample.rgb.shape[0])[3]
         else:
             frame_idx, stacks, off, used = self._layout(sample.rgb.shape[0])  # plan() draws nothing here
-        if not isinstance(sample, CodedSample) and sample.flow.dtype != np.float32:
+        if reads_flow(spec.model) and not isinstance(sample, CodedSample) and sample.flow.dtype != np.float32:
             return self._per_image(sample, rng, frame_idx, stacks, used, off)
         # One pass per step over all selected frames and fields at once (see the module doc of
         # the steps): the crop is one cv2.resize of every image side by side as channels, the
@@ -256,8 +269,10 @@ class ModelInputs:
         out: dict[str, torch.Tensor | int] = {"label": int(label)}
         if spec.model != "temporal":
             rgb = _rgb_input(sample.rgb, frame_idx, crop, flip, size)
-            out["spatial"] = torch.from_numpy(rgb if spec.model == "multiplier" else rgb[0])
-        if spec.model != "spatial":
+            out["spatial"] = torch.from_numpy(rgb if spec.model in ("multiplier", *CLIP_MODELS) else rgb[0])
+        if spec.model == "fused":
+            out["trajectory"] = torch.from_numpy(_mirrored_trajectory(sample, spec.horizon, flip))
+        if reads_flow(spec.model):
             planar = _flow_planar(sample, used + off, crop, flip, size)
             stacked = _centre_and_stack(planar, used, stacks, spec.flow_scale)
             out["temporal"] = torch.from_numpy(stacked if spec.model == "multiplier" else stacked[0])
@@ -280,12 +295,12 @@ class ModelInputs:
         if spec.flow_scale != 1.0:
             stacked /= np.float32(spec.flow_scale)
         rgb = normalise_rgb(frames)
-        if spec.model != "multiplier":
+        if spec.model not in ("multiplier", *CLIP_MODELS):
             rgb, stacked = rgb[0], stacked[0]
         out: dict[str, torch.Tensor | int] = {"label": int(label)}
         if spec.model != "temporal":
             out["spatial"] = torch.from_numpy(rgb)
-        if spec.model != "spatial":
+        if reads_flow(spec.model):
             out["temporal"] = torch.from_numpy(stacked)
         return out
 
@@ -297,6 +312,14 @@ class ModelInputs:
             feats[:, 0] *= -1
             label = FLIP_LABEL[label]
         return {"label": int(label), "trajectory": torch.from_numpy(feats)}
+
+
+def _mirrored_trajectory(sample: Sample | CodedSample, horizon: int, flip: bool) -> np.ndarray:
+    """The box trajectory, its lateral offsets negated when the frames were mirrored."""
+    feats = box_trajectory(sample.meta["boxes"], horizon)
+    if flip:
+        feats[:, 0] *= -1
+    return feats
 
 
 def _rgb_input(rgb: np.ndarray, frame_idx: np.ndarray, crop: tuple[int, int, int] | None, flip: bool,

@@ -6,9 +6,10 @@ from dataclasses import asdict, dataclass, fields, replace
 
 from lcprep.errors import ConfigError
 from lctrain.data.transforms import InputSpec
-from lctrain.models.bundle import DEFAULT_DROPOUT, MODELS, ModelConfig, PretrainedSpec
+from lctrain.models.bundle import CLIP_MODELS, DEFAULT_DROPOUT, MODELS, ModelConfig, PretrainedSpec
 from lctrain.models.cnn_m import INITS
 from lctrain.models.multiplier import POOLS
+from lctrain.models.video import VISUAL_NETS
 
 # Fields that may change on --resume without changing what the run computes.
 RESUME_MAY_CHANGE = frozenset({"dataset", "out", "epochs", "device", "resume", "progress", "cache", "tensorboard",
@@ -38,6 +39,9 @@ class FitConfig:
     resnet_layers: tuple[int, ...] = (3, 4, 6, 3)
     flow_fields: int = 10
     frames: int = 5
+    clip_frames: int = 8  # T of the clip models (framepool, r2plus1d, fused): the horizon's last T frames
+    fused_visual: str = "framepool"  # the fused model's clip net
+    init_from: str | None = None  # a checkpoint whose parts' weights start this run (a TTE curriculum)
     dropout: float | None = None  # None: the model's default (DEFAULT_DROPOUT), recorded resolved
     cnn_init: str = "kaiming"  # kaiming | pytorch: CNN-M's weight initialisation
     st_pool: str = "time-first"  # time-first (official st-resnet) | space-first (Biparva's port)
@@ -79,6 +83,10 @@ class FitConfig:
             raise ConfigError(f"--st-pool {self.st_pool!r}: choose from {', '.join(POOLS)}")
         if self.appearance_loss_weight < 0:
             raise ConfigError(f"--appearance-loss-weight {self.appearance_loss_weight}: choose 0 or more")
+        if self.fused_visual not in VISUAL_NETS:
+            raise ConfigError(f"--fused-visual {self.fused_visual!r}: choose from {', '.join(VISUAL_NETS)}")
+        if self.clip_frames < 1:
+            raise ConfigError("--clip-frames must be at least 1")
         if self.dropout is not None and not 0 <= self.dropout < 1:
             raise ConfigError(f"--dropout {self.dropout}: choose a value in [0, 1)")
 
@@ -109,7 +117,7 @@ class FitConfig:
         return ModelConfig(
             self.model, num_classes, self.flow_fields, self.width, tuple(self.resnet_layers), self.dropout_used,
             input_size=input_size, horizon=self.horizon, cnn_init=self.cnn_init, st_pool=self.st_pool,
-            appearance_loss_weight=self.appearance_loss_weight,
+            appearance_loss_weight=self.appearance_loss_weight, fused_visual=self.fused_visual,
         )
 
     def input_spec(self, train: bool) -> InputSpec:
@@ -118,6 +126,7 @@ class FitConfig:
             horizon=self.horizon,
             flow_fields=self.flow_fields,
             frames=self.frames,
+            clip_frames=self.clip_frames,
             spatial_frame=self.spatial_frame,
             flow_scale=self.flow_scale,
             augment=train and self.augment,

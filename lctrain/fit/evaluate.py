@@ -13,7 +13,7 @@ from tqdm import tqdm
 from lcprep.errors import ConfigError
 from lctrain.data.manifest import DatasetInfo, load_verified
 from lctrain.data.stream import ShardStream, batches_per_epoch, make_loader
-from lctrain.models.bundle import fused_probs, part_logits, part_loss
+from lctrain.models.bundle import fused_probs, part_logits, part_loss, scored_logits
 
 from . import report
 from .config import FitConfig
@@ -103,7 +103,7 @@ def confusion_and_loss(
                 for name, m in parts.items():
                     out = part_logits(name, m, batch)
                     sums[0] += float(part_loss(name, out, labels, loss_weight)) * labels.shape[0]
-                    logits += out
+                    logits += scored_logits(name, out)
             sums[1] += labels.shape[0]
             probs = fused_probs(logits).float().cpu().numpy()
             pred = probs.argmax(axis=1)

@@ -29,7 +29,7 @@ from lcprep.io import atomic_write_bytes
 from lctrain.data.manifest import DatasetInfo, load_verified
 from lctrain.data.stream import ShardStream, batches_per_epoch, make_loader
 from lctrain.data.transforms import ModelInputs
-from lctrain.models.bundle import build_parts, fused_probs, load_weights, part_logits, part_loss
+from lctrain.models.bundle import build_parts, fused_probs, load_weights, part_logits, part_loss, scored_logits
 
 from . import checkpoint, report, tblog
 from .config import FitConfig, resume_conflicts
@@ -46,6 +46,15 @@ def class_weights(counts: list[int]) -> list[float]:
     """Inverse frequency N / (K n_c); a class absent from training gets weight 0."""
     n, k = sum(counts), len(counts)
     return [n / (k * c) if c else 0.0 for c in counts]
+
+
+def init_from(parts: dict[str, nn.Module], path: str) -> str:
+    """Load every part's weights from another run's checkpoint of the same model (a TTE curriculum:
+    the TTE-0 run's weights start the TTE-20 run); its optimiser state and epochs are not taken."""
+    state = checkpoint.load(path)
+    for n, m in parts.items():
+        checkpoint.restore_into(m, state["parts"].get(n), f"model part {n!r} (--init-from {path})")
+    return f"weights from {path} (epoch {int(state['epoch'])})"
 
 
 def make_optimizer(cfg: FitConfig, params) -> torch.optim.Optimizer:
@@ -74,6 +83,8 @@ class Trainer:
         _seed_all(cfg.seed)
         self.parts = build_parts(cfg.model_config(len(self.classes), info.size))
         self.notes = load_weights(self.parts, cfg.pretrained()) if not cfg.resume else []
+        if cfg.init_from and not cfg.resume:
+            self.notes.append(init_from(self.parts, cfg.init_from))
         for m in self.parts.values():
             m.to(device)
         self.optimizers = {n: make_optimizer(cfg, m.parameters()) for n, m in self.parts.items()}
@@ -165,7 +176,7 @@ class Trainer:
                     self.scalers[n].step(opt)
                     self.scalers[n].update()
                     sums[n] += float(loss.detach()) * labels.shape[0]
-                    logits_all += [x.detach() for x in logits]
+                    logits_all += [x.detach() for x in scored_logits(n, logits)]
                 seen += labels.shape[0]
                 pred = fused_probs(logits_all).argmax(1).cpu().numpy()
                 cm += confusion_matrix(labels.cpu().numpy(), pred, k)

@@ -26,7 +26,8 @@ _log = logging.getLogger(__name__)
 CSV_COLUMNS = ("model", "roi", "tte", "horizon", "seed", "accuracy", "balanced_accuracy", "macro_f1", "epochs", "run")
 METRICS = (("accuracy", "Accuracy"), ("macro_f1", "Macro-F1"), ("balanced_accuracy", "Balanced accuracy"))
 MODEL_NAMES = {"disjoint": "Disjoint", "multiplier": "ST", "trajectory": "Trajectory (kinematic)",
-               "spatial": "Spatial stream", "temporal": "Temporal stream"}
+               "spatial": "Spatial stream", "temporal": "Temporal stream", "framepool": "Frame-pooled CNN (clip)",
+               "r2plus1d": "R(2+1)D-18 (clip)", "fused": "Fused (clip + trajectory)"}
 
 
 @dataclass(frozen=True)

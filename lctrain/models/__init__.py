@@ -5,9 +5,13 @@ from .multiplier import SpatioTemporalMultiplier, TemporalConv
 from .resnet import Bottleneck, ResNet, cross_modality_conv1, load_pretrained, resnet50
 from .trajectory import TrajectoryNet
 from .two_stream import DisjointTwoStream, late_fusion, spatial_stream, temporal_stream
+from .video import FramePool, FusedNet, VideoResNet, load_video_pretrained, r2plus1d_18, visual_net
 
 __all__ = [
     "CNNM",
+    "FramePool",
+    "FusedNet",
+    "VideoResNet",
     "Bottleneck",
     "DisjointTwoStream",
     "ResNet",
@@ -18,7 +22,10 @@ __all__ = [
     "cross_modality_conv1",
     "late_fusion",
     "load_pretrained",
+    "load_video_pretrained",
+    "r2plus1d_18",
     "resnet50",
     "spatial_stream",
     "temporal_stream",
+    "visual_net",
 ]

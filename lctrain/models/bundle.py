@@ -6,6 +6,10 @@
 - multiplier: one part holding both ResNet streams; loss w CE(appearance) + CE(motion), w = 1 by
   default (the official st-resnet sums the two streams' losses; Biparva's port uses w = 0.75).
 - trajectory: one MLP part on the box trajectory from the sample json (the kinematic baseline).
+- framepool / r2plus1d: one part on a clip of the horizon's last T RGB frames (models/video.py):
+  a small 2D CNN max-pooled over space and time, or R(2+1)D-18 (torchvision names);
+- fused: one part holding a clip net (``fused_visual``) and the trajectory MLP, logits summed;
+  loss CE(fused) + CE(visual) + CE(trajectory), prediction the fused softmax.
 """
 
 from __future__ import annotations
@@ -23,10 +27,13 @@ from .multiplier import SpatioTemporalMultiplier
 from .resnet import load_pretrained
 from .trajectory import TrajectoryNet
 from .two_stream import late_fusion, spatial_stream, temporal_stream
+from .video import VISUAL_NETS, FusedNet, VideoResNet, load_video_pretrained, visual_net
 
+CLIP_MODELS = ("framepool", "r2plus1d", "fused")  # read the last T RGB frames as a (T, 3, S, S) clip
 # Dropout before the classifier(s) when --dropout is not given: CNN-M as Simonyan & Zisserman's
 # spatial net, the multiplier as the official st-resnet (STMulNet.m: dropout 0.8).
-DEFAULT_DROPOUT = {"disjoint": 0.5, "spatial": 0.5, "temporal": 0.5, "multiplier": 0.8, "trajectory": 0.5}
+DEFAULT_DROPOUT = {"disjoint": 0.5, "spatial": 0.5, "temporal": 0.5, "multiplier": 0.8, "trajectory": 0.5,
+                   "framepool": 0.5, "r2plus1d": 0.5, "fused": 0.5}
 
 
 @dataclass(frozen=True)
@@ -44,6 +51,7 @@ class ModelConfig:
     st_pool: str = "time-first"  # time-first | space-first (multiplier only)
     appearance_loss_weight: float = 1.0  # multiplier only
     horizon: int = 20  # the trajectory model's input length
+    fused_visual: str = "framepool"  # the clip net of the fused model
 
     def to_dict(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in self.__dict__.items()}
@@ -51,7 +59,7 @@ class ModelConfig:
 
 @dataclass
 class PretrainedSpec:
-    rgb: str | None = None
+    rgb: str | None = None  # ResNet-50 (multiplier) or R(2+1)D-18 (r2plus1d, fused with it) state_dict
     flow: str | None = None
     flow_from_rgb: bool = False  # cross-modality init of the flow stream from the RGB file
     notes: list[str] = field(default_factory=list)
@@ -60,7 +68,7 @@ class PretrainedSpec:
 def part_names(model: str) -> tuple[str, ...]:
     if model == "disjoint":
         return ("spatial", "temporal")
-    if model in ("spatial", "temporal", "multiplier", "trajectory"):
+    if model in ("spatial", "temporal", "multiplier", "trajectory", *CLIP_MODELS):
         return (model,)
     raise ConfigError(f"--model {model!r}: choose from {', '.join(MODELS)}")
 
@@ -76,6 +84,12 @@ def build_parts(cfg: ModelConfig) -> dict[str, nn.Module]:
                                           cfg.cnn_init)
         elif name == "trajectory":
             parts[name] = TrajectoryNet(cfg.horizon, cfg.num_classes, cfg.width, cfg.dropout)
+        elif name in VISUAL_NETS:
+            parts[name] = visual_net(name, cfg.num_classes, cfg.width, cfg.dropout)
+        elif name == "fused":
+            if cfg.fused_visual not in VISUAL_NETS:
+                raise ConfigError(f"--fused-visual {cfg.fused_visual!r}: choose from {', '.join(VISUAL_NETS)}")
+            parts[name] = FusedNet(cfg.fused_visual, cfg.horizon, cfg.num_classes, cfg.width, cfg.dropout)
         else:
             width = max(1, int(round(64 * cfg.width)))
             parts[name] = SpatioTemporalMultiplier(
@@ -90,9 +104,16 @@ def load_weights(parts: dict[str, nn.Module], spec: PretrainedSpec) -> list[str]
     notes: list[str] = []
     if not (spec.rgb or spec.flow):
         return notes
+    video = parts.get("r2plus1d") or getattr(parts.get("fused"), "visual", None)
+    if isinstance(video, VideoResNet):
+        if spec.flow or spec.flow_from_rgb:
+            raise ConfigError("--pretrained-flow/--flow-from-rgb are for the multiplier's motion stream")
+        kept = load_video_pretrained(video, _load(spec.rgb), spec.rgb)
+        return [f"R(2+1)D from {spec.rgb}" + (f" (kept own {', '.join(kept)})" if kept else "")]
     net = parts.get("multiplier")
     if not isinstance(net, SpatioTemporalMultiplier):
-        raise ConfigError("--pretrained-rgb/--pretrained-flow load ResNet-50 state_dicts: use --model multiplier")
+        raise ConfigError("--pretrained-rgb/--pretrained-flow load ResNet-50 (--model multiplier) or R(2+1)D-18 "
+                          "(--model r2plus1d, or fused with --fused-visual r2plus1d) state_dicts")
     if spec.rgb:
         kept = load_pretrained(net.appearance, _load(spec.rgb), spec.rgb)
         notes.append(f"appearance stream from {spec.rgb}" + (f" (kept own {', '.join(kept)})" if kept else ""))
@@ -125,6 +146,10 @@ def part_logits(name: str, module: nn.Module, batch: dict) -> list[torch.Tensor]
         return [module(batch["temporal"])]
     if name == "trajectory":
         return [module(batch["trajectory"])]
+    if name in VISUAL_NETS:
+        return [module(batch["spatial"])]
+    if name == "fused":
+        return list(module(batch["spatial"], batch["trajectory"]))
     a, m = module(batch["spatial"], batch["temporal"])
     return [a, m]
 
@@ -138,7 +163,15 @@ def part_loss(
         return appearance_loss_weight * F.cross_entropy(a.float(), labels, weight=weight) + F.cross_entropy(
             m.float(), labels, weight=weight
         )
+    if name == "fused":
+        return sum(F.cross_entropy(x.float(), labels, weight=weight) for x in logits)  # type: ignore[return-value]
     return F.cross_entropy(logits[0].float(), labels, weight=weight)
+
+
+def scored_logits(name: str, logits: list[torch.Tensor]) -> list[torch.Tensor]:
+    """The logits a part's prediction is made from: the fused model's fused logits alone (its
+    branch logits are there for the loss); every other part's all of them."""
+    return logits[:1] if name == "fused" else logits
 
 
 def fused_probs(all_logits: list[torch.Tensor]) -> torch.Tensor:

@@ -23,7 +23,7 @@ import numpy as np
 from lcprep.format import CodedSample, decode_rgb, encode_rgb
 from lcprep.pipeline import Extracted
 from lctrain.data.recipe import Recipe
-from lctrain.data.transforms import InputSpec, ModelInputs, anchor_frames
+from lctrain.data.transforms import CLIP_MODELS, InputSpec, ModelInputs, anchor_frames
 
 JPEG_MCU = 16  # rows of a 4:2:0 MCU: frames of a filmstrip are independent MCU rows when S % 16 == 0
 _CACHE_FRAMES = 4096  # round-tripped frames kept: far more than the tracks in flight need
@@ -31,8 +31,10 @@ _CACHE_FRAMES = 4096  # round-tripped frames kept: far more than the tracks in f
 
 def frames_read(spec: InputSpec, n: int) -> list[int]:
     """Indices of the window's n frames whose RGB the model reads (eval transform)."""
-    if spec.model == "temporal":
+    if spec.model in ("temporal", "trajectory"):
         return []
+    if spec.model in CLIP_MODELS:
+        return list(range(n - spec.clip_frames, n))
     if spec.model == "multiplier":
         return sorted({int(a) for a in anchor_frames(n, spec.frames, spec.flow_fields)})
     return [n - 1]
@@ -101,8 +103,10 @@ class InputMaker:
     def __call__(self, ex: Extracted) -> dict:
         # The stored codes as a reader of the dataset hands them over: the transform dequantises
         # only the fields it uses (elementwise, so the tensors equal those of the whole window
-        # dequantised first).
-        sample = CodedSample(ex.window.key, self.rgb(ex), ex.flow_codes, float(self.recipe.build.flow.bound), 0, {})
+        # dequantised first); the sample json's boxes, as lcprep.format.meta writes them, for the
+        # trajectory input.
+        meta = {"boxes": [[float(v) for v in b] for b in ex.window.boxes]}
+        sample = CodedSample(ex.window.key, self.rgb(ex), ex.flow_codes, float(self.recipe.build.flow.bound), 0, meta)
         return self.transform(sample, self.rng)
 
     def items(self, extracted: Iterator[Extracted]) -> Iterator[tuple[Extracted, dict]]:

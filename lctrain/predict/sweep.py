@@ -42,7 +42,7 @@ from lctrain.anticipation.score import CLASSES, COLUMNS, PROB_COLUMNS
 from lctrain.data.recipe import Recipe
 from lctrain.fit.config import FitConfig
 from lctrain.fit.state import TrainingState
-from lctrain.models.bundle import fused_probs, part_logits
+from lctrain.models.bundle import fused_probs, part_logits, scored_logits
 
 from .inputs import InputMaker, sweep_horizon
 
@@ -80,19 +80,20 @@ def load_model(checkpoint: str | Path, device: str = "auto", manifest: str | Non
 
 def batch_probs(model: Model, items: Sequence[dict]) -> np.ndarray:
     """Fused class probabilities (n, 3) of a list of transform outputs, as eval computes them."""
-    return forward(model, {k: torch.stack([it[k] for it in items]) for k in ("spatial", "temporal") if k in items[0]})
+    return forward(model, {k: torch.stack([it[k] for it in items]) for k in ("spatial", "temporal", "trajectory")
+                           if k in items[0]})
 
 
 @torch.no_grad()
 def forward(model: Model, batch: dict[str, Any]) -> np.ndarray:
-    """Fused class probabilities (n, 3) of a batch of stacked ``spatial`` / ``temporal`` inputs."""
+    """Fused class probabilities (n, 3) of a batch of stacked ``spatial`` / ``temporal`` / ``trajectory`` inputs."""
     from lctrain.fit.evaluate import autocast
 
-    batch = {k: batch[k].to(model.device) for k in ("spatial", "temporal") if k in batch}
+    batch = {k: batch[k].to(model.device) for k in ("spatial", "temporal", "trajectory") if k in batch}
     logits: list[torch.Tensor] = []
     with autocast(model.device, model.cfg.amp):
         for name, m in model.parts.items():
-            logits += part_logits(name, m, batch)
+            logits += scored_logits(name, part_logits(name, m, batch))
     return fused_probs(logits).float().cpu().numpy()
 
 
@@ -187,7 +188,7 @@ def unit_batches(recipe: Recipe, spec, ds: DriveSweep, unit: int, batch_size: in
     """The model's input batches of one unit, then a last item with its counts (``"end"``).
 
     Each batch: ``drive``, ``unit``, ``seq`` (its place in the unit), ``track_id``, ``frame`` and
-    ``boxes`` of its rows, and the stacked ``spatial`` / ``temporal`` tensors. Batches are cut
+    ``boxes`` of its rows, and the stacked ``spatial`` / ``temporal`` / ``trajectory`` tensors. Batches are cut
     from the unit's windows in the order they finish, so a unit's batches are always the same."""
     _, windows = ds.units[unit]
     maker = InputMaker(recipe, spec)
@@ -204,7 +205,7 @@ def unit_batches(recipe: Recipe, spec, ds: DriveSweep, unit: int, batch_size: in
             "frame": torch.tensor([w.last for w in rows], dtype=torch.int64),
             "boxes": torch.from_numpy(np.asarray([w.boxes[-1] for w in rows], dtype=np.float32).reshape(-1, 4)),
         }
-        for k in ("spatial", "temporal"):
+        for k in ("spatial", "temporal", "trajectory"):
             if k in inputs[0]:
                 item[k] = torch.stack([it[k] for it in inputs])
         return item

@@ -1,0 +1,395 @@
+"""Does video anticipate lane changes earlier than box kinematics? (issue 20)
+
+SYNTHETIC DRIVES, NOT THE PAPER'S NUMBERS. On `lcprep synth` drives the turn indicator starts
+3-12 frames before the lateral motion (f0), which comes 15-40 frames before the crossing (fe):
+here, and only here, we know that a visual cue precedes the kinematic one.
+
+    .venv/bin/python benchmarks/anticipation_study.py --seed 11 --budget quick --out studies/seed-11
+
+One command, every stage through lcprep's and lctrain's own CLIs (one thread per process, so the
+same seed and budget give the same study.json on CPU):
+
+1. ``lcprep synth DIR/drives`` (seeded from S; the generator's cue strengths as they are): the
+   budget's build drives plus held-out drives that no model ever sees in training;
+2. ``lcprep build`` of the build drives into the build root ``DIR/shards`` (ROI, TTEs, size and
+   validation fraction of the budget; tracks split between train and val); with variants of the
+   build (``--builds``), one more build root each (``DIR/shards-<variant>``);
+3. ``lctrain fit`` of every model of the budget at every TTE into ``DIR/runs/<model>/tte-<T>``
+   (up to ``--jobs`` at once), then ``lctrain eval RUN/best.pt DIR/shards --roi R --tte T``:
+   study.json's validation figures are that report's;
+4. ``lctrain predict`` of the anticipation models (TTE = the budget's anticipation TTE) over the
+   held-out drives, then ``lctrain anticipation``: median seconds before fe, recall and false
+   alarms per hour of predicted vehicle time, and the recall-against-seconds curve of each;
+5. DIR/study.json (the schema of issue 20), DIR/study.md (tables, the plot
+   DIR/recall_vs_anticipation.png, wall times) and DIR/timings.json (wall and CPU seconds per
+   stage; kept out of study.json, which must not change between identical runs).
+
+A stage whose output exists is not run again, so an interrupted study continues where it stopped
+(delete a run folder to retrain it). Models (``--budget`` sets epochs and widths):
+
+    trajectory    the kinematic baseline: the box-trajectory MLP (width 1)
+    framepool     a 4-layer 2D CNN on each of the horizon's last 8 frames, max over space, then time
+    r2plus1d      R(2+1)D-18 on the same clip (quarter width on CPU)
+    fused         framepool + trajectory, logits summed, trained as one model
+    *-cw          the same with --class-weights auto (inverse class frequency in the loss)
+    *-curr        TTE > 0 only: started from the model's TTE-0 best.pt (--init-from), a TTE curriculum
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+# Every stage's process: one thread (the study's determinism, and a fair share of a small machine).
+THREADS_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    name: str  # run folder and study.json "model"
+    model: str  # lctrain fit --model
+    kind: str  # visual | kinematic | fused
+    args: tuple[str, ...] = ()
+    curriculum: bool = False  # TTE > 0: --init-from the same spec's TTE-0 best.pt
+    build: str = ""  # a build variant's root (shards-<build>), "" for the default build
+
+
+@dataclass(frozen=True)
+class Budget:
+    drives: int
+    heldout: int
+    frames: int
+    roi: int
+    size: int
+    ttes: tuple[int, ...]
+    anticipation_tte: int
+    val_fraction: float
+    models: tuple[ModelSpec, ...]
+    anticipation_models: tuple[str, ...]
+    horizon: int = 20
+    predict_stride: int = 1
+    extra: dict = field(default_factory=dict)
+
+
+def _visual(epochs: int, fp_width: float, r3_width: float) -> dict[str, tuple[str, ...]]:
+    common = ("--epochs", str(epochs), "--batch-size", "16", "--clip-frames", "8")
+    return {
+        "framepool": (*common, "--width", str(fp_width)),
+        "r2plus1d": (*common, "--width", str(r3_width)),
+        "fused": (*common, "--width", str(fp_width), "--fused-visual", "framepool"),
+    }
+
+
+def _models(epochs: int, traj_epochs: int, fp_width: float, r3_width: float) -> tuple[ModelSpec, ...]:
+    v = _visual(epochs, fp_width, r3_width)
+    traj = ("--epochs", str(traj_epochs), "--width", "1")
+    cw = ("--class-weights", "auto")
+    return (
+        ModelSpec("trajectory", "trajectory", "kinematic", traj),
+        ModelSpec("framepool", "framepool", "visual", v["framepool"]),
+        ModelSpec("framepool-cw", "framepool", "visual", v["framepool"] + cw),
+        ModelSpec("r2plus1d", "r2plus1d", "visual", v["r2plus1d"]),
+        ModelSpec("fused", "fused", "fused", v["fused"]),
+        ModelSpec("fused-curr", "fused", "fused", v["fused"], curriculum=True),
+    )
+
+
+BUDGETS = {
+    # 2-core CPU, one thread per process, two processes at once: <= 45 min with nothing else running.
+    "quick": Budget(drives=6, heldout=1, frames=1200, roi=1, size=112, ttes=(0, 20), anticipation_tte=20,
+                    val_fraction=0.33, models=_models(12, 30, 0.5, 0.25),
+                    anticipation_models=("trajectory", "framepool", "fused", "fused-curr")),
+    # A GPU: more drives, TTE 10 too, full-width R(2+1)D, longer schedules.
+    "full": Budget(drives=16, heldout=4, frames=1200, roi=1, size=112, ttes=(0, 10, 20), anticipation_tte=20,
+                   val_fraction=0.33, models=_models(30, 60, 1.0, 1.0),
+                   anticipation_models=("trajectory", "framepool", "r2plus1d", "fused", "fused-curr")),
+}
+
+
+class Stage:
+    """Runs one CLI command as a child process (one thread) and records its wall and CPU time."""
+
+    def __init__(self, timings: dict, log_dir: Path, device: str):
+        self.timings, self.log_dir, self.device = timings, log_dir, device
+
+    def run(self, name: str, cmd: list[str]) -> None:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        log = self.log_dir / (name.replace("/", "_") + ".log")
+        t0 = time.perf_counter()
+        env = os.environ | THREADS_ENV
+        with open(log, "wb") as fh:
+            proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
+            _, status, usage = os.wait4(proc.pid, 0)
+        rc = os.waitstatus_to_exitcode(status)
+        if rc != 0:
+            tail = log.read_text(errors="replace").strip().splitlines()[-3:]
+            raise SystemExit(f"anticipation_study: {name} failed (exit {rc}): {' | '.join(tail)} (log {log})")
+        self.timings[name] = {"wall_s": round(time.perf_counter() - t0, 1),
+                              "cpu_s": round(usage.ru_utime + usage.ru_stime, 1),
+                              "load_avg_1m": round(os.getloadavg()[0], 2)}
+
+
+def _bin(name: str) -> str:
+    return str(Path(sys.executable).with_name(name))
+
+
+def _drive_dirs(root: Path, first: int, count: int) -> list[Path]:
+    return [root / "RECORD1" / f"DRIVE{d}" for d in range(first, first + count)]
+
+
+def synth(out: Path, seed: int, b: Budget, st: Stage) -> tuple[list[Path], list[Path]]:
+    drives = out / "drives"
+    n = b.drives + b.heldout
+    if not (drives / "RECORD1" / f"DRIVE{n}" / "lane_changes.txt").exists():
+        st.run("synth", [_bin("lcprep"), "synth", str(drives), "--records", "1", "--drives", str(n),
+                         "--frames", str(b.frames), "--seed", str(seed), "--quiet", "--overwrite"])
+    return _drive_dirs(drives, 1, b.drives), _drive_dirs(drives, b.drives + 1, b.heldout)
+
+
+def build(out: Path, root: str, seed: int, b: Budget, sources: list[Path], st: Stage, extra: tuple[str, ...] = ()) -> Path:
+    shards = out / root
+    if not (shards / "build.json").exists():
+        st.run(f"build/{root}", [
+            _bin("lcprep"), "build", *map(str, sources), "--out", str(shards), "--roi", f"x{b.roi}",
+            "--tte", ",".join(map(str, b.ttes)), "--horizon", str(b.horizon), "--size", str(b.size),
+            "--val-fraction", str(b.val_fraction), "--seed", str(seed), "--workers", "1", "--overwrite", *extra])
+    return shards
+
+
+def fit_and_eval(out: Path, spec: ModelSpec, tte: int, seed: int, b: Budget, st: Stage) -> dict:
+    shards = out / ("shards" if not spec.build else f"shards-{spec.build}")
+    run = out / "runs" / spec.name / f"tte-{tte}"
+    rel = run.relative_to(out).as_posix()
+    if not (run / "report.json").exists():
+        args = list(spec.args)
+        if spec.curriculum:
+            args += ["--init-from", str(out / "runs" / spec.name.removesuffix("-curr") / "tte-0" / "best.pt")]
+        if (run / "last.pt").exists():
+            args.append("--resume")
+        st.run(f"fit/{spec.name}/tte-{tte}", [
+            _bin("lctrain"), "fit", str(shards), "--roi", f"x{b.roi}", "--tte", str(tte), "--model", spec.model,
+            "--horizon", str(b.horizon), "--out", str(run), "--seed", str(seed), "--workers", "0", "--quiet",
+            "--device", st.device, "--decoded-cache", str(out / "cache"), *args])
+    ev = run / "eval-val"
+    if not (ev / "report.json").exists():
+        st.run(f"eval/{spec.name}/tte-{tte}", [
+            _bin("lctrain"), "eval", str(run / "best.pt"), str(shards), "--roi", f"x{b.roi}", "--tte", str(tte),
+            "--out", str(ev), "--workers", "0", "--quiet", "--device", st.device])
+    rep = json.loads((ev / "report.json").read_text())
+    m = rep["metrics"]
+    return {"model": spec.name, "kind": spec.kind, "roi": f"x{b.roi}", "tte": tte, "horizon": b.horizon,
+            "split": rep.get("split", "val"), "n": int(m["samples"]), "accuracy": m["accuracy"],
+            "balanced_accuracy": m["balanced_accuracy"], "macro_f1": m["macro_f1"], "run": rel,
+            "_majority": rep["majority_baseline"], "_epoch": rep.get("epoch")}
+
+
+def anticipate(out: Path, spec: ModelSpec, b: Budget, heldout: list[Path], st: Stage) -> dict:
+    run = out / "runs" / spec.name / f"tte-{b.anticipation_tte}"
+    pred, ant = run / "predict", run / "anticipation"
+    if not (pred / "predictions.parquet").exists():
+        st.run(f"predict/{spec.name}", [
+            _bin("lctrain"), "predict", str(run / "best.pt"), *map(str, heldout), "--out", str(pred), "--no-mcap",
+            "--stride", str(b.predict_stride), "--workers", "1", "--threads", "1", "--quiet", "--device", st.device])
+    if not (ant / "report.json").exists():
+        st.run(f"anticipation/{spec.name}", [_bin("lctrain"), "anticipation", str(pred), *map(str, heldout),
+                                             "--out", str(ant)])
+    rep = json.loads((ant / "report.json").read_text())
+    s = rep["summary"]
+    return {"model": spec.name, "kind": spec.kind, "median_anticipation_s": s["anticipation_s"]["median"],
+            "recall": s["recall"], "false_alarms_per_hour": s["false_alarms_per_hour"],
+            "run": run.relative_to(out).as_posix(), "_summary": s,
+            "_curve": rep["curves"]["recall_vs_anticipation_s"]}
+
+
+def _order(specs: tuple[ModelSpec, ...], ttes: tuple[int, ...]) -> list[list[tuple[ModelSpec, int]]]:
+    """Waves of (spec, TTE) runs: a curriculum run waits for its TTE-0 run; the rest run at once."""
+    first = [(s, t) for s in specs if not s.curriculum for t in ttes]
+    second = [(s, t) for s in specs if s.curriculum for t in ttes if t > 0]
+    return [first, second]
+
+
+def run_study(a: argparse.Namespace) -> dict:
+    b = BUDGETS[a.budget]
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    timings_file = out / "timings.json"
+    timings: dict = json.loads(timings_file.read_text()) if timings_file.exists() else {}
+    st = Stage(timings, out / "logs", a.device)
+    t_start = time.perf_counter()
+    build_drives, heldout = synth(out, a.seed, b, st)
+    build(out, "shards", a.seed, b, build_drives, st)
+    specs = list(b.models)
+    for variant in a.builds:
+        flags = BUILD_VARIANTS[variant]
+        build(out, f"shards-{variant}", a.seed, b, build_drives, st, flags)
+        base = next(s for s in b.models if s.name == "framepool")
+        specs.append(ModelSpec(f"framepool-{variant}", "framepool", "visual", base.args, build=variant))
+    if a.models:
+        specs = [s for s in specs if s.name in a.models]
+    results: dict[tuple[str, int], dict] = {}
+    # A curriculum spec trains its TTE-0 run as the plain spec of that name does: reuse it.
+    for wave in _order(tuple(specs), b.ttes):
+        with ThreadPoolExecutor(max_workers=a.jobs) as pool:
+            futs = {(s.name, t): pool.submit(fit_and_eval, out, s, t, a.seed, b, st) for s, t in wave}
+            for k, f in futs.items():
+                results[k] = f.result()
+        timings_file.write_text(json.dumps(timings, indent=1, sort_keys=True) + "\n")
+    ant_specs = [s for s in specs if s.name in b.anticipation_models or s.name in a.anticipate]
+    with ThreadPoolExecutor(max_workers=a.jobs) as pool:
+        antic = list(pool.map(lambda s: anticipate(out, s, b, heldout, st), ant_specs))
+    timings["total_wall_s_this_invocation"] = round(time.perf_counter() - t_start, 1)
+    timings_file.write_text(json.dumps(timings, indent=1, sort_keys=True) + "\n")
+    rows = [results[k] for k in sorted(results, key=lambda k: (k[1], [s.name for s in specs].index(k[0])))]
+    majority = []
+    for tte in b.ttes:
+        r = next(x for x in rows if x["tte"] == tte)
+        mb = r["_majority"]
+        majority.append({"model": f"majority ({mb['class']})", "kind": "majority", "roi": r["roi"], "tte": tte,
+                         "horizon": r["horizon"], "split": r["split"], "n": r["n"], "accuracy": mb["accuracy"],
+                         "balanced_accuracy": mb["balanced_accuracy"], "macro_f1": mb["macro_f1"], "run": r["run"]})
+    study = {"seed": a.seed, "budget": a.budget, "shards": "shards",
+             "results": [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows + majority],
+             "anticipation": [{k: v for k, v in r.items() if not k.startswith("_")} for r in antic],
+             "targets": targets(rows, antic, b)}
+    (out / "study.json").write_text(json.dumps(study, indent=1, sort_keys=True) + "\n")
+    plot(antic, out / "recall_vs_anticipation.png")
+    (out / "study.md").write_text(markdown(study, rows, majority, antic, b, a, timings, out))
+    return study
+
+
+BUILD_VARIANTS = {  # lcprep build flags of issue 20 item 3 (another worktree's; used once they exist)
+    "mark-target": ("--mark-target",),
+    "anchor-last": ("--roi-anchor", "last"),
+}
+
+
+def _best(rows: list[dict], tte: int, kinds: tuple[str, ...]) -> dict | None:
+    got = [r for r in rows if r["tte"] == tte and r["kind"] in kinds]
+    return max(got, key=lambda r: r["macro_f1"]) if got else None
+
+
+def targets(rows: list[dict], antic: list[dict], b: Budget) -> dict:
+    """Issue 20's three targets, checked on this study's own numbers."""
+    t = {}
+    hi = max(b.ttes)
+    vis = _best(rows, hi, ("visual", "fused"))
+    kin = _best(rows, hi, ("kinematic",))
+    if vis and kin:
+        t[f"tte{hi}_visual_or_fused"] = {
+            "best": vis["model"], "macro_f1": vis["macro_f1"], "kinematic_macro_f1": kin["macro_f1"],
+            "met": vis["macro_f1"] >= 0.60 and vis["macro_f1"] >= kin["macro_f1"] + 0.05}
+    v0 = _best(rows, 0, ("visual",))
+    if v0:
+        t["tte0_visual"] = {"best": v0["model"], "macro_f1": v0["macro_f1"], "met": v0["macro_f1"] >= 0.85}
+    base = next((r for r in antic if r["kind"] == "kinematic"), None)
+    video = [r for r in antic if r["kind"] in ("visual", "fused") and r["median_anticipation_s"] is not None]
+    if base and video:
+        fa = base["false_alarms_per_hour"] or 0.0
+        ok = [r for r in video if (r["false_alarms_per_hour"] or 0.0) <= fa]
+        best = max(ok or video, key=lambda r: r["median_anticipation_s"])
+        t["anticipation"] = {
+            "best": best["model"], "median_anticipation_s": best["median_anticipation_s"],
+            "false_alarms_per_hour": best["false_alarms_per_hour"],
+            "kinematic_median_anticipation_s": base["median_anticipation_s"],
+            "kinematic_false_alarms_per_hour": base["false_alarms_per_hour"],
+            "met": bool(ok) and base["median_anticipation_s"] is not None
+            and best["median_anticipation_s"] > base["median_anticipation_s"]}
+    return t
+
+
+def plot(antic: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for r in antic:
+        pts = r["_curve"]
+        ax.step([p["anticipation_s"] for p in pts], [p["recall"] or 0.0 for p in pts], where="post",
+                label=f"{r['model']} ({r['kind']})")
+    ax.set_xlabel("seconds before the crossing (fe)")
+    ax.set_ylabel("recall: events anticipated at least t s ahead")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("held-out drives: recall against anticipation time")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100, metadata={"Software": None})
+    plt.close(fig)
+
+
+def _f(x, d: int = 3) -> str:
+    return "–" if x is None else f"{x:.{d}f}"
+
+
+def markdown(study: dict, rows: list[dict], majority: list[dict], antic: list[dict], b: Budget,
+             a: argparse.Namespace, timings: dict, out: Path) -> str:
+    lines = [f"# Anticipation study: seed {a.seed}, budget {a.budget}", "",
+             "**Synthetic drives, not the paper's numbers.** Written by `benchmarks/anticipation_study.py "
+             f"--seed {a.seed} --budget {a.budget}`.", "",
+             f"Data: {b.drives} build drives + {b.heldout} held-out drive(s) × {b.frames} frames (`lcprep synth "
+             f"--seed {a.seed}`), ROI x{b.roi}, {b.size} px, horizon {b.horizon}, TTE {', '.join(map(str, b.ttes))}, "
+             f"{b.val_fraction:.0%} of the tracks for validation.", "",
+             "## Validation (`lctrain eval RUN/best.pt shards --roi R --tte T`)", "",
+             "| model | kind | TTE | n | accuracy | balanced acc. | macro-F1 | best epoch | run |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in sorted(rows + majority, key=lambda r: r["tte"]):
+        lines.append(f"| {r['model']} | {r['kind']} | {r['tte']} | {r['n']} | {_f(r['accuracy'])} | "
+                     f"{_f(r['balanced_accuracy'])} | {_f(r['macro_f1'])} | {r.get('_epoch', '')} | {r['run']} |")
+    lines += ["", f"## Whole-drive anticipation (held-out drives, TTE-{b.anticipation_tte} models, `lctrain predict` "
+              "+ `lctrain anticipation`, argmax rule, lookahead 4 s)", "",
+              "| model | kind | events | recall | median s before fe (q1–q3) | false alarms / h | wrong direction | run |",
+              "|---|---|---|---|---|---|---|---|"]
+    for r in antic:
+        s = r["_summary"]
+        q = s["anticipation_s"]
+        lines.append(f"| {r['model']} | {r['kind']} | {s['events']} | {_f(r['recall'])} | {_f(q['median'], 2)} "
+                     f"({_f(q['q1'], 2)}–{_f(q['q3'], 2)}) | {_f(r['false_alarms_per_hour'], 1)} | "
+                     f"{s['wrong_direction']} | {r['run']} |")
+    lines += ["", "![recall against seconds before the crossing](recall_vs_anticipation.png)", "", "## Targets", ""]
+    for k, v in study["targets"].items():
+        lines.append(f"- {k}: {'MET' if v['met'] else 'NOT MET'} — " + ", ".join(
+            f"{kk} {_f(vv) if isinstance(vv, float) else vv}" for kk, vv in v.items() if kk != "met"))
+    lines += ["", "## Wall and CPU time per stage (this machine; not in study.json)", "",
+              "| stage | wall s | CPU s | load (1 min) at end |", "|---|---|---|---|"]
+    for k, v in sorted(timings.items()):
+        if isinstance(v, dict):
+            lines.append(f"| {k} | {v['wall_s']} | {v['cpu_s']} | {v['load_avg_1m']} |")
+    lines.append(f"\nTotal wall time of the last invocation: {timings.get('total_wall_s_this_invocation')} s "
+                 f"(`--jobs {a.jobs}`).")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seed", type=int, required=True)
+    ap.add_argument("--budget", choices=sorted(BUDGETS), default="quick")
+    ap.add_argument("--out", required=True, help="study folder: drives/, shards/, runs/, study.md, study.json")
+    ap.add_argument("--jobs", type=int, default=2, help="processes at once (each one thread)")
+    ap.add_argument("--device", default="cpu", help="lctrain --device of every run (cpu for the quick budget)")
+    ap.add_argument("--models", type=lambda s: [x for x in s.split(",") if x], default=[],
+                    help="only these model names (default: the budget's)")
+    ap.add_argument("--anticipate", type=lambda s: [x for x in s.split(",") if x], default=[],
+                    help="also run predict + anticipation for these model names")
+    ap.add_argument("--builds", type=lambda s: [x for x in s.split(",") if x], default=[],
+                    help=f"build variants to add ({', '.join(BUILD_VARIANTS)}), each with a framepool run")
+    a = ap.parse_args()
+    unknown = sorted(set(a.builds) - set(BUILD_VARIANTS))
+    if unknown:
+        ap.error(f"unknown build variants {unknown}")
+    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+    study = run_study(a)
+    print(json.dumps(study["targets"], indent=1))
+
+
+if __name__ == "__main__":
+    main()
