@@ -23,7 +23,6 @@ import torch
 
 from lctrain.models.bundle import ModelConfig, build_parts, part_logits, part_loss
 
-
 CLIP_MODELS = ("framepool", "r2plus1d", "fused")
 
 

@@ -86,8 +86,9 @@ def test_online_probabilities_equal_eval_on_every_sample(trained, predicted, bui
         assert dr["rows"] * (HORIZON - 1) > 5 * dr["flows"]
 
 
-def test_inputs_equal_the_decoded_samples_disjoint_and_multiplier(trained, synth_root, built_dataset) -> None:
-    """Tensor for tensor: predict's inputs are the eval transform of the stored samples."""
+def test_inputs_equal_the_decoded_samples_of_every_input_kind(trained, synth_root, built_dataset) -> None:
+    """Tensor for tensor: predict's inputs are the eval transform of the stored samples (a frame and
+    a flow stack, clips of both, the last T frames, the box trajectory)."""
     from lctrain.data.recipe import recipe_from_checkpoint
     from lctrain.data.transforms import ModelInputs
     from lctrain.fit import checkpoint
@@ -99,7 +100,9 @@ def test_inputs_equal_the_decoded_samples_disjoint_and_multiplier(trained, synth
     recipe = recipe_from_checkpoint(state, "ckpt")
     base = FitConfig.from_dict(state["config"])
     specs = {"disjoint": base.input_spec(train=False),
-             "multiplier": base.with_(model="multiplier", flow_fields=4, frames=5).input_spec(train=False)}
+             "multiplier": base.with_(model="multiplier", flow_fields=4, frames=5).input_spec(train=False),
+             "fused": base.with_(model="fused", clip_frames=5).input_spec(train=False),
+             "trajectory": base.with_(model="trajectory").input_spec(train=False)}
     ds = built_dataset / "roi-x3" / "tte-20"
     info = load_manifest(ds)
     stored = {}
@@ -111,17 +114,19 @@ def test_inputs_equal_the_decoded_samples_disjoint_and_multiplier(trained, synth
     assert stored
     drive = open_drive(find_drives(synth_root / "RECORD1" / "DRIVE1")[0])
     sweep, items = sweep_inputs(recipe, specs["disjoint"], drive)
-    multiplier = InputMaker(recipe, specs["multiplier"])
+    makers = {name: InputMaker(recipe, specs[name]) for name in ("multiplier", "fused", "trajectory")}
     rng = np.random.default_rng(0)
     matched = 0
     for ex, item in items:
         sample = stored.get((drive.name, ex.window.track_id, ex.window.last))
         if sample is None:
             continue
-        for name, got in (("disjoint", item), ("multiplier", multiplier(ex))):
+        for name, got in (("disjoint", item), *((n, m(ex)) for n, m in makers.items())):
             want = ModelInputs(specs[name])(sample, rng)
-            for k in ("spatial", "temporal"):
-                assert torch.equal(got[k], want[k]), (name, k, sample.key)
+            assert sorted(got) == sorted(want), name
+            for k in ("spatial", "temporal", "trajectory"):
+                if k in want:
+                    assert torch.equal(got[k], want[k]), (name, k, sample.key)
         matched += 1
     assert matched == len(stored)
     assert sweep.failed == 0 and sweep.stats.flows <= sweep.stats.crops
