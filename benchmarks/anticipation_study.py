@@ -29,10 +29,12 @@ A stage whose output exists is not run again, so an interrupted study continues 
 
     trajectory    the kinematic baseline: the box-trajectory MLP (width 1)
     framepool     a 4-layer 2D CNN on each of the horizon's last 8 frames, max over space, then time
-    r2plus1d      R(2+1)D-18 on the same clip (quarter width on CPU)
+    r2plus1d      R(2+1)D-18 on the same clip (eighth width on CPU)
     fused         framepool + trajectory, logits summed, trained as one model
-    *-cw          the same with --class-weights auto (inverse class frequency in the loss)
+    *-cw          the same with --class-weights auto (inverse class frequency in the loss; the
+                  anticipation TTE only)
     *-curr        TTE > 0 only: started from the model's TTE-0 best.pt (--init-from), a TTE curriculum
+    framepool-<b> framepool on the build variant b (--builds: mark-target, anchor-last)
 """
 
 from __future__ import annotations
@@ -43,8 +45,9 @@ import os
 import resource
 import subprocess
 import sys
+import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -60,6 +63,7 @@ class ModelSpec:
     args: tuple[str, ...] = ()
     curriculum: bool = False  # TTE > 0: --init-from the same spec's TTE-0 best.pt
     build: str = ""  # a build variant's root (shards-<build>), "" for the default build
+    only_anticipation_tte: bool = False  # trained at the anticipation TTE alone (a variant of a cheap budget)
 
 
 @dataclass(frozen=True)
@@ -79,23 +83,23 @@ class Budget:
     extra: dict = field(default_factory=dict)
 
 
-def _visual(epochs: int, fp_width: float, r3_width: float) -> dict[str, tuple[str, ...]]:
-    common = ("--epochs", str(epochs), "--batch-size", "16", "--clip-frames", "8")
+def _visual(epochs: int, fp_width: float, r3_width: float, r3_epochs: int) -> dict[str, tuple[str, ...]]:
+    common = ("--batch-size", "16", "--clip-frames", "8")
     return {
-        "framepool": (*common, "--width", str(fp_width)),
-        "r2plus1d": (*common, "--width", str(r3_width)),
-        "fused": (*common, "--width", str(fp_width), "--fused-visual", "framepool"),
+        "framepool": ("--epochs", str(epochs), *common, "--width", str(fp_width)),
+        "r2plus1d": ("--epochs", str(r3_epochs), *common, "--width", str(r3_width)),
+        "fused": ("--epochs", str(epochs), *common, "--width", str(fp_width), "--fused-visual", "framepool"),
     }
 
 
-def _models(epochs: int, traj_epochs: int, fp_width: float, r3_width: float) -> tuple[ModelSpec, ...]:
-    v = _visual(epochs, fp_width, r3_width)
+def _models(epochs: int, traj_epochs: int, fp_width: float, r3_width: float, r3_epochs: int) -> tuple[ModelSpec, ...]:
+    v = _visual(epochs, fp_width, r3_width, r3_epochs)
     traj = ("--epochs", str(traj_epochs), "--width", "1")
     cw = ("--class-weights", "auto")
     return (
         ModelSpec("trajectory", "trajectory", "kinematic", traj),
         ModelSpec("framepool", "framepool", "visual", v["framepool"]),
-        ModelSpec("framepool-cw", "framepool", "visual", v["framepool"] + cw),
+        ModelSpec("framepool-cw", "framepool", "visual", v["framepool"] + cw, only_anticipation_tte=True),
         ModelSpec("r2plus1d", "r2plus1d", "visual", v["r2plus1d"]),
         ModelSpec("fused", "fused", "fused", v["fused"]),
         ModelSpec("fused-curr", "fused", "fused", v["fused"], curriculum=True),
@@ -105,11 +109,15 @@ def _models(epochs: int, traj_epochs: int, fp_width: float, r3_width: float) -> 
 BUDGETS = {
     # 2-core CPU, one thread per process, two processes at once: <= 45 min with nothing else running.
     "quick": Budget(drives=6, heldout=1, frames=1200, roi=1, size=112, ttes=(0, 20), anticipation_tte=20,
-                    val_fraction=0.33, models=_models(12, 30, 0.5, 0.25),
+                    val_fraction=0.33, models=_models(12, 30, 0.5, 0.125, 8),
+                    anticipation_models=("trajectory", "framepool", "fused", "fused-curr")),
+    # The script itself end to end in minutes (numbers meaningless): tiny drives, one epoch.
+    "smoke": Budget(drives=2, heldout=1, frames=300, roi=1, size=56, ttes=(0, 20), anticipation_tte=20,
+                    val_fraction=0.5, models=_models(1, 1, 0.125, 0.125, 1),
                     anticipation_models=("trajectory", "framepool", "fused", "fused-curr")),
     # A GPU: more drives, TTE 10 too, full-width R(2+1)D, longer schedules.
     "full": Budget(drives=16, heldout=4, frames=1200, roi=1, size=112, ttes=(0, 10, 20), anticipation_tte=20,
-                   val_fraction=0.33, models=_models(30, 60, 1.0, 1.0),
+                   val_fraction=0.33, models=_models(30, 60, 1.0, 1.0, 30),
                    anticipation_models=("trajectory", "framepool", "r2plus1d", "fused", "fused-curr")),
 }
 
@@ -126,7 +134,9 @@ class Stage:
         t0 = time.perf_counter()
         env = os.environ | THREADS_ENV
         with open(log, "wb") as fh:
-            proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
+            # A session of its own: on a shared machine with autogrouped scheduling each stage
+            # then gets a group's share of the CPU rather than splitting the study's one.
+            proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, start_new_session=True)
             _, status, usage = os.wait4(proc.pid, 0)
         rc = os.waitstatus_to_exitcode(status)
         if rc != 0:
@@ -160,7 +170,7 @@ def build(out: Path, root: str, seed: int, b: Budget, sources: list[Path], st: S
         st.run(f"build/{root}", [
             _bin("lcprep"), "build", *map(str, sources), "--out", str(shards), "--roi", f"x{b.roi}",
             "--tte", ",".join(map(str, b.ttes)), "--horizon", str(b.horizon), "--size", str(b.size),
-            "--val-fraction", str(b.val_fraction), "--seed", str(seed), "--workers", "1", "--overwrite", *extra])
+            "--val-fraction", str(b.val_fraction), "--seed", str(seed), "--workers", "2", "--overwrite", *extra])
     return shards
 
 
@@ -209,11 +219,61 @@ def anticipate(out: Path, spec: ModelSpec, b: Budget, heldout: list[Path], st: S
             "_curve": rep["curves"]["recall_vs_anticipation_s"]}
 
 
-def _order(specs: tuple[ModelSpec, ...], ttes: tuple[int, ...]) -> list[list[tuple[ModelSpec, int]]]:
-    """Waves of (spec, TTE) runs: a curriculum run waits for its TTE-0 run; the rest run at once."""
-    first = [(s, t) for s in specs if not s.curriculum for t in ttes]
-    second = [(s, t) for s in specs if s.curriculum for t in ttes if t > 0]
-    return [first, second]
+@dataclass
+class Task:
+    """One stage of the study; runs once everything in ``needs`` has finished."""
+
+    name: str
+    run: Callable[[], None]
+    needs: tuple[str, ...] = ()
+
+
+def schedule(tasks: list[Task], jobs: int, after_each: Callable[[], None]) -> None:
+    """Run tasks on ``jobs`` threads (each task one child process), the first ready task of the
+    list first: the list is in order of importance, so a study cut short has its key figures."""
+    done: set[str] = set()
+    pending = list(tasks)
+    lock = threading.Condition()
+    failed: list[BaseException] = []
+    running = [0]
+
+    def worker() -> None:
+        while True:
+            with lock:
+                while True:
+                    if failed or not pending:
+                        return
+                    ready = next((t for t in pending if set(t.needs) <= done), None)
+                    if ready is not None:
+                        pending.remove(ready)
+                        running[0] += 1
+                        break
+                    if running[0] == 0:  # what is left waits on something that will never run
+                        failed.append(SystemExit(f"anticipation_study: cannot run {[t.name for t in pending]}"))
+                        lock.notify_all()
+                        return
+                    lock.wait()
+            try:
+                ready.run()
+            except BaseException as exc:  # noqa: BLE001 - re-raised in the main thread
+                with lock:
+                    running[0] -= 1
+                    failed.append(exc)
+                    lock.notify_all()
+                return
+            with lock:
+                done.add(ready.name)
+                running[0] -= 1
+                after_each()
+                lock.notify_all()
+
+    threads = [threading.Thread(target=worker) for _ in range(max(1, jobs))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if failed:
+        raise failed[0]
 
 
 def run_study(a: argparse.Namespace) -> dict:
@@ -225,47 +285,94 @@ def run_study(a: argparse.Namespace) -> dict:
     st = Stage(timings, out / "logs", a.device)
     t_start = time.perf_counter()
     build_drives, heldout = synth(out, a.seed, b, st)
-    build(out, "shards", a.seed, b, build_drives, st)
     specs = list(b.models)
-    for variant in a.builds:
-        flags = BUILD_VARIANTS[variant]
-        build(out, f"shards-{variant}", a.seed, b, build_drives, st, flags)
-        base = next(s for s in b.models if s.name == "framepool")
-        specs.append(ModelSpec(f"framepool-{variant}", "framepool", "visual", base.args, build=variant))
+    base = next(s for s in b.models if s.name == "framepool")
+    specs += [ModelSpec(f"framepool-{v}", "framepool", "visual", base.args, build=v) for v in a.builds]
     if a.models:
-        specs = [s for s in specs if s.name in a.models]
+        specs = [s for s in specs if s.name in a.models or s.name == "trajectory"]
+    order = [s.name for s in specs]
     results: dict[tuple[str, int], dict] = {}
-    # A curriculum spec trains its TTE-0 run as the plain spec of that name does: reuse it.
-    for wave in _order(tuple(specs), b.ttes):
-        with ThreadPoolExecutor(max_workers=a.jobs) as pool:
-            futs = {(s.name, t): pool.submit(fit_and_eval, out, s, t, a.seed, b, st) for s, t in wave}
-            for k, f in futs.items():
-                results[k] = f.result()
+    antic: dict[str, dict] = {}
+    ant_names = [s.name for s in specs if s.name in b.anticipation_models or s.name in a.anticipate]
+
+    def fit_task(spec: ModelSpec, tte: int) -> Task:
+        needs = ["build/" + (f"shards-{spec.build}" if spec.build else "shards")]
+        if spec.curriculum:
+            needs.append(f"fit/{spec.name.removesuffix('-curr')}/{0}")
+
+        def go() -> None:
+            results[(spec.name, tte)] = fit_and_eval(out, spec, tte, a.seed, b, st)
+        return Task(f"fit/{spec.name}/{tte}", go, tuple(needs))
+
+    def ant_task(spec: ModelSpec) -> Task:
+        def go() -> None:
+            antic[spec.name] = anticipate(out, spec, b, heldout, st)
+        return Task(f"anticipation/{spec.name}", go, (f"fit/{spec.name}/{b.anticipation_tte}",))
+
+    def build_task(root: str, flags: tuple[str, ...]) -> Task:
+        return Task(f"build/{root}", lambda: build(out, root, a.seed, b, build_drives, st, flags))
+
+    # In order of importance (schedule() starts the first ready task first).
+    hi = b.anticipation_tte
+    tasks = [build_task("shards", ())]
+    runs = [(s, t) for s in specs for t in b.ttes
+            if not ((s.curriculum or s.only_anticipation_tte) and t != b.anticipation_tte)]
+    key_runs = [r for r in runs if r[0].name in ("trajectory", "fused", "framepool")]
+    tasks += [fit_task(s, t) for s, t in sorted(key_runs, key=lambda r: (r[1] != hi, order.index(r[0].name)))]
+    tasks += [ant_task(s) for s in specs if s.name in ant_names and s.name in ("trajectory", "fused")]
+    tasks += [build_task(f"shards-{v}", BUILD_VARIANTS[v]) for v in a.builds]
+    rest = [r for r in runs if r not in key_runs]
+    tasks += [fit_task(s, t) for s, t in sorted(rest, key=lambda r: (r[0].name.startswith("r2plus1d"), r[1] != hi,
+                                                                      order.index(r[0].name)))]
+    tasks += [ant_task(s) for s in specs if s.name in ant_names and s.name not in ("trajectory", "fused")]
+    state: dict = {}
+
+    def write() -> None:
+        timings["total_wall_s_this_invocation"] = round(time.perf_counter() - t_start, 1)
         timings_file.write_text(json.dumps(timings, indent=1, sort_keys=True) + "\n")
-    ant_specs = [s for s in specs if s.name in b.anticipation_models or s.name in a.anticipate]
-    with ThreadPoolExecutor(max_workers=a.jobs) as pool:
-        antic = list(pool.map(lambda s: anticipate(out, s, b, heldout, st), ant_specs))
+        state["study"] = write_study(out, a, b, specs, results, antic, timings, complete=False)
+
+    schedule(tasks, a.jobs, write)
     timings["total_wall_s_this_invocation"] = round(time.perf_counter() - t_start, 1)
     timings_file.write_text(json.dumps(timings, indent=1, sort_keys=True) + "\n")
-    rows = [results[k] for k in sorted(results, key=lambda k: (k[1], [s.name for s in specs].index(k[0])))]
+    return write_study(out, a, b, specs, results, antic, timings, complete=True)
+
+
+def write_study(out: Path, a: argparse.Namespace, b: Budget, specs: list[ModelSpec], results: dict, antic: dict,
+                timings: dict, complete: bool) -> dict:
+    """study.json, study.md and the plot from what has finished so far (rewritten after every task)."""
+    order = [s.name for s in specs]
+    rows = [results[k] for k in sorted(results, key=lambda k: (k[1], order.index(k[0])))]
+    ants = [antic[n] for n in order if n in antic]
     majority = []
     for tte in b.ttes:
-        r = next(x for x in rows if x["tte"] == tte)
+        r = next((x for x in rows if x["tte"] == tte), None)
+        if r is None:
+            continue
         mb = r["_majority"]
         majority.append({"model": f"majority ({mb['class']})", "kind": "majority", "roi": r["roi"], "tte": tte,
                          "horizon": r["horizon"], "split": r["split"], "n": r["n"], "accuracy": mb["accuracy"],
                          "balanced_accuracy": mb["balanced_accuracy"], "macro_f1": mb["macro_f1"], "run": r["run"]})
     study = {"seed": a.seed, "budget": a.budget, "shards": "shards",
              "results": [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows + majority],
-             "anticipation": [{k: v for k, v in r.items() if not k.startswith("_")} for r in antic],
-             "targets": targets(rows, antic, b)}
-    (out / "study.json").write_text(json.dumps(study, indent=1, sort_keys=True) + "\n")
-    plot(antic, out / "recall_vs_anticipation.png")
-    (out / "study.md").write_text(markdown(study, rows, majority, antic, b, a, timings, out))
+             "anticipation": [{k: v for k, v in r.items() if not k.startswith("_")} for r in ants],
+             "targets": targets(rows, ants, b)}
+    if not complete:
+        study["incomplete"] = True  # absent once every stage has run
+    _atomic_text(out / "study.json", json.dumps(study, indent=1, sort_keys=True) + "\n")
+    if ants:
+        plot(ants, out / "recall_vs_anticipation.png")
+    _atomic_text(out / "study.md", markdown(study, rows, majority, ants, b, a, timings, out))
     return study
 
 
-BUILD_VARIANTS = {  # lcprep build flags of issue 20 item 3 (another worktree's; used once they exist)
+def _atomic_text(path: Path, text: str) -> None:
+    from lcprep.io.atomic import atomic_write_bytes
+
+    atomic_write_bytes(path, text.encode(), durable=False)
+
+
+BUILD_VARIANTS = {  # lcprep build flags of issue 20 item 3 (Liang, Wang & Bhalerao's inputs)
     "mark-target": ("--mark-target",),
     "anchor-last": ("--roi-anchor", "last"),
 }
@@ -380,8 +487,9 @@ def main() -> None:
                     help="only these model names (default: the budget's)")
     ap.add_argument("--anticipate", type=lambda s: [x for x in s.split(",") if x], default=[],
                     help="also run predict + anticipation for these model names")
-    ap.add_argument("--builds", type=lambda s: [x for x in s.split(",") if x], default=[],
-                    help=f"build variants to add ({', '.join(BUILD_VARIANTS)}), each with a framepool run")
+    ap.add_argument("--builds", type=lambda s: [x for x in s.split(",") if x], default=list(BUILD_VARIANTS),
+                    help=f"build variants ({', '.join(BUILD_VARIANTS)}; default all; '' for none), each with a "
+                         "framepool run at every TTE")
     a = ap.parse_args()
     unknown = sorted(set(a.builds) - set(BUILD_VARIANTS))
     if unknown:

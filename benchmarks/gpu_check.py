@@ -1,6 +1,7 @@
 """A short prepared GPU check for lctrain (about 2-3 minutes on one H100): run it where a GPU is lent.
 
     python benchmarks/gpu_check.py [--out DIR]        # DIR defaults to $OUT or .
+    python benchmarks/gpu_check.py --study full --seed 31   # + the anticipation study on the GPU
 
 1. training-step throughput of every model at the paper's sizes, float32 and AMP (float16 autocast
    + GradScaler), with peak GPU memory;
@@ -8,7 +9,10 @@
    report), for the disjoint and a small multiplier net;
 3. `lctrain predict` throughput (vehicle-frames/s) on one synthetic drive at stride 1, for the
    disjoint and the multiplier nets at full width with batches on the GPU, beside the extractor
-   alone (benchmarks/bench_predict.py's measurement; the CPU side decodes, crops and computes flow).
+   alone (benchmarks/bench_predict.py's measurement; the CPU side decodes, crops and computes flow);
+4. with ``--study full`` (or ``quick``), then benchmarks/anticipation_study.py at that budget with
+   ``--device cuda`` into DIR/study (issue 20; the full budget's synth and build run on the CPUs
+   and take most of its time: give it a session of its own).
 
 Needs torch with CUDA plus lcprep's dependencies (numpy, opencv-python-headless, webdataset, click,
 tqdm) importable; nothing is downloaded. Writes gpu_check.json and prints a markdown table.
@@ -34,6 +38,9 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--cpu-smoke", action="store_true",
                     help="run the same script on CPU with tiny models (checks the script, measures nothing)")
+    ap.add_argument("--study", choices=("quick", "full"), default=None,
+                    help="then run benchmarks/anticipation_study.py at this budget on the device into OUT/study")
+    ap.add_argument("--seed", type=int, default=31, help="the study's seed")
     a = ap.parse_args()
     missing = []
     for mod in ("torch", "numpy", "cv2", "webdataset", "click", "tqdm"):
@@ -56,11 +63,12 @@ def main() -> None:
     print(f"# {result['device']}, torch {result['torch']}, CUDA {result['cuda']}")
     print("| model | batch | amp | train samples/s | peak GiB |")
     print("|---|---|---|---|---|")
-    for model, b in (("spatial", big), ("temporal", big), ("disjoint", big), ("multiplier", small)):
+    for model, b in (("spatial", big), ("temporal", big), ("disjoint", big), ("multiplier", small), ("framepool", big),
+                     ("r2plus1d", small), ("fused", big)):
         for amp in (False, True):
             if dev.type == "cuda":
                 torch.cuda.reset_peak_memory_stats()
-            rate = bench(model, b, steps, 1 if a.cpu_smoke else 3, dev, amp, frames=5, width=width)
+            rate, _ = bench(model, b, steps, 1 if a.cpu_smoke else 3, dev, amp, frames=5, width=width)
             peak = torch.cuda.max_memory_allocated() / 2**30 if dev.type == "cuda" else 0.0
             result["steps"].append({"model": model, "batch": b, "amp": amp, "samples_per_s": rate, "peak_gib": peak})
             print(f"| {model} | {b} | {amp} | {rate:.1f} | {peak:.2f} |", flush=True)
@@ -88,6 +96,13 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "gpu_check.json").write_text(json.dumps(result, indent=2))
     print(f"wrote {out / 'gpu_check.json'}")
+    if a.study:
+        import subprocess
+
+        cmd = [sys.executable, str(ROOT / "benchmarks" / "anticipation_study.py"), "--seed", str(a.seed), "--budget",
+               a.study, "--out", str(out / "study"), "--device", dev.type, "--jobs", "1" if dev.type == "cuda" else "2"]
+        print(" ".join(cmd), flush=True)
+        subprocess.run(cmd, check=True)
 
 
 def predict_check(dev, smoke: bool) -> dict:

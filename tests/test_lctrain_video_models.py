@@ -148,8 +148,8 @@ def test_flip_mirrors_the_clip_and_the_trajectory_together_and_swaps_llc_rlc():
     assert seen == {True, False}
 
 
-def test_mirrored_clip_gives_mirrored_class_scores_after_training_on_flips():
-    """Flip semantics at the model's level: the loss sees (mirrored clip, RLC) for (clip, LLC)."""
+def test_flip_swaps_llc_and_rlc_and_keeps_nlc():
+    """What the loss sees under the flip: (mirrored clip, RLC) for (clip, LLC); NLC stays NLC."""
     s = _sample(1)
     spec = InputSpec("framepool", horizon=8, clip_frames=4, augment=True, crop_scale=(1.0, 1.0), max_shift=0)
     labels = {ModelInputs(spec)(s, np.random.default_rng(k))["label"] for k in range(10)}

@@ -100,6 +100,14 @@ class FitConfig:
         d = asdict(self)
         d["resnet_layers"] = list(self.resnet_layers)
         d["dropout_used"] = self.dropout_used  # recorded for readers; from_dict ignores it
+        # Options of the clip models are recorded only where they act (a run of any other model
+        # records the config it did before they existed: same bytes); from_dict fills the defaults.
+        if self.model not in CLIP_MODELS:
+            del d["clip_frames"], d["fused_visual"]
+        elif self.model != "fused":
+            del d["fused_visual"]
+        if self.init_from is None:
+            del d["init_from"]
         return d
 
     @classmethod
