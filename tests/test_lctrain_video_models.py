@@ -75,7 +75,7 @@ def test_pretrained_kinetics_file_loads_into_r2plus1d_and_the_fused_visual_net(t
     assert torch.equal(fused["fused"].visual.layer4[1].conv2[0][3].weight, kinetics["layer4.1.conv2.0.3.weight"])
     with pytest.raises(ConfigError, match="--width must be 1"):
         load_weights(build_parts(ModelConfig("r2plus1d", width=0.25)), PretrainedSpec(rgb=str(f)))
-    with pytest.raises(ConfigError, match="R\\(2\\+1\\)D-18"):
+    with pytest.raises(ConfigError, match="R\\(2\\+1\\)D-18 file"):
         load_weights(build_parts(ModelConfig("framepool")), PretrainedSpec(rgb=str(f)))
 
 

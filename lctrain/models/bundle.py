@@ -112,8 +112,8 @@ def load_weights(parts: dict[str, nn.Module], spec: PretrainedSpec) -> list[str]
         return [f"R(2+1)D from {spec.rgb}" + (f" (kept own {', '.join(kept)})" if kept else "")]
     net = parts.get("multiplier")
     if not isinstance(net, SpatioTemporalMultiplier):
-        raise ConfigError("--pretrained-rgb/--pretrained-flow load ResNet-50 (--model multiplier) or R(2+1)D-18 "
-                          "(--model r2plus1d, or fused with --fused-visual r2plus1d) state_dicts")
+        raise ConfigError("--pretrained-rgb/--pretrained-flow load ResNet-50 state_dicts: use --model multiplier "
+                          "(or, for an R(2+1)D-18 file, --model r2plus1d or fused --fused-visual r2plus1d)")
     if spec.rgb:
         kept = load_pretrained(net.appearance, _load(spec.rgb), spec.rgb)
         notes.append(f"appearance stream from {spec.rgb}" + (f" (kept own {', '.join(kept)})" if kept else ""))
