@@ -11,7 +11,9 @@ import pytest
 import torch
 
 from lcprep.errors import ConfigError
-from lctrain.bundle import (
+from lctrain.data.transforms import InputSpec, ModelInputs
+from lctrain.models import FramePool, FusedNet, r2plus1d_18
+from lctrain.models.bundle import (
     ModelConfig,
     PretrainedSpec,
     build_parts,
@@ -20,8 +22,6 @@ from lctrain.bundle import (
     part_logits,
     part_loss,
 )
-from lctrain.models import FramePool, FusedNet, r2plus1d_18
-from lctrain.transforms import InputSpec, ModelInputs
 
 BN = ("weight", "bias", "running_mean", "running_var", "num_batches_tracked")
 
@@ -120,7 +120,7 @@ def test_clip_input_is_the_last_t_frames(model):
     out = ModelInputs(InputSpec(model, horizon=12, clip_frames=5))(s, np.random.default_rng(0))
     clip = out["spatial"]
     assert clip.shape == (5, 3, 32, 32) and "temporal" not in out
-    from lctrain.transforms import normalise_rgb
+    from lctrain.data.transforms import normalise_rgb
 
     assert torch.allclose(clip, torch.from_numpy(normalise_rgb(s.rgb[-5:])))
     assert ("trajectory" in out) == (model == "fused")
@@ -158,7 +158,7 @@ def test_flip_swaps_llc_and_rlc_and_keeps_nlc():
 
 
 def test_fused_loss_trains_both_branches_and_scores_the_fused_logits():
-    from lctrain.bundle import scored_logits
+    from lctrain.models.bundle import scored_logits
 
     parts = build_parts(ModelConfig("fused", width=0.25, horizon=20))
     batch = {"spatial": torch.randn(3, 4, 3, 32, 32), "trajectory": torch.rand(3, 20, 4) + 0.5}
@@ -176,10 +176,10 @@ def test_fused_loss_trains_both_branches_and_scores_the_fused_logits():
 def test_fit_checkpoint_eval_round_trip(tmp_path, model):
     from lctrain_fixtures import write_dataset
 
-    from lctrain import checkpoint
-    from lctrain.config import FitConfig
-    from lctrain.evaluate import evaluate_checkpoint, parts_from_checkpoint
-    from lctrain.train import fit
+    from lctrain.fit import checkpoint
+    from lctrain.fit.config import FitConfig
+    from lctrain.fit.evaluate import evaluate_checkpoint, parts_from_checkpoint
+    from lctrain.fit.train import fit
 
     ds = write_dataset(tmp_path / "ds", n_train=8, n_val=6, train_shards=2, val_shards=1, horizon=8, size=32)
     cfg = FitConfig(str(ds), str(tmp_path / "run"), model=model, horizon=8, epochs=1, batch_size=4, width=0.125,
@@ -199,12 +199,12 @@ def test_fit_checkpoint_eval_round_trip(tmp_path, model):
 def test_init_from_starts_a_run_from_another_runs_weights(tmp_path):
     from lctrain_fixtures import write_dataset
 
-    from lctrain import checkpoint
-    from lctrain.config import FitConfig
-    from lctrain.device import resolve_device
-    from lctrain.distributed import Dist
-    from lctrain.manifest import load_verified
-    from lctrain.train import Trainer, fit
+    from lctrain.data.manifest import load_verified
+    from lctrain.fit import checkpoint
+    from lctrain.fit.config import FitConfig
+    from lctrain.fit.device import resolve_device
+    from lctrain.fit.distributed import Dist
+    from lctrain.fit.train import Trainer, fit
 
     ds = write_dataset(tmp_path / "ds", n_train=8, n_val=4, train_shards=2, val_shards=1, horizon=8, size=32)
     base = FitConfig(str(ds), str(tmp_path / "a"), model="framepool", horizon=8, epochs=1, batch_size=4,

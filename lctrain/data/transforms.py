@@ -39,7 +39,7 @@ from lcprep.format import CodedSample, Sample, dequantise_flow
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 FLIP_LABEL = (0, 2, 1)  # NLC stays, LLC <-> RLC
-CLIP_MODELS = ("framepool", "r2plus1d", "fused")  # as lctrain.bundle.CLIP_MODELS (no torch model import here)
+CLIP_MODELS = ("framepool", "r2plus1d", "fused")  # as lctrain.models.bundle.CLIP_MODELS (data does not import models)
 
 
 def reads_flow(model: str) -> bool:

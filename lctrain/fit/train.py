@@ -29,7 +29,14 @@ from lcprep.io import atomic_write_bytes
 from lctrain.data.manifest import DatasetInfo, load_verified
 from lctrain.data.stream import ShardStream, batches_per_epoch, make_loader
 from lctrain.data.transforms import ModelInputs
-from lctrain.models.bundle import build_parts, fused_probs, load_weights, part_logits, part_loss, scored_logits
+from lctrain.models.bundle import (
+    build_parts,
+    fused_probs,
+    load_weights,
+    part_logits,
+    part_loss,
+    scored_logits,
+)
 
 from . import checkpoint, report, tblog
 from .config import FitConfig, resume_conflicts
