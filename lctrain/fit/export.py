@@ -23,7 +23,7 @@ from torch import nn
 
 from lcprep.errors import ConfigError, needs_extra
 from lcprep.io import atomic_path
-from lctrain.models.bundle import fused_probs, part_logits
+from lctrain.models.bundle import CLIP_MODELS, fused_probs, part_logits, scored_logits
 
 from . import checkpoint
 from .config import FitConfig
@@ -48,6 +48,9 @@ def input_shapes(cfg: FitConfig, size: int) -> dict[str, tuple[int, ...]]:
         return {"trajectory": (cfg.horizon, 4)}
     if cfg.model == "multiplier":
         return {"spatial": (cfg.frames, *rgb), "temporal": (cfg.frames, *flow)}
+    if cfg.model in CLIP_MODELS:
+        clip = {"spatial": (cfg.clip_frames, *rgb)}
+        return clip | {"trajectory": (cfg.horizon, 4)} if cfg.model == "fused" else clip
     shapes = {"spatial": rgb, "temporal": flow}
     return {k: v for k, v in shapes.items() if cfg.model in (k, "disjoint")}
 
@@ -64,7 +67,7 @@ class FusedModel(nn.Module):
         batch = dict(zip(self.names, inputs, strict=True))
         logits: list[torch.Tensor] = []
         for name, module in self.parts.items():
-            logits += part_logits(name, module, batch)
+            logits += scored_logits(name, part_logits(name, module, batch))
         return fused_probs(logits)
 
 
