@@ -367,7 +367,7 @@ def write_study(out: Path, a: argparse.Namespace, b: Budget, specs: list[ModelSp
 
 
 def _atomic_text(path: Path, text: str) -> None:
-    from lcprep.io.atomic import atomic_write_bytes
+    from lcprep.io import atomic_write_bytes
 
     atomic_write_bytes(path, text.encode(), durable=False)
 
