@@ -158,7 +158,8 @@ def _drive_dirs(root: Path, first: int, count: int) -> list[Path]:
 def synth(out: Path, seed: int, b: Budget, st: Stage) -> tuple[list[Path], list[Path]]:
     drives = out / "drives"
     n = b.drives + b.heldout
-    if not (drives / "RECORD1" / f"DRIVE{n}" / "lane_changes.txt").exists():
+    # synth writes drives in order, each whole: the last one's labels mean all are there.
+    if not (drives / "RECORD1" / f"DRIVE{n}" / "processed_data" / "detection_camera1" / "lane_changes.txt").exists():
         st.run("synth", [_bin("lcprep"), "synth", str(drives), "--records", "1", "--drives", str(n),
                          "--frames", str(b.frames), "--seed", str(seed), "--quiet", "--overwrite"])
     return _drive_dirs(drives, 1, b.drives), _drive_dirs(drives, b.drives + 1, b.heldout)
