@@ -399,6 +399,8 @@ def targets(rows: list[dict], antic: list[dict], b: Budget) -> dict:
         t["tte0_visual"] = {"best": v0["model"], "macro_f1": v0["macro_f1"], "met": v0["macro_f1"] >= 0.85}
     base = next((r for r in antic if r["kind"] == "kinematic"), None)
     video = [r for r in antic if r["kind"] in ("visual", "fused") and r["median_anticipation_s"] is not None]
+    if base and not video and any(r["kind"] in ("visual", "fused") for r in antic):
+        t["anticipation"] = {"best": None, "note": "no video model anticipated any lane change", "met": False}
     if base and video:
         fa = base["false_alarms_per_hour"] or 0.0
         ok = [r for r in video if (r["false_alarms_per_hour"] or 0.0) <= fa]
