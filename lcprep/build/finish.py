@@ -3,7 +3,7 @@ manifest.json last; the local build and the merge of a split build both finish d
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +13,7 @@ from lcprep.io.store import Store, open_store
 from lcprep.io.urls import join
 from lcprep.pipeline.blobs import BlobReader, Entry
 from lcprep.pipeline.pack import layout, pack, remove_markers
+from lcprep.pipeline.units import UnitResult
 from lcprep.pipeline.windows import Skipped
 
 from .report import DatasetReport
@@ -73,3 +74,38 @@ def finish_dataset(
     folder.sync()
     data = folder.read_bytes(mf.MANIFEST) or b""
     return DatasetReport(name, mf.parse_manifest(data, join(folder.location, mf.MANIFEST)).raw, kept, data)
+
+
+def gather(results: Iterable[UnitResult], datasets: Sequence[str]) -> tuple[dict[str, list[Entry]], dict[str, list[dict[str, Any]]]]:
+    """Each dataset's packed-sample entries and failed-window rows from the units' results, in unit
+    order (what a local build and the merge of a split build both pack)."""
+    entries: dict[str, list[Entry]] = {d: [] for d in datasets}
+    failed: dict[str, list[dict[str, Any]]] = {d: [] for d in datasets}
+    for r in sorted(results, key=lambda r: r.unit_id):
+        for e in r.entries:
+            entries[e.dataset].append(e)
+        for ds, sk in r.failed:
+            failed[ds].append(skipped_row(sk))
+    return entries, failed
+
+
+def finish_datasets(
+    out: str | Path | Store,
+    config: BuildConfig,
+    plans_of: Callable[[int], Mapping[str, Any]],
+    entries: Mapping[str, list[Entry]],
+    failed: Mapping[str, list[dict[str, Any]]],
+    inputs: list[dict[str, Any]],
+    reader: BlobReader,
+    resume: bool,
+    **kw: Any,
+) -> list[DatasetReport]:
+    """:func:`finish_dataset` for every (scale, TTE) dataset of ``config``, in order; ``plans_of(tte)``
+    gives the plans whose skipped windows are listed (keyword arguments go to each call)."""
+    done = []
+    for scale in config.scales:
+        for tte in config.ttes:
+            name = mf.dataset_name(scale, tte)
+            done.append(finish_dataset(out, name, scale, tte, config, plans_of(tte), entries[name], failed[name],
+                                       inputs, reader, resume, **kw))
+    return done

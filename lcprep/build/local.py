@@ -42,10 +42,10 @@ from lcprep.io import inputs as remote_inputs
 from lcprep.io.lock import LOCK_NAMES, out_lock
 from lcprep.io.store import LocalStore, Store, local_cache_for, open_store
 from lcprep.pipeline import plan as planner
-from lcprep.pipeline.blobs import BlobReader, Entry
+from lcprep.pipeline.blobs import BlobReader
 from lcprep.pipeline.units import UnitResult, UnitSpec, load_unit, make_units
 
-from .finish import finish_dataset, skipped_row
+from .finish import finish_datasets, gather
 from .report import BuildReport, DatasetReport, format_plan
 from .sources import drive_warnings, load_drives
 
@@ -279,27 +279,16 @@ def _build(
             report.flows += int(r.stats.get("flows", 0))
             report.crops += int(r.stats.get("crops", 0))
 
-    entries: dict[str, list[Entry]] = {d: [] for d in state.datasets}
-    failed: dict[str, list[dict[str, Any]]] = {d: [] for d in state.datasets}
-    for r in sorted(results, key=lambda r: r.unit_id):
-        for e in r.entries:
-            entries[e.dataset].append(e)
-        for ds, sk in r.failed:
-            failed[ds].append(skipped_row(sk))
+    entries, failed = gather(results, state.datasets)
     kept_plans = {name: p for name, p in plans.items() if name not in failed_inputs}
 
     reader = BlobReader(units_dir)
     packing = _bar(opts.progress, sum(len(v) for v in entries.values()), f"pack ({len(entries)} dataset(s))", "sample")
     try:
-        for scale in config.scales:
-            for tte in config.ttes:
-                name = mf.dataset_name(scale, tte)
-                report.datasets.append(
-                    finish_dataset(store, name, scale, tte, config, kept_plans, entries[name], failed[name], inputs,
-                                    reader, opts.resume, failed_inputs=report.failed_inputs,
-                                    progress=packing.update if packing is not None else None,
-                                    before_publish=lock.check)
-                )
+        report.datasets += finish_datasets(store, config, lambda tte: kept_plans, entries, failed, inputs, reader,
+                                           opts.resume, failed_inputs=report.failed_inputs,
+                                           progress=packing.update if packing is not None else None,
+                                           before_publish=lock.check)
     finally:
         reader.close()
         if packing is not None:

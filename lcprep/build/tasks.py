@@ -34,7 +34,7 @@ from lcprep.pipeline.blobs import BlobReader
 from lcprep.pipeline.units import UnitResult, UnitSpec, load_unit, make_units
 from lcprep.pipeline.windows import Skipped
 
-from .finish import finish_dataset, skipped_row
+from .finish import finish_datasets, gather
 from .report import BuildReport, DatasetReport
 from .sources import input_records, load_drives
 
@@ -226,25 +226,15 @@ def _merge(out: Path) -> BuildReport:
             f"({', '.join(lost[:5])}); rerun their tasks"
         )
     report = BuildReport(out=out, plan_text="", units=len(all_units), units_resumed=len(all_units))
-    entries: dict[str, list] = {d: [] for d in state.datasets}
-    failed: dict[str, list[dict[str, Any]]] = {d: [] for d in state.datasets}
-    for r in sorted(results, key=lambda r: r.unit_id):
-        report.frames_decoded += r.frames
-        for e in r.entries:
-            entries[e.dataset].append(e)
-        for ds, sk in r.failed:
-            failed[ds].append(skipped_row(sk))
+    report.frames_decoded += sum(r.frames for r in results)
+    entries, failed = gather(results, state.datasets)
     skips = parts[0]["planned_skips"]
     inputs = state.inputs
     reader = BlobReader(units_dir)
     try:
-        for scale in config.scales:
-            for tte in config.ttes:
-                name = mf.dataset_name(scale, tte)
-                plans = {"*": {tte: _Skips([Skipped(**s) for s in skips[str(tte)]])}}
-                report.datasets.append(
-                    finish_dataset(out, name, scale, tte, config, plans, entries[name], failed[name], inputs, reader, True)
-                )
+        report.datasets += finish_datasets(
+            out, config, lambda tte: {"*": {tte: _Skips([Skipped(**s) for s in skips[str(tte)]])}}, entries, failed,
+            inputs, reader, True)
     finally:
         reader.close()
     mf.write_build_json(out, config, inputs, state.datasets)
