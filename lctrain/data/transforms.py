@@ -250,8 +250,6 @@ class ModelInputs:
             used = self._layout(sample.rgb.shape[0])[3]
         else:
             frame_idx, stacks, off, used = self._layout(sample.rgb.shape[0])  # plan() draws nothing here
-        if reads_flow(spec.model) and not isinstance(sample, CodedSample) and sample.flow.dtype != np.float32:
-            return self._per_image(sample, rng, frame_idx, stacks, used, off)
         # One pass per step over all selected frames and fields at once (see the module doc of
         # the steps): the crop is one cv2.resize of every image side by side as channels, the
         # uint8 -> float32 steps are table lookups, and the flip, flow rescale and the move to
@@ -276,32 +274,6 @@ class ModelInputs:
             planar = _flow_planar(sample, used + off, crop, flip, size)
             stacked = _centre_and_stack(planar, used, stacks, spec.flow_scale)
             out["temporal"] = torch.from_numpy(stacked if spec.model == "multiplier" else stacked[0])
-        return out
-
-    def _per_image(self, sample: Sample, rng: np.random.Generator, frame_idx: np.ndarray, stacks: list[np.ndarray],
-                   used: np.ndarray, off: int) -> dict[str, torch.Tensor | int]:
-        """The step-by-step transform, for decoded flow that is not float32 (every lcprep reader
-        gives float32; this keeps any other dtype's arithmetic as it was)."""
-        spec = self.spec
-        frames = np.asarray(sample.rgb[frame_idx])
-        fields = sample.flow[used + off]
-        label = sample.label
-        if spec.augment:
-            frames, fields, label = augment(frames, fields, label, spec, rng)
-        pos = {int(f): i for i, f in enumerate(used)}
-        centred = centre_fields(fields)  # once per field, even when stacks overlap
-        size = centred.shape[-1]
-        stacked = np.stack([centred[[pos[int(f)] for f in s]].reshape(-1, size, size) for s in stacks])
-        if spec.flow_scale != 1.0:
-            stacked /= np.float32(spec.flow_scale)
-        rgb = normalise_rgb(frames)
-        if spec.model not in ("multiplier", *CLIP_MODELS):
-            rgb, stacked = rgb[0], stacked[0]
-        out: dict[str, torch.Tensor | int] = {"label": int(label)}
-        if spec.model != "temporal":
-            out["spatial"] = torch.from_numpy(rgb)
-        if reads_flow(spec.model):
-            out["temporal"] = torch.from_numpy(stacked)
         return out
 
     def _trajectory(self, sample: Sample | CodedSample, rng: np.random.Generator) -> dict[str, torch.Tensor | int]:
