@@ -7,9 +7,10 @@
    + GradScaler), with peak GPU memory;
 2. an end-to-end `lctrain fit` on a tiny synthetic dataset with --device cuda (AMP path, checkpoint,
    report), for the disjoint and a small multiplier net;
-3. `lctrain predict` throughput (vehicle-frames/s) on one synthetic drive at stride 1, for the
-   disjoint and the multiplier nets at full width with batches on the GPU, beside the extractor
-   alone (benchmarks/bench_predict.py's measurement; the CPU side decodes, crops and computes flow);
+3. `lctrain predict` throughput (vehicle-frames/s) on one 1600-frame synthetic drive at stride 1,
+   for the disjoint and the multiplier nets at full width with batches on the GPU, with the
+   extractor in cores - 1 worker processes (--workers) and in-process, beside the extractor +
+   inputs alone on one core (benchmarks/bench_predict.py's stages);
 4. with ``--study full`` (or ``quick``), then benchmarks/anticipation_study.py at that budget with
    ``--device cuda`` into DIR/study (issue 20; the full budget's synth and build run on the CPUs
    and take most of its time: give it a session of its own).
@@ -106,19 +107,28 @@ def main() -> None:
 
 
 def predict_check(dev, smoke: bool) -> dict:
-    """Vehicle-frames/s of predict_drive on the device, and of the extractor (+ inputs) alone."""
+    """Vehicle-frames/s of predict end to end on the device: the extractor and input making in
+    cores - 1 DataLoader worker processes (``--workers``), the model on the GPU in this one; beside
+    it the in-process rate (``--workers 1``) and the extractor + inputs alone on one core."""
     import torch
     from bench_predict import recipe, setup
 
+    import lctrain.predict.sweep as sweep
     from lctrain.fit.config import FitConfig
     from lctrain.models.bundle import build_parts
     from lctrain.predict.sweep import Model, predict_drive, sweep_inputs
 
-    frames, width, batch = (30, 0.125, 8) if smoke else (120, 1.0, 64)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    workers = max(1, cores - 1)
+    # Units of 100 frames so a 1600-frame drive gives every worker one (the 19 frames of overlap
+    # per unit cost ~19 % more extractor work than predict's default of 400 frames).
+    frames, width, batch = (60, 0.125, 8) if smoke else (1600, 1.0, 64)
+    sweep.CHUNK_FRAMES = 30 if smoke else 100
     rec = recipe()
-    res: dict = {"frames": frames, "width": width, "batch_size": batch}
-    print("| predict | vehicle-frames | s | vehicle-frames/s |")
-    print("|---|---|---|---|")
+    res: dict = {"frames": frames, "width": width, "batch_size": batch, "cores": cores, "workers": workers,
+                 "chunk_frames": sweep.CHUNK_FRAMES}
+    print(f"| predict ({frames} frames, units of {sweep.CHUNK_FRAMES}) | workers | vehicle-frames | s | vehicle-frames/s |")
+    print("|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         drive = setup(frames, Path(tmp))
         spec = FitConfig("-", "-").input_spec(train=False)
@@ -126,22 +136,23 @@ def predict_check(dev, smoke: bool) -> dict:
         rows = sum(1 for _ in sweep_inputs(rec, spec, drive)[1])
         dt = time.perf_counter() - t
         res["extractor+inputs"] = {"rows": rows, "seconds": dt}
-        print(f"| extractor + inputs (CPU) | {rows} | {dt:.1f} | {rows / dt:.1f} |", flush=True)
+        print(f"| extractor + inputs alone (CPU, one core) | 1 | {rows} | {dt:.1f} | {rows / dt:.1f} |", flush=True)
         for model in ("disjoint", "multiplier"):
             cfg = FitConfig("-", "-", model=model, width=width, batch_size=batch)
             parts = build_parts(cfg.model_config(3, rec.build.size))
             for m in parts.values():
                 m.to(dev).eval()
             mdl = Model(cfg, parts, rec, dev, "", 0)
-            t = time.perf_counter()
-            n = predict_drive(mdl, drive, 1, batch).rows
-            if dev.type == "cuda":
-                torch.cuda.synchronize()
-            dt = time.perf_counter() - t
-            res[model] = {"rows": n, "seconds": dt}
-            print(f"| {model} (width {width:g}, AMP on CUDA) | {n} | {dt:.1f} | {n / dt:.1f} |", flush=True)
+            for n_workers in sorted({1, workers}):
+                t = time.perf_counter()
+                n = predict_drive(mdl, drive, 1, batch, workers=n_workers).rows
+                if dev.type == "cuda":
+                    torch.cuda.synchronize()
+                dt = time.perf_counter() - t
+                res[f"{model} workers {n_workers}"] = {"rows": n, "seconds": dt}
+                print(f"| {model} (width {width:g}, AMP on CUDA) | {n_workers} | {n} | {dt:.1f} | {n / dt:.1f} |",
+                      flush=True)
     return res
-
 
 if __name__ == "__main__":
     main()
