@@ -16,8 +16,12 @@ this process, OpenCV on one thread, CPU seconds (``time.process_time``):
   stages above times the build's own counts (frames decoded, crops, flow fields), per sample.
 
 Extrapolated to ``--real-frames`` (docs/prevention-format.md: 11 drives, at least 232,000 frames at
-10 Hz, about 6.4 h) with the synthetic drive's counts per frame (crops, fields, samples: its
-traffic, ~8 vehicles in range, stands for the real one's). 16 cores: the build's units (2,000
+10 Hz, about 6.4 h) for the per-frame stages (every frame decoded and corrected: an upper bound, a
+build decodes only the frames its windows need) and to ``--real-samples`` for the per-sample ones
+(docs/performance.md, decoded cache: ~3,890 windows per dataset from the real label counts, NLC
+3110 / LLC 342 / RLC 438, x 12 datasets), with the synthetic build's crops and fields per sample
+(synthetic drives change lanes far more often than real traffic, so their samples per frame
+are ~10x the real ones and per-frame counts would overstate the crops and flow). 16 cores: the build's units (2,000
 frames each: 116+ units for the dataset) run one per core. Ray on 4 x 16 cores: the same work
 over 64 cores plus Ray's start-up and per-unit overhead as ``benchmarks/bench_distributed.py``
 measured them (``--ray-startup-s``, ``--ray-unit-s``). Bytes: the build's shards per sample; the
@@ -63,6 +67,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--real-frames", type=int, default=232_000)
+    ap.add_argument("--real-samples", type=int, default=12 * 3890,
+                    help="samples of the grid on the real labels (12 datasets x ~3,890 windows)")
     ap.add_argument("--ray-startup-s", type=float, default=4.2)
     ap.add_argument("--ray-unit-s", type=float, default=0.0)
     a = ap.parse_args()
@@ -150,25 +156,27 @@ def main() -> None:
         stages_cpu = b["frames"] * (per["decode"] + per["undistort"]) + b["crops"] * per["crops"] + b["flows"] * per["flow"]
         rest = max(b["cpu"] - stages_cpu, 0.0)
         per_sample_rest = rest / max(samples, 1)
-    scale = a.real_frames / b["frames"]
+    fs = a.real_frames / b["frames"]  # per-frame stages: every frame decoded and corrected (an upper bound)
+    ss = a.real_samples / max(samples, 1)  # per-sample stages: the synthetic drive's crops and fields per sample
     rows = [
-        ("decode (raw frame, debayer)", "frame", per["decode"], b["frames"]),
-        ("undistort (the grid's ROI parts)", "frame", per["undistort"], b["frames"]),
-        ("crops (cut + resize to 112 + grey)", "crop", per["crops"], b["crops"]),
-        ("flow (Farneback, 112 px)", "field", per["flow"], b["flows"]),
-        ("encode + write + the rest", "sample", per_sample_rest, samples),
+        ("decode (raw frame, debayer)", "frame", per["decode"], b["frames"], fs),
+        ("undistort (the grid's ROI parts)", "frame", per["undistort"], b["frames"], fs),
+        ("crops (cut + resize to 112 + grey)", "crop", per["crops"], b["crops"], ss),
+        ("flow (Farneback, 112 px)", "field", per["flow"], b["flows"], ss),
+        ("encode + write + the rest", "sample", per_sample_rest, samples, ss),
     ]
     print(f"grid build of the synthetic drive: {b['cpu']:.1f} CPU s, {b['frames']} frames decoded, {b['crops']} crops, "
           f"{b['flows']} flow fields, {samples} samples, {shard_bytes / 1e6:.1f} MB of shards; "
           f"mp4 decode {mp4_ms:.2f} ms/frame (web layout, for comparison)")
     print()
-    print(f"| stage | per | CPU ms each | per frame (synthetic) | CPU h for {a.real_frames:,} frames (1 core) |")
-    print("|---|---|---:|---:|---:|")
+    print(f"| stage | per | CPU ms each | in the synthetic build | for {a.real_frames:,} frames / {a.real_samples:,} samples | "
+          "CPU h (1 core) |")
+    print("|---|---|---:|---:|---:|---:|")
     total = 0.0
-    for name, unit, sec, n in rows:
-        real = sec * n * scale
+    for name, unit, sec, n, k in rows:
+        real = sec * n * k
         total += real
-        print(f"| {name} | {unit} | {sec * 1e3:.2f} | {n / b['frames']:.2f} | {real / 3600:.2f} |")
+        print(f"| {name} | {unit} | {sec * 1e3:.2f} | {n:,} | {n * k:,.0f} | {real / 3600:.2f} |")
     units = -(-a.real_frames // 2000)
     ray = total / 64 + a.ray_startup_s + a.ray_unit_s * units
     print(f"| **grid build** | | | | **{total / 3600:.2f}** |")
@@ -181,8 +189,8 @@ def main() -> None:
     print()
     print(f"| output for {a.real_frames:,} frames | GB |")
     print("|---|---:|")
-    print(f"| shards (12 datasets, {samples * scale:,.0f} samples) | {shard_bytes * scale / 1e9:.1f} |")
-    print(f"| decoded cache for the grid (uint8 windows, every sample) | {cache_bytes * scale / 1e9:.1f} |")
+    print(f"| shards (12 datasets, {a.real_samples:,} samples) | {shard_bytes * ss / 1e9:.1f} |")
+    print(f"| decoded cache for the grid (uint8 windows, every sample) | {cache_bytes * ss / 1e9:.1f} |")
     print(f"# load average at end {load()}")
 
 

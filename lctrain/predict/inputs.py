@@ -9,8 +9,10 @@ chroma of the frame above and below it (a lone frame differs by up to ~80 grey l
 S a multiple of 16 every frame is whole MCU rows, so a frame inside a strip decodes exactly as
 the three-frame strip (previous, itself, next) does, and a strip's last frame as the pair
 (previous, itself): predict round-trips only the frames the model reads, each with its
-neighbours, once per (track, frame) however many windows read it. For other sizes MCUs straddle
-frames and the whole stored window is round-tripped instead (exact, slower).
+neighbours, once per (track, frame) however many windows read it. With 4:4:4 sampling (the
+default) there is no chroma upsampling, and a frame is round-tripped alone (half the JPEG work).
+The round trip uses the dataset's quality and sampling. For other sizes MCUs straddle frames and
+the whole stored window is round-tripped instead (exact, slower).
 """
 
 from __future__ import annotations
@@ -59,12 +61,16 @@ class InputMaker:
         self.transform = ModelInputs(spec)
         self.rng = np.random.default_rng(0)  # unused without augmentation; the transform wants one
         self.whole = recipe.jpeg and recipe.build.size % JPEG_MCU != 0
+        self.sampling = str(getattr(recipe.build, "jpeg_sampling", "444"))
+        # 4:4:4 has no chroma upsampling: a frame decodes alone exactly as inside its strip
+        # (tests/test_predict_units.py), so it is round-tripped alone, without its neighbours.
+        self.alone = self.sampling == "444"
         self.cache: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self.round_trips = 0
 
     def _jpeg(self, strip: np.ndarray) -> np.ndarray:
         self.round_trips += 1
-        _, data = encode_rgb(strip, "jpg", self.recipe.build.jpeg_quality)
+        _, data = encode_rgb(strip, "jpg", self.recipe.build.jpeg_quality, self.sampling)
         return decode_rgb("jpg", data, strip.shape[0])
 
     def rgb(self, ex: Extracted) -> np.ndarray:
@@ -81,14 +87,14 @@ class InputMaker:
         out = np.empty_like(ex.rgb)
         for i in frames_read(self.spec, n):
             last = i == n - 1  # a window ends where its stored window ends: no frame below
-            lo = i - 1
+            lo = i if self.alone else i - 1
             if lo < 0:
                 if n != self.recipe.stored_horizon:
                     raise ValueError("the first frame of a window shorter than the stored one has no neighbour above")
                 lo = 0
-            hi = i if last else i + 1
+            hi = i if last or self.alone else i + 1
             f = ex.window.first + i
-            key = (ex.window.track_id, f, last, tuple(r.box for r in ex.rois[lo : hi + 1]))
+            key = (ex.window.track_id, f, last and not self.alone, tuple(r.box for r in ex.rois[lo : hi + 1]))
             frame = self.cache.get(key)
             if frame is None:
                 frame = self._jpeg(ex.rgb[lo : hi + 1])[i - lo]
