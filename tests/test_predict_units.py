@@ -67,6 +67,31 @@ def test_a_strip_frame_decodes_as_its_neighbours_strip(sampling: str) -> None:
         assert alone == 0
 
 
+@pytest.mark.parametrize("sampling", ["420", "444"])
+@pytest.mark.parametrize("model", ["disjoint", "multiplier"])
+def test_predict_frames_equal_the_stored_strip_decoded(sampling: str, model: str) -> None:
+    """InputMaker's JPEG round trip with the dataset's own sampling: every frame the model reads
+    equals that frame of the window's whole strip as a reader decodes it (4:4:4 frames are
+    round-tripped alone, 4:2:0 ones with their neighbours)."""
+    from types import SimpleNamespace
+
+    from lcprep.pipeline.roi import Roi
+    from lctrain.data.transforms import InputSpec
+    from lctrain.predict import InputMaker, Recipe
+    from lctrain.predict.inputs import frames_read
+
+    b = BuildConfig(scales=(3,), horizon=20, jpeg_sampling=sampling)
+    maker = InputMaker(Recipe(b, 3, 20, "roi-x3/tte-20", ""), InputSpec(model, horizon=20))
+    rgb = _frames(20, 112, seed=3)
+    ex = SimpleNamespace(rgb=rgb, window=SimpleNamespace(first=100, track_id=7),
+                         rois=[Roi(10 + i, 20, 300) for i in range(20)])
+    got = maker.rgb(ex)
+    strip = decode_rgb("jpg", encode_rgb(rgb, "jpg", b.jpeg_quality, sampling)[1], 20)
+    for i in frames_read(maker.spec, 20):
+        np.testing.assert_array_equal(got[i], strip[i])
+    assert maker.alone == (sampling == "444")
+
+
 def _manifest(**config) -> dict:
     cfg = BuildConfig(scales=(3,), ttes=(20,), horizon=16)
     d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.to_dict().items()}
