@@ -76,8 +76,9 @@ def test_predict_frames_equal_the_stored_strip_decoded(sampling: str, model: str
     from types import SimpleNamespace
 
     from lcprep.pipeline.roi import Roi
+    from lctrain.data import Recipe
     from lctrain.data.transforms import InputSpec
-    from lctrain.predict import InputMaker, Recipe
+    from lctrain.predict import InputMaker
     from lctrain.predict.inputs import frames_read
 
     b = BuildConfig(scales=(3,), horizon=20, jpeg_sampling=sampling)
