@@ -318,3 +318,18 @@ def test_undistorted_drives_built_under_another_cubic_remap_are_named(build, mon
         assert len(lens) == 1 and "1 drive(s)" in lens[0] and "4.10.0" in lens[0] and "5.1.0" in lens[0], lens
     else:
         assert not lens
+
+
+def test_verify_takes_a_manifest_or_build_json_path_and_says_what_to_pass_for_another_file(clean, capsys):
+    from lcprep.cli import main
+
+    for path in (clean / "roi-x3" / "tte-20" / "manifest.json", clean / "build.json"):
+        if not path.exists():
+            continue
+        res = CliRunner().invoke(cli, ["verify", str(path), "--no-progress"])
+        assert res.exit_code == 0 and "5 sample(s) checked: OK" in res.output, res.output
+    shard = next((clean / "roi-x3" / "tte-20").glob("*.tar"))
+    with pytest.raises(SystemExit) as exc:
+        main(["verify", str(shard), "--no-progress"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "pass the dataset folder" in err and len(err.strip().splitlines()) == 1

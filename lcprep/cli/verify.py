@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from lcprep.errors import IntegrityError
+from lcprep.errors import ConfigError, IntegrityError
 
 
 @click.command(name="verify")
@@ -23,11 +23,12 @@ def command(location: str, max_problems: int, progress: bool, cache: str | None)
     Example:
       lcprep verify demo/shards
       lcprep verify demo/shards/roi-x3/tte-20
+      lcprep verify demo/shards/roi-x3/tte-20/manifest.json     # the same
       lcprep verify s3://my-bucket/lanechange/v1 --cache /tmp/lc-cache
     """
     from lcprep.datasets.verify import verify
 
-    report = verify(location, progress=progress, cache=cache)
+    report = verify(_folder_of(location), progress=progress, cache=cache)
     for warning in report.warnings:
         click.echo(warning, err=True)
     for finding in report.findings[:max_problems]:
@@ -37,3 +38,18 @@ def command(location: str, max_problems: int, progress: bool, cache: str | None)
     if not report.ok:
         raise IntegrityError(report.summary())
     click.echo(report.summary())
+
+
+def _folder_of(location: str) -> str:
+    """A dataset's manifest.json or a root's build.json stands for its folder; any other file is
+    one line saying what to pass."""
+    import os
+
+    stripped = location.rstrip("/")
+    name = stripped.rsplit("/", 1)[-1]
+    if name in ("manifest.json", "build.json"):
+        return stripped[: -len(name)].rstrip("/") or "."
+    if "://" not in location and os.path.isfile(location):
+        raise ConfigError(f"{location}: a file; pass the dataset folder (the one holding manifest.json), "
+                          f"its manifest.json, or a build root")
+    return location
