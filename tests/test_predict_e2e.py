@@ -222,3 +222,16 @@ def test_in_process_equals_workers(trained, predicted, synth_root, tmp_path) -> 
     np.testing.assert_array_equal(one.track_id, both.track_id[mine])
     np.testing.assert_array_equal(one.frame, both.frame[mine])
     np.testing.assert_array_equal(one.probs, both.probs[mine])  # the same units and batches for any --workers
+
+
+def test_predict_with_the_trajectory_baseline(built_dataset, synth_root, tmp_path) -> None:
+    """The kinematic baseline reads the boxes alone: predict runs it over a whole drive."""
+    ds = built_dataset / "roi-x3" / "tte-20"
+    run = tmp_path / "traj"
+    _cli(["fit", str(ds), "--model", "trajectory", "--horizon", str(HORIZON), "--epochs", "1", "--workers", "0",
+          "--quiet", "--out", str(run)])
+    _cli(["predict", str(run / "best.pt"), str(synth_root / "RECORD1" / "DRIVE1"), "--out", str(tmp_path / "p"),
+          "--no-mcap", "--quiet"])
+    t = pq.read_table(tmp_path / "p" / "predictions.parquet")
+    probs = np.stack([t.column(c).to_numpy() for c in ("p_NLC", "p_LLC", "p_RLC")], axis=1)
+    assert t.num_rows > 0 and np.allclose(probs.sum(axis=1), 1.0, atol=1e-5)
