@@ -453,7 +453,6 @@ def format_decision(d: dict) -> str:
         return f"frames {applied} (--undistort {d['mode']})"
     if reason.startswith("cannot tell: "):
         # An undecided auto is the normal case on footage with few vehicles near the image's edges.
-        detail, _, default = reason.removeprefix("cannot tell: ").rpartition("; ")
-        why = "as the toolkit does for raw video" if default.startswith("raw video") else "the default"
-        return f"frames {applied}, {why} ({d['mode']}: the contours alone do not settle it: {detail})"
+        detail = reason.removeprefix("cannot tell: ").replace("; frames used as decoded", "")
+        return f"frames {applied}, the default ({d['mode']}: the contours alone do not settle it: {detail})"
     return f"frames {applied} ({d['mode']}: {reason})"

@@ -428,7 +428,16 @@ def predict(
     results: list[DriveResult] = []
 
     def finish(group: list[DriveSweep]) -> None:
-        for ds, res in zip(group, run_sweeps(model, group, bs, workers), strict=True):
+        from tqdm import tqdm
+
+        # A bar over the group's windows on a terminal (none in a log), as fit and build show.
+        bar = tqdm(total=sum(ds.windows for ds in group), desc="predict " + ", ".join(ds.drive.name for ds in group),
+                   unit=" windows", leave=False, file=sys.stderr, disable=None if progress else True)
+        try:
+            done = run_sweeps(model, group, bs, workers, on_batch=bar.update)
+        finally:
+            bar.close()
+        for ds, res in zip(group, done, strict=True):
             if mcap:
                 from .mcap import write_prediction_mcap
 
