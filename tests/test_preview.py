@@ -107,3 +107,18 @@ def test_nlc_sheet_has_no_event() -> None:
 def test_columns_are_clamped(columns: int) -> None:
     sheet = sample_sheet(make_sample(), columns=columns, boxes=False)
     assert sheet.shape[1] == min(columns, N) * S + (min(columns, N) - 1) * 2
+
+
+def test_drive_frame_labels_do_not_cover_each_other() -> None:
+    from lcprep.datasets.preview import _label_rect, _overlaps, place_labels
+    from lcprep.mcap.overlay import Label
+
+    # eight vehicles bunched in the distance: their labels would all sit on one line
+    labels = [Label((900.0 + 12 * i, 200.0 + 2 * (i % 3)), f"#{i} car LLC left-lc fe-{i}", (1.0, 1.0, 1.0, 1.0), 14.0, i)
+              for i in range(8)]
+    placed = place_labels(labels, 1920, 600, top=50)
+    rects = [_label_rect(lab) for lab, _ in placed]
+    assert not any(_overlaps(a, b) for i, a in enumerate(rects) for b in rects[i + 1:])
+    assert all(r[1] >= 50 and r[3] <= 600 for r in rects)  # below the title and legend, inside the image
+    assert [lab.track_id for lab, _ in placed] == list(range(8)) and any(moved for _, moved in placed)
+    assert place_labels(labels, 1920, 600, top=50) == placed  # deterministic

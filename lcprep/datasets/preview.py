@@ -15,7 +15,15 @@ import numpy as np
 from lcprep.format.sample import Sample, event_of, frames_to_event_of
 from lcprep.io.atomic import atomic_write_bytes
 from lcprep.mcap.flowviz import DEFAULT_MAX_MAGNITUDE, colour_wheel, flow_to_rgb
-from lcprep.mcap.overlay import LANE_CHANGE, VEHICLE, DriveOverlays, Overlay, sample_overlay
+from lcprep.mcap.overlay import (
+    LANE_CHANGE,
+    ROI,
+    VEHICLE,
+    DriveOverlays,
+    Label,
+    Overlay,
+    sample_overlay,
+)
 from lcprep.prevention.model import CLASS_NAMES, Drive
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
@@ -146,13 +154,84 @@ def sample_sheet(
     return np.concatenate([header, rgb_grid, sep, flow_grid], axis=0)
 
 
+HEADER_PX = 16.0  # the title's text size; the legend's line sits under it
+
+
+def _label_rect(label: Label) -> tuple[int, int, int, int]:
+    """The pixels put_text(box=True) covers for a label: (x0, y0, x1, y1), inclusive-exclusive."""
+    fs, th = _font(label.font_size)
+    (w, h), base = cv2.getTextSize(label.text, FONT, fs, th)
+    x, y = (int(round(v)) for v in label.position)
+    return x - 1, y - h - 2, x + w + 2, y + base + 1
+
+
+def _overlaps(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+def place_labels(labels: Sequence[Label], width: int, height: int, top: int = 0) -> list[tuple[Label, bool]]:
+    """The labels moved up or down, a text line at a time, until none covers another or the
+    title strip above ``top``; (label, moved). Labels lower in the image (nearer vehicles) keep
+    their place first. A label that finds no free place within 10 lines stays where it was."""
+    placed: list[tuple[int, int, int, int]] = []
+    out: dict[int, tuple[Label, bool]] = {}
+    order = sorted(range(len(labels)), key=lambda i: (-labels[i].position[1], labels[i].position[0], i))
+    for i in order:
+        lab = labels[i]
+        rect = _label_rect(lab)
+        step = rect[3] - rect[1] + 1
+        x, y = lab.position
+        x = min(max(x, 1.0), max(1.0, width - (rect[2] - rect[0]) - 1.0))  # inside the image
+        best = None
+        for k in (0, -1, 1, -2, 2, -3, 3, -4, 4, -5, 5, -6, -7, -8, -9, -10):
+            cand = Label((x, y + k * step), lab.text, lab.colour, lab.font_size, lab.track_id)
+            r = _label_rect(cand)
+            if r[1] < top or r[3] > height:
+                continue
+            if not any(_overlaps(r, q) for q in placed):
+                best = cand
+                break
+        best = best or lab
+        placed.append(_label_rect(best))
+        out[i] = (best, best.position != lab.position)
+    return [out[i] for i in range(len(labels))]
+
+
+def _legend(img: np.ndarray, items: Sequence[tuple[str, tuple[int, int, int]]], org: tuple[int, int],
+            size_px: float) -> None:
+    """One line of coloured words on a black strip: what each colour of the overlay means."""
+    x, y = org
+    for text, colour in items:
+        put_text(img, text, (x, y), size_px, colour, box=True)
+        x += text_width(text, size_px) + int(size_px)
+
+
 def drive_frame_image(drive: Drive, frame: int, image_bgr: np.ndarray, roi_scale: int = 3) -> np.ndarray:
-    """The camera frame (RGB) with every vehicle's contour, box, ROI square and id drawn."""
+    """The camera frame (RGB) with every vehicle's contour, box, ROI square and id drawn, the
+    labels placed so that none covers another, and a legend of the colours under the title."""
     img = np.ascontiguousarray(image_bgr[..., ::-1])
     overlays = DriveOverlays(drive, roi_scale)
-    draw_overlay(img, overlays.at(frame))
+    overlay = overlays.at(frame)
+    legend = [("box: vehicle", _rgb255(VEHICLE)), ("left lane change (LLC)", _rgb255(LANE_CHANGE["LLC"])),
+              ("right (RLC)", _rgb255(LANE_CHANGE["RLC"])), ("other event", _rgb255(LANE_CHANGE["other"])),
+              (f"square: ROI x{roi_scale}", _rgb255(ROI)), ("label: #id type, then class, event and frames to fe", TEXT)]
+    legend_px = 0.8 * HEADER_PX
+    # The legend only where it fits on one line (a camera frame, not a thumbnail).
+    fits = sum(text_width(t, legend_px) + int(legend_px) for t, _ in legend) < img.shape[1] - 12
+    top = int((2.2 if fits else 1.0) * HEADER_PX) + 14  # the title (and legend) lines
+    placed = place_labels(overlay.labels, img.shape[1], img.shape[0], top)
+    draw_overlay(img, Overlay(overlay.polygons, ()))
+    boxes = overlay.boxes()
+    for label, moved in placed:
+        box = boxes.get(label.track_id)
+        if moved and box is not None:  # a thin leader from a moved label to its vehicle's box
+            x, y = int(round(label.position[0])), int(round(label.position[1]))
+            cv2.line(img, (x + 2, y + 2), (int(box[0]) + 2, int(box[1])), _rgb255(label.colour), 1, cv2.LINE_AA)
+    draw_overlay(img, Overlay((), tuple(label for label, _ in placed)))
     n = len(overlays.vehicles_at(frame))
-    put_text(img, f"{drive.name} frame {frame}  {n} vehicles  ROI x{roi_scale}", (6, 22), 16.0, box=True)
+    put_text(img, f"{drive.name} frame {frame}  {n} vehicles  ROI x{roi_scale}", (6, 22), HEADER_PX, box=True)
+    if fits:
+        _legend(img, legend, (6, 22 + int(1.6 * HEADER_PX)), legend_px)
     return img
 
 

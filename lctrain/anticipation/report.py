@@ -61,7 +61,7 @@ def recall_png(rep: dict[str, Any]) -> bytes:
     ax.step([p["anticipation_s"] for p in pts], [p["recall"] or 0.0 for p in pts], where="post")
     s = rep["summary"]
     ax.set_xlabel("anticipation time t (s before the event frame fe)")
-    ax.set_ylabel("recall: events anticipated at least t s ahead")
+    ax.set_ylabel("recall: fraction of events anticipated ≥ t s ahead")
     ax.set_ylim(0, 1.02)
     ax.set_xlim(0, s["lookahead_s"])
     rule = "argmax" if s["threshold"] is None else f"p >= {s['threshold']:g}"
@@ -78,21 +78,24 @@ def false_alarm_png(rep: dict[str, Any]) -> bytes:
     from matplotlib.figure import Figure
 
     pts = rep["curves"]["false_alarms_vs_threshold"]
-    fig = Figure(figsize=(6.4, 4.0))
+    # constrained layout with the legend outside, under the axes: it covers neither data nor title
+    fig = Figure(figsize=(6.4, 4.2), layout="constrained")
     ax = fig.add_subplot()
     xs = [p["threshold"] for p in pts]
-    ax.plot(xs, [p["false_alarms_per_hour"] or 0.0 for p in pts], marker="o", label="false alarms per hour")
-    ax.set_xlabel("threshold T on p_LLC / p_RLC")
-    ax.set_ylabel("false alarms per hour of vehicle time")
+    (fa,) = ax.plot(xs, [p["false_alarms_per_hour"] or 0.0 for p in pts], marker="o", color="tab:blue",
+                    label="false alarms per hour (left)")
+    ax.set_xlabel("threshold T on p_LLC / p_RLC (probability)")
+    ax.set_ylabel("false alarms per hour of vehicle time", color="tab:blue")
     ax.set_xlim(0, 1)
+    ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
     ax2 = ax.twinx()
-    ax2.plot(xs, [p["recall"] or 0.0 for p in pts], color="tab:orange", linestyle="--", label="recall")
-    ax2.set_ylabel("recall")
+    (rc,) = ax2.plot(xs, [p["recall"] or 0.0 for p in pts], color="tab:orange", linestyle="--",
+                     label="recall (right)")
+    ax2.set_ylabel("recall (fraction of events anticipated)", color="tab:orange")
     ax2.set_ylim(0, 1.02)
     ax.set_title("false alarms and recall against the threshold")
-    fig.legend(loc="upper right")
-    fig.tight_layout()
+    fig.legend(handles=[fa, rc], loc="outside lower center", ncol=2, frameon=False)
     return figure_png(fig)
 
 

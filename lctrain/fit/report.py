@@ -12,6 +12,7 @@ import logging
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -79,8 +80,8 @@ def write(rep: dict, out: str | Path) -> None:
     write_json(rep, out / "report.json")
     if plots_available():
         title = f"{rep['model']} on {rep['dataset']} [{rep['split']}], epoch {rep['epoch']}"
-        write_png(confusion_png(np.asarray(rep["metrics"]["confusion_matrix"]), rep["classes"], title),
-                  out / "confusion.png")
+        write_png(confusion_png(np.asarray(rep["metrics"]["confusion_matrix"]), rep["classes"], title,
+                                rep.get("majority_baseline")), out / "confusion.png")
     else:
         warn_no_plots()
 
@@ -136,9 +137,12 @@ def plots_available() -> bool:
     return True
 
 
-def confusion_png(cm: np.ndarray, classes: Sequence[str], title: str | None = None) -> bytes:
+def confusion_png(cm: np.ndarray, classes: Sequence[str], title: str | None = None,
+                  baseline: dict | None = None) -> bytes:
     """PNG of the row-normalised confusion matrix: colour = share of the true class, each cell
-    labelled with its count and row percentage, true classes down, predicted across."""
+    labelled with its count and row percentage, true classes down, predicted across. With
+    ``baseline`` (metrics.majority_baseline), a line under the matrix sets the model's accuracy
+    and balanced accuracy beside the majority-class baseline's."""
     cm = np.asarray(cm)
     k = len(classes)
     rows = cm.sum(axis=1, keepdims=True)
@@ -157,6 +161,11 @@ def confusion_png(cm: np.ndarray, classes: Sequence[str], title: str | None = No
     ax.set_ylabel("true class (samples)")
     ax.set_title(title or "confusion matrix (rows sum to 100 %)", fontsize=10)
     fig.colorbar(im, ax=ax, shrink=0.8, label="share of the true class")
+    if baseline is not None:
+        m = summarise(cm, classes)
+        fig.supxlabel(f"accuracy {m['accuracy']:.0%}, balanced {m['balanced_accuracy']:.0%}; always "
+                      f"{baseline.get('class', 'majority')}: {baseline['accuracy']:.0%}, balanced "
+                      f"{baseline['balanced_accuracy']:.0%}", fontsize=9)
     return figure_png(fig)
 
 
@@ -164,21 +173,23 @@ def _series(history: Sequence[dict], part: str, key: str) -> list[float | None]:
     return [(h.get(part) or {}).get(key) for h in history]
 
 
-def curves_png(history: Sequence[dict]) -> bytes:
+def curves_png(history: Sequence[dict], baseline: dict | None = None) -> bytes:
     """PNG of the training curves per epoch, one panel each for loss (train, val), accuracy
     (train, val, val balanced accuracy) and macro-F1 (train, val); the best epoch (highest val
-    macro-F1, as best.pt) is marked. Train scores come from the training pass (augmented, with
-    dropout), val scores from the evaluation of the fused prediction."""
+    macro-F1, as best.pt) is marked, and ``baseline`` (metrics.majority_baseline of the
+    validation split) is drawn on the score panels: what always answering the majority class
+    scores. Train scores come from the training pass (augmented, with dropout), val scores from
+    the evaluation of the fused prediction. One legend for all panels, under them."""
     from matplotlib.ticker import MaxNLocator
 
     epochs = [int(h["epoch"]) for h in history]
-    fig = _figure(12.0, 3.6)
+    fig = _figure(12.0, 4.0)
     axes = fig.subplots(1, 3)
     panels = (
-        ("loss", "loss per sample", [("train", "loss", "train"), ("val", "loss", "val")], None),
-        ("accuracy", "accuracy", [("train", "accuracy", "train"), ("val", "accuracy", "val"),
-                                  ("val", "balanced_accuracy", "val balanced")], (0.0, 1.02)),
-        ("macro-F1", "macro-F1", [("train", "macro_f1", "train"), ("val", "macro_f1", "val")], (0.0, 1.02)),
+        ("loss", "cross-entropy per sample (nats)", [("train", "loss", "train"), ("val", "loss", "val")], None),
+        ("accuracy", "accuracy (fraction of samples)", [("train", "accuracy", "train"), ("val", "accuracy", "val"),
+                                                        ("val", "balanced_accuracy", "val balanced")], (0.0, 1.02)),
+        ("macro-F1", "macro-F1 (0 to 1)", [("train", "macro_f1", "train"), ("val", "macro_f1", "val")], (0.0, 1.02)),
     )
     styles = {"train": ("tab:blue", "-", "o"), "val": ("tab:orange", "-", "s"), "val balanced": ("tab:green", "--", "^")}
     f1 = _series(history, "val", "macro_f1")
@@ -193,6 +204,12 @@ def curves_png(history: Sequence[dict]) -> bytes:
                         markersize=4, label=label)
         if best is not None:
             ax.axvline(best, color="grey", linestyle=":", linewidth=1, label=f"best (epoch {best})")
+        if baseline is not None and title != "loss":
+            for key, colour, what in (("accuracy", "tab:orange", "val"), ("balanced_accuracy", "tab:green", "val balanced"),
+                                      ("macro_f1", "tab:orange", "val")):
+                if (key == "macro_f1") == (title == "macro-F1") and key in baseline:
+                    ax.axhline(float(baseline[key]), color=colour, linestyle=(0, (1, 3)) if what == "val" else (0, (4, 4)),
+                               linewidth=1.2, alpha=0.8, label=f"majority baseline ({what})")
         ax.set_title(title)
         ax.set_xlabel("epoch")
         ax.set_ylabel(ylabel)
@@ -202,6 +219,11 @@ def curves_png(history: Sequence[dict]) -> bytes:
             ax.set_ylim(bottom=0)
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(True, alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=8)
+    handles: dict[str, Any] = {}
+    for ax in axes:
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(label, h)
+    if handles:  # under the panels: it covers no curve and no title
+        fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=min(len(handles), 6),
+                   fontsize=8, frameon=False)
     return figure_png(fig)

@@ -43,7 +43,7 @@ from .config import FitConfig, resume_conflicts
 from .device import resolve_device
 from .distributed import Dist, all_sum, barrier, setup, teardown
 from .evaluate import autocast, confusion, confusion_and_loss, eval_stream, to_device
-from .metrics import confusion_matrix, summarise
+from .metrics import confusion_matrix, majority_baseline, summarise
 from .state import TrainingState
 
 log = logging.getLogger(__name__)
@@ -87,6 +87,10 @@ class Trainer:
         self.cfg, self.info, self.device, self.d = cfg, info, device, d
         self.classes = info.classes
         self.train_counts = info.counts("train")
+        # What always answering the training split's majority class scores on the validation split
+        # (drawn on curves.png beside the model's scores).
+        val = info.counts("val")
+        self.val_baseline = majority_baseline(self.train_counts, np.diag(val), self.classes) if any(val) else None
         _seed_all(cfg.seed)
         self.parts = build_parts(cfg.model_config(len(self.classes), info.size))
         self.notes = load_weights(self.parts, cfg.pretrained()) if not cfg.resume else []
@@ -292,7 +296,7 @@ def _epochs(cfg: FitConfig, trainer: Trainer, d: Dist, out: Path, last: Path, tb
                 checkpoint.keep_as(last, out / "best.pt")
             _write_history(trainer.history, out / "metrics.jsonl")
             if report.plots_available():
-                report.write_png(report.curves_png(trainer.history), out / "curves.png")
+                report.write_png(report.curves_png(trainer.history, trainer.val_baseline), out / "curves.png")
             v = record["val"]
             msg = f"epoch {epoch + 1}: train loss {record['train']['loss']:.4f}"
             skipped = record["train"].get("skipped_bad_samples", 0) + (v or {}).get("skipped_bad_samples", 0)

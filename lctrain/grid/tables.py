@@ -178,7 +178,8 @@ def write_all(plan_: GridPlan, runs: Path, log: Callable[[str], None] = _log.inf
         from .heatmap import heatmap_png
 
         try:
-            png = heatmap_png(title, cells, res, row_name, row_key)
+            png = heatmap_png(title, cells, res, row_name, row_key,
+                              "frames" if stem == "table1" else "frames before fe")
         except ImportError:
             log("grid: heatmaps skipped (matplotlib is not installed; it comes with the [train] extra)")
             continue
