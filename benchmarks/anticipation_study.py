@@ -322,10 +322,17 @@ def run_study(a: argparse.Namespace) -> dict:
     tasks += [fit_task(s, t) for s, t in sorted(key_runs, key=lambda r: (r[1] != hi, order.index(r[0].name)))]
     tasks += [ant_task(s) for s in specs if s.name in ant_names and s.name in ("trajectory", "fused")]
     tasks += [build_task(f"shards-{v}", BUILD_VARIANTS[v]) for v in a.builds]
+    # Then the other runs at the anticipation TTE, their anticipation, the other TTEs, and last the
+    # costly R(2+1)D (~5x a framepool run on CPU).
     rest = [r for r in runs if r not in key_runs]
-    tasks += [fit_task(s, t) for s, t in sorted(rest, key=lambda r: (r[0].name.startswith("r2plus1d"), r[1] != hi,
-                                                                      order.index(r[0].name)))]
-    tasks += [ant_task(s) for s in specs if s.name in ant_names and s.name not in ("trajectory", "fused")]
+    r3 = [r for r in rest if r[0].model == "r2plus1d"]
+    rest = [r for r in rest if r not in r3]
+    tasks += [fit_task(s, t) for s, t in rest if t == hi]
+    tasks += [ant_task(s) for s in specs if s.name in ant_names and s.name not in ("trajectory", "fused")
+              and s.model != "r2plus1d"]
+    tasks += [fit_task(s, t) for s, t in rest if t != hi]
+    tasks += [fit_task(s, t) for s, t in sorted(r3, key=lambda r: r[1] != hi)]
+    tasks += [ant_task(s) for s in specs if s.name in ant_names and s.model == "r2plus1d"]
     state: dict = {}
 
     def write() -> None:
