@@ -13,11 +13,12 @@ STAMP  := $(VENV)/.installed
 # any other machine install the torch you want into $(VENV) first, then `make CONSTRAINTS=` keeps
 # it (any torch in the [train] range is accepted, CPU or CUDA).
 CONSTRAINTS ?= constraints/cpu.txt
-PIP_INSTALL = $(BIN)/pip install --quiet $(if $(CONSTRAINTS),-c $(CONSTRAINTS))
+# -qq: pip's errors only (its warnings here are about this machine's package-index settings)
+PIP_INSTALL = $(BIN)/pip install --quiet --quiet $(if $(CONSTRAINTS),-c $(CONSTRAINTS))
 
 $(DEMO_STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet --quiet --upgrade pip
 	$(PIP_INSTALL) -e '.[train]'
 	$(BIN)/python -c "import torch; print('torch', torch.__version__, 'CUDA ' + torch.version.cuda if torch.version.cuda else 'CPU build')"
 	touch $(DEMO_STAMP)
