@@ -1,15 +1,92 @@
-"""What the ``lcprep`` and ``lctrain`` command lines share: how a user error reaches the user.
+"""What the ``lcprep`` and ``lctrain`` command lines share: how a user error reaches the user, and
+the option types every numeric option and every ``--out`` uses.
 
 Kept outside ``lcprep.cli`` so that lctrain uses it without importing lcprep's commands.
 """
 
 from __future__ import annotations
 
+import math
+import os
 import sys
+from pathlib import Path
 
 import click
 
+# The bounds of a build's config are the command lines' bounds too: re-exported for the commands.
+from lcprep.config import MAX_HORIZON as MAX_HORIZON
+from lcprep.config import MAX_OFFSET as MAX_OFFSET
+from lcprep.config import MAX_SIZE as MAX_SIZE
+from lcprep.config import MAX_TTE as MAX_TTE
 from lcprep.errors import ConfigError, LcprepError
+
+# Upper bounds of both command lines (those of a build's config live with BuildConfig): far above
+# any real use, low enough that a typo cannot ask for terabytes or 10^20 iterations.
+MAX_FRAME = 100_000_000  # a frame number (a 10 Hz drive of 115 days)
+MAX_COUNT = 1_000_000  # epochs, samples, batches, shards, columns, ...
+MAX_WORKERS = 1_024  # processes or threads
+MAX_SEED = 2**32 - 1  # numpy's seed range
+MAX_BYTES = 1 << 40
+
+
+class FloatIn(click.FloatRange):
+    """A finite float within the range: NaN and inf are refused (click's FloatRange lets both
+    through every bound, since every comparison with NaN is false)."""
+
+    def convert(self, value, param, ctx) -> float:
+        number = click.FLOAT.convert(value, param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value!r} is not a finite number", param, ctx)
+        return super().convert(number, param, ctx)
+
+
+class IntIn(click.IntRange):
+    """An integer within a closed range; both bounds are required, so that no integer option is
+    unbounded (``--tte 99999999999999999999``)."""
+
+    def __init__(self, min: int, max: int):
+        super().__init__(min, max)
+
+
+def is_url(location: str) -> bool:
+    return "://" in location or location.startswith("pipe:")
+
+
+def out_problem(path: str, *, folder: bool = True) -> str | None:
+    """Why ``path`` cannot become the output folder (``folder``) or file, before any work: it is
+    a file (a folder), or a folder (a file), or a path under a file. None when it can; URLs are
+    left to the store."""
+    if is_url(path):
+        return None
+    p = Path(path)
+    if p.exists():
+        if folder and not p.is_dir():
+            return f"{path} is a file, not a folder"
+        if not folder and p.is_dir():
+            return f"{path} is a folder, not a file"
+    for parent in p.absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                return f"{path} lies under {parent}, which is a file"
+            break
+    return None
+
+
+class OutPath(click.ParamType):
+    """Where a command writes (``--out``): checked before any work, so that a file, a folder or a
+    path under a file is one line and exit 2 rather than an errno after the work."""
+
+    name = "PATH"
+
+    def __init__(self, folder: bool = True, path_type: type = str):
+        self.folder, self.path_type = folder, path_type
+
+    def convert(self, value, param, ctx):
+        text = os.fspath(value)
+        problem = out_problem(text, folder=self.folder)
+        if problem:
+            self.fail(problem, param, ctx)
+        return self.path_type(text)
 
 
 def run_cli(group: click.Group, prog_name: str, argv: list[str] | None = None) -> None:

@@ -23,6 +23,12 @@ FARNEBACK_DEFAULTS: dict[str, float | int] = {
 # DIS presets by name; params {"preset": 0|1|2} (OpenCV's ULTRAFAST, FAST, MEDIUM).
 DIS_DEFAULTS: dict[str, float | int] = {"preset": 1}
 ALGORITHMS: dict[str, dict[str, float | int]] = {"farneback": FARNEBACK_DEFAULTS, "dis": DIS_DEFAULTS}
+# Upper bounds of a build's numbers (also the command lines' option bounds, lcprep.clikit): far
+# above any real use, low enough that a typo cannot ask for terabytes.
+MAX_TTE = 10_000  # frames before the event (1000 s at 10 Hz)
+MAX_HORIZON = 1_000  # frames per window
+MAX_SIZE = 2_048  # pixels per side of a stored crop
+MAX_OFFSET = 100_000  # frames between video and labels
 POSITIVE_TYPES = {3: 1, 4: 2}  # event type -> class (LLC, RLC)
 # Member codecs a build may choose (lcprep.format.sample encodes and decodes them).
 RGB_CODECS = ("jpg", "png", "npy")
@@ -111,10 +117,10 @@ class BuildConfig:
 def _plan_problems(config: BuildConfig) -> list[str]:
     """What the planner needs (windows, labels, split), naming the command-line flag of each field."""
     problems = []
-    if config.horizon < 2:
-        problems.append(f"--horizon must be >= 2 (flow needs two frames), got {config.horizon}")
-    if not config.ttes or any(t < 0 for t in config.ttes):
-        problems.append(f"--tte values must be >= 0, got {list(config.ttes)}")
+    if not 2 <= config.horizon <= MAX_HORIZON:
+        problems.append(f"--horizon must be within 2..{MAX_HORIZON} (flow needs two frames), got {config.horizon}")
+    if not config.ttes or any(not 0 <= t <= MAX_TTE for t in config.ttes):
+        problems.append(f"--tte values must be within 0..{MAX_TTE}, got {_capped(config.ttes)}")
     if len(set(config.ttes)) != len(config.ttes):
         problems.append(f"--tte values repeat: {list(config.ttes)}")
     if config.jitter < 0:
@@ -143,6 +149,12 @@ def _plan_problems(config: BuildConfig) -> list[str]:
     return problems
 
 
+def _capped(values: tuple[int, ...], most: int = 8) -> str:
+    """A list for an error line: its first values, and how many more."""
+    shown = ", ".join(str(v)[:24] for v in values[:most])
+    return f"[{shown}{f', ... ({len(values) - most} more)' if len(values) > most else ''}]"
+
+
 def _pixel_problems(config: BuildConfig) -> list[str]:
     """What the extractor and packer need (scales, sizes, codecs, flow, shards)."""
     problems = []
@@ -158,8 +170,8 @@ def _pixel_problems(config: BuildConfig) -> list[str]:
         problems.append(f"--roi: scales must be among x1, x2, x3, x4, got {list(config.scales)}")
     if len(set(config.scales)) != len(config.scales):
         problems.append(f"--roi: scales repeat: {list(config.scales)}")
-    if config.size < 8:
-        problems.append(f"--size must be >= 8, got {config.size}")
+    if not 8 <= config.size <= MAX_SIZE:
+        problems.append(f"--size must be within 8..{MAX_SIZE}, got {config.size}")
     if config.rgb_codec not in RGB_CODECS:
         problems.append(f"--rgb-codec must be one of {', '.join(RGB_CODECS)}, got {config.rgb_codec!r}")
     if config.flow_codec not in FLOW_CODECS:
@@ -188,9 +200,13 @@ def flow_param_problems(algorithm: str, p: dict[str, float | int]) -> list[str]:
     if algorithm == "farneback":
         if not 0 < float(p["pyr_scale"]) < 1:
             problems.append(f"--flow-param pyr_scale: expected 0 < v < 1, got {p['pyr_scale']}")
-        for k in ("levels", "winsize", "iterations", "poly_n"):
-            if int(p[k]) < 1:
-                problems.append(f"--flow-param {k}: expected an integer >= 1, got {p[k]}")
+        # Upper bounds: OpenCV's own (levels) or far past any useful value (a window of 255 px on
+        # a 112 px crop); NaN and inf fail every comparison here.
+        for k, most in (("levels", 32), ("winsize", 255), ("iterations", 100), ("poly_n", 7)):
+            if not 1 <= int(p[k]) <= most:
+                problems.append(f"--flow-param {k}: expected an integer within 1..{most}, got {p[k]}")
+        if not 0 < float(p["poly_sigma"]) <= 10:
+            problems.append(f"--flow-param poly_sigma: expected 0 < v <= 10, got {p['poly_sigma']}")
         if int(p["poly_n"]) not in (5, 7):
             problems.append(f"--flow-param poly_n: expected 5 or 7, got {p['poly_n']}")
     elif algorithm == "dis" and int(p["preset"]) not in (0, 1, 2):

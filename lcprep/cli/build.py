@@ -4,7 +4,21 @@ from __future__ import annotations
 
 import click
 
-from lcprep.clikit import RoiOption
+from lcprep.clikit import (
+    MAX_BYTES,
+    MAX_COUNT,
+    MAX_FRAME,
+    MAX_HORIZON,
+    MAX_OFFSET,
+    MAX_SEED,
+    MAX_SIZE,
+    MAX_TTE,
+    MAX_WORKERS,
+    FloatIn,
+    IntIn,
+    OutPath,
+    RoiOption,
+)
 from lcprep.config import BuildConfig, FlowConfig
 from lcprep.errors import ConfigError
 
@@ -71,44 +85,44 @@ Examples:
 """,
 )
 @click.argument("src", nargs=-1, required=True, type=click.Path())
-@click.option("--out", "-o", required=True, type=click.Path(file_okay=False), help="Output folder (OUT).")
+@click.option("--out", "-o", required=True, type=OutPath(), help="Output folder (OUT).")
 @click.option("--roi", type=RoiOption(multiple=True), default=_csv(f"x{s}" for s in _D.scales), show_default=True,
               help="ROI scales, e.g. x3 or x1,x2,x3,x4.")
 @click.option("--tte", default=_csv(_D.ttes), show_default=True, help="Times to event in frames, e.g. 20 or 0,10,20.")
-@click.option("--horizon", type=click.IntRange(min=2), default=_D.horizon, show_default=True, help="Frames per window (observation horizon).")
-@click.option("--size", type=click.IntRange(min=8), default=_D.size, show_default=True, help="Side S of the stored square crops.")
-@click.option("--jitter", type=click.IntRange(min=0), default=_D.jitter, show_default=True, help="Extra positives ending up to J frames earlier.")
-@click.option("--max-gap", type=click.IntRange(min=0), default=_D.max_gap, show_default=True, help="Missing detections filled by interpolation.")
-@click.option("--nlc-stride", type=click.IntRange(min=1), default=_D.nlc_stride, show_default=True, help="Frames between NLC window ends on a track.")
-@click.option("--nlc-per-track", type=click.IntRange(min=0), default=_D.nlc_per_track, show_default=True, help="Cap of NLC windows per track and TTE (0 = none).")
-@click.option("--nlc-margin", type=click.IntRange(min=0), default=_D.nlc_margin, show_default=True, help="Frames kept clear of events around NLC windows.")
+@click.option("--horizon", type=IntIn(2, MAX_HORIZON), default=_D.horizon, show_default=True, help="Frames per window (observation horizon).")
+@click.option("--size", type=IntIn(8, MAX_SIZE), default=_D.size, show_default=True, help="Side S of the stored square crops.")
+@click.option("--jitter", type=IntIn(0, MAX_TTE), default=_D.jitter, show_default=True, help="Extra positives ending up to J frames earlier.")
+@click.option("--max-gap", type=IntIn(0, MAX_TTE), default=_D.max_gap, show_default=True, help="Missing detections filled by interpolation.")
+@click.option("--nlc-stride", type=IntIn(1, MAX_FRAME), default=_D.nlc_stride, show_default=True, help="Frames between NLC window ends on a track.")
+@click.option("--nlc-per-track", type=IntIn(0, MAX_COUNT), default=_D.nlc_per_track, show_default=True, help="Cap of NLC windows per track and TTE (0 = none).")
+@click.option("--nlc-margin", type=IntIn(0, MAX_FRAME), default=_D.nlc_margin, show_default=True, help="Frames kept clear of events around NLC windows.")
 @click.option("--event-types", default=_csv(_D.event_types), show_default=True, help="Event types that make positives.")
 @click.option("--categories", default=_csv(_D.categories), show_default=True, help="Vehicle categories kept.")
 @click.option("--split-by", type=click.Choice(["track", "drive"]), default=_D.split_by, show_default=True, help="Group kept on one side of the split.")
-@click.option("--val-fraction", type=click.FloatRange(0.0, 1.0), default=_D.val_fraction, show_default=True, help="Fraction of groups in val.")
-@click.option("--seed", type=click.IntRange(min=0), default=_D.seed, show_default=True, help="Seed of the split and the shard order.")
-@click.option("--frame-offset", type=click.IntRange(-100_000, 100_000), default=_D.frame_offset, show_default=True, help="Video frame = label frame + offset.")
+@click.option("--val-fraction", type=FloatIn(0.0, 1.0), default=_D.val_fraction, show_default=True, help="Fraction of groups in val.")
+@click.option("--seed", type=IntIn(0, MAX_SEED), default=_D.seed, show_default=True, help="Seed of the split and the shard order.")
+@click.option("--frame-offset", type=IntIn(-MAX_OFFSET, MAX_OFFSET), default=_D.frame_offset, show_default=True, help="Video frame = label frame + offset.")
 @click.option("--undistort", type=click.Choice(["auto", "on", "off"]), default=_D.undistort, show_default=True, help="Lens undistortion before cropping: auto decides per drive (contours against edges of sampled frames; raw video is undistorted).")
 @click.option("--roi-anchor", type=click.Choice(["vehicle", "last"]), default=_D.roi_anchor, show_default=True, help="Where a window's ROI is cut: vehicle (the paper's: around each frame's box, the vehicle stays centred) or last (one ROI for the whole window, around the last frame's box, same scale, so the vehicle's drift stays visible; flow then includes its own motion). Recorded only when not vehicle.")
 @click.option("--mark-target", is_flag=True, default=_D.mark_target, help="Draw the target's box into each RGB frame: a green (0,255,0) outline, max(1, round(S/56)) px thick (2 at S=112), inside the box's edges in ROI coordinates (Liang et al. 2022's RGB+BB input); flow stays unmarked. Recorded only when used.")
 @click.option("--positives-with-other-events", type=click.Choice(["keep", "skip"]), default=_D.positives_with_other_events, show_default=True, help="A positive window holding another lane change of the vehicle: keep it (listed in other_events) or skip it.")
 @click.option("--rgb-codec", type=click.Choice(["jpg", "png", "npy"]), default=_D.rgb_codec, show_default=True, help="RGB member codec (jpg is lossy).")
 @click.option("--flow-codec", type=click.Choice(["npy", "png"]), default=_D.flow_codec, show_default=True, help="Flow member codec.")
-@click.option("--jpeg-quality", type=click.IntRange(1, 100), default=_D.jpeg_quality, show_default=True, help="JPEG quality of rgb.jpg.")
+@click.option("--jpeg-quality", type=IntIn(1, 100), default=_D.jpeg_quality, show_default=True, help="JPEG quality of rgb.jpg.")
 @click.option("--jpeg-sampling", type=click.Choice(["444", "420"]), default=_D.jpeg_sampling, show_default=True, help="Chroma subsampling of rgb.jpg (4:4:4 keeps the turn indicators' colour; docs/performance.md).")
 @click.option("--flow", type=click.Choice(["farneback", "dis"]), default=_D.flow.algorithm, show_default=True, help="Optical flow algorithm.")
-@click.option("--flow-bound", type=click.FloatRange(min=0.0, min_open=True), default=_D.flow.bound, show_default=True, help="Flow quantisation bound in pixels.")
+@click.option("--flow-bound", type=FloatIn(min=0.0, min_open=True, max=MAX_SIZE), default=_D.flow.bound, show_default=True, help="Flow quantisation bound in pixels.")
 @click.option("--flow-param", multiple=True, metavar="K=V", help="Flow parameter override, e.g. winsize=21 (repeatable).")
-@click.option("--shard-max-samples", type=click.IntRange(min=1), default=_D.shard_max_samples, show_default=True, help="Samples per shard at most.")
-@click.option("--shard-max-bytes", type=click.IntRange(min=1), default=_D.shard_max_bytes, show_default=True, help="Bytes per shard at most.")
-@click.option("--min-shards", type=click.IntRange(min=1), default=_D.min_shards, show_default=True, help="Shards per split at least (given enough samples).")
-@click.option("--workers", "-j", type=click.IntRange(min=0), default=0, show_default=True, help="Local worker processes (0 = all cores, 1 = in-process).")
-@click.option("--chunk-frames", default=None, type=click.IntRange(min=1), help="Frames per work unit (does not change the output).")
-@click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True, help="Where work units run: local processes, or Ray tasks (needs the [ray] extra).")
+@click.option("--shard-max-samples", type=IntIn(1, MAX_COUNT), default=_D.shard_max_samples, show_default=True, help="Samples per shard at most.")
+@click.option("--shard-max-bytes", type=IntIn(1, MAX_BYTES), default=_D.shard_max_bytes, show_default=True, help="Bytes per shard at most.")
+@click.option("--min-shards", type=IntIn(1, MAX_COUNT), default=_D.min_shards, show_default=True, help="Shards per split at least (given enough samples).")
+@click.option("--workers", "-j", type=IntIn(0, MAX_WORKERS), default=0, show_default=True, help="Local worker processes (0 = all cores, 1 = in-process).")
+@click.option("--chunk-frames", default=None, type=IntIn(1, MAX_FRAME), help="Frames per work unit (does not change the output).")
+@click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True, help="Where work units run: local processes, or Ray tasks (pip install 'lcprep[ray]').")
 @click.option("--ray-address", default=None, metavar="ADDRESS", help="Ray cluster to join (auto, ray://host:10001); default: a local Ray.")
-@click.option("--num-tasks", type=click.IntRange(min=1), default=None, help="Static split: this build is one of K tasks (then run lcprep merge OUT).")
-@click.option("--task-index", type=click.IntRange(min=0), default=None, help="Static split: which task this is, 0..K-1 (e.g. $SLURM_ARRAY_TASK_ID).")
-@click.option("--staging", type=click.Path(file_okay=False), default=None, help="With --out s3://...: build in this local folder, then push (default: write to the URL directly).")
+@click.option("--num-tasks", type=IntIn(1, MAX_COUNT), default=None, help="Static split: this build is one of K tasks (then run lcprep merge OUT).")
+@click.option("--task-index", type=IntIn(0, MAX_COUNT), default=None, help="Static split: which task this is, 0..K-1 (e.g. $SLURM_ARRAY_TASK_ID).")
+@click.option("--staging", type=OutPath(), default=None, help="With --out s3://...: build in this local folder, then push (default: write to the URL directly).")
 @click.option("--keep-going", is_flag=True, help="A drive that fails for good is dropped and reported; the others' datasets are written (exit code 3).")
 @click.option("--resume", is_flag=True, help="Continue an interrupted build in OUT (same options).")
 @click.option("--overwrite", is_flag=True, help="Replace a build in OUT made with other options.")

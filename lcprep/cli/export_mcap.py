@@ -6,7 +6,16 @@ from pathlib import Path
 
 import click
 
-from lcprep.clikit import RoiOption
+from lcprep.clikit import (
+    MAX_COUNT,
+    MAX_FRAME,
+    MAX_OFFSET,
+    MAX_SIZE,
+    FloatIn,
+    IntIn,
+    OutPath,
+    RoiOption,
+)
 from lcprep.errors import ConfigError
 from lcprep.mcap.flowviz import DEFAULT_MAX_MAGNITUDE
 from lcprep.mcap.timeline import CLOCKS
@@ -28,23 +37,23 @@ def _keys(values: tuple[str, ...]) -> list[str]:
 
 @click.command(epilog=EPILOG, short_help="Export a drive or dataset samples to MCAP for Foxglove.")
 @click.argument("source", type=click.Path(path_type=Path))
-@click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
+@click.option("--out", "out", required=True, type=OutPath(folder=False, path_type=Path),
               help="MCAP file to write (appears only when complete).")
-@click.option("--start", type=click.IntRange(min=0), help="Drive: first label frame (default: first of the video).")
-@click.option("--end", type=click.IntRange(min=0), help="Drive: last label frame, inclusive (default: last).")
+@click.option("--start", type=IntIn(0, MAX_FRAME), help="Drive: first label frame (default: first of the video).")
+@click.option("--end", type=IntIn(0, MAX_FRAME), help="Drive: last label frame, inclusive (default: last).")
 @click.option("--roi", "roi", type=RoiOption(), default="x3", show_default=True,
               help="Drive: ROI scale drawn around each vehicle (x1..x4).")
 @click.option("--clock", type=click.Choice(CLOCKS), default="auto", show_default=True,
               help="Drive: log times from the frame index at 10 Hz, or the camera log's t_0.")
-@click.option("--frame-offset", type=click.IntRange(-100_000, 100_000), default=0, show_default=True,
+@click.option("--frame-offset", type=IntIn(-MAX_OFFSET, MAX_OFFSET), default=0, show_default=True,
               help="Drive: video frame = label frame + offset.")
 @click.option("--undistort", type=click.Choice(["auto", "on", "off"]), default="auto",
               show_default=True,
               help="Drive: lens undistortion of the frames (auto decides from the data, as build).")
 @click.option("--keys", multiple=True, help="Dataset: sample keys (repeat, or comma-separated).")
-@click.option("--limit", type=click.IntRange(min=1), help="Dataset: the first N samples (in key order).")
+@click.option("--limit", type=IntIn(1, MAX_COUNT), help="Dataset: the first N samples (in key order).")
 @click.option("--class", "class_name", help="Dataset: only samples of this class (NLC/LLC/RLC).")
-@click.option("--flow-scale", type=click.FloatRange(min=0.0, min_open=True), default=DEFAULT_MAX_MAGNITUDE, show_default=True,
+@click.option("--flow-scale", type=FloatIn(min=0.0, min_open=True, max=MAX_SIZE), default=DEFAULT_MAX_MAGNITUDE, show_default=True,
               help="Dataset: flow magnitude (px/frame) shown at full brightness, for every frame.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def command(source: Path, out: Path, start, end, roi, clock, frame_offset, undistort, keys, limit,

@@ -8,6 +8,7 @@ import sys
 import click
 from tqdm import tqdm
 
+from lcprep.clikit import MAX_OFFSET, IntIn
 from lcprep.prevention import (
     NEGATIVE_ID_POLICIES,
     VEHICLE_CATEGORIES,
@@ -25,7 +26,7 @@ from lcprep.prevention.summary import format_summary, summarize
 @click.option("--json", "as_json", is_flag=True, help="Print one stable JSON document.")
 @click.option(
     "--frame-offset",
-    type=click.IntRange(-100_000, 100_000),
+    type=IntIn(-MAX_OFFSET, MAX_OFFSET),
     default=0,
     show_default=True,
     help="Video frame = label frame + offset.",

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from lcprep.clikit import OutPath
+
 EXAMPLES_PUSH = """
 \b
 Examples:
@@ -44,7 +46,7 @@ def push(out: str, url: str, quiet: bool) -> None:
                "each file it lists is fetched and its sha256 checked; files already in DIR with the "
                "right size and sha256 are skipped.\n" + EXAMPLES_PULL)
 @click.argument("url")
-@click.argument("dir", type=click.Path(file_okay=False))
+@click.argument("dir", type=OutPath())
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar, no summary.")
 def pull(url: str, dir: str, quiet: bool) -> None:
     from lcprep.datasets.share import pull as do_pull

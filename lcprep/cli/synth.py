@@ -6,31 +6,32 @@ from collections import Counter
 
 import click
 
+from lcprep.clikit import MAX_FRAME, MAX_SEED, FloatIn, IntIn, OutPath
 from lcprep.prevention.model import LLC_TYPE, RLC_TYPE
 
 
 @click.command(name="synth")
-@click.argument("out", type=click.Path(path_type=str, file_okay=False))
-@click.option("--records", type=click.IntRange(min=1), default=1, show_default=True,
+@click.argument("out", type=OutPath())
+@click.option("--records", type=IntIn(1, 1000), default=1, show_default=True,
               help="Records to write (RECORD1..R).")
-@click.option("--drives", type=click.IntRange(min=1), default=2, show_default=True,
+@click.option("--drives", type=IntIn(1, 1000), default=2, show_default=True,
               help="Drives per record (DRIVE1..D).")
-@click.option("--frames", type=click.IntRange(min=1), default=400, show_default=True,
+@click.option("--frames", type=IntIn(1, MAX_FRAME), default=400, show_default=True,
               help="Frames per drive (10 fps).")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+@click.option("--seed", type=IntIn(0, MAX_SEED), default=0, show_default=True,
               help="Same seed and options give byte-identical files.")
 @click.option("--raw", is_flag=True,
               help="Also write the toolkit layout: video_camera1.raw (8-bit BayerBG) and "
                    "detection_camera1/, logs/ beside processed_data/ (1.15 MB per frame).")
-@click.option("--vehicles", type=click.FloatRange(min=0.5), default=8.0, show_default=True,
+@click.option("--vehicles", type=FloatIn(min=0.5, max=1000), default=8.0, show_default=True,
               help="Traffic density: mean vehicles within detection range, all lanes.")
-@click.option("--lc-rate", type=click.FloatRange(min=0.0), default=12.0, show_default=True,
+@click.option("--lc-rate", type=FloatIn(min=0.0, max=1000), default=12.0, show_default=True,
               help="Wanted lane changes per vehicle-minute in view (gaps permitting).")
-@click.option("--lanes", type=click.IntRange(2, 5), default=3, show_default=True,
+@click.option("--lanes", type=IntIn(2, 5), default=3, show_default=True,
               help="Lanes of the one-way highway.")
-@click.option("--trucks", type=click.FloatRange(0.0, 1.0), default=0.2, show_default=True,
+@click.option("--trucks", type=FloatIn(0.0, 1.0), default=0.2, show_default=True,
               help="Share of trucks (category 8) among vehicles.")
-@click.option("--distractors", type=click.FloatRange(0.0, 1.0), default=0.3, show_default=True,
+@click.option("--distractors", type=FloatIn(0.0, 1.0), default=0.3, show_default=True,
               help="Share of vehicles that blink once while keeping their lane.")
 @click.option("--mp4", "mp4", type=click.Choice(("undistorted", "distorted")), default="undistorted",
               show_default=True,

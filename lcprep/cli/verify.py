@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import click
 
+from lcprep.clikit import MAX_COUNT, IntIn
 from lcprep.errors import ConfigError, IntegrityError
 
 
 @click.command(name="verify")
 @click.argument("location")
-@click.option("--max-problems", default=100, show_default=True, type=click.IntRange(min=1),
+@click.option("--max-problems", default=100, show_default=True, type=IntIn(1, MAX_COUNT),
               help="Print at most this many problems (all are counted).")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar on stderr.")
 @click.option("--cache", type=click.Path(file_okay=False), default=None,

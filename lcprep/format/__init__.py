@@ -19,10 +19,11 @@ from lcprep.format.sample import (
     encode_rgb,
 )
 from lcprep.format.tar import ALLOWED_MEMBERS, iter_tar_samples, member_cap, safe_tarfile_to_samples
-from lcprep.io.urls import RemoteError, exists, is_url, join
+from lcprep.io.urls import MAX_JSON_BYTES, RemoteError, exists, is_url, join, read_bytes
 
 __all__ = [
     "ALLOWED_MEMBERS",
+    "MAX_JSON_BYTES",
     "CodedSample",
     "RemoteDataset",
     "RemoteError",
@@ -41,5 +42,6 @@ __all__ = [
     "member_cap",
     "open_dataset",
     "parse_manifest",
+    "read_bytes",
     "safe_tarfile_to_samples",
 ]

@@ -26,7 +26,15 @@ from typing import Any, BinaryIO, TypeVar
 
 from lcprep.errors import IntegrityError
 from lcprep.io.atomic import atomic_write, sync_dir, temp_path
-from lcprep.io.urls import as_lcprep_error, file_digest, filesystem, is_url, join
+from lcprep.io.urls import (
+    MAX_JSON_BYTES,
+    as_lcprep_error,
+    file_digest,
+    filesystem,
+    is_url,
+    join,
+    read_capped,
+)
 
 T = TypeVar("T")
 
@@ -91,11 +99,15 @@ class LocalStore:
         """Make the renames done in folder ``name`` so far survive a power loss."""
         sync_dir(self.root / name)
 
-    def read_bytes(self, name: str) -> bytes | None:
+    def read_bytes(self, name: str, max_bytes: int = MAX_JSON_BYTES) -> bytes | None:
         try:
-            return (self.root / name).read_bytes()
+            with open(self.root / name, "rb") as f:
+                data = read_capped(f, max_bytes)
         except FileNotFoundError:
             return None
+        if len(data) > max_bytes:
+            raise IntegrityError(f"{self.root / name}: larger than the {max_bytes} bytes allowed for this file")
+        return data
 
     def size(self, name: str) -> int | None:
         try:

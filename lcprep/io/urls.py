@@ -348,11 +348,29 @@ def remote_size(url: str, storage_options: dict | None = None) -> int | None:
     return None if size is None else int(size)
 
 
+def read_capped(f: BinaryIO, max_bytes: int) -> bytes:
+    """At most ``max_bytes + 1`` bytes of ``f``, read in chunks: memory grows with the bytes that
+    came, never with the cap (``f.read(cap)`` allocates the whole cap first in CPython, which fails
+    under an address-space limit such as ``ulimit -v``)."""
+    parts: list[bytes] = []
+    got = 0
+    while got <= max_bytes:
+        chunk = f.read(min(CHUNK, max_bytes + 1 - got))
+        if not chunk:
+            break
+        parts.append(chunk)
+        got += len(chunk)
+    return b"".join(parts)
+
+
 def read_bytes(url: str, max_bytes: int = MAX_JSON_BYTES, storage_options: dict | None = None) -> bytes:
-    """The whole object at ``url``; more than ``max_bytes`` is an error, not a memory blow-up."""
+    """The whole object at ``url``; more than ``max_bytes`` is an error, not a memory blow-up.
+
+    Every reader of a file that may be hostile (manifests, indexes, build.json, labels) reads
+    through this or :func:`read_capped`."""
     def read() -> bytes:
         with open_url(url, storage_options) as f:
-            return f.read(max_bytes + 1)
+            return read_capped(f, max_bytes)
 
     try:
         data = read() if is_pipe(url) else _retrying(url, filesystem(url, storage_options)[0], read)

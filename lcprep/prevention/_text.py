@@ -7,17 +7,27 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from lcprep.errors import FormatError, MissingInputError
+from lcprep.io.urls import read_capped
 
 INT_RE = re.compile(r"[+-]?\d+\Z")
 FLOAT_RE = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\Z")
 
 
+# A real drive's largest text file (detections_tracked.txt of a long drive) is tens of MB.
+MAX_TEXT_BYTES = 1 << 30
+
+
 def read_bytes(path: str | Path, what: str) -> bytes:
-    """The file's bytes, or MissingInputError naming what the file was for."""
+    """The file's bytes, or MissingInputError naming what the file was for; a file over
+    MAX_TEXT_BYTES is an error, read no further than the cap."""
     p = Path(path)
     if not p.is_file():
         raise MissingInputError(f"{what} not found: {p}")
-    return p.read_bytes()
+    with open(p, "rb") as f:
+        data = read_capped(f, MAX_TEXT_BYTES)
+    if len(data) > MAX_TEXT_BYTES:
+        raise FormatError(p, None, f"more than {MAX_TEXT_BYTES} bytes", f"a {what} file of at most {MAX_TEXT_BYTES} bytes")
+    return data
 
 
 def decode_ascii(path: str | Path, data: bytes) -> str:

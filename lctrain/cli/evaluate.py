@@ -4,22 +4,22 @@ from __future__ import annotations
 
 import click
 
-from lcprep.clikit import RoiOption
+from lcprep.clikit import MAX_COUNT, MAX_TTE, MAX_WORKERS, IntIn, OutPath, RoiOption
 
 
 @click.command("eval", short_help="Evaluate a checkpoint on a split of a dataset.")
 @click.argument("checkpoint", type=click.Path(dir_okay=False))
 @click.argument("dataset")
-@click.option("--out", default=None, type=click.Path(file_okay=False),
+@click.option("--out", default=None, type=OutPath(),
               help="Folder for report.json and confusion.png (default: eval-DATASET-SPLIT beside the checkpoint).")
 @click.option("--split", type=click.Choice(["train", "val"]), default="val", show_default=True, help="Split of DATASET to evaluate.")
 @click.option("--device", default="auto", show_default=True, help="auto (CUDA if present), cpu, cuda, cuda:N.")
-@click.option("--workers", type=click.IntRange(min=0), default=2, show_default=True, help="DataLoader workers (each reads whole shards).")
-@click.option("--batch-size", type=click.IntRange(min=1), default=None, help="Defaults to the training batch size.")
+@click.option("--workers", type=IntIn(0, MAX_WORKERS), default=2, show_default=True, help="DataLoader workers (each reads whole shards).")
+@click.option("--batch-size", type=IntIn(1, MAX_COUNT), default=None, help="Defaults to the training batch size.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.option("--cache", type=click.Path(file_okay=False), default=None, help="For a dataset URL: fetch shards here.")
 @click.option("--roi", type=RoiOption(), default=None, help="With a build root holding several datasets: its ROI scale (x3).")
-@click.option("--tte", type=click.IntRange(0, 10_000), default=None, help="With a build root holding several datasets: its TTE.")
+@click.option("--tte", type=IntIn(0, MAX_TTE), default=None, help="With a build root holding several datasets: its TTE.")
 @click.option("--decoded-cache", type=click.Path(file_okay=False), default=None,
               help="Read decoded frames and flow codes from this cache (filled on first use).")
 def command(checkpoint, dataset, out, split, device, workers, batch_size, quiet, cache, roi, tte, decoded_cache) -> None:

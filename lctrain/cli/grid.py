@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from lcprep.clikit import MAX_HORIZON, IntIn, OutPath
 from lctrain import MODELS
 
 from .fit import config_kwargs, training_options
@@ -14,12 +15,12 @@ DEFAULT_MODELS = "disjoint,multiplier,trajectory"
 
 @click.command("grid", short_help="Train and tabulate the paper's Tables I and II.")
 @click.argument("build_root")
-@click.option("--out", required=True, help="RUNS folder: one run per cell (RUNS/<model>/roi-x3/tte-20/h20/seed0), tables.")
+@click.option("--out", required=True, type=OutPath(), help="RUNS folder: one run per cell (RUNS/<model>/roi-x3/tte-20/h20/seed0), tables.")
 @click.option("--models", type=ChoiceList(MODELS), default=DEFAULT_MODELS, show_default=True,
               help="Models to train per cell (trajectory: the box-trajectory baseline).")
-@click.option("--horizons", type=IntList(2, 1000), default="20,30,40", show_default=True,
+@click.option("--horizons", type=IntList(2, MAX_HORIZON), default="20,30,40", show_default=True,
               help="Observation horizons of Table I; Table II uses the shortest.")
-@click.option("--seeds", type=click.IntRange(1, 100), default=1, show_default=True, help="Seeds 0..N-1 per cell.")
+@click.option("--seeds", type=IntIn(1, 100), default=1, show_default=True, help="Seeds 0..N-1 per cell.")
 @click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True,
               help="local: cells one after another here; ray: one Ray task per cell (1 GPU each where present).")
 @click.option("--ray-address", default=None, help="Ray cluster to join (default: RAY_ADDRESS, else a local Ray).")
@@ -44,6 +45,10 @@ def command(build_root, out, models, horizons, seeds, engine, ray_address, **opt
     from lctrain.grid import plan_grid, run_grid
 
     refs = datasets(build_root)
+    if not refs:
+        from lcprep.errors import MissingInputError
+
+        raise MissingInputError(f"{build_root}: no roi-x*/tte-* datasets in it (a build root of `lcprep build --out`)")
     p = plan_grid(refs, lambda r: load_manifest(r.path).horizon, models, horizons, seeds)
     for note in p.skipped:
         click.echo(f"grid: skipped {note}", err=True)

@@ -28,8 +28,15 @@ class DatasetRef:
         return f"roi-x{self.roi}/tte-{self.tte}"
 
 
+def _must_exist(root: str) -> None:
+    if not is_url(root) and not os.path.exists(root):
+        raise MissingInputError(f"{root}: no such file or folder (a dataset folder holds manifest.json, a build root "
+                                f"roi-x*/tte-*/manifest.json)")
+
+
 def datasets(root: str) -> list[DatasetRef]:
     """The (ROI, TTE) datasets under a build root, sorted; [] when root is itself one dataset."""
+    _must_exist(root)
     refs = []
     for name in find_datasets(root):
         m = _NAME.match(name)
@@ -41,9 +48,7 @@ def datasets(root: str) -> list[DatasetRef]:
 
 def resolve(root: str, roi: int | None = None, tte: int | None = None) -> str:
     """The one dataset ROOT means: ROOT itself, its only dataset, or the one --roi/--tte pick."""
-    if not is_url(root) and not os.path.exists(root):
-        raise MissingInputError(f"{root}: no such file or folder (a dataset folder holds manifest.json, a build root "
-                                f"roi-x*/tte-*/manifest.json)")
+    _must_exist(root)
     names = find_datasets(root)
     if names == ["."]:
         if roi is not None or tte is not None:

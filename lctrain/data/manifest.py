@@ -11,10 +11,8 @@ import os
 from dataclasses import dataclass, field
 from typing import Any
 
-from webdataset.gopen import gopen
-
 from lcprep.errors import MissingInputError
-from lcprep.format import parse_manifest
+from lcprep.format import MAX_JSON_BYTES, parse_manifest, read_bytes
 
 _REQUIRED = ("format", "format_version", "dataset", "horizon", "size", "classes", "splits", "shards")
 
@@ -72,11 +70,7 @@ def _join(root: str, name: str) -> str:
 def _read(url: str) -> bytes:
     if "://" not in url and not url.startswith("pipe:") and not os.path.exists(url):
         raise MissingInputError(f"{url}: no such file (a dataset folder holds manifest.json)")
-    try:
-        with gopen(url, "rb") as f:
-            return f.read()
-    except OSError as exc:
-        raise MissingInputError(f"{url}: cannot read ({exc})") from exc
+    return read_bytes(url, MAX_JSON_BYTES)  # lcprep's bounded read: a hostile manifest cannot fill memory
 
 
 _OPEN: list = []  # remote datasets in use: their temporary caches live as long as the process
