@@ -177,8 +177,8 @@ def test_missing_shard_and_missing_manifest(build):
     other = build / "roi-x1/tte-20"
     other.mkdir(parents=True)
     mf.write_build_json(build, CONFIG, [], ["roi-x1/tte-20", "roi-x3/tte-20"], versions_=VERSIONS)
-    msgs = messages(verify(build))
-    assert any(m.startswith("roi-x1/tte-20/manifest.json") and "missing" in m for m in msgs), msgs
+    r = verify(build)
+    assert not r.ok and any("1 of 2 dataset(s) without manifest.json: roi-x1/tte-20" in m for m in r.incomplete), r
 
 
 def _relabel(s: dict) -> dict:
@@ -333,3 +333,56 @@ def test_verify_takes_a_manifest_or_build_json_path_and_says_what_to_pass_for_an
         main(["verify", str(shard), "--no-progress"])
     err = capsys.readouterr().err
     assert exc.value.code == 2 and "pass the dataset folder" in err and len(err.strip().splitlines()) == 1
+
+
+def _interrupted_build(mini_root: Path, out: Path, monkeypatch) -> None:
+    """A real build of two datasets that stops after the first is packed (an interrupt in the
+    packer, where a kill would stop it too: one manifest, no build.json, .work/ left)."""
+    import lcprep.build as b
+    from lcprep.cli import main
+
+    args = ["build", str(mini_root), "--out", str(out), "--roi", "x1,x3", "--tte", "10", "--horizon", "10",
+            "--nlc-stride", "10", "--size", "32", "--workers", "1", "-q"]
+    pack, calls = b.pack, []
+
+    def interrupted(*a, **k):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # what Ctrl-C does there
+        return pack(*a, **k)
+
+    monkeypatch.setattr(b, "pack", interrupted)
+    with pytest.raises(SystemExit):
+        main(args)
+    monkeypatch.setattr(b, "pack", pack)
+    assert len(list(out.glob("roi-x*/tte-*/manifest.json"))) == 1 and not (out / "build.json").exists()
+
+
+def test_an_interrupted_build_root_is_incomplete_with_the_resume_that_completes_it(mini_root, tmp_path, monkeypatch,
+                                                                                 capsys):
+    from lcprep.cli import main
+
+    out = tmp_path / "out"
+    _interrupted_build(mini_root, out, monkeypatch)
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        main(["verify", "--no-progress", str(out)])
+    err = capsys.readouterr().err
+    assert exc.value.code == 1 and len(err.strip().splitlines()) == 1, err
+    assert "incomplete build" in err and "no build.json" in err and ".work/ is still there" in err
+    assert "1 of 2 dataset(s) without manifest.json: roi-x3/tte-10" in err
+    resume = err.split("complete it with: ")[1].strip()
+    assert resume == f"lcprep build SRC... --out {out} --horizon 10 --nlc-stride 10 --roi x1,x3 --size 32 --tte 10 --resume"
+    # the line, with the drives given again, completes the build; then verify passes
+    main(resume.split()[1:2] + [str(mini_root)] + resume.split()[3:] + ["-q", "--workers", "1"])
+    assert verify(out).ok and (out / "build.json").exists()
+
+
+def test_a_root_without_build_json_or_missing_a_listed_dataset_is_incomplete(build):
+    d = build / "roi-x3/tte-20"
+    assert verify(d).ok  # a dataset folder on its own verifies as before
+    (build / mf.BUILD_JSON).unlink()
+    r = verify(build)
+    assert not r.ok and r.incomplete == ["no build.json (written last, when every dataset is done)"]
+    assert r.findings == [] and "--resume" in r.resume and r.summary().endswith("INCOMPLETE")
+    assert verify(d).ok

@@ -18,7 +18,10 @@ from lcprep.errors import ConfigError, IntegrityError
 def command(location: str, max_problems: int, progress: bool, cache: str | None) -> None:
     """Recheck every shard's size, sha256 and sample count, every sample against the schema, and
     that no stray or leftover file sits beside the shards. LOCATION is a build root (every dataset
-    under it is checked) or one dataset folder; an fsspec URL works too. Exit 0 only when clean.
+    under it is checked) or one dataset folder; an fsspec URL works too. Exit 0 only when clean;
+    1 for a build root whose build did not finish (no build.json, a .work/ left, or a dataset
+    build.json lists without its manifest), with the --resume command that completes it; 2 for
+    damage.
 
     \b
     Example:
@@ -36,8 +39,13 @@ def command(location: str, max_problems: int, progress: bool, cache: str | None)
         click.echo(str(finding))
     if len(report.findings) > max_problems:
         click.echo(f"... and {len(report.findings) - max_problems} more problem(s)")
-    if not report.ok:
+    if report.findings:
         raise IntegrityError(report.summary())
+    if report.incomplete:
+        # Not damage (exit 2): a build that has not finished; the resume finishes it.
+        click.echo(f"lcprep: error: {location}: an incomplete build: {'; '.join(report.incomplete)}; "
+                   f"complete it with: {report.resume}", err=True)
+        raise SystemExit(1)
     click.echo(report.summary())
 
 

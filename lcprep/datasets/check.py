@@ -55,13 +55,19 @@ class Report:
     samples: int = 0
     findings: list[Finding] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)  # valid, but worth saying (dropped drives)
+    # A build root whose build did not finish: what is missing, and the command that completes it.
+    incomplete: list[str] = field(default_factory=list)
+    resume: str = ""
 
     @property
     def ok(self) -> bool:
-        return not self.findings
+        return not self.findings and not self.incomplete
 
     def summary(self) -> str:
-        state = "OK" if self.ok else f"{len(self.findings)} problem(s)"
+        if self.incomplete and not self.findings:
+            state = "INCOMPLETE"
+        else:
+            state = "OK" if self.ok else f"{len(self.findings)} problem(s)"
         return (
             f"{self.root}: {len(self.datasets)} dataset(s), {self.shards} shard(s), "
             f"{self.samples} sample(s) checked: {state}"

@@ -30,7 +30,8 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
         raise MissingInputError(f"{root}: no such folder")
     report = Report(root)
     names = mf.find_datasets(root)
-    if not names:
+    state = _interrupted_state(root) if names != ["."] else None
+    if not names and state is None:
         raise MissingInputError(f"{root}: no dataset found (no manifest.json, no build.json)")
     build = None
     if names != ["."] and mf.exists(mf.join(root, mf.BUILD_JSON)):
@@ -53,10 +54,13 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
                     # find_datasets never returns it: a name outside roi-x*/tte-* is not followed
                     report.findings.append(Finding("", mf.BUILD_JSON, "", f"dataset name {str(d)[:80]!r} is not a "
                                                    "folder roi-xK/tte-T under the build root; not followed"))
+    if names != ["."]:
+        _check_complete(report, root, names, build, state)
     for name in names:
         loc = root if name == "." else mf.join(root, name)
         if not mf.exists(mf.join(loc, mf.MANIFEST)):
-            report.findings.append(Finding(name, mf.MANIFEST, "", "missing (the build did not finish?)"))
+            if not report.incomplete:  # build.json lists it, and says the build finished
+                report.findings.append(Finding(name, mf.MANIFEST, "", "missing, although build.json lists it"))
             continue
         findings, shards, samples, manifest = verify_dataset(loc, name, progress)
         report.datasets.append(name)
@@ -89,6 +93,40 @@ def _note_lens_opencv(report: Report, build: dict) -> None:
             f"warning: {mf.BUILD_JSON}: {len(lens)} drive(s) were undistorted with OpenCV {built} (cubic remap "
             f"{remap_family(built)}); this is OpenCV {cv2.__version__} ({remap_family(cv2.__version__)}), so a rebuild "
             "here would give their crops other pixels (a few grey levels; docs/performance.md); other bytes are the same")
+
+
+def _interrupted_state(root: str) -> dict | None:
+    """OUT/.work/state.json of a build that has not finished (its config and planned datasets);
+    {} when .work/ is there without a readable state, None when there is no .work/."""
+    from lcprep.state import STATE, WORK
+
+    if not mf.exists(mf.join(root, WORK)):
+        return None
+    try:
+        state = mf.read_json(mf.join(root, WORK, STATE))
+    except LcprepError:
+        return {}
+    return state if isinstance(state, dict) else {}
+
+
+def _check_complete(report: Report, root: str, names: list[str], build: dict | None, state: dict | None) -> None:
+    """A build root is complete when build.json is there (written after every manifest), no .work/
+    is left (removed after build.json), and every dataset build.json lists has its manifest."""
+    from lcprep.state import WORK, resume_command
+
+    has_build = mf.exists(mf.join(root, mf.BUILD_JSON))
+    if not has_build:
+        report.incomplete.append(f"no {mf.BUILD_JSON} (written last, when every dataset is done)")
+    if state is not None:
+        report.incomplete.append(f"{WORK}/ is still there (removed only once the build finished)")
+    planned = (build or {}).get("datasets") or (state or {}).get("datasets") or []
+    done = [n for n in names if mf.exists(mf.join(root, n, mf.MANIFEST))]
+    missing = [d for d in planned if isinstance(d, str) and d not in done]
+    if missing:
+        report.incomplete.append(f"{len(missing)} of {len(planned)} dataset(s) without manifest.json: "
+                                 f"{', '.join(missing[:6])}{' ...' if len(missing) > 6 else ''}")
+    if report.incomplete:
+        report.resume = resume_command(root, state or {})
 
 
 def _check_pin(report: Report, build: dict, name: str, loc: str) -> None:
