@@ -14,6 +14,7 @@ import torch
 from hostile import rewrite_shard
 from lctrain_fixtures import sample_meta, write_dataset
 
+from lcprep.errors import IntegrityError
 from lcprep.format.sample import SampleError, encode_sample, quantise_flow
 from lctrain.data.decoded_cache import FOLDER
 from lctrain.data.manifest import load_manifest
@@ -104,3 +105,74 @@ def test_skip_bad_samples_skips_it_from_the_cache_as_from_the_shards(hostile, tm
         for k in ("spatial", "temporal"):
             assert torch.equal(a[k], b[k])
     assert _cache_bytes(tmp_path / "cache") < SMALL
+
+
+def _flip_every_7th(path: Path) -> None:
+    data = np.fromfile(path, dtype=np.uint8)
+    data[::7] ^= 0xFF
+    data.tofile(path)
+
+
+def _zero(path: Path) -> None:
+    path.write_bytes(bytes(path.stat().st_size))
+
+
+DAMAGE = {
+    "rgb.u8 every 7th byte flipped": ("rgb.u8", _flip_every_7th),
+    "flow.u8 every 7th byte flipped": ("flow.u8", _flip_every_7th),
+    "rgb.u8 zeroed": ("rgb.u8", _zero),
+}
+
+
+@pytest.mark.parametrize("damage", sorted(DAMAGE))
+def test_a_damaged_entry_is_refused_in_one_line_naming_it_never_served(damage, tmp_path: Path, capsys):
+    from lctrain.cli import main
+
+    name, damage_it = DAMAGE[damage]
+    ds = write_dataset(tmp_path / "ds", n_train=4, n_val=2, train_shards=2, val_shards=1, horizon=3, size=SIZE)
+    cache = tmp_path / "cache"
+    args = ["fit", str(ds), "--model", "disjoint", "--horizon", "3", "--flow-fields", "2", "--epochs", "1", "--width", "0.25",
+            "--batch-size", "2", "--workers", "0", "--quiet", "--decoded-cache", str(cache)]
+    main([*args, "--out", str(tmp_path / "run1")])  # fills the cache
+    plain = [x["key"] for x in _stream(ds, None)]
+    entry = sorted(p for p in (cache / FOLDER).iterdir() if p.is_dir())[0]
+    damage_it(entry / name)
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        main([*args, "--out", str(tmp_path / "run2"), "--skip-bad-samples"])  # damage is not a bad sample
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and len(err.strip().splitlines()) == 1, err
+    assert f"{entry / name}: sample " in err and "does not match its CRC-32" in err and f"delete {entry}" in err
+    assert not (tmp_path / "run2" / "best.pt").exists()
+    # deleted as the line says: the next reader rebuilds it from the shard, the same samples come out
+    import shutil
+
+    shutil.rmtree(entry)
+    assert [x["key"] for x in _stream(ds, str(cache))] == plain
+
+
+def test_only_the_frames_and_fields_a_model_reads_are_checked_and_all_of_them(tmp_path: Path):
+    from lctrain.decoded_cache import DecodedCache
+
+    ds = write_dataset(tmp_path / "ds", n_train=2, n_val=2, train_shards=1, val_shards=1, horizon=6, size=32)
+    shard = load_manifest(ds).split_shards("train")[0]
+    tf = ModelInputs(InputSpec("disjoint", horizon=6, flow_fields=3))
+    frames, fields = tf.reads(6)
+    assert frames == [5] and len(fields) == 3 and set(fields) <= set(range(5))  # L fields spread over the window
+    assert ModelInputs(InputSpec("disjoint", horizon=4, flow_fields=3, augment=True, spatial_frame="random")).reads(6)[0] \
+        == [2, 3, 4, 5]  # any frame of the horizon may be drawn
+    entry = DecodedCache(tmp_path / "cache").open(shard, size=32, n_frames=6)
+    rgb = np.fromfile(entry.folder / "rgb.u8", dtype=np.uint8).reshape(2, 6, 32, 32, 3)
+    for frame in range(6):  # one byte of one frame of sample 1 damaged at a time
+        damaged = rgb.copy()
+        damaged[1, frame, 7, 7, 1] ^= 1
+        damaged.tofile(entry.folder / "rgb.u8")
+        entry = DecodedCache(tmp_path / "cache").open(shard, size=32, n_frames=6)
+        entry.sample(0, frames, fields)  # the other sample is served
+        if frame in frames:
+            with pytest.raises(IntegrityError, match=f"sample {entry.keys[1]} frame {frame} does not match"):
+                entry.sample(1, frames, fields)
+        else:
+            entry.sample(1, frames, fields)  # a frame the model never reads: not its concern
+        with pytest.raises(IntegrityError, match="frame"):
+            entry.sample(1)  # all frames: the default

@@ -14,7 +14,7 @@ from lctrain_fixtures import pattern, write_dataset
 
 from lcprep.errors import IntegrityError
 from lcprep.format.sample import CodedSample, Sample, dequantise_flow, quantise_flow
-from lctrain.data.decoded_cache import DecodedCache
+from lctrain.data.decoded_cache import FOLDER, DecodedCache
 from lctrain.data.manifest import load_manifest
 from lctrain.data.stream import ShardStream
 from lctrain.data.transforms import InputSpec, ModelInputs, box_trajectory
@@ -62,7 +62,7 @@ def test_a_stream_from_the_cache_equals_the_stream_from_the_shards(tmp_path: Pat
         for k in ("spatial", "temporal"):
             assert torch.equal(a[k], b[k]) and torch.equal(a[k], c[k])
         assert a["label"] == b["label"] == c["label"]
-    entries = sorted(p.name for p in (tmp_path / "cache" / "lctrain-decoded-v1").iterdir() if p.is_dir())
+    entries = sorted(p.name for p in (tmp_path / "cache" / FOLDER).iterdir() if p.is_dir())
     assert entries == sorted(s.sha256 for s in info.split_shards("train"))
 
 
@@ -128,7 +128,7 @@ def test_concurrent_readers_decode_a_shard_once(tmp_path: Path, monkeypatch):
         t.join()
     assert len(decoded) == 6 and len(got) == 4
     assert all(np.array_equal(np.asarray(g.flow), np.asarray(got[0].flow)) for g in got)
-    assert not list((tmp_path / "c" / "lctrain-decoded-v1").glob(".*.tmp"))
+    assert not list((tmp_path / "c" / FOLDER).glob(".*.tmp"))
 
 
 def test_box_trajectory_is_relative_to_the_last_box():

@@ -186,10 +186,12 @@ class ShardStream(IterableDataset):
 
     def __iter__(self) -> Iterator[dict[str, Any]]:
         pixels = getattr(self.transform, "needs_pixels", True)
+        reads = getattr(self.transform, "reads", None)  # the cached frames and fields to check
+        checked = reads(self.info.horizon) if reads is not None else (None, None)
         for item in self.raw_samples():
             try:
                 if isinstance(item, tuple):
-                    sample = item[0].sample(item[1])
+                    sample = item[0].sample(item[1], *checked)
                 else:
                     sample = decode_coded(item, pixels=pixels, size=self.info.size, n_frames=self.info.horizon)
             except SampleError as exc:

@@ -223,6 +223,18 @@ class ModelInputs:
             got = self._layouts[n_stored] = (frame_idx, stacks, off, np.unique(np.concatenate(stacks)))
         return got
 
+    def reads(self, n_stored: int) -> tuple[list[int], list[int]]:
+        """(frames, flow fields) of a stored window of ``n_stored`` frames that this transform may
+        read, for any draw of its RNG: what a reader checks before handing the sample over."""
+        spec = self.spec
+        if spec.model == "trajectory":
+            return [], []
+        frame_idx, _, off, used = self._layout(n_stored)
+        frames = [int(f) for f in frame_idx]
+        if spec.spatial_frame == "random" and spec.augment and spec.model != "multiplier":
+            frames = list(range(off, n_stored))
+        return ([] if spec.model == "temporal" else frames), ([] if spec.model == "spatial" else [int(f) + off for f in used])
+
     def plan(self, n_stored: int, rng: np.random.Generator) -> tuple[np.ndarray, list[np.ndarray], int]:
         """Frame indices (stored window), field stacks (horizon coordinates) and the horizon's offset."""
         spec = self.spec
