@@ -11,8 +11,8 @@ for each model:
 
 and, as the floor of both, every sample's whole window as uint8 arrays without any transform
 (decode_coded from the tar, or a copy out of the cache), plus the one-off cost of filling the
-cache, with its bytes per sample. "from cache without the CRC check" is the cached epoch with the
-cache's per-frame CRC-32 check switched off (run alternately with the checked one); its last
+cache, with its bytes per sample. "from cache without the digest check" is the cached epoch with the
+cache's per-frame digest check (xxh3) switched off (run alternately with the checked one); its last
 column is the check's share of the checked epoch's CPU time. The transform alone (ModelInputs on samples
 already in memory, with their per-sample RNG), is the ceiling of the cached stream: what is left
 once decoding is gone. Both streams give the same tensors (tests/test_lctrain_cache.py); the
@@ -44,20 +44,20 @@ from lctrain.data.stream import ShardStream  # noqa: E402
 from lctrain.data.transforms import InputSpec, ModelInputs  # noqa: E402
 
 
-def epoch(info, model: str, horizon: int, cache: str | None, crc: bool = True) -> int:
-    """One epoch; ``crc=False``: the cache's CRC-32 check of the frames and fields read switched off
+def epoch(info, model: str, horizon: int, cache: str | None, check: bool = True) -> int:
+    """One epoch; ``check=False``: the cache's digest check of the frames and fields read switched off
     (what the cache cost before the check, for the check's share of the loader's time)."""
     import lctrain.decoded_cache as dc
 
-    check = dc.CachedShard._check
-    if not crc:
+    saved = dc.CachedShard._check
+    if not check:
         dc.CachedShard._check = lambda *a: None
     try:
         st = ShardStream(info, "train", ModelInputs(InputSpec(model, horizon=horizon, augment=True)), seed=0,
                          decoded_cache=cache)
         return sum(1 for _ in st)
     finally:
-        dc.CachedShard._check = check
+        dc.CachedShard._check = saved
 
 
 def decode_only(info, cache: str | None) -> int:
@@ -151,7 +151,7 @@ def main() -> None:
         print(f"# cache fill: {fill:.1f} s ({n / fill:.0f} samples/s), {size / 1e6:.1f} MB = "
               f"{size / n / 1e6:.2f} MB per sample ({size / (mb * 1e6):.1f}x the shards)")
         print(f"| model (h{a.horizon}, augment) | from shards, samples/s | from cache, samples/s | ratio | "
-              f"transform alone, samples/s | from cache without the CRC check | CRC check's share |")
+              f"transform alone, samples/s | from cache without the digest check | the check's share |")
         print("|---|---|---|---|---|---|---|")
         ns, ts = best_of(a.repeat, lambda: decode_only(info, None))
         nc, tc = best_of(a.repeat, lambda: decode_only(info, cache))
@@ -159,11 +159,11 @@ def main() -> None:
         for model in a.models.split(","):
             ns, ts = best_of(a.repeat, lambda model=model: epoch(info, model, a.horizon, None))
             # with and without the check alternately, so that both see the same load
-            with_crc, without = [], []
+            checked, without = [], []
             for _ in range(a.repeat):
-                with_crc.append(best_of(1, lambda model=model: epoch(info, model, a.horizon, cache)))
-                without.append(best_of(1, lambda model=model: epoch(info, model, a.horizon, cache, crc=False)))
-            nc, tc = min(with_crc, key=lambda x: x[1])
+                checked.append(best_of(1, lambda model=model: epoch(info, model, a.horizon, cache)))
+                without.append(best_of(1, lambda model=model: epoch(info, model, a.horizon, cache, check=False)))
+            nc, tc = min(checked, key=lambda x: x[1])
             no, to = min(without, key=lambda x: x[1])
             nt, tt = min((transform_only(info, model, a.horizon, cache) for _ in range(a.repeat)), key=lambda x: x[1])
             assert ns == nc == no == nt == n

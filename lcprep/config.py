@@ -7,7 +7,7 @@ import json
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
-from lcprep.errors import ConfigError
+from lcprep.errors import ConfigError, shown
 
 SPLIT_BY = ("track", "drive")  # what keeps windows together on one side of the train/val split
 # Farneback defaults used by MMAction2 / video2dataset, fit for 112 px crops.
@@ -120,7 +120,7 @@ def _plan_problems(config: BuildConfig) -> list[str]:
     if not 2 <= config.horizon <= MAX_HORIZON:
         problems.append(f"--horizon must be within 2..{MAX_HORIZON} (flow needs two frames), got {config.horizon}")
     if not config.ttes or any(not 0 <= t <= MAX_TTE for t in config.ttes):
-        problems.append(f"--tte values must be within 0..{MAX_TTE}, got {_capped(config.ttes)}")
+        problems.append(f"--tte values must be within 0..{MAX_TTE}, got {shown(config.ttes)}")
     if len(set(config.ttes)) != len(config.ttes):
         problems.append(f"--tte values repeat: {list(config.ttes)}")
     if config.jitter < 0:
@@ -147,12 +147,6 @@ def _plan_problems(config: BuildConfig) -> list[str]:
     if not 0.0 <= config.val_fraction <= 1.0:
         problems.append(f"--val-fraction must be within 0..1, got {config.val_fraction}")
     return problems
-
-
-def _capped(values: tuple[int, ...], most: int = 8) -> str:
-    """A list for an error line: its first values, and how many more."""
-    shown = ", ".join(str(v)[:24] for v in values[:most])
-    return f"[{shown}{f', ... ({len(values) - most} more)' if len(values) > most else ''}]"
 
 
 def _pixel_problems(config: BuildConfig) -> list[str]:

@@ -56,3 +56,13 @@ def needs_extra(what: str, package: str, extra: str) -> ConfigError:
         f"{what} needs {package}, which the [{extra}] extra installs: pip install -e '.[{extra}]' in a clone "
         f"of the project, or pip install 'dist/lcprep-{__version__}-py3-none-any.whl[{extra}]' (README: Installing)"
     )
+
+
+def shown(values, most: int = 8) -> str:
+    """A list for a one-line error: its first ``most`` values (each cut to 40 characters), and
+    how many more, so that a hostile or huge list cannot flood the line."""
+    values = list(values)
+    items = ", ".join(repr(v)[:40] if isinstance(v, str) else str(v)[:40] for v in values[:most])
+    more = f", ... ({len(values) - most} more)" if len(values) > most else ""
+    return f"[{items}{more}]"
+

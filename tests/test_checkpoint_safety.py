@@ -323,6 +323,20 @@ def test_config_asking_for_a_bigger_model_than_the_file_holds_is_refused(tiny, t
         main(["eval", str(tmp_path / "shape.pt"), str(ds), "--out", str(tmp_path / "ev2"), "--workers", "0", "--quiet"])
     err = capsys.readouterr().err
     assert "does not fit model part" in err and len(err.strip().splitlines()) == 1, err
+    want = list(checkpoint.load(run / "last.pt")["parts"][name][key].shape)
+    assert f"parameter {key!r} is expected as {want}, the checkpoint holds [10000]" in err, err
+
+
+def test_a_checkpoint_with_fifty_class_names_is_named_in_a_short_line(tiny, tmp_path, capsys):
+    _, run = tiny
+    state = checkpoint.load(run / "last.pt")
+    state["classes"] = [f"class-{i:02d}" for i in range(50)]
+    checkpoint.save(tmp_path / "fifty.pt", state)
+    with pytest.raises(SystemExit) as exc:
+        main(["predict", str(tmp_path / "fifty.pt"), str(tmp_path), "--out", str(tmp_path / "pred")])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "50 classes" in err and "(42 more)" in err and "class-49" not in err and len(err) < 400, err
 
 
 def test_encoder_refuses_unstorable_values(tmp_path):

@@ -142,7 +142,7 @@ def test_a_damaged_entry_is_refused_in_one_line_naming_it_never_served(damage, t
         main([*args, "--out", str(tmp_path / "run2"), "--skip-bad-samples"])  # damage is not a bad sample
     err = capsys.readouterr().err
     assert exc.value.code == 2 and len(err.strip().splitlines()) == 1, err
-    assert f"{entry / name}: sample " in err and "does not match its CRC-32" in err and f"delete {entry}" in err
+    assert f"{entry / name}: sample " in err and "does not match its digest" in err and f"delete {entry}" in err
     assert not (tmp_path / "run2" / "best.pt").exists()
     # deleted as the line says: the next reader rebuilds it from the shard, the same samples come out
     import shutil

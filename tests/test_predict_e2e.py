@@ -235,3 +235,38 @@ def test_predict_with_the_trajectory_baseline(built_dataset, synth_root, tmp_pat
     t = pq.read_table(tmp_path / "p" / "predictions.parquet")
     probs = np.stack([t.column(c).to_numpy() for c in ("p_NLC", "p_LLC", "p_RLC")], axis=1)
     assert t.num_rows > 0 and np.allclose(probs.sum(axis=1), 1.0, atol=1e-5)
+
+
+def test_rows_and_events_past_the_video_end_are_counted_and_named_once(trained, predicted, synth_root, tmp_path,
+                                                                       capsys) -> None:
+    import shutil
+
+    from lctrain.predict.sweep import UNUSED_TEXT
+
+    drive = tmp_path / "RECORD1" / "DRIVE1"
+    shutil.copytree(synth_root / "RECORD1" / "DRIVE1", drive)
+    n_frames = open_drive(find_drives(drive)[0]).n_frames
+    det = next(drive.rglob("detections_tracked.txt"))
+    lines = det.read_text().splitlines()
+    last = [ln for ln in lines if ln.split()[0] == lines[-1].split()[0]]  # the rows of the last labelled frame
+    past = [" ".join([str(n_frames + 3), *ln.split()[1:]]) for ln in last]
+    det.write_text("\n".join(lines + past) + "\n")
+    events = next(drive.rglob("lane_changes.txt"))
+    vehicle = int(last[0].split()[1])
+    events.write_text(events.read_text() + f"000099 {vehicle:06d} 000004 {n_frames + 1:06d} {n_frames + 2:06d} "
+                                           f"{n_frames + 3:06d} 000001\n")
+    capsys.readouterr()
+    _cli(["predict", str(trained), str(drive), "--out", str(tmp_path / "pred"), "--no-mcap", "--quiet"])
+    record = json.loads((tmp_path / "pred" / "predict.json").read_text())
+    clean = next(d for d in json.loads((predicted / "predict.json").read_text())["drives"] if d["drive"] == "r1d1")
+    got = record["drives"][0]["not_predicted"]
+    assert got["detections_outside_video"] == clean["not_predicted"]["detections_outside_video"] + len(past)
+    assert got["events_outside_video"] == clean["not_predicted"]["events_outside_video"] + 1
+    d = open_drive(find_drives(drive)[0])
+    short = sum(1 for t in d.tracks.values() if t.category in (3, 4, 6, 8) and t.last - t.first + 1 < HORIZON)
+    assert got["tracks_shorter_than_horizon"] == short and record["not_predicted"] == got
+    assert record["rows"] == clean["rows"]  # the same windows: nothing new to predict
+    err = capsys.readouterr().err
+    named = [ln for ln in err.splitlines() if "predict r1d1: not predicted:" in ln]
+    assert len(named) == 1 and f"{got['detections_outside_video']} {UNUSED_TEXT['detections_outside_video']}" in named[0]
+    assert f"{got['events_outside_video']} {UNUSED_TEXT['events_outside_video']}" in named[0], named

@@ -199,3 +199,53 @@ def test_unreadable_frames_are_reported_not_shifted():
     got = [(i, f is None) for i, f in video._read_mp4(_FakeCapture(60, bad), 0, 60, declared=True)]
     assert [i for i, _ in got] == list(range(60))
     assert {i for i, none in got if none} == bad
+
+
+@pytest.fixture(scope="module")
+def damaged_drive(tmp_path_factory):
+    """A synthetic drive whose mp4 has a damaged stretch (bytes flipped a third of the way in):
+    libav conceals it and every frame still decodes."""
+    from lcprep.cli import main
+
+    root = tmp_path_factory.mktemp("damaged") / "drives"
+    main(["synth", str(root), "--records", "1", "--drives", "1", "--frames", "60"])
+    mp4 = root / "RECORD1" / "DRIVE1" / "video_camera1.mp4"
+    data = bytearray(mp4.read_bytes())
+    for i in range(len(data) // 3, len(data) // 3 + 2000, 37):
+        data[i] ^= 0x55
+    mp4.write_bytes(bytes(data))
+    return root
+
+
+def test_decoder_errors_are_counted_and_libavs_lines_kept_off_the_terminal(damaged_drive, capfd):
+    from lcprep.cli import main
+
+    drive = damaged_drive / "RECORD1" / "DRIVE1"
+    capfd.readouterr()
+    info = probe_video(drive / "video_camera1.mp4", "mp4", count=True)
+    assert info.n_frames == 60 and info.decoder_errors > 0
+    frames = list(iter_frames(open_drive(drive)))
+    assert len(frames) == 60 and all(f is not None for _, f in frames)  # concealed: it "decodes"
+    main(["info", str(drive), "--count-frames"])
+    out, err = capfd.readouterr()
+    assert f"mp4-decoder-errors ({info.decoder_errors})" in out
+    assert " @ 0x" not in out + err and "Error at MB" not in out + err  # libav's own lines: not shown
+    main(["build", str(damaged_drive), "--out", str(damaged_drive.parent / "out"), "--roi", "x3", "--tte", "0",
+          "--horizon", "8", "--workers", "1", "-q"])  # returns: exit 0
+    out, err = capfd.readouterr()
+    line = [ln for ln in out.splitlines() if "mp4 decoder errors" in ln]
+    assert len(line) == 1 and line[0].rstrip().endswith("r1d1 " + line[0].rsplit(" ", 1)[-1]), out
+    assert int(line[0].rsplit(" ", 1)[-1]) > 0 and " @ 0x" not in err and "Error at MB" not in err
+
+
+def test_another_threads_stderr_line_passes_while_libav_is_caught(capfd):
+    import os
+
+    from lcprep.prevention.avlog import AvLog
+
+    log = AvLog("x")
+    log.call(lambda: os.write(2, b"[h264 @ 0x55d0] Error at MB: 7\nsomeone else's line\n[h264 @ 0x55d0] partial"))
+    log.close()
+    err = capfd.readouterr().err
+    assert log.errors == 2 and log.first == "[h264 @ 0x55d0] Error at MB: 7"
+    assert err == "someone else's line\n"

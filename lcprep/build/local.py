@@ -273,6 +273,9 @@ def _build(
         failed_inputs.setdefault(drive_of.get(unit_id, unit_id), f"unit {unit_id}: {error}")
     report.failed_inputs = [{"drive": d, "error": e} for d, e in sorted(failed_inputs.items())]
     results = [r for r in results if r.drive not in failed_inputs]
+    for r in results:  # resumed units too: their markers keep the count of the run that decoded them
+        if int(r.stats.get("decoder_errors", 0)):
+            report.decoder_errors[r.drive] = report.decoder_errors.get(r.drive, 0) + int(r.stats["decoder_errors"])
     for r in results:
         if not r.resumed:
             report.frames_decoded += r.frames

@@ -37,6 +37,7 @@ class BuildReport:
     datasets: list[DatasetReport] = field(default_factory=list)
     pushed: Any = None  # lcprep.datasets.share.TransferReport of a build staged locally, then pushed
     undistort: dict[str, dict[str, Any]] = field(default_factory=dict)  # drive -> decision
+    decoder_errors: dict[str, int] = field(default_factory=dict)  # drive -> libav error lines (damaged mp4)
 
     def records(self) -> list[dict[str, Any]]:
         from lcprep.datasets.stats import dataset_record
@@ -91,6 +92,10 @@ def format_summary(report: BuildReport) -> str:
     from lcprep.prevention.undistort import format_decision
 
     lines += [f"undistort {name}: {format_decision(d)}" for name, d in sorted(report.undistort.items())]
+    if report.decoder_errors:
+        counts = ", ".join(f"{d} {n}" for d, n in sorted(report.decoder_errors.items()))
+        lines.append(f"warning: mp4 decoder errors (damaged video; the decoder concealed them, frames kept; "
+                     f"lcprep -v build shows libav's lines): {counts}")
     lines.append(
         f"units: {report.units} ({report.units_resumed} kept from an earlier run); "
         f"frames decoded: {report.frames_decoded}; crops: {report.crops}; flow fields: {report.flows}; "

@@ -88,6 +88,7 @@ class ExtractStats:
     emitted: int = 0
     peak_crops: int = 0  # most crops held at once (memory follows this)
     peak_flows: int = 0
+    decoder_errors: int = 0  # libav's error lines while the frames were decoded (damaged mp4)
 
 
 @dataclass

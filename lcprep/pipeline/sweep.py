@@ -26,7 +26,7 @@ def extract_windows(
     (one sequential decode over the frames they span), in the order windows finish. ``stats`` is
     filled while the iterator is consumed. ``undistort``: the drive's decision when the caller has
     made it already (None: decided here)."""
-    from lcprep.prevention import decide_undistort, drive_region_undistorter, iter_frames
+    from lcprep.prevention import decide_undistort, drive_region_undistorter
 
     # The build's own per-drive rule (its config's --undistort mode): a raw drive is cut from
     # undistorted frames, as a build's samples are; only the pixels the crops read.
@@ -36,7 +36,23 @@ def extract_windows(
         return iter(())
     start = min(w.first for w in windows)
     stop = max(w.last for w in windows) + 1
-    return extract(iter_frames(drive, start, stop), windows, (scale,), config.size, flow_function(config.flow),
-                   config.flow.bound, stats, max_side=max_roi_side(drive.width, drive.height),
-                   roi_anchor=config.roi_anchor, mark=config.mark_target,
-                   undistort=drive_region_undistorter(drive) if undistort else None)
+    return _extract_counted(drive, start, stop, stats, windows, (scale,), config.size, flow_function(config.flow),
+                            config.flow.bound, stats, max_side=max_roi_side(drive.width, drive.height),
+                            roi_anchor=config.roi_anchor, mark=config.mark_target,
+                            undistort=drive_region_undistorter(drive) if undistort else None)
+
+
+def _extract_counted(drive: Drive, start: int, stop: int, stats: ExtractStats | None, *args,
+                     **kwargs) -> Iterator[Extracted | Failed]:
+    """``extract`` over the drive's frames start..stop-1, with libav's lines kept off the terminal
+    and counted into ``stats.decoder_errors`` as the frames are consumed."""
+    from lcprep.prevention import iter_frames
+    from lcprep.prevention.avlog import AvLog
+
+    avlog = AvLog(str(drive.files.video))
+    try:
+        yield from extract(iter_frames(drive, start, stop, avlog=avlog), *args, **kwargs)
+    finally:
+        if stats is not None:
+            stats.decoder_errors += avlog.errors
+        avlog.close()

@@ -133,11 +133,11 @@ def make_units(
     return units
 
 
-def _frames(spec: UnitSpec) -> Iterator[tuple[int, Any]]:
+def _frames(spec: UnitSpec, avlog: Any = None) -> Iterator[tuple[int, Any]]:
     # Imported here so that a unit spec names no reader state; the reader seeks once to start.
     prevention = importlib.import_module("lcprep.prevention")
     # Frames as decoded: the extractor undistorts only the pixels its crops read (_undistort).
-    return prevention.iter_frames(spec.drive, spec.start, spec.stop)
+    return prevention.iter_frames(spec.drive, spec.start, spec.stop, avlog=avlog)
 
 
 def _undistort(spec: UnitSpec) -> Any:
@@ -164,6 +164,7 @@ def run_unit(spec: UnitSpec) -> UnitResult:
     blob_path, marker = unit_paths(spec.units_dir, spec.unit_id)
     store = open_store(spec.units_dir)  # a local folder, or OUT/.work/units at a URL
     stats = ExtractStats()
+    avlog = importlib.import_module("lcprep.prevention.avlog").AvLog(str(spec.drive.files.video))
     entries: list[Entry] = []
     failed: list[tuple[str, Skipped]] = []
     flow_fn = flow_function(cfg.flow)
@@ -176,7 +177,7 @@ def run_unit(spec: UnitSpec) -> UnitResult:
         writer = BlobWriter(f, blob_path.name)
         # png flow: each field's row block is compressed once, however many windows share it.
         encoder = flow_block if cfg.flow_codec == "png" else None
-        results = extract(_frames(spec), spec.windows, cfg.scales, cfg.size, flow_fn, cfg.flow.bound, stats, encoder,
+        results = extract(_frames(spec, avlog), spec.windows, cfg.scales, cfg.size, flow_fn, cfg.flow.bound, stats, encoder,
                           max_roi_side(spec.drive.width, spec.drive.height), roi_anchor=cfg.roi_anchor,
                           mark=cfg.mark_target, undistort=_undistort(spec))
         # The same clip is often planned for several TTEs (NLC windows): the extractor hands them the
@@ -206,7 +207,11 @@ def run_unit(spec: UnitSpec) -> UnitResult:
 
     # Not fsynced: the marker below records the blob's size and sha256, and a resume keeps the
     # unit only if the blob still matches them (load_unit). The marker itself is durable.
-    store.write(blob_path.name, write, durable=False)
+    try:
+        store.write(blob_path.name, write, durable=False)
+    finally:
+        avlog.close()
+    stats.decoder_errors = avlog.errors
     assert writer is not None
     result = UnitResult(
         unit_id=spec.unit_id,

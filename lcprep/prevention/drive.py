@@ -98,6 +98,17 @@ def open_drive(
                     f"(at least {MIN_VIDEO_SIDE}x{MIN_VIDEO_SIDE} and 2 frames)",
                 )
             )
+        if info.decoder_errors:
+            problems.append(
+                Problem(
+                    "warning",
+                    "mp4-decoder-errors",
+                    f"{files.video}: {info.decoder_errors} libav decoder error(s) while decoding "
+                    f"{'every frame' if exact else 'the first frame'} (damaged stretches; the decoder conceals "
+                    "them; lcprep -v info shows libav's lines)",
+                    info.decoder_errors,
+                )
+            )
         partial = info.partial_bytes
         if partial:
             problems.append(

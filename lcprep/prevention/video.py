@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 from lcprep.errors import ConfigError, VideoError
+from lcprep.prevention.avlog import AvLog
 from lcprep.prevention.model import Drive, Intrinsics
 from lcprep.prevention.undistort import drive_undistorter
 
@@ -32,6 +33,7 @@ class VideoInfo:
     height: int
     exact: bool  # n_frames counted (raw: always) rather than taken from the container's header
     partial_bytes: int = 0  # raw: bytes after the last whole frame (a cut-off frame), ignored
+    decoder_errors: int = 0  # mp4: libav's error lines while probing (every frame when counted)
 
 
 def raw_size(intrinsics: Intrinsics | None) -> tuple[int, int]:
@@ -62,36 +64,42 @@ def probe_video(
                          partial_bytes=size % frame_bytes)
     if kind != "mp4":
         raise ConfigError(f"unknown video kind {kind!r} (expected 'mp4' or 'raw')")
-    cap = _open_mp4(path)
+    avlog = AvLog(str(path))
     try:
-        ok, frame = cap.read()
-        if not ok or frame is None:
-            raise VideoError(f"{path}: no decodable frame (truncated or corrupt video?)")
-        height, width = frame.shape[:2]
-        fps = cap.get(cv2.CAP_PROP_FPS) or DATASET_FPS
-        hint = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-        if not count:
-            return VideoInfo(max(hint, 1), float(fps), width, height, exact=False)
-        last = 0
-        for index, _ in _read_mp4(cap, 1, hint or 2**31, decode=False):
-            last = index
-        return VideoInfo(last + 1, float(fps), width, height, exact=True)
+        cap = _open_mp4(path, avlog)
+        try:
+            ok, frame = avlog.call(cap.read)
+            if not ok or frame is None:
+                raise VideoError(f"{path}: no decodable frame (truncated or corrupt video?)")
+            height, width = frame.shape[:2]
+            fps = cap.get(cv2.CAP_PROP_FPS) or DATASET_FPS
+            hint = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+            if not count:
+                return VideoInfo(max(hint, 1), float(fps), width, height, exact=False, decoder_errors=avlog.errors)
+            last = 0
+            for index, _ in _read_mp4(cap, 1, hint or 2**31, avlog, decode=False):
+                last = index
+            return VideoInfo(last + 1, float(fps), width, height, exact=True, decoder_errors=avlog.errors)
+        finally:
+            cap.release()
     finally:
-        cap.release()
+        avlog.close()
 
 
-def _open_mp4(path: Path) -> cv2.VideoCapture:
+def _open_mp4(path: Path, avlog: AvLog) -> cv2.VideoCapture:
     if not path.is_file():
         raise VideoError(f"{path}: video file not found")
-    cap = cv2.VideoCapture(str(path))
+    cap = avlog.call(cv2.VideoCapture, str(path))
     if not cap.isOpened():
         cap.release()
-        raise VideoError(f"{path}: cannot open video (truncated, corrupt or unknown codec)")
+        why = f": libav says {avlog.first.split('] ', 1)[-1]}" if avlog.first else ""
+        raise VideoError(f"{path}: cannot open video (truncated, corrupt or unknown codec){why}")
     return cap
 
 
 def _read_mp4(
-    cap: cv2.VideoCapture, first: int, hint: int, *, decode: bool = True, declared: bool = False
+    cap: cv2.VideoCapture, first: int, hint: int, avlog: AvLog | None = None, *, decode: bool = True,
+    declared: bool = False,
 ) -> Iterator[tuple[int, np.ndarray | None]]:
     """(video index, frame or None) from the capture's current position. Failed reads are held
     back until a later read succeeds, so a video that simply ends yields no trailing Nones.
@@ -101,12 +109,13 @@ def _read_mp4(
     ``unreadable-frame``), not the end of the video (``past-video-end``), however many fail in a
     row; reading goes on while the consumer asks (it stops at its last frame).
     """
+    call = avlog.call if avlog is not None else (lambda fn, *a: fn(*a))
     index, pending = first, 0
     while True:
-        ok = cap.grab()
+        ok = call(cap.grab)
         frame = None
         if ok and decode:
-            ok, frame = cap.retrieve()
+            ok, frame = call(cap.retrieve)
             ok = ok and frame is not None
         if ok:
             for k in range(index - pending, index):
@@ -123,14 +132,15 @@ def _read_mp4(
 
 
 def iter_frames(
-    drive: Drive, start: int = 0, stop: int | None = None, *, undistort: bool = False
+    drive: Drive, start: int = 0, stop: int | None = None, *, undistort: bool = False, avlog: AvLog | None = None
 ) -> Iterator[tuple[int, np.ndarray | None]]:
     """Decode label frames ``start`` .. ``stop - 1`` in order, with at most one seek.
 
     Yields (label frame index, BGR uint8 HxWx3); video frame = label frame + drive.frame_offset.
     A frame that exists but cannot be decoded yields (index, None) and decoding goes on, so later
     frames are never shifted. Label frames before the video start or past its end are not
-    yielded: a video that ends early just stops.
+    yielded: a video that ends early just stops. libav's lines go to ``avlog`` (counted there; a
+    private one when None), never to the terminal.
     """
     if drive.files.video is None:
         raise ConfigError(f"{drive.name}: no video")
@@ -144,7 +154,7 @@ def iter_frames(
     if drive.files.video_kind == "raw":
         frames = _read_raw(drive.files.video, drive.width, drive.height, v_start, v_stop)
     else:
-        frames = _iter_mp4_range(drive.files.video, v_start, v_stop)
+        frames = _iter_mp4_range(drive.files.video, v_start, v_stop, avlog)
     for v_index, frame in frames:
         if fix is not None and frame is not None:
             frame = fix(frame)
@@ -152,20 +162,26 @@ def iter_frames(
 
 
 def _iter_mp4_range(
-    path: Path, v_start: int, v_stop: int | None
+    path: Path, v_start: int, v_stop: int | None, avlog: AvLog | None = None
 ) -> Iterator[tuple[int, np.ndarray | None]]:
-    cap = _open_mp4(Path(path))
+    own = avlog is None
+    log = AvLog(str(path)) if avlog is None else avlog
     try:
-        declared = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-        hint = declared if declared > 0 else 2**31
-        if v_start > 0:
-            cap.set(cv2.CAP_PROP_POS_FRAMES, v_start)
-        for index, frame in _read_mp4(cap, v_start, hint, declared=declared > 0):
-            if v_stop is not None and index >= v_stop:
-                return
-            yield index, frame
+        cap = _open_mp4(Path(path), log)
+        try:
+            declared = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+            hint = declared if declared > 0 else 2**31
+            if v_start > 0:
+                log.call(cap.set, cv2.CAP_PROP_POS_FRAMES, v_start)
+            for index, frame in _read_mp4(cap, v_start, hint, log, declared=declared > 0):
+                if v_stop is not None and index >= v_stop:
+                    return
+                yield index, frame
+        finally:
+            cap.release()
     finally:
-        cap.release()
+        if own:
+            log.close()
 
 
 def _read_raw(

@@ -18,14 +18,15 @@ datasets again for every cell, seed and epoch. The cache decodes each shard once
 - **Checked when opened**: the index's format, digest and sample count must match the manifest,
   its shapes must be the manifest's horizon and size, and each file's size must equal its
   declared shape before it is mapped.
-- **Checked as read**: the index holds a CRC-32 of every stored frame and flow field, and a
-  reader checks those of the frames and fields its model reads, each time it reads them (a
-  disjoint net reads 1 frame and L fields of the window). A flipped or zeroed byte in
+- **Checked as read**: the index holds a 64-bit xxh3 digest of every stored frame and flow
+  field, and a reader checks those of the frames and fields its model reads, each time it reads
+  them (a disjoint net reads 1 frame and L fields of the window). A flipped or zeroed byte in
   ``rgb.u8``/``flow.u8`` is one line naming the entry, the sample and the frame, never served;
   deleting the entry makes the next reader rebuild it from the shard. Per frame rather than per
-  entry because a digest of the whole entry on first open costs a pass over every byte per
-  process, and DataLoader workers are new processes every epoch: ~40 % of the cached loader's
-  time, against ~5 % for the frames read (docs/performance.md).
+  entry because a digest of the whole entry on first open is a pass over every byte per
+  process, and DataLoader workers are new processes every epoch; xxh3 rather than CRC-32
+  because it is ~4x faster (CRC-32 of the frames read cost 8-10 % of the cached loader's time,
+  xxh3 a few %; docs/performance.md).
 - **Hostile samples refused before decoding**: the writer decodes each member with the manifest's
   size and horizon (as the streaming reader does), so a sample whose json and image headers agree
   on a size the manifest does not vouch for is refused from its headers and never allocated or
@@ -43,12 +44,12 @@ import fcntl
 import json
 import os
 import shutil
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import xxhash
 
 from lcprep.errors import IntegrityError
 from lcprep.format import (
@@ -62,8 +63,9 @@ from lcprep.format import (
 from .manifest import ShardInfo
 
 FORMAT = "lctrain-decoded-cache"
-VERSION = 2  # v2: CRC-32 per frame and flow field (v1 entries, without them, are not read)
+VERSION = 2  # v2: an xxh3 digest per frame and flow field (v1 entries, without them, are not read)
 FOLDER = f"lctrain-decoded-v{VERSION}"
+_digest = xxhash.xxh3_64_intdigest  # of one frame or field (C-contiguous uint8)
 MAX_SIDE = 4096  # sanity bound on a stored frame side / window length read from an index
 
 
@@ -80,31 +82,31 @@ class CachedShard:
     flow: np.ndarray  # (n, N-1, S, S, 2) uint8, mapped read-only
     url: str = ""  # the shard as this reader names it (in errors)
     errors: tuple[str | None, ...] = ()  # per sample: why it was refused when written, or None
-    rgb_crc: list[list[int]] | None = None  # (n, N) CRC-32 of each stored frame
-    flow_crc: list[list[int]] | None = None  # (n, N-1) CRC-32 of each stored flow field
+    rgb_digest: list[list[int]] | None = None  # (n, N) xxh3-64 of each stored frame
+    flow_digest: list[list[int]] | None = None  # (n, N-1) xxh3-64 of each stored flow field
     folder: Path | None = None
 
     def __len__(self) -> int:
         return len(self.keys)
 
     def sample(self, i: int, frames=None, fields=None) -> CodedSample:
-        """Sample i, with the CRC-32 of its frames ``frames`` and flow fields ``fields`` (indices
+        """Sample i, with the digests of its frames ``frames`` and flow fields ``fields`` (indices
         into the stored window; None: all) checked; a damaged one is an IntegrityError naming the
         entry. A sample refused when the entry was written raises its SampleError here."""
         if self.errors and self.errors[i] is not None:
             raise SampleError(self.url, self.keys[i], self.errors[i])
-        if self.rgb_crc is not None and self.flow_crc is not None:
-            self._check(i, "rgb.u8", "frame", self.rgb[i], self.rgb_crc[i], frames)
-            self._check(i, "flow.u8", "flow field", self.flow[i], self.flow_crc[i], fields)
+        if self.rgb_digest is not None and self.flow_digest is not None:
+            self._check(i, "rgb.u8", "frame", self.rgb[i], self.rgb_digest[i], frames)
+            self._check(i, "flow.u8", "flow field", self.flow[i], self.flow_digest[i], fields)
         return CodedSample(key=self.keys[i], rgb=self.rgb[i], flow_codes=self.flow[i], flow_bound=self.bounds[i],
                            label=self.labels[i], meta=self.metas[i])
 
-    def _check(self, i: int, name: str, what: str, window: np.ndarray, crcs: list[int], which) -> None:
+    def _check(self, i: int, name: str, what: str, window: np.ndarray, digests: list[int], which) -> None:
         for j in range(len(window)) if which is None else which:
-            if zlib.crc32(window[j]) != crcs[j]:
+            if _digest(window[j]) != digests[j]:
                 raise IntegrityError(
                     f"{self.folder / name if self.folder else name}: sample {self.keys[i]} {what} {int(j)} does not "
-                    f"match its CRC-32: the decoded-cache entry is damaged; delete {self.folder} and it is rebuilt "
+                    f"match its digest: the decoded-cache entry is damaged; delete {self.folder} and it is rebuilt "
                     f"from the shard"
                 )
 
@@ -156,7 +158,7 @@ class DecodedCache:
                         # stream would have and stop or skip exactly as without the cache.
                         frgb.write(bytes(int(np.prod(rgb_shape))))
                         fflow.write(bytes(int(np.prod(flow_shape))))
-                        index["samples"].append({"key": exc.key, "error": exc.why, "rgb_crc32": [], "flow_crc32": []})
+                        index["samples"].append({"key": exc.key, "error": exc.why, "rgb_xxh3": [], "flow_xxh3": []})
                         continue
                     shapes = [list(c.rgb.shape), list(c.flow_codes.shape)]
                     if shapes != [rgb_shape, flow_shape]:  # decode_coded checked them: a guard, not a path
@@ -167,8 +169,8 @@ class DecodedCache:
                     frgb.write(rgb.tobytes())
                     fflow.write(flow.tobytes())
                     index["samples"].append({"key": c.key, "label": c.label, "bound": c.flow_bound, "meta": c.meta,
-                                             "rgb_crc32": [zlib.crc32(f) for f in rgb],
-                                             "flow_crc32": [zlib.crc32(f) for f in flow]})
+                                             "rgb_xxh3": [_digest(f) for f in rgb],
+                                             "flow_xxh3": [_digest(f) for f in flow]})
                 for f in (frgb, fflow):
                     f.flush()
                     os.fsync(f.fileno())
@@ -225,15 +227,15 @@ def _load(folder: Path, shard: ShardInfo, size: int, n_frames: int) -> CachedSha
         labels = [int(s["label"]) if e is None else -1 for s, e in zip(samples, errors, strict=True)]
         bounds = [float(s["bound"]) if e is None else 0.0 for s, e in zip(samples, errors, strict=True)]
         metas = [s["meta"] if e is None else {} for s, e in zip(samples, errors, strict=True)]
-        # A refused sample's zero row is never served: its CRCs are never looked at.
-        rgb_crc = np.array([s["rgb_crc32"] if e is None else [0] * rgb_shape[0] for s, e in zip(samples, errors, strict=True)],
-                           dtype=np.int64)
-        flow_crc = np.array([s["flow_crc32"] if e is None else [0] * flow_shape[0]
-                             for s, e in zip(samples, errors, strict=True)], dtype=np.int64)
+        # A refused sample's zero row is never served: its digests are never looked at.
+        rgb_digest = np.array([s["rgb_xxh3"] if e is None else [0] * rgb_shape[0]
+                               for s, e in zip(samples, errors, strict=True)], dtype=np.uint64)
+        flow_digest = np.array([s["flow_xxh3"] if e is None else [0] * flow_shape[0]
+                                for s, e in zip(samples, errors, strict=True)], dtype=np.uint64)
     except (KeyError, TypeError, ValueError, OverflowError):
-        raise IntegrityError(f"{where}: a sample entry lacks key, label, bound, meta or CRCs; delete {folder}") from None
-    if rgb_crc.shape != (n, rgb_shape[0]) or flow_crc.shape != (n, flow_shape[0]):
-        raise IntegrityError(f"{where}: CRC lists do not match the shapes; delete {folder}")
+        raise IntegrityError(f"{where}: a sample entry lacks key, label, bound, meta or digests; delete {folder}") from None
+    if rgb_digest.shape != (n, rgb_shape[0]) or flow_digest.shape != (n, flow_shape[0]):
+        raise IntegrityError(f"{where}: digest lists do not match the shapes; delete {folder}")
     return CachedShard(shard.sha256, keys, labels, bounds, metas, arrays[0], arrays[1], shard.url,
-                       errors if any(e is not None for e in errors) else (), rgb_crc.tolist(), flow_crc.tolist(),
+                       errors if any(e is not None for e in errors) else (), rgb_digest.tolist(), flow_digest.tolist(),
                        folder)

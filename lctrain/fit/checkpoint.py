@@ -48,7 +48,7 @@ import safetensors.torch
 import torch
 from safetensors import SafetensorError, safe_open
 
-from lcprep.errors import ConfigError, IntegrityError
+from lcprep.errors import ConfigError, IntegrityError, shown
 from lcprep.io import atomic_path, atomic_write
 
 from . import checkpoint_v2
@@ -341,11 +341,32 @@ def check_model_size(build: Any, model_config: Any, state: dict) -> None:
         )
 
 
+def _refuse_other_shapes(module: torch.nn.Module, state_dict: dict, what: str) -> None:
+    """Name what differs between a module and a checkpoint's state for it (torch's own message
+    starts with a line that names nothing): the first parameter whose shape differs, expected vs
+    found, or the names missing and unexpected (a few of each)."""
+    want = module.state_dict()
+    differ = [k for k in want if k in state_dict and isinstance(state_dict[k], torch.Tensor)
+              and tuple(state_dict[k].shape) != tuple(want[k].shape)]
+    missing = [k for k in want if k not in state_dict]
+    extra = [k for k in state_dict if k not in want]
+    if differ:
+        k = differ[0]
+        more = f" (and {len(differ) - 1} more parameter(s) of other shapes)" if len(differ) > 1 else ""
+        raise IntegrityError(f"checkpoint does not fit {what}: parameter {k!r} is expected as {list(want[k].shape)}, "
+                             f"the checkpoint holds {list(state_dict[k].shape)}{more}")
+    if missing or extra:
+        raise IntegrityError(f"checkpoint does not fit {what}: {len(missing)} parameter(s) missing {shown(missing, 4)}, "
+                             f"{len(extra)} unexpected {shown(extra, 4)}")
+
+
 def restore_into(target: Any, state_dict: Any, what: str) -> None:
     """``target.load_state_dict(state_dict)`` (a module, optimiser or scaler), a mismatch (a
     checkpoint of another architecture, a crafted file) being one IntegrityError line."""
     if not isinstance(state_dict, dict):
         raise IntegrityError(f"checkpoint has no state for {what}")
+    if isinstance(target, torch.nn.Module):
+        _refuse_other_shapes(target, state_dict, what)
     try:
         target.load_state_dict(state_dict)
     except (RuntimeError, KeyError, ValueError, TypeError, IndexError) as exc:

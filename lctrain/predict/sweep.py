@@ -35,7 +35,7 @@ import numpy as np
 import torch
 from torch.utils.data import IterableDataset
 
-from lcprep.errors import ConfigError
+from lcprep.errors import ConfigError, shown
 from lcprep.io import atomic_write_bytes
 from lcprep.pipeline import Extracted, ExtractStats, Failed, extract_windows, sweep_drive
 from lcprep.prevention import DriveFiles
@@ -68,7 +68,7 @@ def load_model(checkpoint: str | Path, device: str = "auto", manifest: str | Non
     state = TrainingState.load(checkpoint)
     classes = state.classes
     if classes != CLASSES:
-        raise ConfigError(f"{checkpoint}: predicts classes {list(classes)}; predict writes p_NLC, p_LLC, p_RLC "
+        raise ConfigError(f"{checkpoint}: predicts {len(classes)} classes {shown(classes)}; predict writes p_NLC, p_LLC, p_RLC "
                           f"and needs a model of exactly {list(CLASSES)}")
     recipe = state.recipe(manifest)
     cfg, parts = state.config(), state.parts(dev)
@@ -108,6 +108,7 @@ class DriveResult:
     windows: int = 0  # planned by the sweep
     failed: int = 0  # windows over unreadable frames / past the video end
     stats: dict[str, int] = field(default_factory=dict)
+    unused: dict[str, int] = field(default_factory=dict)  # what the drive holds that no window can use
     round_trips: int = 0  # JPEG strips encoded + decoded
     seconds: float = 0.0
     mcap: str | None = None
@@ -148,6 +149,36 @@ def sweep_inputs(recipe: Recipe, spec, drive, stride: int = 1,
             yield item, sw.maker(item)
 
     return sw, run()
+
+
+# Problems of the parsed drive (lcprep.prevention's checks, which count them exactly) that mean
+# labels no prediction covers: named in predict.json and on stderr rather than dropped in silence.
+_UNUSED_PROBLEMS = {"detection-outside-video": "detections_outside_video", "event-outside-video": "events_outside_video"}
+UNUSED_TEXT = {
+    "detections_outside_video": "detection rows on frames outside the video",
+    "events_outside_video": "lane changes with frames outside the video",
+    "tracks_shorter_than_horizon": "tracks shorter than the horizon",
+}
+
+
+def unused_counts(drive, categories, horizon: int) -> dict[str, int]:
+    """What of ``drive`` no prediction can cover, counted exactly: detection rows and lane changes
+    outside the video's frames, and tracks of the kept categories shorter than the horizon."""
+    counts = dict.fromkeys(UNUSED_TEXT, 0)
+    for p in drive.problems:
+        if p.code in _UNUSED_PROBLEMS:
+            counts[_UNUSED_PROBLEMS[p.code]] += int(p.count)
+    counts["tracks_shorter_than_horizon"] = sum(
+        1 for t in drive.tracks.values() if t.category in categories and len(t) and t.last - t.first + 1 < horizon
+    )
+    return counts
+
+
+def unused_line(drive: str, counts: dict[str, int], horizon: int) -> str | None:
+    """The one stderr line naming what a drive holds that predict cannot use (None: nothing)."""
+    parts = [f"{n} {UNUSED_TEXT[k]}" + (f" ({horizon} frames)" if k == "tracks_shorter_than_horizon" else "")
+             for k, n in counts.items() if n]
+    return f"predict {drive}: not predicted: {', '.join(parts)} (counted in predict.json)" if parts else None
 
 
 # Label frames per work unit: a unit predicts the windows whose last frame falls in its chunk and
@@ -301,6 +332,7 @@ def run_sweeps(model: Model, sweeps: Sequence[DriveSweep], batch_size: int, work
             drive=ds.drive.name, track_id=cat("track_id", (0,), np.int64), frame=cat("frame", (0,), np.int64),
             probs=cat("probs", (0, 3), np.float32), boxes=cat("boxes", (0, 4), np.float32), windows=ds.windows,
             failed=sum(int(e["failed"]) for e in ends[i]), stats=stats,
+            unused=unused_counts(ds.drive, model.recipe.build.categories, sweep_horizon(model.recipe, spec)),
             round_trips=sum(int(e["round_trips"]) for e in ends[i]), seconds=time.perf_counter() - t0))
     return results
 
@@ -446,6 +478,13 @@ def predict(
                 write_prediction_mcap(ds.drive, res, path, model.recipe.scale, lookahead_s, threshold)
                 res.mcap = path.name
             results.append(res)
+            line = unused_line(res.drive, res.unused, sweep_horizon(model.recipe, spec))
+            if line:
+                print(f"lctrain: warning: {line}", file=sys.stderr)
+            if res.stats.get("decoder_errors"):
+                print(f"lctrain: warning: predict {res.drive}: {res.stats['decoder_errors']} mp4 decoder error(s) "
+                      f"(damaged video, concealed by the decoder; lctrain -v shows libav's lines; counted in "
+                      f"predict.json)", file=sys.stderr)
             if progress:
                 rate = res.rows / res.seconds if res.seconds > 0 else 0.0
                 log.info("predict %s: %d vehicle-frames of %d tracks in %.1f s (%.1f/s)", res.drive, res.rows,
@@ -484,9 +523,11 @@ def predict(
             {"drive": r.drive, "rows": r.rows, "tracks": len(set(r.track_id.tolist())), "windows": r.windows,
              "failed_windows": r.failed, "frames_decoded": r.stats.get("frames", 0),
              "crops": r.stats.get("crops", 0), "flows": r.stats.get("flows", 0),
-             "jpeg_round_trips": r.round_trips, "mcap": r.mcap}
+             "jpeg_round_trips": r.round_trips, "mcap": r.mcap, "not_predicted": r.unused,
+             "decoder_errors": r.stats.get("decoder_errors", 0)}
             for r in results
         ],
+        "not_predicted": {k: sum(r.unused.get(k, 0) for r in results) for k in UNUSED_TEXT},
         "lcprep_version": __version__,
         "versions": versions(),
     }
