@@ -29,6 +29,7 @@ import os
 import socket
 import tarfile
 import threading
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import partial
@@ -155,6 +156,7 @@ class FaultyProxy:
         self.failed = 0
         self.requests = 0
         self.puts = 0
+        self._reading = 0  # client connections whose requests are still being read
         self.faulty = threading.Event()
         self.closed = threading.Event()
         self._lock = threading.Lock()
@@ -179,6 +181,8 @@ class FaultyProxy:
             except (TimeoutError, OSError):
                 continue
             self._keep(client)
+            with self._lock:
+                self._reading += 1  # before its thread starts: drained() never sees a gap
             if self.faulty.is_set():  # stalled: accepted, read, never answered
                 threading.Thread(target=self._pipe, args=(client, None, True), daemon=True).start()
                 continue
@@ -188,6 +192,32 @@ class FaultyProxy:
             threading.Thread(target=self._pipe, args=(upstream, client, False), daemon=True).start()
 
     def _pipe(self, src: socket.socket, dst: socket.socket | None, requests: bool) -> None:
+        try:
+            self._pipe_until_done(src, dst, requests)
+        finally:
+            if requests:
+                with self._lock:
+                    self._reading -= 1
+
+    def drained(self, seconds: float = 30) -> bool:
+        """Whether, within ``seconds``, every connection a client opened was accepted and read to
+        its end (for a client that has exited: every request it sent is counted)."""
+        import select
+
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            with self._lock:
+                reading = self._reading
+            try:
+                pending = bool(select.select([self._listener], [], [], 0)[0])
+            except (OSError, ValueError):
+                pending = False
+            if not reading and not pending:
+                return True
+            time.sleep(0.02)
+        return False
+
+    def _pipe_until_done(self, src: socket.socket, dst: socket.socket | None, requests: bool) -> None:
         try:
             src.settimeout(0.1)
         except OSError:

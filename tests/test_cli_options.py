@@ -190,6 +190,9 @@ def test_a_number_option_accepts_exactly_the_finite_values_in_its_range(prog, na
 @pytest.mark.parametrize("prog, name, cmd, p", NUMERIC, ids=_ids(NUMERIC))
 def test_nan_inf_and_past_the_bound_are_one_line_and_exit_2(prog, name, cmd, p, capsys, monkeypatch, tmp_path):
     monkeypatch.chdir(tmp_path)
+    for edge, is_open in ((p.type.min, p.type.min_open), (p.type.max, p.type.max_open)):
+        if edge is not None and not is_open:
+            assert p.type.convert(str(edge), p, None) == edge  # a closed bound is itself accepted
     past = str(p.type.max + 1) if p.type.max is not None else "1e400"
     for bad in ("nan", "inf", "-inf", past):
         with pytest.raises(SystemExit) as exc:

@@ -157,14 +157,14 @@ def test_lease_at_a_url_refuses_a_live_holder_and_takes_over_a_stale_one(s3_buck
 
 def test_lease_is_renewed_while_held(s3_bucket):
     store = open_store(f"{s3_bucket}/out")
-    lock = LeaseLock(store, ttl=0.4)
+    # ttl 2 s (renewals every 0.5 s): on a loaded machine the renewal thread still runs before the
+    # lease expires (a lease past its expiry is lost, never renewed); the wait polls for the renewal.
+    lock = LeaseLock(store, ttl=2.0)
     lock.acquire()
     try:
         first = json.loads(store.read_bytes(LEASE_OBJECT))["expires"]
-        deadline = time.monotonic() + 10
-        while json.loads(store.read_bytes(LEASE_OBJECT))["expires"] == first and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert json.loads(store.read_bytes(LEASE_OBJECT))["expires"] > first
+        assert wait_for(lambda: json.loads(store.read_bytes(LEASE_OBJECT))["expires"] > first, 30), lock.lost
+        assert lock.lost is None
     finally:
         lock.release()
 
@@ -406,17 +406,19 @@ def test_a_lease_that_cannot_be_renewed_warns_and_is_lost_at_its_expiry(tmp_path
         lock.release()
 
 
-def test_a_lease_taken_over_is_lost_and_check_refuses_to_publish(tmp_path, caplog):
+def test_a_lease_taken_over_is_lost_and_check_refuses_to_publish(tmp_path):
     store = open_store(f"memory://lcprep-taken-{tmp_path.name}/out")
-    lock = LeaseLock(store, ttl=0.4, settle=0)
+    lock = LeaseLock(store, ttl=2.0, settle=0)  # renewals every 0.5 s: rarely mid-renewal at the write below
     lock.acquire()
     try:
         lock.check()  # held: nothing raised
         store.write_bytes(LEASE_OBJECT, Holder("elsewhere", 7, "x", "other", time.time() + 600).to_bytes())
         with pytest.raises(LeaseLost, match="taken over .host elsewhere, pid 7"):
             lock.check()  # at once, without waiting for the renewal
-        with caplog.at_level("WARNING", logger="lcprep.io.lock"):
-            time.sleep(0.3)  # the renewal thread does not write over the other build's lease
+        # The renewal thread ends (it finds the lease lost) without writing over the other lease:
+        # wait for it to end, not for a time it may or may not have run in.
+        lock._thread.join(30)
+        assert not lock._thread.is_alive()
         assert Holder.parse(store.read_bytes(LEASE_OBJECT)).token == "other"
     finally:
         lock.release()

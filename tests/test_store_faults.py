@@ -71,7 +71,7 @@ def test_a_stalled_store_is_retried_before_giving_up(tiny, s3_bucket, s3_server)
         try:
             r, _ = _push(tiny, f"{s3_bucket}/r{retries}", proxy.url, timeout=0.3, retries=retries)
             assert f"{retries + 1} attempt(s)" in _one_clean_line(r)
-            time.sleep(0.2)  # the last attempt's bytes reach the proxy's reader
+            assert proxy.drained()  # the exited push's every attempt has reached the proxy's reader
             sent[retries] = proxy.puts
         finally:
             proxy.close()

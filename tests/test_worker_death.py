@@ -230,7 +230,19 @@ from lcprep.engine import reaper as ray_reaper
 child = subprocess.Popen([sys.executable, "-c",
     "import subprocess, sys, time; subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)']); time.sleep(60)"])
 reaper = ray_reaper.start(__import__("os").getpid(), [child.pid])
-time.sleep(1.5)  # the reaper sees the grandchild at a refresh
+def has_child(pid):
+    for d in __import__("os").listdir("/proc"):
+        try:
+            if d.isdigit() and open(f"/proc/{d}/stat").read().rsplit(")", 1)[1].split()[1] == str(pid):
+                return True
+        except (OSError, IndexError):
+            pass
+    return False
+# The grandchild exists before the driver goes on (the reaper finds it from the child at its next
+# refresh, or when it reaps: it grows its set from /proc before it kills); polled, not slept for.
+deadline = time.monotonic() + 60
+while not has_child(child.pid) and time.monotonic() < deadline:
+    time.sleep(0.01)
 print(child.pid, flush=True)
 if sys.argv[1] == "stop":
     ray_reaper.stop(reaper)
