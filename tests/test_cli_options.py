@@ -250,3 +250,15 @@ def test_an_out_that_is_a_file_or_under_a_file_is_one_line_and_exit_2(prog, name
         assert exc.value.code == 2 and len(err.strip().splitlines()) == 1, (argv, err)
         assert out in err and ("file" in err or "folder" in err), err
     assert sorted(x.name for x in tmp_path.iterdir()) == ["file", "folder"]
+
+
+def test_a_model_that_cannot_be_built_for_the_data_is_one_line(tmp_path, capsys):
+    from lctrain_fixtures import write_dataset
+
+    ds = write_dataset(tmp_path / "ds", n_train=2, n_val=2, train_shards=1, val_shards=1, horizon=4, size=32)
+    with pytest.raises(SystemExit) as exc:
+        lctrain_main(["fit", str(ds), "--horizon", "4", "--flow-fields", "2", "--epochs", "1", "--workers", "0",
+                      "--quiet", "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "input_size 32 is too small for CNN-M" in err

@@ -74,6 +74,15 @@ def part_names(model: str) -> tuple[str, ...]:
 
 
 def build_parts(cfg: ModelConfig) -> dict[str, nn.Module]:
+    """The model's parts; a config no part can be built with (frames too small for CNN-M's
+    strides) is one ConfigError line, not a traceback."""
+    try:
+        return _build_parts(cfg)
+    except ValueError as exc:
+        raise ConfigError(f"--model {cfg.model}: {exc}") from None
+
+
+def _build_parts(cfg: ModelConfig) -> dict[str, nn.Module]:
     flow_channels = 2 * cfg.flow_fields
     parts: dict[str, nn.Module] = {}
     for name in part_names(cfg.model):
