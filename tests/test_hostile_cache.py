@@ -152,7 +152,7 @@ def test_a_damaged_entry_is_refused_in_one_line_naming_it_never_served(damage, t
 
 
 def test_only_the_frames_and_fields_a_model_reads_are_checked_and_all_of_them(tmp_path: Path):
-    from lctrain.decoded_cache import DecodedCache
+    from lctrain.data.decoded_cache import DecodedCache
 
     ds = write_dataset(tmp_path / "ds", n_train=2, n_val=2, train_shards=1, val_shards=1, horizon=6, size=32)
     shard = load_manifest(ds).split_shards("train")[0]

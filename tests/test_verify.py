@@ -338,7 +338,7 @@ def test_verify_takes_a_manifest_or_build_json_path_and_says_what_to_pass_for_an
 def _interrupted_build(mini_root: Path, out: Path, monkeypatch) -> None:
     """A real build of two datasets that stops after the first is packed (an interrupt in the
     packer, where a kill would stop it too: one manifest, no build.json, .work/ left)."""
-    import lcprep.build as b
+    import lcprep.build.finish as b
     from lcprep.cli import main
 
     args = ["build", str(mini_root), "--out", str(out), "--roi", "x1,x3", "--tte", "10", "--horizon", "10",

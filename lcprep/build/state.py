@@ -13,15 +13,15 @@ from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
-from lcprep.config import ALGORITHMS, BuildConfig
+from lcprep.config import BuildConfig
 from lcprep.errors import ConfigError
 from lcprep.format import manifest as mf
 from lcprep.io.atomic import remove_temp_files
 from lcprep.io.lock import LOCK_NAMES
 from lcprep.io.store import Store, open_store
 
-WORK = ".work"
-STATE = "state.json"
+WORK = mf.WORK
+STATE = mf.STATE
 INPUTS = "inputs"  # OUT/.work/inputs: local cache of drives read from a URL
 UNITS = "units"  # OUT/.work/units: unit blobs and their commit markers
 
@@ -64,40 +64,6 @@ class BuildState:
 
     def build_config(self) -> BuildConfig:
         return BuildConfig.from_dict(self.config)
-
-
-# Fields named differently on the command line (``lcprep build``), and the flow block's options.
-_OPTION_OF = {"scales": "roi", "ttes": "tte"}
-
-
-def resume_command(out: str, state: Mapping[str, Any]) -> str:
-    """The ``lcprep build ... --resume`` line that completes the interrupted build in ``out``:
-    every option whose value differs from the default, from its state.json. The sources are not
-    recorded as given (inputs are paths under each SRC), so they stay ``SRC...``."""
-    config = state.get("config")
-    if not isinstance(config, dict):
-        return f"lcprep build SRC... --out {out} --resume (with the options of the interrupted build)"
-    default = BuildConfig().to_dict()
-    words = ["lcprep", "build", "SRC...", "--out", out]
-    for name, value in config.items():
-        if name == "flow" or name not in default or value == default[name] or (
-            isinstance(value, list) and tuple(value) == tuple(default[name])
-        ):
-            continue
-        if isinstance(value, list):
-            value = ",".join(f"x{v}" if name == "scales" else str(v) for v in value)
-        words += [f"--{_OPTION_OF.get(name, name).replace('_', '-')}", str(value)]
-    flow, flow_default = config.get("flow") or {}, default["flow"]
-    if isinstance(flow, dict):
-        if flow.get("algorithm", flow_default["algorithm"]) != flow_default["algorithm"]:
-            words += ["--flow", str(flow["algorithm"])]
-        if flow.get("bound", flow_default["bound"]) != flow_default["bound"]:
-            words += ["--flow-bound", str(flow["bound"])]
-        base = ALGORITHMS.get(str(flow.get("algorithm")), {})
-        for k, v in sorted((flow.get("params") or {}).items()):
-            if base.get(k) != v:
-                words += ["--flow-param", f"{k}={v}"]
-    return " ".join(words + ["--resume"])
 
 
 def config_difference(old: Mapping[str, Any], new: Mapping[str, Any], prefix: str = "") -> list[str]:

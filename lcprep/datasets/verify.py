@@ -5,8 +5,11 @@ root is copied first (:func:`lcprep.datasets.share.local_copy`) and the copy is 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
+from lcprep.config import ALGORITHMS, BuildConfig
 from lcprep.datasets.check import BUILD_KEYS, OPTIONAL_BUILD_KEYS, Finding, Report, verify_dataset
 from lcprep.datasets.share import local_copy
 from lcprep.errors import LcprepError, MissingInputError
@@ -98,12 +101,10 @@ def _note_lens_opencv(report: Report, build: dict) -> None:
 def _interrupted_state(root: str) -> dict | None:
     """OUT/.work/state.json of a build that has not finished (its config and planned datasets);
     {} when .work/ is there without a readable state, None when there is no .work/."""
-    from lcprep.state import STATE, WORK
-
-    if not mf.exists(mf.join(root, WORK)):
+    if not mf.exists(mf.join(root, mf.WORK)):
         return None
     try:
-        state = mf.read_json(mf.join(root, WORK, STATE))
+        state = mf.read_json(mf.join(root, mf.WORK, mf.STATE))
     except LcprepError:
         return {}
     return state if isinstance(state, dict) else {}
@@ -112,13 +113,11 @@ def _interrupted_state(root: str) -> dict | None:
 def _check_complete(report: Report, root: str, names: list[str], build: dict | None, state: dict | None) -> None:
     """A build root is complete when build.json is there (written after every manifest), no .work/
     is left (removed after build.json), and every dataset build.json lists has its manifest."""
-    from lcprep.state import WORK, resume_command
-
     has_build = mf.exists(mf.join(root, mf.BUILD_JSON))
     if not has_build:
         report.incomplete.append(f"no {mf.BUILD_JSON} (written last, when every dataset is done)")
     if state is not None:
-        report.incomplete.append(f"{WORK}/ is still there (removed only once the build finished)")
+        report.incomplete.append(f"{mf.WORK}/ is still there (removed only once the build finished)")
     planned = (build or {}).get("datasets") or (state or {}).get("datasets") or []
     done = [n for n in names if mf.exists(mf.join(root, n, mf.MANIFEST))]
     missing = [d for d in planned if isinstance(d, str) and d not in done]
@@ -127,6 +126,44 @@ def _check_complete(report: Report, root: str, names: list[str], build: dict | N
                                  f"{', '.join(missing[:6])}{' ...' if len(missing) > 6 else ''}")
     if report.incomplete:
         report.resume = resume_command(root, state or {})
+
+
+# Fields named differently on the command line (``lcprep build``), and the flow block's options.
+_OPTION_OF = {"scales": "roi", "ttes": "tte"}
+
+
+def resume_command(out: str, state: Mapping[str, Any]) -> str:
+    """The ``lcprep build ... --resume`` line that completes the interrupted build in ``out``:
+    every option whose value differs from the default, from its state.json. The sources are not
+    recorded as given (inputs are paths under each SRC), so they stay ``SRC...``."""
+    config = state.get("config")
+    if not isinstance(config, dict):
+        return f"lcprep build SRC... --out {out} --resume (with the options of the interrupted build)"
+    default = BuildConfig().to_dict()
+    words = ["lcprep", "build", "SRC...", "--out", out]
+    for name, value in config.items():
+        if name == "flow" or name not in default or value == default[name] or (
+            isinstance(value, list) and tuple(value) == tuple(default[name])
+        ):
+            continue
+        option = f"--{_OPTION_OF.get(name, name).replace('_', '-')}"
+        if isinstance(value, bool):  # a flag: given when set
+            words += [option] if value else []
+            continue
+        if isinstance(value, list):
+            value = ",".join(f"x{v}" if name == "scales" else str(v) for v in value)
+        words += [option, str(value)]
+    flow, flow_default = config.get("flow") or {}, default["flow"]
+    if isinstance(flow, dict):
+        if flow.get("algorithm", flow_default["algorithm"]) != flow_default["algorithm"]:
+            words += ["--flow", str(flow["algorithm"])]
+        if flow.get("bound", flow_default["bound"]) != flow_default["bound"]:
+            words += ["--flow-bound", str(flow["bound"])]
+        base = ALGORITHMS.get(str(flow.get("algorithm")), {})
+        for k, v in sorted((flow.get("params") or {}).items()):
+            if base.get(k) != v:
+                words += ["--flow-param", f"{k}={v}"]
+    return " ".join(words + ["--resume"])
 
 
 def _check_pin(report: Report, build: dict, name: str, loc: str) -> None:
