@@ -157,13 +157,15 @@ def test_lease_at_a_url_refuses_a_live_holder_and_takes_over_a_stale_one(s3_buck
 
 def test_lease_is_renewed_while_held(s3_bucket):
     store = open_store(f"{s3_bucket}/out")
-    # ttl 2 s (renewals every 0.5 s): on a loaded machine the renewal thread still runs before the
-    # lease expires (a lease past its expiry is lost, never renewed); the wait polls for the renewal.
-    lock = LeaseLock(store, ttl=2.0)
+    # ttl 10 s (renewals every 2.5 s): the expiry runs from the lease's write, before acquire's
+    # read-back; at load 25 the loopback S3 took over 2 s for those requests and a 2 s lease expired
+    # before its first renewal (a lease past its expiry is lost, never renewed). The wait polls for
+    # the renewal itself.
+    lock = LeaseLock(store, ttl=10.0)
     lock.acquire()
     try:
         first = json.loads(store.read_bytes(LEASE_OBJECT))["expires"]
-        assert wait_for(lambda: json.loads(store.read_bytes(LEASE_OBJECT))["expires"] > first, 30), lock.lost
+        assert wait_for(lambda: json.loads(store.read_bytes(LEASE_OBJECT))["expires"] > first, 60), lock.lost
         assert lock.lost is None
     finally:
         lock.release()
