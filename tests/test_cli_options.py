@@ -230,7 +230,7 @@ OUTS = list(_out_params())
 def test_every_command_that_writes_checks_where_before_any_work():
     named = {f"{prog} {name}" for prog, name, _, _ in OUTS}
     writers = {"lcprep build", "lcprep synth", "lcprep export-mcap", "lcprep preview", "lcprep pull",
-               "lctrain fit", "lctrain eval", "lctrain grid", "lctrain predict", "lctrain anticipation"}
+               "lctrain fit", "lctrain eval", "lctrain grid", "lctrain predict", "lctrain anticipation", "lctrain export"}
     assert writers <= named, writers - named
 
 

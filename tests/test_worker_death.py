@@ -26,7 +26,7 @@ ARGS = ["--roi", "x1,x3", "--tte", "10", "--horizon", "10", "--nlc-stride", "10"
 _PAUSE_IN_PACKING = """
 import sys, time
 from pathlib import Path
-import lcprep.build.local as b
+import lcprep.build.finish as b  # the packer as the build calls it, once per dataset
 gate = Path(sys.argv[1])
 pack = b.pack
 calls = []

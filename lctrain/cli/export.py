@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import click
 
+from lcprep.clikit import IntIn, OutPath
+
 
 @click.command("export", short_help="Export a checkpoint's model to ONNX.")
 @click.argument("checkpoint", type=click.Path(dir_okay=False))
-@click.option("--onnx", "onnx_path", required=True, type=click.Path(dir_okay=False),
+@click.option("--onnx", "onnx_path", required=True, type=OutPath(folder=False),
               help="ONNX file to write (inputs by name, output 'probs', dynamic batch size).")
-@click.option("--opset", type=click.IntRange(18, 30), default=None, help="ONNX opset (default: the exporter's).")
+@click.option("--opset", type=IntIn(18, 30), default=None, help="ONNX opset (default: the exporter's).")
 @click.option("--no-check", is_flag=True, help="Skip running the export in onnxruntime beside torch.")
 def command(checkpoint, onnx_path, opset, no_check) -> None:
     """Export the model of CHECKPOINT (a run's best.pt or last.pt; every model kind) to ONNX with
