@@ -480,11 +480,11 @@ def predict(
             results.append(res)
             line = unused_line(res.drive, res.unused, sweep_horizon(model.recipe, spec))
             if line:
-                print(f"lctrain: warning: {line}", file=sys.stderr)
+                log.warning("%s", line)
             if res.stats.get("decoder_errors"):
-                print(f"lctrain: warning: predict {res.drive}: {res.stats['decoder_errors']} mp4 decoder error(s) "
-                      f"(damaged video, concealed by the decoder; lctrain -v shows libav's lines; counted in "
-                      f"predict.json)", file=sys.stderr)
+                log.warning("predict %s: %d mp4 decoder error(s) (damaged video, concealed by the decoder; "
+                            "lctrain -v shows libav's lines; counted in predict.json)", res.drive,
+                            res.stats["decoder_errors"])
             if progress:
                 rate = res.rows / res.seconds if res.seconds > 0 else 0.0
                 log.info("predict %s: %d vehicle-frames of %d tracks in %.1f s (%.1f/s)", res.drive, res.rows,
