@@ -81,7 +81,7 @@ def probe_video(
                 last = index
             return VideoInfo(last + 1, float(fps), width, height, exact=True, decoder_errors=avlog.errors)
         finally:
-            cap.release()
+            avlog.call(cap.release)  # the decoder's threads may still report errors as it closes
     finally:
         avlog.close()
 
@@ -178,7 +178,7 @@ def _iter_mp4_range(
                     return
                 yield index, frame
         finally:
-            cap.release()
+            log.call(cap.release)  # the decoder's threads may still report errors as it closes
     finally:
         if own:
             log.close()
