@@ -323,7 +323,7 @@ def run_study(a: argparse.Namespace) -> dict:
     tasks += [ant_task(s) for s in specs if s.name in ant_names and s.name in ("trajectory", "fused")]
     tasks += [build_task(f"shards-{v}", BUILD_VARIANTS[v]) for v in a.builds]
     # Then the other runs at the anticipation TTE, their anticipation, the other TTEs, and last the
-    # costly R(2+1)D (~5x a framepool run on CPU).
+    # costly R(2+1)D (at the quick widths ~7x the CPU of a framepool step).
     rest = [r for r in runs if r not in key_runs]
     r3 = [r for r in rest if r[0].model == "r2plus1d"]
     rest = [r for r in rest if r not in r3]
