@@ -1,6 +1,6 @@
 """lctrain samples/s per core from the decoded cache against from the shards, and the cache's size.
 
-Writes a synthetic dataset in the lcprep format (tests/lctrain_fixtures.py: 40 stored frames of
+Writes a synthetic dataset in the lcprep format (tests/support/lctrain_fixtures.py: 40 stored frames of
 112x112, rgb.jpg filmstrip + flow.png, like a default build) unless --dataset is given, then, in
 one process with one torch thread (samples/s per core), times one epoch of the training split
 through lctrain's ShardStream + ModelInputs (horizon 20, L = 10, T = 5, training augmentation on)
@@ -32,7 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "support"))
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402

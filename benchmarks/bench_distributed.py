@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "support"))
 
 from longdrive import write_long_drive  # noqa: E402
 from servers import moto_s3  # noqa: E402
@@ -108,7 +108,7 @@ def bench_reads(dataset: Path, work: Path) -> list[dict]:
     from lcprep.datasets.share import push
 
     s3 = contextlib.ExitStack()
-    s3.enter_context(moto_s3())  # the tests' S3 set-up (tests/servers.py)
+    s3.enter_context(moto_s3())  # the tests' S3 set-up (tests/support/servers.py)
     try:
         import s3fs
 

@@ -1,6 +1,6 @@
 """lctrain loader throughput against raw tar reading (samples/s, and per worker).
 
-Writes a synthetic dataset in the lcprep format (tests/lctrain_fixtures.py) unless --dataset is
+Writes a synthetic dataset in the lcprep format (tests/support/lctrain_fixtures.py) unless --dataset is
 given, then times, over one epoch of the training split:
 
   raw tar      tarfile iteration reading every member's bytes (the floor of any reader)
@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "support"))
 
 import torch  # noqa: E402
 from webdataset.tariterators import tarfile_samples  # noqa: E402

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "support"))
 
 from bench_distributed import tree_digest  # noqa: E402
 from longdrive import write_long_drive  # noqa: E402
@@ -67,7 +67,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
     s3 = contextlib.ExitStack()
-    s3.enter_context(moto_s3())  # the tests' S3 set-up (tests/servers.py)
+    s3.enter_context(moto_s3())  # the tests' S3 set-up (tests/support/servers.py)
     best: dict[str, dict] = {}
 
     def keep(name: str, row: dict) -> None:

@@ -4,7 +4,7 @@ majority-class baseline.
 SYNTHETIC NUMBERS ARE NOT THE PAPER'S. They show that the pipeline learns a planted signal under
 PREVENTION's class balance; they say nothing about lane-change prediction on real video.
 
-By default the data is generated here (tests/lctrain_fixtures.py): NLC/LLC/RLC in the paper's
+By default the data is generated here (tests/support/lctrain_fixtures.py): NLC/LLC/RLC in the paper's
 proportions (80 / 9 / 11 %), a faint vehicle-position cue in RGB and a faint flow cue, both under
 heavy noise, and a quarter of the lane changes without any cue, so the best possible scores are
 about 95 % accuracy, 83 % balanced accuracy and 0.89 macro-F1 (cue-less lane changes look NLC). Pass --dataset to use shards from `lcprep build` (e.g. of `lcprep synth` drives).
@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "support"))
 
 from lctrain.data.manifest import load_manifest  # noqa: E402
 from lctrain.fit.config import FitConfig  # noqa: E402

@@ -1,6 +1,6 @@
 """Session-scoped fixtures shared by end-to-end tests (build, verify, MCAP, lctrain).
 
-* ``mini_root``: two hand-made drives (tests/minidrive.py), 120 frames of 320x200: fast, exact.
+* ``mini_root``: two hand-made drives (tests/support/minidrive.py), 120 frames of 320x200: fast, exact.
 * ``synth_root``: ``lcprep synth`` drives (1 record, 2 drives, 160 frames): the demo's input.
 * ``built_dataset``: ``lcprep build synth_root --roi x3 --tte 20 --horizon 16``; the folder of the
   build (``built_dataset / "roi-x3/tte-20"`` is the dataset).
@@ -16,6 +16,9 @@ from pathlib import Path
 
 import pytest
 
+# The tests' helpers (drives, hostile files, servers, fixtures, the reference transform) live in
+# tests/support/ and are imported by their module names.
+sys.path.insert(0, str(Path(__file__).parent / "support"))
 sys.path.insert(0, str(Path(__file__).parent))
 
 # A lease on an object store is read back after a settle delay (lcprep.io.lock, 2 s by default);

@@ -1,5 +1,5 @@
 """ModelInputs gives exactly the tensors (torch.equal) and draws exactly the RNG values that it gave
-before the decoded-cache speed-up: tests/reference_transform.py is a frozen copy of that
+before the decoded-cache speed-up: tests/support/reference_transform.py is a frozen copy of that
 transform, and a digest pins the reference's own output on this fixed set of cases."""
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
 
 @pytest.fixture(scope="module")
 def drive_dir(mini_root: Path) -> Path:
-    return mini_root / "RECORD1" / "DRIVE1"  # 120 frames of 320 x 200 (tests/minidrive.py)
+    return mini_root / "RECORD1" / "DRIVE1"  # 120 frames of 320 x 200 (tests/support/minidrive.py)
 
 
 def test_drive_export_from_video(drive_dir: Path, tmp_path: Path, capsys) -> None:
