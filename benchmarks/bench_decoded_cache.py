@@ -47,7 +47,7 @@ from lctrain.data.transforms import InputSpec, ModelInputs  # noqa: E402
 def epoch(info, model: str, horizon: int, cache: str | None, check: bool = True) -> int:
     """One epoch; ``check=False``: the cache's digest check of the frames and fields read switched off
     (what the cache cost before the check, for the check's share of the loader's time)."""
-    import lctrain.decoded_cache as dc
+    import lctrain.data.decoded_cache as dc
 
     saved = dc.CachedShard._check
     if not check:
