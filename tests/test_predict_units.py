@@ -125,3 +125,38 @@ def test_recipe_from_a_manifest_and_hostile_ones() -> None:
     doc["roi_scale"] = 2
     with pytest.raises(IntegrityError, match="roi_scale"):
         recipe_from_manifest(doc, "", "m.json")
+
+
+def test_workers_forked_while_opencv_pool_is_stopped_can_set_their_threads():
+    # predict forks its extractor workers after the parent has used cv2's thread pool; a child
+    # forked with the pool running hangs for ever in cv2.setNumThreads (its inherited pool has no
+    # threads). run_sweeps forks inside opencv_pool_stopped: the child must get through.
+    import os
+    import time
+
+    import cv2
+
+    from lctrain.predict.sweep import opencv_pool_stopped
+
+    img = np.zeros((600, 960, 3), np.uint8)
+    mx, my = np.meshgrid(np.arange(960, dtype=np.float32), np.arange(600, dtype=np.float32))
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(max(2, threads))
+    try:
+        for _ in range(3):
+            cv2.remap(img, mx, my, cv2.INTER_CUBIC)  # the pool's threads now exist in this process
+            with opencv_pool_stopped():
+                pid = os.fork()
+                if pid == 0:
+                    cv2.setNumThreads(1)
+                    cv2.remap(img, mx, my, cv2.INTER_CUBIC)
+                    os._exit(0)
+                deadline = time.monotonic() + 60
+                while (done := os.waitpid(pid, os.WNOHANG))[0] == 0 and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                if done[0] == 0:
+                    os.kill(pid, 9)
+                    os.waitpid(pid, 0)
+                assert done[0] == pid and done[1] == 0, "a forked worker hung in cv2.setNumThreads"
+    finally:
+        cv2.setNumThreads(threads)

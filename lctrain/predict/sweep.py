@@ -20,6 +20,7 @@ PRED/<drive>.mcap (lctrain.predict.mcap).
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import logging
@@ -281,6 +282,40 @@ class UnitStream(IterableDataset):
             yield from unit_batches(self.recipe, self.spec, self.sweeps[i], u, self.batch_size)
 
 
+@contextlib.contextmanager
+def opencv_pool_stopped() -> Iterator[None]:
+    """OpenCV's thread pool stopped while workers are forked (and restored after). A forked child
+    inherits the pool's state but not its threads, and ``cv2.setNumThreads`` there then waits on
+    them forever: predict's workers hung so once the parent had used cv2 (undistortion decisions)."""
+    import cv2
+
+    n = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(n)
+
+
+def _collect(model: Model, items: Any, n_drives: int, on_batch: Any) -> tuple[dict, dict]:
+    """Every batch of ``items`` through the model: the rows per drive as (unit, seq, part), and
+    the units' end records per drive."""
+    got: dict[int, list[tuple[int, int, dict]]] = {i: [] for i in range(n_drives)}
+    ends: dict[int, list[dict]] = {i: [] for i in range(n_drives)}
+    for it in items:
+        d = int(it["drive"])
+        if it.get("end"):
+            ends[d].append(it)
+            continue
+        probs = forward(model, it)
+        got[d].append((int(it["unit"]), int(it["seq"]), {"track_id": it["track_id"].numpy(),
+                                                          "frame": it["frame"].numpy(),
+                                                          "boxes": it["boxes"].numpy(), "probs": probs}))
+        if on_batch is not None:
+            on_batch(len(probs))
+    return got, ends
+
+
 def _init_extractor(_: int) -> None:
     # One core per worker: parallelism comes from the processes.
     import cv2
@@ -302,20 +337,9 @@ def run_sweeps(model: Model, sweeps: Sequence[DriveSweep], batch_size: int, work
                              multiprocessing_context="fork", prefetch_factor=2, in_order=False)
     else:
         items = iter(stream)
-    got: dict[int, list[tuple[int, int, dict]]] = {i: [] for i in range(len(sweeps))}
-    ends: dict[int, list[dict]] = {i: [] for i in range(len(sweeps))}
     t0 = time.perf_counter()
-    for it in items:
-        d = int(it["drive"])
-        if it.get("end"):
-            ends[d].append(it)
-            continue
-        probs = forward(model, it)
-        got[d].append((int(it["unit"]), int(it["seq"]), {"track_id": it["track_id"].numpy(),
-                                                          "frame": it["frame"].numpy(),
-                                                          "boxes": it["boxes"].numpy(), "probs": probs}))
-        if on_batch is not None:
-            on_batch(len(probs))
+    with opencv_pool_stopped() if workers > 1 else contextlib.nullcontext():
+        got, ends = _collect(model, items, len(sweeps), on_batch)
     results = []
     for i, ds in enumerate(sweeps):
         parts = [p for _, _, p in sorted(got[i], key=lambda x: (x[0], x[1]))]
