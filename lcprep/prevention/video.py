@@ -89,7 +89,10 @@ def probe_video(
 def _open_mp4(path: Path, avlog: AvLog) -> cv2.VideoCapture:
     if not path.is_file():
         raise VideoError(f"{path}: video file not found")
-    cap = avlog.call(cv2.VideoCapture, str(path))
+    # One decoder thread: libav then logs only from inside our calls (a frame-threaded decoder
+    # reported damage of frames it decoded ahead between two reads, straight to the terminal),
+    # and the build's parallelism comes from its processes anyway.
+    cap = avlog.call(cv2.VideoCapture, str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, 1])
     if not cap.isOpened():
         cap.release()
         why = f": libav says {avlog.first.split('] ', 1)[-1]}" if avlog.first else ""
