@@ -52,14 +52,13 @@ from lcprep.errors import ConfigError, IntegrityError, shown
 from lcprep.io import atomic_path, atomic_write
 
 from . import checkpoint_v2
-from .checkpoint_v2 import Bad
+from .state_tree import Bad, TreeDecoder
 
 FORMAT = "lctrain-checkpoint"
 VERSION = 3  # 1 was torch.save (pickle; refused), 2 lctrain's own container (still read)
 META_KEY = "lctrain"
 DIGEST_KEY = "tensor_data_sha256"
 MAX_HEADER_BYTES = 64 * 1024 * 1024  # a full-size run's header is ~200 KB
-MAX_DEPTH = 64  # the state nests 6 deep; a deeper tree is not ours
 _CHUNK = 1 << 20
 
 # Plain numeric dtypes only: nothing that could need an object constructor to rebuild.
@@ -173,11 +172,11 @@ def keep_as(src: str | Path, dst: str | Path) -> None:
 
 
 # -- decoding ----------------------------------------------------------------------------------
-class _Decoder:
+class _Decoder(TreeDecoder):
     def __init__(self, get: Any, names: list[str]):
         self.get, self.names, self.used = get, set(names), set()
 
-    def _tensor(self, name: Any) -> torch.Tensor:
+    def tensor(self, name: Any) -> torch.Tensor:
         if not isinstance(name, str) or name not in self.names:
             raise Bad(f"the state names a tensor {str(name)[:60]!r} the file does not hold")
         if name in self.used:
@@ -188,45 +187,15 @@ class _Decoder:
             raise Bad(f"tensor {name[:60]!r} has dtype {t.dtype}, not one lctrain writes")
         return t
 
-    def value(self, v: Any, depth: int = 0) -> Any:
-        if depth > MAX_DEPTH:
-            raise Bad(f"the state nests deeper than {MAX_DEPTH}")
-        if v is None or isinstance(v, bool | int | float | str):
-            return v
-        if isinstance(v, list):
-            return [self.value(x, depth + 1) for x in v]
-        if not isinstance(v, dict):
-            raise Bad(f"unexpected JSON value {type(v).__name__}")
-        tags = [k for k in v if k.startswith("$")]
-        if not tags:
-            return {k: self.value(x, depth + 1) for k, x in v.items()}
-        if len(v) != 1:
-            raise Bad(f"tagged object with keys {sorted(v)[:5]}")
-        tag, body = tags[0], v[tags[0]]
-        if tag == "$tensor":
-            return self._tensor(body)
-        if tag == "$ndarray" and isinstance(body, list) and len(body) == 2:
-            if body[1] not in _NUMPY_DTYPES:
-                raise Bad(f"array dtype {str(body[1])[:20]!r} is not one lctrain writes")
-            a = self._tensor(body[0]).numpy()
-            if a.dtype.str != body[1]:
-                raise Bad(f"tensor {body[0][:60]!r} holds {a.dtype.str}, its state says {body[1]}")
-            return a
-        if tag == "$tuple" and isinstance(body, list):
-            return tuple(self.value(x, depth + 1) for x in body)
-        if tag == "$dict" and isinstance(body, list):
-            out: dict[Any, Any] = {}
-            for pair in body:
-                if not isinstance(pair, list) or len(pair) != 2:
-                    raise Bad("a $dict entry is not a [key, value] pair")
-                key = self.value(pair[0], depth + 1)
-                if not isinstance(key, int | str) or isinstance(key, bool):
-                    raise Bad(f"a $dict key is a {type(key).__name__}")
-                out[key] = self.value(pair[1], depth + 1)
-            return out
-        if tag == "$float" and body in ("nan", "inf", "-inf"):
-            return float(body)
-        raise Bad(f"unknown tag {tag!r}")
+    def ndarray(self, body: Any) -> np.ndarray:
+        if not (isinstance(body, list) and len(body) == 2):
+            raise Bad("a $ndarray is not a [tensor name, dtype] pair")
+        if body[1] not in _NUMPY_DTYPES:
+            raise Bad(f"array dtype {str(body[1])[:20]!r} is not one lctrain writes")
+        a = self.tensor(body[0]).numpy()
+        if a.dtype.str != body[1]:
+            raise Bad(f"tensor {body[0][:60]!r} holds {a.dtype.str}, its state says {body[1]}")
+        return a
 
 
 def _tensor_data_sha256(f: Any, start: int) -> str:

@@ -19,11 +19,12 @@ from typing import Any, BinaryIO
 import numpy as np
 import torch
 
+from .state_tree import Bad, TreeDecoder
+
 MAGIC = b"LCTCKPT\x00"
 VERSION = 2
 ALIGN = 64
 MAX_HEADER_BYTES = 64 * 1024 * 1024
-MAX_DEPTH = 64
 
 _TORCH_DTYPES = {
     str(d).removeprefix("torch."): d
@@ -35,17 +36,13 @@ _NUMPY_DTYPES = frozenset(
 )
 
 
-class Bad(Exception):
-    """A file that is not one lctrain wrote; the caller makes it one IntegrityError line."""
-
-
 def _int(v: Any, what: str, lo: int = 0, hi: int | None = None) -> int:
     if not isinstance(v, int) or isinstance(v, bool) or v < lo or (hi is not None and v > hi):
         raise Bad(f"{what} {v!r} is not an integer in [{lo}, {hi if hi is not None else 'inf'}]")
     return v
 
 
-class _Decoder:
+class _Decoder(TreeDecoder):
     def __init__(self, f: BinaryIO, arrays: Any, data_start: int, file_size: int):
         if not isinstance(arrays, list):
             raise Bad("'arrays' is not a list")
@@ -82,44 +79,15 @@ class _Decoder:
             raise Bad(f"arrays[{i}] is cut short")
         return buf, dtype, shape
 
-    def value(self, v: Any, depth: int = 0) -> Any:
-        if depth > MAX_DEPTH:
-            raise Bad(f"the state nests deeper than {MAX_DEPTH}")
-        if v is None or isinstance(v, bool | int | float | str):
-            return v
-        if isinstance(v, list):
-            return [self.value(x, depth + 1) for x in v]
-        if not isinstance(v, dict):
-            raise Bad(f"unexpected JSON value {type(v).__name__}")
-        tags = [k for k in v if k.startswith("$")]
-        if not tags:
-            return {k: self.value(x, depth + 1) for k, x in v.items()}
-        if len(v) != 1:
-            raise Bad(f"tagged object with keys {sorted(v)[:5]}")
-        tag, body = tags[0], v[tags[0]]
-        if tag == "$tensor":
-            buf, dtype, shape = self._array(body, tag)
-            if not buf:
-                return torch.empty(shape, dtype=_TORCH_DTYPES[dtype])
-            return torch.frombuffer(buf, dtype=_TORCH_DTYPES[dtype]).reshape(shape)
-        if tag == "$ndarray":
-            buf, dtype, shape = self._array(body, tag)
-            return np.frombuffer(buf, dtype=np.dtype(dtype)).reshape(shape)
-        if tag == "$tuple" and isinstance(body, list):
-            return tuple(self.value(x, depth + 1) for x in body)
-        if tag == "$dict" and isinstance(body, list):
-            out: dict[Any, Any] = {}
-            for pair in body:
-                if not isinstance(pair, list) or len(pair) != 2:
-                    raise Bad("a $dict entry is not a [key, value] pair")
-                key = self.value(pair[0], depth + 1)
-                if not isinstance(key, int | str) or isinstance(key, bool):
-                    raise Bad(f"a $dict key is a {type(key).__name__}")
-                out[key] = self.value(pair[1], depth + 1)
-            return out
-        if tag == "$float" and body in ("nan", "inf", "-inf"):
-            return float(body)
-        raise Bad(f"unknown tag {tag!r}")
+    def tensor(self, body: Any) -> torch.Tensor:
+        buf, dtype, shape = self._array(body, "$tensor")
+        if not buf:
+            return torch.empty(shape, dtype=_TORCH_DTYPES[dtype])
+        return torch.frombuffer(buf, dtype=_TORCH_DTYPES[dtype]).reshape(shape)
+
+    def ndarray(self, body: Any) -> np.ndarray:
+        buf, dtype, shape = self._array(body, "$ndarray")
+        return np.frombuffer(buf, dtype=np.dtype(dtype)).reshape(shape)
 
 
 def read(f: BinaryIO, size: int, fmt: str, unsupported: type[Exception]) -> dict[str, Any]:
