@@ -104,6 +104,24 @@ def test_framepool_sees_a_lamp_in_any_frame_and_at_any_place():
         assert not torch.allclose(net(a), net(base), atol=1e-3)
 
 
+def test_framepool_grid_keeps_which_side_the_lamp_is_on():
+    """--clip-pool grid: still any frame (max over time), but a lamp on the left and the same lamp
+    on the right give other features, where the global max cannot tell them apart."""
+    torch.manual_seed(0)
+    base = torch.zeros(1, 6, 3, 64, 64)
+    left, right, late = base.clone(), base.clone(), base.clone()
+    left[0, 1, :, 24:32, 8:16] = 3.0
+    right[0, 1, :, 24:32, 40:48] = 3.0  # same offset modulo the stride 16, other side
+    late[0, 4, :, 24:32, 8:16] = 3.0  # the left lamp, lit in another frame
+    grid, flat = FramePool(width=0.25, dropout=0.0, pool="grid").eval(), FramePool(width=0.25, dropout=0.0).eval()
+    with torch.no_grad():
+        assert torch.allclose(grid(left), grid(late), atol=1e-5)
+        assert not torch.allclose(grid(left), grid(right), atol=1e-3)
+        assert torch.allclose(flat(left), flat(right), atol=1e-5)
+    with pytest.raises(ConfigError, match="--clip-pool"):
+        FramePool(pool="mean")
+
+
 def _sample(label: int, n: int = 20, size: int = 32, drift: float = 0.0):
     from lcprep.format.sample import Sample
 
@@ -216,3 +234,39 @@ def test_init_from_starts_a_run_from_another_runs_weights(tmp_path):
     for k, v in t.parts["framepool"].state_dict().items():
         assert torch.equal(v, src[k])
     assert any("weights from" in n for n in t.notes)
+
+
+def test_fused_run_starts_from_its_experts_and_records_its_sources(tmp_path):
+    """--init-from a framepool run and a trajectory run: the fused model's branches start from
+    them (a late fusion of experts); a run of another model is one line, not a traceback."""
+    from lctrain_fixtures import write_dataset
+
+    from lctrain.data.manifest import load_verified
+    from lctrain.fit import checkpoint
+    from lctrain.fit.config import FitConfig
+    from lctrain.fit.device import resolve_device
+    from lctrain.fit.distributed import Dist
+    from lctrain.fit.train import Trainer, fit
+
+    ds = write_dataset(tmp_path / "ds", n_train=8, n_val=4, train_shards=2, val_shards=1, horizon=8, size=32)
+    base = FitConfig(str(ds), str(tmp_path / "fp"), model="framepool", horizon=8, epochs=1, batch_size=4,
+                     width=0.125, workers=0, clip_frames=3, progress=False, clip_pool="grid")
+    fit(base)
+    fit(base.with_(out=str(tmp_path / "traj"), model="trajectory", width=1.0))  # fused keeps its MLP at width 1
+    runs = (str(tmp_path / "fp" / "best.pt"), str(tmp_path / "traj" / "best.pt"))
+    t = Trainer(base.with_(out=str(tmp_path / "fused"), model="fused", init_from=runs), load_verified(str(ds)),
+                resolve_device("cpu"), Dist())
+    fused = t.parts["fused"]
+    for branch, src, name in ((fused.visual, runs[0], "framepool"), (fused.trajectory, runs[1], "trajectory")):
+        want = checkpoint.load(src)["parts"][name]
+        assert all(torch.equal(v, want[k]) for k, v in branch.state_dict().items())
+    assert sum("branch from" in n for n in t.notes) == 2
+    assert t.state(0)["config"]["init_from"] == list(runs)
+    assert FitConfig.from_dict(t.state(0)["config"]).init_from == runs
+    with pytest.raises(ConfigError, match="a trajectory run cannot start a framepool run"):
+        Trainer(base.with_(out=str(tmp_path / "x"), init_from=runs[1]), load_verified(str(ds)),
+                resolve_device("cpu"), Dist())
+    with pytest.raises(Exception, match="does not fit"):  # a global-pool clip net into a grid one
+        fit(base.with_(out=str(tmp_path / "fp-global"), clip_pool="global"))
+        Trainer(base.with_(out=str(tmp_path / "y"), init_from=str(tmp_path / "fp-global" / "best.pt")),
+                load_verified(str(ds)), resolve_device("cpu"), Dist())

@@ -9,7 +9,7 @@ from lctrain.data.transforms import InputSpec
 from lctrain.models.bundle import CLIP_MODELS, DEFAULT_DROPOUT, MODELS, ModelConfig, PretrainedSpec
 from lctrain.models.cnn_m import INITS
 from lctrain.models.multiplier import POOLS
-from lctrain.models.video import VISUAL_NETS
+from lctrain.models.video import CLIP_POOLS, VISUAL_NETS
 
 # Fields that may change on --resume without changing what the run computes.
 RESUME_MAY_CHANGE = frozenset({"dataset", "out", "epochs", "device", "resume", "progress", "cache", "tensorboard",
@@ -41,7 +41,10 @@ class FitConfig:
     frames: int = 5
     clip_frames: int = 8  # T of the clip models (framepool, r2plus1d, fused): the horizon's last T frames
     fused_visual: str = "framepool"  # the fused model's clip net
-    init_from: str | None = None  # a checkpoint whose parts' weights start this run (a TTE curriculum)
+    clip_pool: str = "global"  # framepool (alone or fused): max over the whole map, or per 3x3 grid cell
+    # Checkpoints whose weights start this run: one of the same model (a TTE curriculum), or for
+    # fused, runs of its branches (its clip net's, trajectory's): a late fusion of trained experts.
+    init_from: tuple[str, ...] = ()
     dropout: float | None = None  # None: the model's default (DEFAULT_DROPOUT), recorded resolved
     cnn_init: str = "kaiming"  # kaiming | pytorch: CNN-M's weight initialisation
     st_pool: str = "time-first"  # time-first (official st-resnet) | space-first (Biparva's port)
@@ -85,6 +88,10 @@ class FitConfig:
             raise ConfigError(f"--appearance-loss-weight {self.appearance_loss_weight}: choose 0 or more")
         if self.fused_visual not in VISUAL_NETS:
             raise ConfigError(f"--fused-visual {self.fused_visual!r}: choose from {', '.join(VISUAL_NETS)}")
+        if isinstance(self.init_from, str | None):  # one path, as the Python API took it before
+            object.__setattr__(self, "init_from", (self.init_from,) if self.init_from else ())
+        if self.clip_pool not in CLIP_POOLS:
+            raise ConfigError(f"--clip-pool {self.clip_pool!r}: choose from {', '.join(CLIP_POOLS)}")
         if self.clip_frames < 1:
             raise ConfigError("--clip-frames must be at least 1")
         if self.dropout is not None and not 0 <= self.dropout < 1:
@@ -106,8 +113,12 @@ class FitConfig:
             del d["clip_frames"], d["fused_visual"]
         elif self.model != "fused":
             del d["fused_visual"]
-        if self.init_from is None:
+        if self.model not in CLIP_MODELS or self.clip_pool == "global":
+            del d["clip_pool"]  # a run from before --clip-pool: the same bytes
+        if not self.init_from:
             del d["init_from"]
+        else:  # one path as a string: the record of a run from before several were allowed
+            d["init_from"] = self.init_from[0] if len(self.init_from) == 1 else list(self.init_from)
         return d
 
     @classmethod
@@ -116,6 +127,8 @@ class FitConfig:
         d = {k: v for k, v in d.items() if k in known}
         if "resnet_layers" in d:
             d["resnet_layers"] = tuple(d["resnet_layers"])
+        if "init_from" in d:
+            d["init_from"] = (d["init_from"],) if isinstance(d["init_from"], str) else tuple(d["init_from"] or ())
         return cls(**d)
 
     def with_(self, **changes) -> FitConfig:
@@ -126,6 +139,7 @@ class FitConfig:
             self.model, num_classes, self.flow_fields, self.width, tuple(self.resnet_layers), self.dropout_used,
             input_size=input_size, horizon=self.horizon, cnn_init=self.cnn_init, st_pool=self.st_pool,
             appearance_loss_weight=self.appearance_loss_weight, fused_visual=self.fused_visual,
+            clip_pool=self.clip_pool,
         )
 
     def input_spec(self, train: bool) -> InputSpec:

@@ -55,13 +55,25 @@ def class_weights(counts: list[int]) -> list[float]:
     return [n / (k * c) if c else 0.0 for c in counts]
 
 
-def init_from(parts: dict[str, nn.Module], path: str) -> str:
-    """Load every part's weights from another run's checkpoint of the same model (a TTE curriculum:
-    the TTE-0 run's weights start the TTE-20 run); its optimiser state and epochs are not taken."""
+def init_from(parts: dict[str, nn.Module], path: str, model: str) -> str:
+    """Load weights from another run's checkpoint (its optimiser state and epochs are not taken):
+    of the same model, every part (a TTE curriculum: the TTE-0 run's weights start the TTE-20 run);
+    for ``model`` fused, a run of its clip net or of trajectory starts that branch (a late fusion
+    of experts trained alone)."""
     state = checkpoint.load(path)
-    for n, m in parts.items():
-        checkpoint.restore_into(m, state["parts"].get(n), f"model part {n!r} (--init-from {path})")
-    return f"weights from {path} (epoch {int(state['epoch'])})"
+    source = FitConfig.from_dict(state["config"]).model
+    if source == model:
+        for n, m in parts.items():
+            checkpoint.restore_into(m, state["parts"].get(n), f"model part {n!r} (--init-from {path})")
+        return f"weights from {path} (epoch {int(state['epoch'])})"
+    fused = parts.get("fused")
+    branch = {"trajectory": "trajectory", getattr(fused, "visual_kind", None): "visual"}.get(source)
+    if fused is None or branch is None:
+        raise ConfigError(f"--init-from {path}: a {source} run cannot start a {model} run (the same model, "
+                          f"or for fused its clip net's or trajectory's)")
+    checkpoint.restore_into(getattr(fused, branch), state["parts"].get(source),
+                            f"the fused model's {branch} branch (--init-from {path})")
+    return f"{branch} branch from {path} (epoch {int(state['epoch'])})"
 
 
 def make_optimizer(cfg: FitConfig, params) -> torch.optim.Optimizer:
@@ -94,8 +106,8 @@ class Trainer:
         _seed_all(cfg.seed)
         self.parts = build_parts(cfg.model_config(len(self.classes), info.size))
         self.notes = load_weights(self.parts, cfg.pretrained()) if not cfg.resume else []
-        if cfg.init_from and not cfg.resume:
-            self.notes.append(init_from(self.parts, cfg.init_from))
+        if not cfg.resume:
+            self.notes += [init_from(self.parts, path, cfg.model) for path in cfg.init_from]
         for m in self.parts.values():
             m.to(device)
         self.optimizers = {n: make_optimizer(cfg, m.parameters()) for n, m in self.parts.items()}

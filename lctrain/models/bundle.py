@@ -52,6 +52,7 @@ class ModelConfig:
     appearance_loss_weight: float = 1.0  # multiplier only
     horizon: int = 20  # the trajectory model's input length
     fused_visual: str = "framepool"  # the clip net of the fused model
+    clip_pool: str = "global"  # FramePool's spatial max: global | grid (models/video.CLIP_POOLS)
 
     def to_dict(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in self.__dict__.items()}
@@ -94,11 +95,12 @@ def _build_parts(cfg: ModelConfig) -> dict[str, nn.Module]:
         elif name == "trajectory":
             parts[name] = TrajectoryNet(cfg.horizon, cfg.num_classes, cfg.width, cfg.dropout)
         elif name in VISUAL_NETS:
-            parts[name] = visual_net(name, cfg.num_classes, cfg.width, cfg.dropout)
+            parts[name] = visual_net(name, cfg.num_classes, cfg.width, cfg.dropout, cfg.clip_pool)
         elif name == "fused":
             if cfg.fused_visual not in VISUAL_NETS:
                 raise ConfigError(f"--fused-visual {cfg.fused_visual!r}: choose from {', '.join(VISUAL_NETS)}")
-            parts[name] = FusedNet(cfg.fused_visual, cfg.horizon, cfg.num_classes, cfg.width, cfg.dropout)
+            parts[name] = FusedNet(cfg.fused_visual, cfg.horizon, cfg.num_classes, cfg.width, cfg.dropout,
+                                   cfg.clip_pool)
         else:
             width = max(1, int(round(64 * cfg.width)))
             parts[name] = SpatioTemporalMultiplier(

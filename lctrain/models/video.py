@@ -10,8 +10,10 @@ it about half of the time.
   clip as lctrain's transforms give it (ImageNet mean/std; Kinetics weights were trained with
   mean (0.432, 0.395, 0.376), std (0.228, 0.221, 0.217), close enough to fine-tune from).
   ``width`` scales every stage (0.25: 16 base channels, for CPU).
-- ``FramePool``: one small 2D CNN on every frame of the clip, global max over space (a lamp is a
-  few pixels wherever it is), then max over time (lit in any frame), dropout, fc.
+- ``FramePool``: one small 2D CNN on every frame of the clip, max over time at each place (lit in
+  any frame), then max over space: over the whole map (``pool="global"``), or over each cell of a
+  3 x 3 grid (``pool="grid"``), which keeps where a lit lamp is, the left or the right of the
+  vehicle (LLC or RLC), instead of leaving it to the features; dropout, fc.
 - ``FusedNet``: a visual net and the kinematic TrajectoryNet fused late, trained as one model:
   its logits are the sum of the two nets' logits (a product of their softmaxes), trained with
   CE(fused) plus each branch's own CE, so neither branch can coast on the other (bundle.part_loss).
@@ -22,6 +24,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from lcprep.errors import ConfigError
@@ -159,13 +162,19 @@ def load_video_pretrained(net: VideoResNet, state: dict[str, torch.Tensor], sour
     return kept
 
 
+CLIP_POOLS = {"global": (1, 1), "grid": (3, 3)}  # cells of the spatial max after the max over time
+
+
 class FramePool(nn.Module):
-    """A 2D CNN per frame (``len(widths)`` conv 3x3 /2 + BN + ReLU layers), global max over space,
-    then over time, dropout, fc."""
+    """A 2D CNN per frame (``len(widths)`` conv 3x3 /2 + BN + ReLU layers), max over time, then
+    over space (the whole map, or each cell of a grid: ``CLIP_POOLS``), dropout, fc."""
 
     def __init__(self, num_classes: int = 3, width: float = 1.0, dropout: float = 0.5,
-                 widths: Sequence[int] = (32, 64, 128, 256)):
+                 widths: Sequence[int] = (32, 64, 128, 256), pool: str = "global"):
         super().__init__()
+        if pool not in CLIP_POOLS:
+            raise ConfigError(f"--clip-pool {pool!r}: choose from {', '.join(CLIP_POOLS)}")
+        self.cells = CLIP_POOLS[pool]
         layers: list[nn.Module] = []
         c_in = 3
         for c in widths:
@@ -175,7 +184,7 @@ class FramePool(nn.Module):
             c_in = c
         self.features = nn.Sequential(*layers)
         self.dropout = nn.Dropout(dropout)
-        self.fc = nn.Linear(c_in, num_classes)
+        self.fc = nn.Linear(c_in * self.cells[0] * self.cells[1], num_classes)
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
@@ -184,16 +193,19 @@ class FramePool(nn.Module):
         """clip (B, T, 3, H, W) -> logits (B, classes)."""
         b, t = clip.shape[:2]
         x = self.features(clip.flatten(0, 1))  # (B*T, C, h, w)
-        x = x.amax(dim=(2, 3)).view(b, t, -1).amax(dim=1)
+        x = x.view(b, t, *x.shape[1:]).amax(dim=1)  # max is exact: the order of the two maxes is free
+        x = x.amax(dim=(2, 3)) if self.cells == (1, 1) else torch.flatten(F.adaptive_max_pool2d(x, self.cells), 1)
         return self.fc(self.dropout(x))
 
 
 VISUAL_NETS = ("framepool", "r2plus1d")
 
 
-def visual_net(kind: str, num_classes: int = 3, width: float = 1.0, dropout: float = 0.5) -> nn.Module:
+def visual_net(kind: str, num_classes: int = 3, width: float = 1.0, dropout: float = 0.5,
+               pool: str = "global") -> nn.Module:
+    """A clip net; ``pool`` is FramePool's (R(2+1)D averages over its whole output)."""
     if kind == "framepool":
-        return FramePool(num_classes, width, dropout)
+        return FramePool(num_classes, width, dropout, pool=pool)
     if kind == "r2plus1d":
         return r2plus1d_18(num_classes, width, dropout)
     raise ConfigError(f"visual net {kind!r}: choose from {', '.join(VISUAL_NETS)}")
@@ -203,9 +215,11 @@ class FusedNet(nn.Module):
     """A clip net and the trajectory MLP; ``forward`` returns (fused, visual, trajectory) logits,
     fused = visual + trajectory."""
 
-    def __init__(self, visual: str, horizon: int, num_classes: int = 3, width: float = 1.0, dropout: float = 0.5):
+    def __init__(self, visual: str, horizon: int, num_classes: int = 3, width: float = 1.0, dropout: float = 0.5,
+                 pool: str = "global"):
         super().__init__()
-        self.visual = visual_net(visual, num_classes, width, dropout)
+        self.visual_kind = visual
+        self.visual = visual_net(visual, num_classes, width, dropout, pool)
         self.trajectory = TrajectoryNet(horizon, num_classes, 1.0, dropout)
 
     def forward(self, clip: torch.Tensor, trajectory: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
