@@ -360,8 +360,8 @@ def check_config(config: dict) -> None:
         v = config[f.name]
         if f.type == "tuple[int, ...]":
             ok = isinstance(v, list | tuple) and all(isinstance(x, int) and not isinstance(x, bool) for x in v)
-        elif f.type == "tuple[str, ...]":  # init_from: one path recorded as a string, several as a list
-            ok = isinstance(v, str) or (isinstance(v, list | tuple) and all(isinstance(x, str) for x in v))
+        elif f.type == "tuple[str, ...]":  # init_from: one path as a string, several as a list, none
+            ok = v is None or isinstance(v, str) or (isinstance(v, list | tuple) and all(isinstance(x, str) for x in v))
         else:
             types = _SCALARS.get(str(f.type), (object,))
             ok = isinstance(v, types) and (bool in types or not isinstance(v, bool))
