@@ -27,14 +27,20 @@ same seed and budget give the same study.json on CPU):
 A stage whose output exists is not run again, so an interrupted study continues where it stopped
 (delete a run folder to retrain it). Models (``--budget`` sets epochs and widths):
 
-    trajectory    the kinematic baseline: the box-trajectory MLP (width 1)
-    framepool     a 4-layer 2D CNN on each of the horizon's last 8 frames, max over space, then time
-    r2plus1d      R(2+1)D-18 on the same clip (eighth width on CPU)
-    fused         framepool + trajectory, logits summed, trained as one model
-    *-cw          the same with --class-weights auto (inverse class frequency in the loss; the
-                  anticipation TTE only)
-    *-curr        TTE > 0 only: started from the model's TTE-0 best.pt (--init-from), a TTE curriculum
-    framepool-<b> framepool on the build variant b (--builds: mark-target, anchor-last)
+    trajectory        the kinematic baseline: the box-trajectory MLP (width 1)
+    framepool         a 4-layer 2D CNN on each of the horizon's last 8 frames, max over time, then
+                      over each cell of a 3x3 grid (--clip-pool grid: where the lit lamp is)
+    fused             framepool + trajectory, logits summed, started from the two runs above at the
+                      same TTE (--init-from both: a late fusion of experts) and trained as one model
+    framepool-global  framepool with the spatial max over the whole map (--clip-pool global, the
+                      first recipe; the anticipation TTE only)
+    fused-scratch     fused trained from scratch (the first recipe; the anticipation TTE only)
+    r2plus1d          R(2+1)D-18 on the same clip (eighth width on CPU; the anticipation TTE only)
+    framepool-<b>     framepool on the build variant b (--builds: anchor-last by default, mark-target)
+
+What the first study (seed 41) tried and dropped from the default list: class weights
+(``--class-weights auto``) and a TTE curriculum (``--init-from`` the TTE-0 run) on the first recipe;
+``--mark-target`` (no gain). They stay options of ``lctrain fit`` and ``lcprep build``.
 """
 
 from __future__ import annotations
@@ -64,6 +70,7 @@ class ModelSpec:
     curriculum: bool = False  # TTE > 0: --init-from the same spec's TTE-0 best.pt
     build: str = ""  # a build variant's root (shards-<build>), "" for the default build
     only_anticipation_tte: bool = False  # trained at the anticipation TTE alone (a variant of a cheap budget)
+    experts: tuple[str, ...] = ()  # fused: --init-from these specs' best.pt at the same TTE
 
 
 @dataclass(frozen=True)
@@ -83,42 +90,45 @@ class Budget:
     extra: dict = field(default_factory=dict)
 
 
-def _visual(epochs: int, fp_width: float, r3_width: float, r3_epochs: int) -> dict[str, tuple[str, ...]]:
+def _visual(epochs: int, fp_width: float, r3_width: float, r3_epochs: int, fused_epochs: int) -> dict[str, tuple[str, ...]]:
     common = ("--batch-size", "16", "--clip-frames", "8")
+    fp = ("--width", str(fp_width), "--clip-pool", "grid")
     return {
-        "framepool": ("--epochs", str(epochs), *common, "--width", str(fp_width)),
+        "framepool": ("--epochs", str(epochs), *common, *fp),
         "r2plus1d": ("--epochs", str(r3_epochs), *common, "--width", str(r3_width)),
-        "fused": ("--epochs", str(epochs), *common, "--width", str(fp_width), "--fused-visual", "framepool"),
+        "fused": ("--epochs", str(fused_epochs), *common, *fp, "--fused-visual", "framepool"),
+        "fused-scratch": ("--epochs", str(epochs), *common, *fp, "--fused-visual", "framepool"),
     }
 
 
-def _models(epochs: int, traj_epochs: int, fp_width: float, r3_width: float, r3_epochs: int) -> tuple[ModelSpec, ...]:
-    v = _visual(epochs, fp_width, r3_width, r3_epochs)
+def _models(epochs: int, traj_epochs: int, fp_width: float, r3_width: float, r3_epochs: int,
+            fused_epochs: int) -> tuple[ModelSpec, ...]:
+    v = _visual(epochs, fp_width, r3_width, r3_epochs, fused_epochs)
     traj = ("--epochs", str(traj_epochs), "--width", "1")
-    cw = ("--class-weights", "auto")
     return (
         ModelSpec("trajectory", "trajectory", "kinematic", traj),
         ModelSpec("framepool", "framepool", "visual", v["framepool"]),
-        ModelSpec("framepool-cw", "framepool", "visual", v["framepool"] + cw, only_anticipation_tte=True),
-        ModelSpec("r2plus1d", "r2plus1d", "visual", v["r2plus1d"]),
-        ModelSpec("fused", "fused", "fused", v["fused"]),
-        ModelSpec("fused-curr", "fused", "fused", v["fused"], curriculum=True),
+        ModelSpec("fused", "fused", "fused", v["fused"], experts=("framepool", "trajectory")),
+        ModelSpec("framepool-global", "framepool", "visual", v["framepool"][:-2] + ("--clip-pool", "global"),
+                  only_anticipation_tte=True),
+        ModelSpec("fused-scratch", "fused", "fused", v["fused-scratch"], only_anticipation_tte=True),
+        ModelSpec("r2plus1d", "r2plus1d", "visual", v["r2plus1d"], only_anticipation_tte=True),
     )
 
 
 BUDGETS = {
     # 2-core CPU, one thread per process, two processes at once: <= 45 min with nothing else running.
     "quick": Budget(drives=6, heldout=1, frames=1200, roi=1, size=112, ttes=(0, 20), anticipation_tte=20,
-                    val_fraction=0.33, models=_models(12, 30, 0.5, 0.125, 8),
-                    anticipation_models=("trajectory", "framepool", "fused", "fused-curr")),
+                    val_fraction=0.33, models=_models(12, 30, 0.5, 0.125, 8, 6),
+                    anticipation_models=("trajectory", "framepool", "fused")),
     # The script itself end to end in minutes (numbers meaningless): tiny drives, one epoch.
     "smoke": Budget(drives=2, heldout=1, frames=300, roi=1, size=56, ttes=(0, 20), anticipation_tte=20,
-                    val_fraction=0.5, models=_models(1, 1, 0.125, 0.125, 1),
-                    anticipation_models=("trajectory", "framepool", "fused", "fused-curr")),
+                    val_fraction=0.5, models=_models(1, 1, 0.125, 0.125, 1, 1),
+                    anticipation_models=("trajectory", "framepool", "fused")),
     # A GPU: more drives, TTE 10 too, full-width R(2+1)D, longer schedules.
     "full": Budget(drives=16, heldout=4, frames=1200, roi=1, size=112, ttes=(0, 10, 20), anticipation_tte=20,
-                   val_fraction=0.33, models=_models(30, 60, 1.0, 1.0, 30),
-                   anticipation_models=("trajectory", "framepool", "r2plus1d", "fused", "fused-curr")),
+                   val_fraction=0.33, models=_models(30, 60, 1.0, 1.0, 30, 10),
+                   anticipation_models=("trajectory", "framepool", "r2plus1d", "fused", "fused-scratch")),
 }
 
 
@@ -183,6 +193,8 @@ def fit_and_eval(out: Path, spec: ModelSpec, tte: int, seed: int, b: Budget, st:
         args = list(spec.args)
         if spec.curriculum:
             args += ["--init-from", str(out / "runs" / spec.name.removesuffix("-curr") / "tte-0" / "best.pt")]
+        for e in spec.experts:
+            args += ["--init-from", str(out / "runs" / e / f"tte-{tte}" / "best.pt")]
         if (run / "last.pt").exists():
             args.append("--resume")
         st.run(f"fit/{spec.name}/tte-{tte}", [
@@ -289,8 +301,9 @@ def run_study(a: argparse.Namespace) -> dict:
     specs = list(b.models)
     base = next(s for s in b.models if s.name == "framepool")
     specs += [ModelSpec(f"framepool-{v}", "framepool", "visual", base.args, build=v) for v in a.builds]
-    if a.models:
-        specs = [s for s in specs if s.name in a.models or s.name == "trajectory"]
+    if a.models:  # with the experts a chosen fused run starts from
+        keep = set(a.models) | {"trajectory"} | {e for s in specs if s.name in a.models for e in s.experts}
+        specs = [s for s in specs if s.name in keep]
     order = [s.name for s in specs]
     results: dict[tuple[str, int], dict] = {}
     antic: dict[str, dict] = {}
@@ -300,6 +313,7 @@ def run_study(a: argparse.Namespace) -> dict:
         needs = ["build/" + (f"shards-{spec.build}" if spec.build else "shards")]
         if spec.curriculum:
             needs.append(f"fit/{spec.name.removesuffix('-curr')}/{0}")
+        needs += [f"fit/{e}/{tte}" for e in spec.experts]
 
         def go() -> None:
             results[(spec.name, tte)] = fit_and_eval(out, spec, tte, a.seed, b, st)
@@ -497,9 +511,9 @@ def main() -> None:
                     help="only these model names (default: the budget's)")
     ap.add_argument("--anticipate", type=lambda s: [x for x in s.split(",") if x], default=[],
                     help="also run predict + anticipation for these model names")
-    ap.add_argument("--builds", type=lambda s: [x for x in s.split(",") if x], default=list(BUILD_VARIANTS),
-                    help=f"build variants ({', '.join(BUILD_VARIANTS)}; default all; '' for none), each with a "
-                         "framepool run at every TTE")
+    ap.add_argument("--builds", type=lambda s: [x for x in s.split(",") if x], default=["anchor-last"],
+                    help=f"build variants ({', '.join(BUILD_VARIANTS)}; default anchor-last; '' for none), each "
+                         "with a framepool run at every TTE")
     a = ap.parse_args()
     unknown = sorted(set(a.builds) - set(BUILD_VARIANTS))
     if unknown:

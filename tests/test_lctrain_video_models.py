@@ -120,6 +120,17 @@ def test_framepool_grid_keeps_which_side_the_lamp_is_on():
         assert torch.allclose(flat(left), flat(right), atol=1e-5)
     with pytest.raises(ConfigError, match="--clip-pool"):
         FramePool(pool="mean")
+    # grid-halves: the same lamp early (frames 0-2) or late (3-5) gives other features; within a half, the same
+    halves = FramePool(width=0.25, dropout=0.0, pool="grid-halves").eval()
+    early = base.clone()
+    early[0, 2, :, 24:32, 8:16] = 3.0
+    with torch.no_grad():
+        assert torch.allclose(halves(left), halves(early), atol=1e-5)  # frames 1 and 2: the first half
+        assert not torch.allclose(halves(left), halves(late), atol=1e-3)  # frame 4: the second half
+    from lctrain.fit.config import FitConfig
+
+    with pytest.raises(ConfigError, match="cuts the clip into 2 spans"):
+        FitConfig("ds", "out", model="framepool", clip_pool="grid-halves", clip_frames=1)
 
 
 def _sample(label: int, n: int = 20, size: int = 32, drift: float = 0.0):

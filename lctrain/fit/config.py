@@ -41,7 +41,7 @@ class FitConfig:
     frames: int = 5
     clip_frames: int = 8  # T of the clip models (framepool, r2plus1d, fused): the horizon's last T frames
     fused_visual: str = "framepool"  # the fused model's clip net
-    clip_pool: str = "global"  # framepool (alone or fused): max over the whole map, or per 3x3 grid cell
+    clip_pool: str = "global"  # framepool (alone or fused): models/video.CLIP_POOLS
     # Checkpoints whose weights start this run: one of the same model (a TTE curriculum), or for
     # fused, runs of its branches (its clip net's, trajectory's): a late fusion of trained experts.
     init_from: tuple[str, ...] = ()
@@ -92,6 +92,9 @@ class FitConfig:
             object.__setattr__(self, "init_from", (self.init_from,) if self.init_from else ())
         if self.clip_pool not in CLIP_POOLS:
             raise ConfigError(f"--clip-pool {self.clip_pool!r}: choose from {', '.join(CLIP_POOLS)}")
+        if self.model in CLIP_MODELS and self.clip_frames < CLIP_POOLS[self.clip_pool][1]:
+            raise ConfigError(f"--clip-pool {self.clip_pool} cuts the clip into {CLIP_POOLS[self.clip_pool][1]} spans: "
+                              f"--clip-frames {self.clip_frames} is too few")
         if self.clip_frames < 1:
             raise ConfigError("--clip-frames must be at least 1")
         if self.dropout is not None and not 0 <= self.dropout < 1:

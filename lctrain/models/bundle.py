@@ -52,7 +52,7 @@ class ModelConfig:
     appearance_loss_weight: float = 1.0  # multiplier only
     horizon: int = 20  # the trajectory model's input length
     fused_visual: str = "framepool"  # the clip net of the fused model
-    clip_pool: str = "global"  # FramePool's spatial max: global | grid (models/video.CLIP_POOLS)
+    clip_pool: str = "global"  # FramePool's pooling: global | grid | grid-halves (models/video.CLIP_POOLS)
 
     def to_dict(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in self.__dict__.items()}

@@ -13,7 +13,10 @@ it about half of the time.
 - ``FramePool``: one small 2D CNN on every frame of the clip, max over time at each place (lit in
   any frame), then max over space: over the whole map (``pool="global"``), or over each cell of a
   3 x 3 grid (``pool="grid"``), which keeps where a lit lamp is, the left or the right of the
-  vehicle (LLC or RLC), instead of leaving it to the features; dropout, fc.
+  vehicle (LLC or RLC), instead of leaving it to the features; ``pool="grid-halves"`` takes the
+  max over time of each half of the clip apart, so the fc sees where things were early and late
+  (which way the vehicle drifts in an ROI held still, ``lcprep build --roi-anchor last``);
+  dropout, fc.
 - ``FusedNet``: a visual net and the kinematic TrajectoryNet fused late, trained as one model:
   its logits are the sum of the two nets' logits (a product of their softmaxes), trained with
   CE(fused) plus each branch's own CE, so neither branch can coast on the other (bundle.part_loss).
@@ -162,7 +165,8 @@ def load_video_pretrained(net: VideoResNet, state: dict[str, torch.Tensor], sour
     return kept
 
 
-CLIP_POOLS = {"global": (1, 1), "grid": (3, 3)}  # cells of the spatial max after the max over time
+# --clip-pool: (cells of the spatial max, spans of the max over time the clip is cut into)
+CLIP_POOLS = {"global": ((1, 1), 1), "grid": ((3, 3), 1), "grid-halves": ((3, 3), 2)}
 
 
 class FramePool(nn.Module):
@@ -174,7 +178,7 @@ class FramePool(nn.Module):
         super().__init__()
         if pool not in CLIP_POOLS:
             raise ConfigError(f"--clip-pool {pool!r}: choose from {', '.join(CLIP_POOLS)}")
-        self.cells = CLIP_POOLS[pool]
+        self.cells, self.spans = CLIP_POOLS[pool]
         layers: list[nn.Module] = []
         c_in = 3
         for c in widths:
@@ -184,7 +188,7 @@ class FramePool(nn.Module):
             c_in = c
         self.features = nn.Sequential(*layers)
         self.dropout = nn.Dropout(dropout)
-        self.fc = nn.Linear(c_in * self.cells[0] * self.cells[1], num_classes)
+        self.fc = nn.Linear(c_in * self.cells[0] * self.cells[1] * self.spans, num_classes)
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
@@ -193,7 +197,10 @@ class FramePool(nn.Module):
         """clip (B, T, 3, H, W) -> logits (B, classes)."""
         b, t = clip.shape[:2]
         x = self.features(clip.flatten(0, 1))  # (B*T, C, h, w)
-        x = x.view(b, t, *x.shape[1:]).amax(dim=1)  # max is exact: the order of the two maxes is free
+        x = x.view(b, t, *x.shape[1:])
+        # max is exact, so the order of the two maxes is free; a clip of T frames is cut as
+        # torch.tensor_split does (the first spans get the extra frame)
+        x = torch.cat([part.amax(dim=1) for part in torch.tensor_split(x, self.spans, dim=1)], dim=1)
         x = x.amax(dim=(2, 3)) if self.cells == (1, 1) else torch.flatten(F.adaptive_max_pool2d(x, self.cells), 1)
         return self.fc(self.dropout(x))
 
