@@ -33,8 +33,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from lcprep.config import BuildConfig  # noqa: E402
 from lcprep.datasets.verify import verify  # noqa: E402
-from lcprep.format import manifest as mf  # noqa: E402
+from lcprep.format.manifest import ShardEntry
+from lcprep.format.names import shard_name
+from lcprep.format.records import codecs_record, written_row
 from lcprep.format.sample import NO_EVENT, decode_sample, encode_sample, quantise_flow  # noqa: E402
+from lcprep.format.store import write_manifest
 from lcprep.io import atomic_write_bytes  # noqa: E402
 from lcprep.pipeline.plan import plan_drive  # noqa: E402
 from lcprep.pipeline.windows import sample_key  # noqa: E402
@@ -90,7 +93,7 @@ def write_dataset(d: Path, n: int, per_shard: int = 64) -> None:
     N, S = cfg.horizon, cfg.size
     rows, shards = [], []
     for si in range(0, n, per_shard):
-        name = mf.shard_name("train", si // per_shard)
+        name = shard_name("train", si // per_shard)
         buf = io.BytesIO()
         with tarfile.open(fileobj=buf, mode="w", format=tarfile.USTAR_FORMAT) as tar:
             for i in range(si, min(n, si + per_shard)):
@@ -109,7 +112,7 @@ def write_dataset(d: Path, n: int, per_shard: int = 64) -> None:
                     "padding_fraction": [0.0] * N, "interpolated": [False] * N, "n_frames": N,
                     "flow": {"algorithm": "farneback", "params": dict(cfg.flow.params), "bound": 20.0,
                              "clipped_fraction": 0.0},
-                    "codecs": mf.codecs_record(cfg), "jitter": 0,
+                    "codecs": codecs_record(cfg), "jitter": 0,
                 }
                 members = encode_sample(key, rgb, flow, 0, meta, cfg.rgb_codec, cfg.flow_codec, cfg.jpeg_quality)
                 for ext in sorted(k for k in members if k != "__key__"):
@@ -117,10 +120,10 @@ def write_dataset(d: Path, n: int, per_shard: int = 64) -> None:
                     info = tarfile.TarInfo(f"{key}.{ext}")
                     info.size, info.mtime, info.mode = len(data), 0, 0o444
                     tar.addfile(info, io.BytesIO(data))
-                rows.append(mf.written_row(key, "train", 0, name))
+                rows.append(written_row(key, "train", 0, name))
         atomic_write_bytes(d / name, buf.getvalue())
-        shards.append(mf.ShardEntry.of_file(d / name, "train", min(n, si + per_shard) - si))
-    mf.write_manifest(d, config=cfg, scale=3, tte=20, inputs=[], shards=shards, rows=rows)
+        shards.append(ShardEntry.of_file(d / name, "train", min(n, si + per_shard) - si))
+    write_manifest(d, config=cfg, scale=3, tte=20, inputs=[], shards=shards, rows=rows)
 
 
 def bench_verify(args) -> dict:

@@ -21,7 +21,7 @@ import numpy as np
 
 from lcprep.build import load_drives
 from lcprep.config import BuildConfig
-from lcprep.format.manifest import dataset_name
+from lcprep.format.names import dataset_name
 from lcprep.format.sample import encode_sample
 from lcprep.pipeline.extract import Extracted
 from lcprep.pipeline.flow import flow_function, quantise

@@ -14,8 +14,21 @@ import pytest
 from lcprep.build import skipped_row
 from lcprep.config import BuildConfig
 from lcprep.errors import FormatError, IntegrityError, MissingInputError
-from lcprep.format import manifest as mf
+from lcprep.format.manifest import ShardEntry
+from lcprep.format.names import brace_pattern, dataset_name, shard_name
+from lcprep.format.records import build_manifest, file_fingerprint, input_record, written_row
 from lcprep.format.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_errors, validator
+from lcprep.format.store import (
+    find_datasets,
+    read_build_json,
+    read_manifest,
+    read_samples_index,
+    shard_urls,
+    write_build_json,
+    write_manifest,
+    write_samples_index,
+)
+from lcprep.io.jsonio import atomic_write_json, json_bytes
 from lcprep.pipeline.windows import Skipped
 from lcprep.prevention.model import DriveFiles
 
@@ -25,25 +38,25 @@ VERSIONS = {"lcprep": "0.1.0", "python": "3.11", "numpy": "2", "opencv": "5", "w
 
 def rows_and_shards():
     rows = [
-        mf.written_row("r1d1-v000002-en-f000100", "train", 0, "train-000000.tar"),
-        mf.written_row("r1d1-v000001-e000130-f000110", "train", 1, "train-000000.tar"),
-        mf.written_row("r1d1-v000009-e000300-f000280", "val", 2, "val-000000.tar"),
+        written_row("r1d1-v000002-en-f000100", "train", 0, "train-000000.tar"),
+        written_row("r1d1-v000001-e000130-f000110", "train", 1, "train-000000.tar"),
+        written_row("r1d1-v000009-e000300-f000280", "val", 2, "val-000000.tar"),
         skipped_row(Skipped("r1d1-v000004-en-f000040", "r1d1", 4, 0, 20, 40, "gap", "5 missing frames")),
         skipped_row(Skipped("r1d1-v000005-e000010-f000000", "r1d1", 5, 1, 10, 0, "before-video-start")),
     ]
-    shards = [mf.ShardEntry("val-000000.tar", "val", 1, 2048, H), mf.ShardEntry("train-000000.tar", "train", 2, 4096, H)]
+    shards = [ShardEntry("val-000000.tar", "val", 1, 2048, H), ShardEntry("train-000000.tar", "train", 2, 4096, H)]
     return rows, shards
 
 
 def test_canonical_json_and_atomic_write(tmp_path):
     obj = {"b": 1, "a": [1, 2], "c": {"z": None, "y": "é"}}
-    data = mf.json_bytes(obj)
+    data = json_bytes(obj)
     assert data.endswith(b"}\n") and data.index(b'"a"') < data.index(b'"b"') and b'\n  "a"' in data
-    assert mf.json_bytes(json.loads(data)) == data
-    p = mf.atomic_write_json(tmp_path / "x.json", obj)
+    assert json_bytes(json.loads(data)) == data
+    p = atomic_write_json(tmp_path / "x.json", obj)
     assert p.read_bytes() == data and sorted(f.name for f in tmp_path.iterdir()) == ["x.json"]
     with pytest.raises(ValueError):  # NaN is not JSON: the old file must survive untouched
-        mf.atomic_write_json(p, {"v": float("nan")})
+        atomic_write_json(p, {"v": float("nan")})
     assert p.read_bytes() == data and sorted(f.name for f in tmp_path.iterdir()) == ["x.json"]
 
 
@@ -52,13 +65,13 @@ def test_manifest_is_schema_valid_deterministic_and_counts_from_rows(tmp_path):
     cfg = BuildConfig(scales=(1, 3), ttes=(10, 20))
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
-    a = mf.write_manifest(tmp_path / "a", config=cfg, scale=3, tte=20, inputs=[], shards=shards, rows=rows,
+    a = write_manifest(tmp_path / "a", config=cfg, scale=3, tte=20, inputs=[], shards=shards, rows=rows,
                           versions_=VERSIONS)
-    b = mf.write_manifest(tmp_path / "b", config=cfg, scale=3, tte=20, inputs=[], shards=list(reversed(shards)),
+    b = write_manifest(tmp_path / "b", config=cfg, scale=3, tte=20, inputs=[], shards=list(reversed(shards)),
                           rows=list(reversed(rows)), versions_=VERSIONS)
     assert a.read_bytes() == b.read_bytes()
     assert (tmp_path / "a/samples.jsonl").read_bytes() == (tmp_path / "b/samples.jsonl").read_bytes()
-    m = mf.read_manifest(tmp_path / "a")
+    m = read_manifest(tmp_path / "a")
     assert schema_errors(m, MANIFEST_SCHEMA) == []
     assert m["dataset"] == "roi-x3/tte-20" and m["roi_scale"] == 3 and m["tte"] == 20
     assert m["splits"]["train"] == {"samples": 2, "shards": 1, "classes": {"NLC": 1, "LLC": 1, "RLC": 0},
@@ -76,19 +89,19 @@ def test_manifest_is_schema_valid_deterministic_and_counts_from_rows(tmp_path):
                                   "sha256": hashlib.sha256(index).hexdigest()}
     keys = [json.loads(line)["key"] for line in index.splitlines()]
     assert keys == sorted(keys) and len(keys) == 5
-    assert mf.read_samples_index(tmp_path / "a")[0] == json.loads(index.splitlines()[0])
+    assert read_samples_index(tmp_path / "a")[0] == json.loads(index.splitlines()[0])
     text = a.read_text()
     assert not re.search(r"\d{4}-\d{2}-\d{2}[T ]\d{2}:", text) and str(tmp_path) not in text  # no timestamps
 
 
 def test_manifest_refuses_to_disagree_with_itself(tmp_path):
     rows, shards = rows_and_shards()
-    short = [mf.ShardEntry("train-000000.tar", "train", 1, 4096, H), shards[0]]
+    short = [ShardEntry("train-000000.tar", "train", 1, 4096, H), shards[0]]
     with pytest.raises(IntegrityError, match="train shards hold 1 samples"):
-        mf.build_manifest(config=BuildConfig(), scale=3, tte=20, inputs=[], shards=short, rows=rows,
+        build_manifest(config=BuildConfig(), scale=3, tte=20, inputs=[], shards=short, rows=rows,
                           samples_index={}, versions_=VERSIONS)
     with pytest.raises(IntegrityError, match="appears twice"):
-        mf.write_samples_index(tmp_path, rows + rows[:1])
+        write_samples_index(tmp_path, rows + rows[:1])
     assert not (tmp_path / "samples.jsonl").exists()
 
 
@@ -97,34 +110,34 @@ def test_fingerprints_inputs_and_build_json(tmp_path):
     src.mkdir(parents=True)
     (src / "video_camera1.mp4").write_bytes(b"v" * 3_000_000)  # several read chunks
     (src / "lane_changes.txt").write_bytes(b"000001 ...\n")
-    assert mf.file_fingerprint(src / "video_camera1.mp4") == {
+    assert file_fingerprint(src / "video_camera1.mp4") == {
         "bytes": 3_000_000, "sha256": hashlib.sha256(b"v" * 3_000_000).hexdigest()}
     with pytest.raises(MissingInputError):
-        mf.file_fingerprint(src / "nope")
+        file_fingerprint(src / "nope")
     files = DriveFiles("r1d1", 1, 1, src, "web", src / "video_camera1.mp4", "mp4", None, src / "lane_changes.txt")
-    rec = mf.input_record(files, root=tmp_path / "src")
+    rec = input_record(files, root=tmp_path / "src")
     assert rec["drive"] == "r1d1" and set(rec["files"]) == {"video", "lane_changes"}
     assert rec["files"]["video"]["path"] == "RECORD1/DRIVE1/video_camera1.mp4"
     assert rec["files"]["lane_changes"]["bytes"] == 11
-    assert mf.input_record(files)["files"]["video"]["path"] == (src / "video_camera1.mp4").as_posix()
+    assert input_record(files)["files"]["video"]["path"] == (src / "video_camera1.mp4").as_posix()
     cfg = BuildConfig(scales=(3, 1))
     (tmp_path / "out").mkdir()
-    p = mf.write_build_json(tmp_path / "out", cfg, [rec], ["roi-x3/tte-20", "roi-x1/tte-20"], versions_=VERSIONS)
+    p = write_build_json(tmp_path / "out", cfg, [rec], ["roi-x3/tte-20", "roi-x1/tte-20"], versions_=VERSIONS)
     b = json.loads(p.read_text())
-    assert b == mf.read_build_json(tmp_path / "out")
+    assert b == read_build_json(tmp_path / "out")
     assert set(b) == {"format", "format_version", "config", "config_fingerprint", "versions", "inputs", "datasets",
                       "manifests"}
     assert b["manifests"] == {}  # no dataset manifest written yet: nothing to pin
     assert b["format"] == "lcprep-build" and b["datasets"] == ["roi-x1/tte-20", "roi-x3/tte-20"]
     assert str(tmp_path) not in p.read_text()
-    assert mf.find_datasets(tmp_path / "out") == ["roi-x1/tte-20", "roi-x3/tte-20"]
+    assert find_datasets(tmp_path / "out") == ["roi-x1/tte-20", "roi-x3/tte-20"]
 
 
 def test_versions_and_no_torch_or_webdataset_import():
     code = (
         "import sys\n"
-        "import lcprep.format.manifest, lcprep.datasets.verify, lcprep.pipeline.plan, lcprep.datasets.stats, lcprep.pipeline.split, lcprep.format.schemas_io\n"
-        "v = lcprep.format.manifest.versions()\n"
+        "import lcprep.format.records, lcprep.format.store, lcprep.datasets.verify, lcprep.pipeline.plan, lcprep.datasets.stats, lcprep.pipeline.split, lcprep.format.schemas_io\n"
+        "v = lcprep.format.records.versions()\n"
         "assert set(v) == {'lcprep', 'python', 'numpy', 'opencv', 'zlib', 'webdataset'}, v\n"
         "bad = [m for m in ('torch', 'webdataset') if m in sys.modules]\n"
         "assert not bad, bad\n"
@@ -134,32 +147,32 @@ def test_versions_and_no_torch_or_webdataset_import():
 
 def test_read_errors_name_file_and_line(tmp_path):
     with pytest.raises(MissingInputError):
-        mf.read_manifest(tmp_path)
+        read_manifest(tmp_path)
     (tmp_path / "manifest.json").write_text('{\n  "format": "lcprep-dataset",\n  "x": ,\n}\n')
     with pytest.raises(FormatError) as exc:
-        mf.read_manifest(tmp_path)
+        read_manifest(tmp_path)
     assert exc.value.line == 3 and exc.value.path.endswith("manifest.json") and '"x": ,' in str(exc.value)
     (tmp_path / "manifest.json").write_text('{"format": "something-else"}')
     with pytest.raises(FormatError, match="lcprep-dataset"):
-        mf.read_manifest(tmp_path)
+        read_manifest(tmp_path)
     (tmp_path / "samples.jsonl").write_text('{"key": "a", "status": "written", "split": "train", "label": 0, "shard": "train-000000.tar"}\nnot json\n')
     with pytest.raises(FormatError) as exc:
-        mf.read_samples_index(tmp_path)
+        read_samples_index(tmp_path)
     assert exc.value.line == 2 and "not json" in str(exc.value)
 
 
 def test_names_and_brace_patterns():
-    assert mf.dataset_name(3, 20) == "roi-x3/tte-20"
-    assert mf.shard_name("val", 12) == "val-000012.tar"
+    assert dataset_name(3, 20) == "roi-x3/tte-20"
+    assert shard_name("val", 12) == "val-000012.tar"
     with pytest.raises(ValueError):
-        mf.shard_name("test", 0)
-    names = [mf.shard_name("train", i) for i in range(8)]
-    assert mf.brace_pattern(names) == "train-{000000..000007}.tar"
-    assert mf.brace_pattern(names[:1]) == "train-000000.tar"
-    assert mf.brace_pattern(names[:2] + names[3:]) is None
-    assert mf.brace_pattern(["train-000000.tar", "val-000001.tar"]) is None
+        shard_name("test", 0)
+    names = [shard_name("train", i) for i in range(8)]
+    assert brace_pattern(names) == "train-{000000..000007}.tar"
+    assert brace_pattern(names[:1]) == "train-000000.tar"
+    assert brace_pattern(names[:2] + names[3:]) is None
+    assert brace_pattern(["train-000000.tar", "val-000001.tar"]) is None
     m = {"shards": [{"file": "train-000000.tar", "split": "train"}, {"file": "val-000000.tar", "split": "val"}]}
-    assert mf.shard_urls("s3://bucket/ds/", m, "val") == ["s3://bucket/ds/val-000000.tar"]
+    assert shard_urls("s3://bucket/ds/", m, "val") == ["s3://bucket/ds/val-000000.tar"]
 
 
 def test_schemas_are_valid_2020_12_and_strict():

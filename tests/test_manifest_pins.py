@@ -15,7 +15,9 @@ from servers import s3_bucket, s3_server, write_tiny_dataset  # noqa: F401
 from lcprep.datasets import share
 from lcprep.datasets.verify import verify
 from lcprep.errors import IntegrityError
-from lcprep.format import manifest as mf
+from lcprep.format.names import BUILD_JSON, MANIFEST
+from lcprep.format.records import manifest_pin
+from lcprep.io.jsonio import json_bytes
 
 NAME = "roi-x3/tte-20"
 
@@ -29,23 +31,23 @@ def out(tmp_path: Path) -> Path:
 
 def _resign(out: Path, name: str = NAME) -> None:
     """Change a manifest so that it stays valid on its own: only build.json can tell."""
-    path = out / name / mf.MANIFEST
+    path = out / name / MANIFEST
     manifest = json.loads(path.read_text())
     manifest["versions"]["lcprep"] = "9.9.9"
-    path.write_bytes(mf.json_bytes(manifest))
+    path.write_bytes(json_bytes(manifest))
 
 
 def test_build_json_pins_every_manifest(out):
-    build = json.loads((out / mf.BUILD_JSON).read_text())
-    data = (out / NAME / mf.MANIFEST).read_bytes()
+    build = json.loads((out / BUILD_JSON).read_text())
+    data = (out / NAME / MANIFEST).read_bytes()
     assert build["manifests"] == {NAME: {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}}
 
 
 def test_a_build_pins_its_manifests(built_dataset):
-    build = json.loads((built_dataset / mf.BUILD_JSON).read_text())
+    build = json.loads((built_dataset / BUILD_JSON).read_text())
     assert sorted(build["manifests"]) == build["datasets"]
     for name, pin in build["manifests"].items():
-        assert pin == mf.manifest_pin((built_dataset / name / mf.MANIFEST).read_bytes())
+        assert pin == manifest_pin((built_dataset / name / MANIFEST).read_bytes())
     assert verify(built_dataset).ok
 
 
@@ -67,10 +69,10 @@ def test_push_refuses_a_resigned_manifest_and_a_manifest_verify_rejects(out, s3_
     with pytest.raises(IntegrityError, match="pins"):
         share.push(out, f"{s3_bucket}/a", progress=False)
     write_tiny_dataset(out)  # back to a good build
-    path = out / NAME / mf.MANIFEST
+    path = out / NAME / MANIFEST
     manifest = json.loads(path.read_text())
     manifest["total_samples"] += 1  # the manifest disagrees with its own shard list
-    path.write_bytes(mf.json_bytes(manifest))
+    path.write_bytes(json_bytes(manifest))
     for src in (out / NAME, out):
         with pytest.raises(IntegrityError, match="total_samples.*verify would reject"):
             share.push(src, f"{s3_bucket}/b", progress=False)
@@ -86,4 +88,4 @@ def test_pull_refuses_a_manifest_the_root_does_not_pin(out, s3_bucket, tmp_path)
     share.push(out / NAME, f"{url}/{NAME}", progress=False)  # someone replaces the dataset alone
     with pytest.raises(IntegrityError, match="pins"):
         share.pull(url, tmp_path / "back", progress=False)
-    assert not (tmp_path / "back" / NAME / mf.MANIFEST).exists()
+    assert not (tmp_path / "back" / NAME / MANIFEST).exists()

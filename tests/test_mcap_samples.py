@@ -12,8 +12,9 @@ import pytest
 
 from lcprep.config import BuildConfig, FlowConfig
 from lcprep.errors import ConfigError, IntegrityError, MissingInputError
-from lcprep.format import manifest as mf
+from lcprep.format.manifest import ShardEntry
 from lcprep.format.sample import NO_EVENT, decode_sample, encode_sample, quantise_flow
+from lcprep.format.store import write_manifest
 from lcprep.mcap.dataset import open_dataset, select
 from lcprep.mcap.flowviz import flow_to_rgb
 from lcprep.mcap.readback import read_mcap
@@ -85,8 +86,8 @@ def make_dataset(folder: Path, name: str = "roi-x3/tte-20") -> Path:
     # A real manifest (schema-valid: readers check it before use), written as the build does.
     scale, tte = (int(x) for x in name.replace("roi-x", "").replace("tte-", "").split("/"))
     config = BuildConfig(scales=(scale,), ttes=(tte,), size=S, horizon=N, flow=FlowConfig(bound=BOUND))
-    infos = [mf.ShardEntry.of_file(root / sh, sh.split("-")[0], len(samples)) for sh, samples in shards.items()]
-    mf.write_manifest(root, config=config, scale=scale, tte=tte, inputs=[], shards=infos, rows=rows,
+    infos = [ShardEntry.of_file(root / sh, sh.split("-")[0], len(samples)) for sh, samples in shards.items()]
+    write_manifest(root, config=config, scale=scale, tte=tte, inputs=[], shards=infos, rows=rows,
                       versions_={"lcprep": "test", "python": "3", "numpy": "2", "opencv": "4", "webdataset": "0"})
     return root
 

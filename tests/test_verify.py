@@ -17,8 +17,12 @@ from lcprep.build import skipped_row
 from lcprep.cli import cli
 from lcprep.config import BuildConfig
 from lcprep.datasets.verify import verify
-from lcprep.format import manifest as mf
+from lcprep.format.manifest import ShardEntry
+from lcprep.format.names import BUILD_JSON, dataset_name, shard_name
+from lcprep.format.records import codecs_record, written_row
 from lcprep.format.sample import NO_EVENT, encode_sample, quantise_flow
+from lcprep.format.store import write_build_json, write_manifest
+from lcprep.io.urls import read_bytes
 from lcprep.pipeline.windows import Skipped, sample_key
 from lcprep.prevention.model import CLASS_NAMES
 
@@ -57,7 +61,7 @@ def sample_meta(key: str, label: int, split: str, track: int, last: int, tte: in
         "n_frames": N,
         "flow": {"algorithm": "farneback", "params": dict(CONFIG.flow.params), "bound": CONFIG.flow.bound,
                  "clipped_fraction": 0.0},
-        "codecs": mf.codecs_record(CONFIG),
+        "codecs": codecs_record(CONFIG),
         "jitter": 0,
         "other_events": [0] * N,
         "other_event_types": [0] * N,
@@ -86,7 +90,7 @@ def write_tar(path: Path, samples: list[dict]) -> None:
 def write_dataset(out: Path, scale: int = 3, tte: int = 20, mutate: Mutate | None = None,
                   build_json: bool = True) -> Path:
     """A dataset of 5 written samples (3 train, 2 val) and 2 skipped windows, as the packer writes it."""
-    d = out / mf.dataset_name(scale, tte)
+    d = out / dataset_name(scale, tte)
     d.mkdir(parents=True, exist_ok=True)
     plan = [(1, "train", 11, 100), (0, "train", 12, 140), (2, "train", 13, 200), (0, "val", 20, 90),
             (1, "val", 21, 300)]
@@ -98,19 +102,19 @@ def write_dataset(out: Path, scale: int = 3, tte: int = 20, mutate: Mutate | Non
     shards = []
     for split, samples in by_split.items():
         for i in range(0, len(samples), CONFIG.shard_max_samples):
-            name = mf.shard_name(split, i // CONFIG.shard_max_samples)
+            name = shard_name(split, i // CONFIG.shard_max_samples)
             chunk = samples[i : i + CONFIG.shard_max_samples]
             write_tar(d / name, chunk)
-            shards.append(mf.ShardEntry.of_file(d / name, split, len(chunk)))
-            rows += [mf.written_row(s["__key__"], split, int(s["cls"]), name) for s in chunk]
+            shards.append(ShardEntry.of_file(d / name, split, len(chunk)))
+            rows += [written_row(s["__key__"], split, int(s["cls"]), name) for s in chunk]
     rows.append(skipped_row(Skipped(sample_key(1, 1, 30, 400, 380), "r1d1", 30, 1, tte, 380, "gap", "5 missing")))
     rows.append(skipped_row(Skipped(sample_key(1, 1, 31, None, 50), "r1d1", 31, 0, tte, 50, "past-video-end")))
-    mf.write_manifest(d, config=CONFIG, scale=scale, tte=tte, inputs=[], shards=shards, rows=rows,
+    write_manifest(d, config=CONFIG, scale=scale, tte=tte, inputs=[], shards=shards, rows=rows,
                       versions_=VERSIONS)
     if build_json:
-        names = sorted({*json.loads(mf.read_bytes(out / mf.BUILD_JSON)).get("datasets", []),
-                        mf.dataset_name(scale, tte)}) if (out / mf.BUILD_JSON).exists() else [mf.dataset_name(scale, tte)]
-        mf.write_build_json(out, CONFIG, [], names, versions_=VERSIONS)
+        names = sorted({*json.loads(read_bytes(out / BUILD_JSON)).get("datasets", []),
+                        dataset_name(scale, tte)}) if (out / BUILD_JSON).exists() else [dataset_name(scale, tte)]
+        write_build_json(out, CONFIG, [], names, versions_=VERSIONS)
     return d
 
 
@@ -176,7 +180,7 @@ def test_missing_shard_and_missing_manifest(build):
     assert any("in no shard" in m for m in msgs)
     other = build / "roi-x1/tte-20"
     other.mkdir(parents=True)
-    mf.write_build_json(build, CONFIG, [], ["roi-x1/tte-20", "roi-x3/tte-20"], versions_=VERSIONS)
+    write_build_json(build, CONFIG, [], ["roi-x1/tte-20", "roi-x3/tte-20"], versions_=VERSIONS)
     r = verify(build)
     assert not r.ok and any("1 of 2 dataset(s) without manifest.json: roi-x1/tte-20" in m for m in r.incomplete), r
 
@@ -310,7 +314,7 @@ def test_undistorted_drives_built_under_another_cubic_remap_are_named(build, mon
     names = json.loads((build / "build.json").read_text())["datasets"]
     inputs = [{"drive": "r1d1", "undistort": {"mode": "auto", "apply": apply}}, {"drive": "r1d2", "undistort": None}]
     manifests = {n: (build / n / "manifest.json").read_bytes() for n in names}
-    mf.write_build_json(build, CONFIG, inputs, names, versions_={**VERSIONS, "opencv": opencv}, manifests=manifests)
+    write_build_json(build, CONFIG, inputs, names, versions_={**VERSIONS, "opencv": opencv}, manifests=manifests)
     r = verify(build)
     assert r.ok, messages(r)
     lens = [w for w in r.warnings if "undistorted with OpenCV" in w]
@@ -381,7 +385,7 @@ def test_an_interrupted_build_root_is_incomplete_with_the_resume_that_completes_
 def test_a_root_without_build_json_or_missing_a_listed_dataset_is_incomplete(build):
     d = build / "roi-x3/tte-20"
     assert verify(d).ok  # a dataset folder on its own verifies as before
-    (build / mf.BUILD_JSON).unlink()
+    (build / BUILD_JSON).unlink()
     r = verify(build)
     assert not r.ok and r.incomplete == ["no build.json (written last, when every dataset is done)"]
     assert r.findings == [] and "--resume" in r.resume and r.summary().endswith("INCOMPLETE")

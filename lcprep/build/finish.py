@@ -8,7 +8,10 @@ from pathlib import Path
 from typing import Any
 
 from lcprep.config import BuildConfig
-from lcprep.format import manifest as mf
+from lcprep.format.manifest import parse_manifest
+from lcprep.format.names import MANIFEST, dataset_name
+from lcprep.format.records import written_row
+from lcprep.format.store import write_manifest
 from lcprep.io.store import Store, open_store
 from lcprep.io.urls import join
 from lcprep.pipeline.blobs import BlobReader, Entry
@@ -61,19 +64,19 @@ def finish_dataset(
     infos, kept = pack(folder, shard_plans, reader, resume=resume, progress=progress)
     rows: list[dict[str, Any]] = []
     for p in shard_plans:
-        rows += [mf.written_row(e.key, e.split, e.label, p.file) for e in p.entries]
+        rows += [written_row(e.key, e.split, e.label, p.file) for e in p.entries]
     rows += failed
     for dp in plans.values():
         rows += [skipped_row(s) for s in dp[tte].skipped]
     if before_publish is not None:
         before_publish()
-    mf.write_manifest(
+    write_manifest(
         folder, config=config, scale=scale, tte=tte, inputs=inputs, shards=infos, rows=rows, failed_inputs=failed_inputs
     )
     remove_markers(folder)
     folder.sync()
-    data = folder.read_bytes(mf.MANIFEST) or b""
-    return DatasetReport(name, mf.parse_manifest(data, join(folder.location, mf.MANIFEST)).raw, kept, data)
+    data = folder.read_bytes(MANIFEST) or b""
+    return DatasetReport(name, parse_manifest(data, join(folder.location, MANIFEST)).raw, kept, data)
 
 
 def gather(results: Iterable[UnitResult], datasets: Sequence[str]) -> tuple[dict[str, list[Entry]], dict[str, list[dict[str, Any]]]]:
@@ -105,7 +108,7 @@ def finish_datasets(
     done = []
     for scale in config.scales:
         for tte in config.ttes:
-            name = mf.dataset_name(scale, tte)
+            name = dataset_name(scale, tte)
             done.append(finish_dataset(out, name, scale, tte, config, plans_of(tte), entries[name], failed[name],
                                        inputs, reader, resume, **kw))
     return done

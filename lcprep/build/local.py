@@ -33,11 +33,13 @@ from pathlib import Path
 from typing import Any
 
 from lcprep.build.options import BuildOptions
-from lcprep.build.state import INPUTS, UNITS, WORK, BuildState, claim
+from lcprep.build.state import INPUTS, UNITS, BuildState, claim
 from lcprep.config import BuildConfig
 from lcprep.engine.local import Engine, Failure, UnitsFailed, make_engine
 from lcprep.errors import ConfigError, LcprepError
-from lcprep.format import manifest as mf
+from lcprep.format.names import BUILD_JSON, WORK
+from lcprep.format.records import input_record
+from lcprep.format.store import read_build_json, read_manifest, write_build_json
 from lcprep.io import inputs as remote_inputs
 from lcprep.io.lock import LOCK_NAMES, out_lock
 from lcprep.io.store import LocalStore, Store, local_cache_for, open_store
@@ -59,7 +61,7 @@ def _check_out_target(out: Path) -> None:
     if (
         out.exists()
         and any(p.name not in LOCK_NAMES for p in out.iterdir())
-        and not (out / mf.BUILD_JSON).exists()
+        and not (out / BUILD_JSON).exists()
         and not (out / WORK).is_dir()
     ):
         raise ConfigError(f"{out} is not empty and holds no lcprep build; choose a new or empty --out folder")
@@ -206,7 +208,7 @@ def _build(
 
     # Every drive found is an input, a dropped one too: a rerun compares the very same list.
     every = [(s.drive.files, s.record()) for s in drives] + [
-        (files, mf.input_record(files, root)) for files, root, _ in load_failed]
+        (files, input_record(files, root)) for files, root, _ in load_failed]
     every.sort(key=lambda fr: (fr[0].record, fr[0].drive, fr[0].name))
     inputs = [rec for _, rec in every]
     failed_inputs = {files.name: error for files, _, error in load_failed}
@@ -216,8 +218,8 @@ def _build(
     )
     if complete:
         report.already_complete = True
-        report.failed_inputs = list(mf.read_build_json(store.location).get("failed_inputs", []))
-        report.datasets = [DatasetReport(d, mf.read_manifest(store.child(d).location)) for d in state.datasets]
+        report.failed_inputs = list(read_build_json(store.location).get("failed_inputs", []))
+        report.datasets = [DatasetReport(d, read_manifest(store.child(d).location)) for d in state.datasets]
         report.seconds = time.perf_counter() - t0
         return report
     # A URL here: every worker uploads its unit blobs and markers to OUT/.work/units directly.
@@ -298,7 +300,7 @@ def _build(
             packing.close()
     # build.json after every manifest: it marks the build finished. Never under a lost lease.
     lock.check()
-    mf.write_build_json(store, config, inputs, state.datasets, failed_inputs=report.failed_inputs,
+    write_build_json(store, config, inputs, state.datasets, failed_inputs=report.failed_inputs,
                         manifests={d.name: d.manifest_bytes for d in report.datasets})
     store.remove_tree(WORK)
     store.sync()

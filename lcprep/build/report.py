@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from lcprep.format import manifest as mf
+from lcprep.format.names import SPLITS
 from lcprep.pipeline.plan import Plan
 
 
@@ -57,7 +57,7 @@ class BuildReport:
             if not rec["total_samples"]:
                 out.append(f"{name}: no samples written (every window skipped or none planned; see skip columns)")
                 continue
-            for split in mf.SPLITS:
+            for split in SPLITS:
                 info = rec["splits"].get(split, {})
                 classes = info.get("classes", {})
                 if not info.get("samples"):

@@ -9,7 +9,7 @@ from typing import Any
 
 from lcprep.config import BuildConfig
 from lcprep.errors import DriveError, LcprepError, MissingInputError
-from lcprep.format import manifest as mf
+from lcprep.format.records import input_record
 from lcprep.prevention.model import Drive
 
 
@@ -21,7 +21,7 @@ class Source:
 
     def record(self) -> dict[str, Any]:
         """The drive's entry in build.json's and the manifests' ``inputs``."""
-        return mf.input_record(self.drive.files, self.root, facts=drive_facts(self.drive, self.undistort))
+        return input_record(self.drive.files, self.root, facts=drive_facts(self.drive, self.undistort))
 
 
 def drive_facts(drive: Drive, undistort: Any) -> dict[str, Any]:

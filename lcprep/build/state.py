@@ -15,13 +15,13 @@ from typing import Any
 
 from lcprep.config import BuildConfig
 from lcprep.errors import ConfigError
-from lcprep.format import manifest as mf
+from lcprep.format.names import BUILD_JSON, STATE, WORK, dataset_name
+from lcprep.format.store import read_build_json
 from lcprep.io.atomic import remove_temp_files
+from lcprep.io.jsonio import json_bytes, plain
 from lcprep.io.lock import LOCK_NAMES
 from lcprep.io.store import Store, open_store
 
-WORK = mf.WORK
-STATE = mf.STATE
 INPUTS = "inputs"  # OUT/.work/inputs: local cache of drives read from a URL
 UNITS = "units"  # OUT/.work/units: unit blobs and their commit markers
 
@@ -39,11 +39,11 @@ class BuildState:
     @classmethod
     def of(cls, config: BuildConfig, inputs: list[dict[str, Any]], chunk_frames: int) -> BuildState:
         return cls(
-            config=mf.plain(config.to_dict()),
+            config=plain(config.to_dict()),
             config_fingerprint=config.fingerprint(),
-            inputs=mf.plain(inputs),
+            inputs=plain(inputs),
             chunk_frames=int(chunk_frames),
-            datasets=[mf.dataset_name(s, t) for s in config.scales for t in config.ttes],
+            datasets=[dataset_name(s, t) for s in config.scales for t in config.ttes],
         )
 
     @classmethod
@@ -60,7 +60,7 @@ class BuildState:
         return asdict(self)
 
     def to_bytes(self) -> bytes:
-        return mf.json_bytes(self.to_dict())
+        return json_bytes(self.to_dict())
 
     def build_config(self) -> BuildConfig:
         return BuildConfig.from_dict(self.config)
@@ -82,7 +82,7 @@ def config_difference(old: Mapping[str, Any], new: Mapping[str, Any], prefix: st
 def _clear(store: Store, datasets: Iterable[str]) -> None:
     for d in datasets:
         store.remove_tree(d, prune_parent=True)
-    store.remove(mf.BUILD_JSON)
+    store.remove(BUILD_JSON)
     _clear_work(store.child(WORK))
 
 
@@ -112,10 +112,10 @@ def claim(
     store = open_store(out)
     where = store.location
     state_name = f"{WORK}/{STATE}"
-    finished = store.size(mf.BUILD_JSON) is not None
+    finished = store.size(BUILD_JSON) is not None
     old_bytes = None if finished else store.read_bytes(state_name)
     if finished:
-        done = mf.read_build_json(where)
+        done = read_build_json(where)
         same = done.get("config_fingerprint") == state.config_fingerprint and done.get("inputs") == state.inputs
         if shared:
             if same:

@@ -22,12 +22,14 @@ from pathlib import Path
 from typing import Any
 
 from lcprep.build.options import BuildOptions
-from lcprep.build.state import STATE, UNITS, WORK, BuildState, claim
+from lcprep.build.state import UNITS, BuildState, claim
 from lcprep.config import BuildConfig
 from lcprep.engine.local import make_engine
 from lcprep.errors import ConfigError, FormatError, IntegrityError, MissingInputError
-from lcprep.format import manifest as mf
+from lcprep.format.names import BUILD_JSON, STATE, WORK
+from lcprep.format.store import read_build_json, read_manifest, write_build_json
 from lcprep.io.atomic import atomic_write, sync_dir
+from lcprep.io.jsonio import json_bytes
 from lcprep.io.lock import FolderLock
 from lcprep.pipeline import plan as planner
 from lcprep.pipeline.blobs import BlobReader
@@ -71,7 +73,7 @@ def check_task(num_tasks: int, task_index: int) -> None:
 
 def _write_json(path: Path, obj: Any) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    data = mf.json_bytes(obj)
+    data = json_bytes(obj)
     atomic_write(path, lambda f: f.write(data))
     sync_dir(path.parent)  # these are the split build's commit points (state, task parts)
 
@@ -198,10 +200,10 @@ def merge(out: str | Path) -> BuildReport:
 def _merge(out: Path) -> BuildReport:
     t0 = time.perf_counter()
     state_path = out / WORK / STATE
-    if (out / mf.BUILD_JSON).exists() and not state_path.exists():
-        done = mf.read_build_json(out)
+    if (out / BUILD_JSON).exists() and not state_path.exists():
+        done = read_build_json(out)
         report = BuildReport(out=out, plan_text="", already_complete=True)
-        report.datasets = [DatasetReport(d, mf.read_manifest(out / d)) for d in done.get("datasets", [])]
+        report.datasets = [DatasetReport(d, read_manifest(out / d)) for d in done.get("datasets", [])]
         return report
     if not state_path.exists():
         raise MissingInputError(f"{out}: no split build here ({WORK}/{STATE} missing)")
@@ -237,7 +239,7 @@ def _merge(out: Path) -> BuildReport:
             inputs, reader, True)
     finally:
         reader.close()
-    mf.write_build_json(out, config, inputs, state.datasets)
+    write_build_json(out, config, inputs, state.datasets)
     shutil.rmtree(out / WORK, ignore_errors=True)
     sync_dir(out)
     report.seconds = time.perf_counter() - t0

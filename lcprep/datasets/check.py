@@ -6,7 +6,7 @@ shard); every member name (no '/', no '..'), every sample's members, its json ag
 schema, its decoding with ``lcprep.format.sample.decode_sample``, and that shapes and labels agree with
 the json, the manifest and samples.jsonl. Files on disk that the manifest does not list (stray
 shards, leftover ``*.tmp``) are problems too. A build root is checked dataset by dataset, plus
-build.json. Files are read through ``lcprep.format.manifest.filesystem``, so URLs work where fsspec does.
+build.json. Files are read through ``lcprep.io.urls.filesystem``, so URLs work where fsspec does.
 
 :mod:`lcprep.datasets.verify` runs these over a build root (and build.json); ``lcprep push`` runs them
 before publishing (lcprep.datasets.share), which is why they sit apart from the root-level command.
@@ -22,10 +22,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from lcprep.errors import LcprepError, MissingInputError
-from lcprep.format import manifest as mf
+from lcprep.format.names import MANIFEST, SAMPLES_INDEX, SHARD_RE, SPLITS, TMP_SUFFIX, shard_name
+from lcprep.format.records import split_counts
 from lcprep.format.sample import NO_FRAMES_TO_EVENT, SampleError, decode_sample, event_of
 from lcprep.format.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_errors
+from lcprep.format.store import MAX_INDEX_BYTES, read_samples_index
+from lcprep.io.jsonio import read_json
 from lcprep.io.lock import LOCK_NAMES
+from lcprep.io.urls import filesystem, join, read_bytes
 from lcprep.prevention.model import CLASS_NAMES, NLC
 
 BUILD_KEYS = ("format", "format_version", "config", "config_fingerprint", "versions", "inputs", "datasets")
@@ -230,7 +234,7 @@ def _agree(key, sample, meta, shard, manifest, row, report) -> None:
 
 
 def _check_shard(loc: str, name: str, shard: Mapping[str, Any], manifest, index, seen, report) -> int:
-    fs, path = mf.filesystem(mf.join(loc, shard["file"]))
+    fs, path = filesystem(join(loc, shard["file"]))
     file = shard["file"]
     count = 0
 
@@ -266,48 +270,48 @@ def _check_shard(loc: str, name: str, shard: Mapping[str, Any], manifest, index,
 def _check_index(loc, manifest, report) -> dict[str, dict[str, Any]]:
     entry = manifest.get("samples_index", {})
     try:
-        data = mf.read_bytes(mf.join(loc, mf.SAMPLES_INDEX), mf.MAX_INDEX_BYTES)
+        data = read_bytes(join(loc, SAMPLES_INDEX), MAX_INDEX_BYTES)
     except MissingInputError:
-        report(mf.SAMPLES_INDEX, "", "missing")
+        report(SAMPLES_INDEX, "", "missing")
         return {}
     if len(data) != entry.get("bytes") or hashlib.sha256(data).hexdigest() != entry.get("sha256"):
-        report(mf.SAMPLES_INDEX, "", "size or sha256 differs from the manifest's samples_index")
+        report(SAMPLES_INDEX, "", "size or sha256 differs from the manifest's samples_index")
     try:
-        rows = mf.read_samples_index(loc)
+        rows = read_samples_index(loc)
     except LcprepError as exc:
-        report(mf.SAMPLES_INDEX, "", str(exc))
+        report(SAMPLES_INDEX, "", str(exc))
         return {}
     keys = [r["key"] for r in rows]
     if keys != sorted(set(keys)):
-        report(mf.SAMPLES_INDEX, "", "keys are not sorted and unique")
+        report(SAMPLES_INDEX, "", "keys are not sorted and unique")
     for i, r in enumerate(rows, start=1):
         ok = (r.get("status") == "written" and {"key", "status", "split", "label", "shard"} == set(r)) or (
             r.get("status") == "skipped" and {"key", "status", "reason", "detail", "label"} == set(r)
         )
         if not ok or r.get("label") not in (0, 1, 2):
-            report(mf.SAMPLES_INDEX, r["key"], f"line {i}: unexpected row {json.dumps(r, sort_keys=True)[:120]}")
+            report(SAMPLES_INDEX, r["key"], f"line {i}: unexpected row {json.dumps(r, sort_keys=True)[:120]}")
     try:
-        classes, skipped = mf.split_counts(r for r in rows if r.get("label") in (0, 1, 2))
+        classes, skipped = split_counts(r for r in rows if r.get("label") in (0, 1, 2))
     except KeyError as exc:
-        report(mf.SAMPLES_INDEX, "", f"a row lacks {exc}")
+        report(SAMPLES_INDEX, "", f"a row lacks {exc}")
         return {r["key"]: r for r in rows}
     for s, counts in classes.items():
         if manifest.get("splits", {}).get(s, {}).get("classes") != counts:
-            report(mf.MANIFEST, "", f"splits.{s}.classes disagree with samples.jsonl ({counts})")
+            report(MANIFEST, "", f"splits.{s}.classes disagree with samples.jsonl ({counts})")
     if manifest.get("skipped") != skipped:
-        report(mf.MANIFEST, "", f"skipped disagrees with samples.jsonl ({skipped})")
+        report(MANIFEST, "", f"skipped disagrees with samples.jsonl ({skipped})")
     return {r["key"]: r for r in rows}
 
 
 def _check_listing(loc, manifest, report) -> None:
-    fs, path = mf.filesystem(loc)
+    fs, path = filesystem(loc)
     listed = {sh.get("file") for sh in manifest.get("shards", [])}
     # A lock file or lease (lcprep.io.lock) is the lock of a pull or push there, running or killed:
     # not part of the dataset, never read as data, and removed by the next pull or push.
-    known = listed | {mf.MANIFEST, mf.SAMPLES_INDEX} | LOCK_NAMES
+    known = listed | {MANIFEST, SAMPLES_INDEX} | LOCK_NAMES
     for p in sorted(fs.ls(path, detail=False)):
         name = p.rstrip("/").rsplit("/", 1)[-1]
-        if name.endswith(mf.TMP_SUFFIX):
+        if name.endswith(TMP_SUFFIX):
             report(name, "", "leftover temporary file (an interrupted build?)")
         elif name.endswith(".tar") and name not in listed:
             report(name, "", "shard on disk that the manifest does not list")
@@ -320,19 +324,19 @@ def _check_manifest_totals(manifest, report) -> None:
     for s, v in manifest.get("splits", {}).items():
         mine = [sh for sh in shards if sh.get("split") == s]
         if v.get("shards") != len(mine) or v.get("samples") != sum(sh.get("samples", 0) for sh in mine):
-            report(mf.MANIFEST, "", f"splits.{s} counts disagree with the shard list")
+            report(MANIFEST, "", f"splits.{s} counts disagree with the shard list")
         if v.get("samples") != sum(v.get("classes", {}).values()):
-            report(mf.MANIFEST, "", f"splits.{s}.samples is not the sum of its classes")
+            report(MANIFEST, "", f"splits.{s}.samples is not the sum of its classes")
     if manifest.get("total_samples") != sum(sh.get("samples", 0) for sh in shards):
-        report(mf.MANIFEST, "", "total_samples is not the sum of the shards' samples")
+        report(MANIFEST, "", "total_samples is not the sum of the shards' samples")
     for sh in shards:
         if not str(sh.get("file", "")).startswith(f"{sh.get('split')}-"):
-            report(mf.MANIFEST, "", f"shard {sh.get('file')} is listed under split {sh.get('split')}")
-    for s in mf.SPLITS:
+            report(MANIFEST, "", f"shard {sh.get('file')} is listed under split {sh.get('split')}")
+    for s in SPLITS:
         # Readers address a split as s-{000000..N}.tar: the numbers must run from 0 without holes.
         names = sorted(str(sh.get("file")) for sh in shards if sh.get("split") == s)
-        if names and names != [mf.shard_name(s, i) for i in range(len(names))]:
-            report(mf.MANIFEST, "", f"{s} shards are not numbered 0..{len(names) - 1}: {names[:4]}...")
+        if names and names != [shard_name(s, i) for i in range(len(names))]:
+            report(MANIFEST, "", f"{s} shards are not numbered 0..{len(names) - 1}: {names[:4]}...")
 
 
 def verify_dataset(
@@ -354,16 +358,16 @@ def verify_dataset(
             findings.append(Finding(name, file, "", f"more problems in this file not listed (over {MAX_PER_SHARD})"))
 
     try:
-        manifest = mf.read_json(mf.join(loc, mf.MANIFEST))
+        manifest = read_json(join(loc, MANIFEST))
     except LcprepError as exc:
-        report(mf.MANIFEST, "", str(exc))
+        report(MANIFEST, "", str(exc))
         return findings, 0, 0, {}
     if not isinstance(manifest, dict):
-        report(mf.MANIFEST, "", "is not a JSON object")
+        report(MANIFEST, "", "is not a JSON object")
         return findings, 0, 0, {}
     errors = schema_errors(manifest, MANIFEST_SCHEMA)
     for err in errors:
-        report(mf.MANIFEST, "", err)
+        report(MANIFEST, "", err)
 
     def stage(what: str, fn: Callable[[], Any], default: Any = None) -> Any:
         """Run one group of checks. On a schema-valid manifest it runs as is; on an invalid one
@@ -374,11 +378,11 @@ def verify_dataset(
         try:
             return fn()
         except (AttributeError, TypeError, KeyError, ValueError, IndexError) as exc:
-            report(mf.MANIFEST, "", f"{what} not checked: the manifest's fields have the wrong types ({type(exc).__name__})")
+            report(MANIFEST, "", f"{what} not checked: the manifest's fields have the wrong types ({type(exc).__name__})")
             return default
 
     if name != "." and manifest.get("dataset") != name:
-        report(mf.MANIFEST, "", f"dataset {manifest.get('dataset')!r} but the folder is {name}")
+        report(MANIFEST, "", f"dataset {manifest.get('dataset')!r} but the folder is {name}")
     check_shards = shards
     listed = manifest.get("shards")
     shards = [sh for sh in (listed if isinstance(listed, list) else [])
@@ -396,10 +400,10 @@ def verify_dataset(
 
         shard_iter = tqdm(shards, desc=f"verify {name}", unit="shard", leave=False, disable=None)
     for shard in shard_iter:
-        if mf.SHARD_RE.match(str(shard["file"])) is None:
+        if SHARD_RE.match(str(shard["file"])) is None:
             continue  # already reported by the schema; never open a path the manifest made up
         samples += stage(f"shard {shard['file']}", lambda shard=shard: _check_shard(loc, name, shard, manifest, index, seen, report), 0)
     for key, row in index.items():
         if row.get("status") == "written" and key not in seen:
-            report(mf.SAMPLES_INDEX, key, f"written to {row.get('shard')} per samples.jsonl, but in no shard")
+            report(SAMPLES_INDEX, key, f"written to {row.get('shard')} per samples.jsonl, but in no shard")
     return findings, len(shards), samples, manifest

@@ -30,7 +30,9 @@ from tqdm import tqdm
 
 from lcprep.datasets.check import verify_dataset
 from lcprep.errors import ConfigError, IntegrityError, MissingInputError
-from lcprep.format.manifest import BUILD_JSON, MANIFEST, Manifest, load_manifest, read_build
+from lcprep.format.manifest import Manifest
+from lcprep.format.names import BUILD_JSON, MANIFEST
+from lcprep.format.store import load_manifest, read_build
 from lcprep.io.atomic import atomic_path, atomic_write_bytes
 from lcprep.io.lock import FolderLock, hold_out
 from lcprep.io.store import open_store
@@ -139,7 +141,7 @@ def _check_pins(src: Path, build: dict) -> None:
     if pins is None:
         return  # an older build: nothing pinned
     for name in build["datasets"]:
-        from lcprep.format.manifest import manifest_pin
+        from lcprep.format.records import manifest_pin
 
         pin = pins.get(name) if isinstance(pins, dict) else None
         got = manifest_pin((src / name / MANIFEST).read_bytes())
@@ -274,7 +276,7 @@ def pull_dataset(url: str, dest: str | os.PathLike, storage_options: dict | None
     manifest = load_manifest(url, storage_options)
     data = manifest.data
     if pin is not None and strict:
-        from lcprep.format.manifest import manifest_pin
+        from lcprep.format.records import manifest_pin
 
         got = manifest_pin(data)
         if got != {"bytes": pin.get("bytes"), "sha256": pin.get("sha256")}:

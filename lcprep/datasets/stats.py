@@ -7,7 +7,8 @@ from pathlib import Path
 from typing import Any
 
 from lcprep.errors import MissingInputError
-from lcprep.format import manifest as mf
+from lcprep.format.names import SPLITS
+from lcprep.format.store import find_datasets, read_manifest
 from lcprep.io.urls import join
 from lcprep.prevention.model import CLASS_NAMES
 
@@ -30,10 +31,10 @@ def dataset_record(manifest: Mapping[str, Any]) -> dict[str, Any]:
 
 def collect(root: str | Path) -> list[dict[str, Any]]:
     """Records of every dataset under a build root (or of one dataset folder), sorted by scale, TTE."""
-    names = mf.find_datasets(root)
+    names = find_datasets(root)
     if not names:
         raise MissingInputError(f"{root}: no dataset found (no manifest.json, no build.json)")
-    records = [dataset_record(mf.read_manifest(join(root, n) if n != "." else root)) for n in names]
+    records = [dataset_record(read_manifest(join(root, n) if n != "." else root)) for n in names]
     return sorted(records, key=lambda r: (r["roi_scale"], r["tte"], r["dataset"]))
 
 
@@ -41,12 +42,12 @@ def table(records: Sequence[Mapping[str, Any]]) -> tuple[list[str], list[list[st
     """(header, rows): one row per dataset, a column per split x class, one per skip reason."""
     reasons = sorted({r for rec in records for r in rec["skipped"]})
     header = ["dataset"]
-    header += [f"{s} {c}" for s in mf.SPLITS for c in CLASS_NAMES]
+    header += [f"{s} {c}" for s in SPLITS for c in CLASS_NAMES]
     header += ["total"] + [f"skip {r}" for r in reasons]
     rows = []
     for rec in records:
         row = [str(rec["dataset"])]
-        for s in mf.SPLITS:
+        for s in SPLITS:
             classes = rec["splits"].get(s, {}).get("classes", {})
             row += [str(classes.get(c, 0)) for c in CLASS_NAMES]
         row.append(str(rec["total_samples"]))
@@ -74,7 +75,7 @@ def patterns_text(records: Sequence[Mapping[str, Any]]) -> str:
     """The shards of each split as the brace pattern WebDataset users paste, one line per dataset."""
     lines = []
     for rec in records:
-        parts = [f"{s}: {rec['splits'][s]['pattern']}" for s in mf.SPLITS if rec["splits"].get(s, {}).get("pattern")]
+        parts = [f"{s}: {rec['splits'][s]['pattern']}" for s in SPLITS if rec["splits"].get(s, {}).get("pattern")]
         if parts:
             lines.append(f"  {rec['dataset']}/  " + "  ".join(parts))
     return ("\nshards (brace patterns, relative to each dataset folder):\n" + "\n".join(lines)) if lines else ""

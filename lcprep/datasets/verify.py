@@ -13,8 +13,11 @@ from lcprep.config import ALGORITHMS, BuildConfig
 from lcprep.datasets.check import BUILD_KEYS, OPTIONAL_BUILD_KEYS, Finding, Report, verify_dataset
 from lcprep.datasets.share import local_copy
 from lcprep.errors import LcprepError, MissingInputError
-from lcprep.format import manifest as mf
-from lcprep.io.urls import filesystem, is_local_fs, is_url
+from lcprep.format.names import BUILD_JSON, DATASET_RE, MANIFEST, STATE, WORK
+from lcprep.format.records import manifest_pin
+from lcprep.format.store import find_datasets, read_build_json
+from lcprep.io.jsonio import read_json
+from lcprep.io.urls import exists, filesystem, is_local_fs, is_url, join, read_bytes
 
 
 def verify(root: str | Path, progress: bool = False, cache: str | Path | None = None) -> Report:
@@ -29,41 +32,41 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
             report = verify(local, progress)
         report.root = root
         return report
-    if not mf.exists(root):
+    if not exists(root):
         raise MissingInputError(f"{root}: no such folder")
     report = Report(root)
-    names = mf.find_datasets(root)
+    names = find_datasets(root)
     state = _interrupted_state(root) if names != ["."] else None
     if not names and state is None:
         raise MissingInputError(f"{root}: no dataset found (no manifest.json, no build.json)")
     build = None
-    if names != ["."] and mf.exists(mf.join(root, mf.BUILD_JSON)):
+    if names != ["."] and exists(join(root, BUILD_JSON)):
         try:
-            build = mf.read_build_json(root, confine=False)  # names are checked below, one finding each
+            build = read_build_json(root, confine=False)  # names are checked below, one finding each
         except LcprepError as exc:
-            report.findings.append(Finding("", mf.BUILD_JSON, "", str(exc)))
+            report.findings.append(Finding("", BUILD_JSON, "", str(exc)))
         else:
             missing = sorted(set(BUILD_KEYS) - set(build))
             extra = sorted(set(build) - set(BUILD_KEYS) - set(OPTIONAL_BUILD_KEYS))
             if missing or extra:
-                report.findings.append(Finding("", mf.BUILD_JSON, "", f"fields missing {missing}, unexpected {extra}"))
+                report.findings.append(Finding("", BUILD_JSON, "", f"fields missing {missing}, unexpected {extra}"))
             listed = build.get("datasets")
             if not isinstance(listed, list):
-                report.findings.append(Finding("", mf.BUILD_JSON, "", f"datasets is {str(listed)[:60]!r}, expected a list"))
+                report.findings.append(Finding("", BUILD_JSON, "", f"datasets is {str(listed)[:60]!r}, expected a list"))
                 build["datasets"] = []
             _note_lens_opencv(report, build)
             for d in build["datasets"]:
-                if not isinstance(d, str) or not mf.DATASET_RE.match(d):
+                if not isinstance(d, str) or not DATASET_RE.match(d):
                     # find_datasets never returns it: a name outside roi-x*/tte-* is not followed
-                    report.findings.append(Finding("", mf.BUILD_JSON, "", f"dataset name {str(d)[:80]!r} is not a "
+                    report.findings.append(Finding("", BUILD_JSON, "", f"dataset name {str(d)[:80]!r} is not a "
                                                    "folder roi-xK/tte-T under the build root; not followed"))
     if names != ["."]:
         _check_complete(report, root, names, build, state)
     for name in names:
-        loc = root if name == "." else mf.join(root, name)
-        if not mf.exists(mf.join(loc, mf.MANIFEST)):
+        loc = root if name == "." else join(root, name)
+        if not exists(join(loc, MANIFEST)):
             if not report.incomplete:  # build.json lists it, and says the build finished
-                report.findings.append(Finding(name, mf.MANIFEST, "", "missing, although build.json lists it"))
+                report.findings.append(Finding(name, MANIFEST, "", "missing, although build.json lists it"))
             continue
         findings, shards, samples, manifest = verify_dataset(loc, name, progress)
         report.datasets.append(name)
@@ -73,9 +76,9 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
         _warn_failed_inputs(report, name, manifest)
         if build is not None:
             if name not in build.get("datasets", []):
-                report.findings.append(Finding(name, mf.BUILD_JSON, "", "dataset not listed in build.json"))
+                report.findings.append(Finding(name, BUILD_JSON, "", "dataset not listed in build.json"))
             if manifest.get("config_fingerprint") != build.get("config_fingerprint"):
-                report.findings.append(Finding(name, mf.MANIFEST, "", "config_fingerprint differs from build.json"))
+                report.findings.append(Finding(name, MANIFEST, "", "config_fingerprint differs from build.json"))
             _check_pin(report, build, name, loc)
     return report
 
@@ -93,7 +96,7 @@ def _note_lens_opencv(report: Report, build: dict) -> None:
     built = str(versions.get("opencv", "unknown"))
     if lens and remap_family(built) != remap_family(cv2.__version__):
         report.warnings.append(
-            f"warning: {mf.BUILD_JSON}: {len(lens)} drive(s) were undistorted with OpenCV {built} (cubic remap "
+            f"warning: {BUILD_JSON}: {len(lens)} drive(s) were undistorted with OpenCV {built} (cubic remap "
             f"{remap_family(built)}); this is OpenCV {cv2.__version__} ({remap_family(cv2.__version__)}), so a rebuild "
             "here would give their crops other pixels (a few grey levels; docs/performance.md); other bytes are the same")
 
@@ -101,10 +104,10 @@ def _note_lens_opencv(report: Report, build: dict) -> None:
 def _interrupted_state(root: str) -> dict | None:
     """OUT/.work/state.json of a build that has not finished (its config and planned datasets);
     {} when .work/ is there without a readable state, None when there is no .work/."""
-    if not mf.exists(mf.join(root, mf.WORK)):
+    if not exists(join(root, WORK)):
         return None
     try:
-        state = mf.read_json(mf.join(root, mf.WORK, mf.STATE))
+        state = read_json(join(root, WORK, STATE))
     except LcprepError:
         return {}
     return state if isinstance(state, dict) else {}
@@ -113,13 +116,13 @@ def _interrupted_state(root: str) -> dict | None:
 def _check_complete(report: Report, root: str, names: list[str], build: dict | None, state: dict | None) -> None:
     """A build root is complete when build.json is there (written after every manifest), no .work/
     is left (removed after build.json), and every dataset build.json lists has its manifest."""
-    has_build = mf.exists(mf.join(root, mf.BUILD_JSON))
+    has_build = exists(join(root, BUILD_JSON))
     if not has_build:
-        report.incomplete.append(f"no {mf.BUILD_JSON} (written last, when every dataset is done)")
+        report.incomplete.append(f"no {BUILD_JSON} (written last, when every dataset is done)")
     if state is not None:
-        report.incomplete.append(f"{mf.WORK}/ is still there (removed only once the build finished)")
+        report.incomplete.append(f"{WORK}/ is still there (removed only once the build finished)")
     planned = (build or {}).get("datasets") or (state or {}).get("datasets") or []
-    done = [n for n in names if mf.exists(mf.join(root, n, mf.MANIFEST))]
+    done = [n for n in names if exists(join(root, n, MANIFEST))]
     missing = [d for d in planned if isinstance(d, str) and d not in done]
     if missing:
         report.incomplete.append(f"{len(missing)} of {len(planned)} dataset(s) without manifest.json: "
@@ -171,20 +174,20 @@ def _check_pin(report: Report, build: dict, name: str, loc: str) -> None:
     replaced after the build (re-signed to match changed shards) is caught at the root."""
     pins = build.get("manifests")
     if pins is None:
-        old = f"warning: {mf.BUILD_JSON} pins no manifest hashes (written by an older lcprep)"
+        old = f"warning: {BUILD_JSON} pins no manifest hashes (written by an older lcprep)"
         if old not in report.warnings:
             report.warnings.append(old)
         return
     pin = pins.get(name) if isinstance(pins, dict) else None
     if not isinstance(pin, dict) or not isinstance(pin.get("sha256"), str):
-        report.findings.append(Finding(name, mf.BUILD_JSON, "", f"no manifest pin (bytes, sha256) for {name}"))
+        report.findings.append(Finding(name, BUILD_JSON, "", f"no manifest pin (bytes, sha256) for {name}"))
         return
-    data = mf.read_bytes(mf.join(loc, mf.MANIFEST))
-    got = mf.manifest_pin(data)
+    data = read_bytes(join(loc, MANIFEST))
+    got = manifest_pin(data)
     if got != {"bytes": pin.get("bytes"), "sha256": pin["sha256"]}:
         report.findings.append(Finding(
-            name, mf.MANIFEST, "",
-            f"{got['bytes']} bytes with sha256 {got['sha256']}, but {mf.BUILD_JSON} pins {pin.get('bytes')} bytes "
+            name, MANIFEST, "",
+            f"{got['bytes']} bytes with sha256 {got['sha256']}, but {BUILD_JSON} pins {pin.get('bytes')} bytes "
             f"with sha256 {pin['sha256']}: the manifest changed after the build",
         ))
 

@@ -7,7 +7,7 @@ verified before it is read; ``png``: the flow.png writer;
 """
 
 from lcprep.format.dataset import RemoteDataset, open_dataset
-from lcprep.format.manifest import find_datasets, parse_manifest
+from lcprep.format.manifest import parse_manifest
 from lcprep.format.sample import (
     CodedSample,
     Sample,
@@ -18,6 +18,7 @@ from lcprep.format.sample import (
     dequantise_flow,
     encode_rgb,
 )
+from lcprep.format.store import find_datasets
 from lcprep.format.tar import ALLOWED_MEMBERS, iter_tar_samples, member_cap, safe_tarfile_to_samples
 from lcprep.io.urls import MAX_JSON_BYTES, RemoteError, exists, is_url, join, read_bytes
 

@@ -17,14 +17,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from lcprep.errors import IntegrityError, MissingInputError
-from lcprep.format.manifest import (
-    MANIFEST,
-    FileEntry,
-    Manifest,
-    ShardEntry,
-    load_manifest,
-    safe_name,
-)
+from lcprep.format.manifest import FileEntry, Manifest, ShardEntry
+from lcprep.format.names import MANIFEST, safe_name
+from lcprep.format.store import load_manifest
 from lcprep.format.tar import DEFAULT_MAX_MEMBER_BYTES, iter_tar_samples
 from lcprep.io.atomic import atomic_write
 from lcprep.io.urls import fetch, file_digest, filesystem, is_local_fs, is_pipe, is_url, join

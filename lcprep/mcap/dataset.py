@@ -14,15 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from lcprep.errors import ConfigError, FormatError, IntegrityError, MissingInputError
-from lcprep.format.manifest import (
-    BUILD_JSON,
-    MANIFEST,
-    SAMPLES_INDEX,
-    SHARD_RE,
-    find_datasets,
-    read_manifest,
-    read_samples_index,
-)
+from lcprep.format.names import BUILD_JSON, MANIFEST, SAMPLES_INDEX, SHARD_RE
+from lcprep.format.store import find_datasets, read_manifest, read_samples_index
 from lcprep.format.tar import iter_tar_samples, member_cap
 from lcprep.io.urls import file_digest
 from lcprep.prevention.model import CLASS_NAMES

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 from lcprep._version import __version__
 from lcprep.config import BuildConfig
-from lcprep.format.manifest import codecs_record
+from lcprep.format.records import codecs_record
 from lcprep.format.sample import NO_EVENT, NO_FRAMES_TO_EVENT
 from lcprep.pipeline.mark import mark_record
 from lcprep.prevention.model import CLASS_NAMES, EVENT_TYPES, DriveFiles

@@ -30,7 +30,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from lcprep.format.manifest import SPLITS, ShardEntry, shard_name
+from lcprep.format.manifest import ShardEntry
+from lcprep.format.names import SPLITS, shard_name
 from lcprep.io.store import open_store
 from lcprep.pipeline.blobs import BlobReader, Entry
 

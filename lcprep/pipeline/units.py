@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from lcprep.config import BuildConfig
-from lcprep.format.manifest import dataset_name
+from lcprep.format.names import dataset_name
 from lcprep.format.sample import encode_sample, flow_block
 from lcprep.io.store import open_store
 from lcprep.pipeline.blobs import BlobWriter, Entry

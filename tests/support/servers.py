@@ -12,7 +12,7 @@
   forwards: a store that is briefly down.
 
 Also: :func:`write_tiny_dataset`, a few real samples packed per the dataset contract (shards,
-samples.jsonl, manifest.json, build.json) through lcprep.format.sample and lcprep.format.manifest, small enough
+samples.jsonl, manifest.json, build.json) through lcprep.format.sample and lcprep.format.store, small enough
 to push and pull in milliseconds.
 
 Use with ``from servers import http_server, s3_bucket, s3_server`` (fixtures by name).
@@ -40,8 +40,11 @@ import numpy as np
 import pytest
 
 from lcprep.config import BuildConfig
-from lcprep.format import manifest as mf
+from lcprep.format.manifest import ShardEntry
+from lcprep.format.names import dataset_name, shard_name
+from lcprep.format.records import written_row
 from lcprep.format.sample import encode_sample, quantise_flow
+from lcprep.format.store import write_build_json, write_manifest
 
 
 def free_port() -> int:
@@ -311,26 +314,26 @@ def write_tiny_dataset(out: Path, counts: dict[str, int] | None = None, per_shar
     """Write a build root ``out`` holding one dataset (``roi-x3/tte-20``); returns the dataset folder."""
     counts = counts or {"train": 5, "val": 2}
     config = BuildConfig(scales=(scale,), ttes=(tte,), size=8, horizon=3, rgb_codec="png")
-    name = mf.dataset_name(scale, tte)
+    name = dataset_name(scale, tte)
     ds = out / name
     ds.mkdir(parents=True, exist_ok=True)
     shards, rows = [], []
     for split, n in counts.items():
         keys = [f"r1d{1 if split == 'train' else 2}-v{i:06d}-en-f{100 + i:06d}" for i in range(n)]
         for index, start in enumerate(range(0, n, per_shard)):
-            file = mf.shard_name(split, index)
+            file = shard_name(split, index)
             members = []
             for k in keys[start:start + per_shard]:
                 label = int(k[-1]) % 3
                 sample = tiny_sample(k, label, split)
                 members += [(f"{k}.{ext}", data) for ext, data in sorted(sample.items()) if ext != "__key__"]
-                rows.append(mf.written_row(k, split, label, file))
+                rows.append(written_row(k, split, label, file))
             (ds / file).write_bytes(tar_bytes(members))
-            shards.append(mf.ShardEntry.of_file(ds / file, split, len(keys[start:start + per_shard])))
+            shards.append(ShardEntry.of_file(ds / file, split, len(keys[start:start + per_shard])))
     versions = {"lcprep": "test", "python": "3", "numpy": "2", "opencv": "5", "webdataset": "1"}
-    mf.write_manifest(ds, config=config, scale=scale, tte=tte, inputs=[], shards=shards, rows=rows,
+    write_manifest(ds, config=config, scale=scale, tte=tte, inputs=[], shards=shards, rows=rows,
                       versions_=versions)
-    mf.write_build_json(out, config, [], [name], versions_=versions)
+    write_build_json(out, config, [], [name], versions_=versions)
     return ds
 
 
