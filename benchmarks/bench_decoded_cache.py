@@ -15,7 +15,7 @@ cache, with its bytes per sample. "from cache without the digest check" is the c
 cache's per-frame digest check (xxh3) switched off (run alternately with the checked one); its last
 column is the check's share of the checked epoch's CPU time. The transform alone (ModelInputs on samples
 already in memory, with their per-sample RNG), is the ceiling of the cached stream: what is left
-once decoding is gone. Both streams give the same tensors (tests/test_lctrain_cache.py); the
+once decoding is gone. Both streams give the same tensors (tests/lctrain/test_lctrain_cache.py); the
 batches are not collated, so the figures are the loader's own work per core. Pin it to one core
 (taskset) for per-core figures on a machine with other work:
 

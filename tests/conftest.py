@@ -17,9 +17,11 @@ from pathlib import Path
 import pytest
 
 # The tests' helpers (drives, hostile files, servers, fixtures, the reference transform) live in
-# tests/support/ and are imported by their module names.
+# tests/support/ and are imported by their module names. The tests themselves sit in one folder per
+# package they test (tests/lcprep, tests/lctrain; tests/project for both at once), each a package of
+# `tests` (so one test module reuses another's builders as `tests.lcprep.test_plan`); tests/ itself
+# must stay off sys.path, where its lcprep/ and lctrain/ folders would hide the real packages.
 sys.path.insert(0, str(Path(__file__).parent / "support"))
-sys.path.insert(0, str(Path(__file__).parent))
 
 # A lease on an object store is read back after a settle delay (lcprep.io.lock, 2 s by default);
 # the suite's loopback stores answer in milliseconds. Tests of the delay itself pass it explicitly.

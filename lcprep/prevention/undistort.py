@@ -167,7 +167,7 @@ def region_undistorter(intrinsics: Intrinsics, width: int, height: int) -> Regio
 # OpenCV 5.0 changed cubic ``remap`` with float maps: the toolkit's OpenCV (3.4-4.x, byte-identical
 # to one another) and 5.x differ by up to 1-3 grey levels on some pixels (about 62-65 dB on a frame,
 # benchmarks/bench_undistort.py --opencv). Only undistorted frames depend on it; every other byte
-# of a build is the same under both (tests/test_byte_pin.py). Measured and chosen in issue 22.
+# of a build is the same under both (tests/project/test_byte_pin.py). Measured and chosen in issue 22.
 REMAP_CHANGED_MAJOR = 5
 
 

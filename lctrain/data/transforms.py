@@ -121,7 +121,7 @@ def resize_channels(img: np.ndarray, size: int) -> np.ndarray:
     allows: a sample's flow fields side by side as 2M channels, one call for all (2x faster than
     one call per field). Element for element this equals resizing each (h, w, 2) field alone (each
     output pixel reads the same source pixels with the same weights, channel by channel;
-    tests/test_lctrain_transform_pin.py checks it for 1-40 fields and several sizes), except that
+    tests/lctrain/test_lctrain_transform_pin.py checks it for 1-40 fields and several sizes), except that
     OpenCV resizes float32 images of exactly 4 channels by another path (differences of ~1e-6),
     so a 4-channel float32 call is never made: two fields then go one at a time."""
     c = img.shape[2]
@@ -267,7 +267,7 @@ class ModelInputs:
         # uint8 -> float32 steps are table lookups, and the flip, flow rescale and the move to
         # channels-first are one strided copy. Every float operation is the one the per-image
         # steps (augment, centre_fields, normalise_rgb) make, on the same values, so the tensors
-        # are identical (tests/test_lctrain_transform_pin.py holds them to the previous code).
+        # are identical (tests/lctrain/test_lctrain_transform_pin.py holds them to the previous code).
         size = sample.rgb.shape[1]
         label = sample.label
         crop, flip = None, False

@@ -12,7 +12,7 @@ docs/training.md's synthetic build, x3, horizon 20: lateral offset 0.24 at TTE 0
 TTE 20, vertical 0.05, size ratios 0.07-0.09 around 1), and the MLP hardly learnt from them: the
 grid's trajectory cells, 3 epochs, scored below the majority baseline at TTE 20. On drifts of
 that size, 60 full-batch AdamW steps reach loss 0.34 with the scaling and 1.03 without
-(tests/test_lctrain_models.py::test_trajectory_net_fits_small_drifts_that_raw_features_do_not).
+(tests/lctrain/test_lctrain_models.py::test_trajectory_net_fits_small_drifts_that_raw_features_do_not).
 """
 
 from __future__ import annotations

@@ -63,7 +63,7 @@ class InputMaker:
         self.whole = recipe.jpeg and recipe.build.size % JPEG_MCU != 0
         self.sampling = str(getattr(recipe.build, "jpeg_sampling", "444"))
         # 4:4:4 has no chroma upsampling: a frame decodes alone exactly as inside its strip
-        # (tests/test_predict_units.py), so it is round-tripped alone, without its neighbours.
+        # (tests/lctrain/test_predict_units.py), so it is round-tripped alone, without its neighbours.
         self.alone = self.sampling == "444"
         self.cache: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self.round_trips = 0

@@ -1,5 +1,5 @@
 """A frozen copy of lctrain.data.transforms.ModelInputs as it was before the decoded-cache speed-up
-(main at 7d79d6b): the reference that tests/test_lctrain_transform_pin.py holds the fast
+(main at 7d79d6b): the reference that tests/lctrain/test_lctrain_transform_pin.py holds the fast
 transform to, tensor for tensor (torch.equal) and RNG draw for RNG draw.
 
 Do not "fix" or speed up this file: it is the definition of the transform's results. A change

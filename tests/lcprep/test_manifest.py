@@ -180,7 +180,7 @@ def test_schemas_are_valid_2020_12_and_strict():
         v = validator(name)
         assert v.schema["$schema"].endswith("2020-12/schema")
     assert schema_errors({}, SAMPLE_SCHEMA)  # everything required
-    schema = json.loads((Path(__file__).parents[1] / "schemas/sample.schema.json").read_text())
+    schema = json.loads((Path(__file__).parents[2] / "schemas/sample.schema.json").read_text())
     assert schema["additionalProperties"] is False
     # Every field required, except those of build options recorded only when used (then in every
     # sample of that build): --roi-anchor last, --mark-target.

@@ -5,7 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
-from test_prevention_util import make_drive
+from tests.lcprep.test_prevention_util import make_drive
 
 
 def test_reader_and_cli_work_without_torch(tmp_path):

@@ -5,7 +5,10 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
-from test_prevention_util import (
+
+from lcprep.errors import ConfigError, FormatError, MissingInputError
+from lcprep.prevention import find_drives, open_drive
+from tests.lcprep.test_prevention_util import (
     H,
     W,
     default_detections,
@@ -15,9 +18,6 @@ from test_prevention_util import (
     make_drive,
     square,
 )
-
-from lcprep.errors import ConfigError, FormatError, MissingInputError
-from lcprep.prevention import find_drives, open_drive
 
 
 def _codes(drive) -> dict[str, tuple[str, int]]:

@@ -168,7 +168,7 @@ def test_keep_going_on_ray_drops_the_drive_and_writes_the_others(local_ray, mini
 
 def test_drives_at_a_url_are_fetched_by_ray_tasks(local_ray, mini_root: Path, tmp_path: Path):
     # file:// takes the same path as s3:// (listing, input cache, videos fetched by the workers);
-    # Ray's workers need no credentials for it. The S3 case is in tests/test_build_remote.py.
+    # Ray's workers need no credentials for it. The S3 case is in tests/lcprep/test_build_remote.py.
     report = build([mini_root.as_uri()], tmp_path / "ray", CFG, engine=RayEngine(), chunk_frames=CHUNK)
     assert report.videos_fetched == 2
     build([mini_root], tmp_path / "local", CFG, engine=InProcessEngine(), chunk_frames=CHUNK)

@@ -2,21 +2,15 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import cv2
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-
-from test_plan import make_drive, make_track  # noqa: E402
-
-from lcprep.config import BuildConfig  # noqa: E402
-from lcprep.errors import ConfigError, IntegrityError  # noqa: E402
-from lcprep.format.sample import decode_rgb, encode_rgb  # noqa: E402
-from lcprep.pipeline.plan import cut_window, sweep_drive  # noqa: E402
+from lcprep.config import BuildConfig
+from lcprep.errors import ConfigError, IntegrityError
+from lcprep.format.sample import decode_rgb, encode_rgb
+from lcprep.pipeline.plan import cut_window, sweep_drive
+from tests.lcprep.test_plan import make_drive, make_track
 
 
 def test_sweep_every_frame_with_a_full_horizon_gaps_and_categories() -> None:

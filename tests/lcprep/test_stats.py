@@ -6,11 +6,11 @@ import json
 
 import pytest
 from click.testing import CliRunner
-from test_verify import write_dataset
 
 from lcprep.cli import cli
 from lcprep.datasets.stats import collect, format_table, table
 from lcprep.errors import MissingInputError
+from tests.lcprep.test_verify import write_dataset
 
 
 @pytest.fixture(scope="module")

@@ -5,11 +5,18 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from test_prevention_util import H, W, frame_value, intrinsics_text, make_drive, write_raw
 
 import lcprep.prevention.video as video
 from lcprep.errors import ConfigError, VideoError
 from lcprep.prevention import iter_frames, open_drive, probe_video, read_frame
+from tests.lcprep.test_prevention_util import (
+    H,
+    W,
+    frame_value,
+    intrinsics_text,
+    make_drive,
+    write_raw,
+)
 
 
 def _values(frames) -> list[tuple[int, int | None]]:

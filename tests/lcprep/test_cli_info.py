@@ -7,9 +7,9 @@ import subprocess
 import sys
 
 from click.testing import CliRunner
-from test_prevention_util import lc_line, make_drive
 
 from lcprep.cli import cli
+from tests.lcprep.test_prevention_util import lc_line, make_drive
 
 
 def _run(*args: str):
@@ -116,8 +116,8 @@ def test_info_help_has_an_example():
 
 
 def test_info_reports_odd_rows_ids_and_partial_frames(tmp_path):
-    from test_prevention_drive import default_detections
-    from test_prevention_util import H, W, det_line, square
+    from tests.lcprep.test_prevention_drive import default_detections
+    from tests.lcprep.test_prevention_util import H, W, det_line, square
 
     dets = default_detections(20) + det_line(3, 0, 3, square(20, 4)) + det_line(4, -5, 3, square(2, 4))
     lcs = lc_line(-1, 5, 3, 4, 8, 12, 1) + lc_line(-1, 5, 8, 13, 14, 15, 3)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("lcprep", "lctrain")
 
 # The faces of lcprep that lctrain may import from (docs/design.md names each, with what lctrain

@@ -161,7 +161,7 @@ def test_build_with_out_on_s3_and_staging_builds_locally_then_pushes(mini_root: 
     share.pull(f"{s3_bucket}/built", tmp_path / "back", progress=False)
     assert tree_bytes(tmp_path / "back") == tree_bytes(tmp_path / "local")
 
-    # Without --staging the build is written to the URL directly (tests/test_build_remote_out.py).
+    # Without --staging the build is written to the URL directly (tests/lcprep/test_build_remote_out.py).
     main(["build", str(mini_root), "--out", f"{s3_bucket}/built", *args])
     assert "pushed to" not in capsys.readouterr().out
     staged, _ = share.staging_for(f"{s3_bucket}/built")

@@ -7,12 +7,12 @@ import sys
 from dataclasses import replace
 
 import pytest
-from test_plan import ev, make_drive, make_track
 
 from lcprep.config import BuildConfig
 from lcprep.errors import ConfigError
 from lcprep.pipeline.plan import plan_drive, plan_drives
 from lcprep.pipeline.split import assign, group_of, split_of, unit_hash
+from tests.lcprep.test_plan import ev, make_drive, make_track
 
 
 def test_groups_are_named_by_track_or_drive():

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_prevention_util import det_line, lc_line, square
 
 from lcprep.errors import ConfigError, FormatError, MissingInputError
 from lcprep.prevention import (
@@ -19,6 +18,7 @@ from lcprep.prevention import (
     read_lane_changes,
     read_transform,
 )
+from tests.lcprep.test_prevention_util import det_line, lc_line, square
 
 # First three lines of the real RECORD4/DRIVE3 lane_changes.txt (reference, section 2.1).
 REAL_LC = (

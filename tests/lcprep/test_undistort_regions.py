@@ -7,11 +7,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from test_extract import BOUND, FLOW, S, make_frames, window
 
 from lcprep.pipeline.extract import extract
 from lcprep.prevention.model import Intrinsics
 from lcprep.prevention.undistort import disjoint_rects, region_undistorter, undistorter
+from tests.lcprep.test_extract import BOUND, FLOW, S, make_frames, window
 
 W, H = 200, 120
 # Strong barrel distortion: the cubic kernel reaches past the image near every border.

@@ -163,7 +163,7 @@ main(sys.argv[1:])
 def test_sigkill_mid_build_leaves_no_manifest_and_resume_completes(mini_root, reference, s3_bucket, s3_server):
     url = f"{s3_bucket}/killed"
     argv = ["build", str(mini_root), "--out", url, "--workers", "1", "--chunk-frames", str(CHUNK), *ARGS]
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])}
     proc = subprocess.Popen([sys.executable, "-c", _CHILD, *argv], env=env, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 60
@@ -224,7 +224,7 @@ def test_ray_tasks_upload_their_units_to_the_url(mini_root, reference, s3_bucket
     # workers get this session's S3 endpoint from the environment.
     argv = ["build", str(mini_root), "--out", url, "--engine", "ray", "--ray-address", "local", "--workers", "2",
             "--chunk-frames", str(CHUNK), *ARGS]
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])}
     done = subprocess.run([sys.executable, "-m", "lcprep", *argv], env=env, capture_output=True, timeout=300)
     assert done.returncode == 0, done.stderr.decode()[-2000:]
     assert objects(url) == files(reference)
