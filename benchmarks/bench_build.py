@@ -229,7 +229,7 @@ def main() -> None:
         for name in a.builds:
             b = best(r["runs"], name)
             rep = b["rep"]
-            samples = sum(d.manifest["total_samples"] for d in rep.datasets)
+            samples = sum(d.manifest.total_samples for d in rep.datasets)
             cpu = [ratios(x, name)[1] for x in r["runs"]]
             print(f"| {kind} | {name} | {samples} | {rep.frames_decoded} | {rep.flows} | "
                   f"{b['floor'][0]:.1f} / {b['floor'][1]:.1f} | {b['build'][0]:.1f} / {b['build'][1]:.1f} | "

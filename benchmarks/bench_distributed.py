@@ -51,7 +51,7 @@ def timed_build(src: Path, out: Path, engine, chunk_frames: int) -> dict:
     t0 = time.perf_counter()
     report = build([src], out, CONFIG, engine=engine, chunk_frames=chunk_frames)
     seconds = time.perf_counter() - t0
-    samples = sum(d.manifest["total_samples"] for d in report.datasets)
+    samples = sum(d.manifest.total_samples for d in report.datasets)
     return {"seconds": seconds, "samples": samples, "units": report.units,
             "frames": report.frames_decoded, "digest": tree_digest(out)}
 

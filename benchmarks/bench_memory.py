@@ -34,7 +34,7 @@ print(json.dumps({
     "seconds": time.perf_counter() - t,
     "max_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     "frames_decoded": rep.frames_decoded,
-    "samples": sum(d.manifest["total_samples"] for d in rep.datasets),
+    "samples": sum(d.manifest.total_samples for d in rep.datasets),
     "flows": rep.flows,
 }))
 """

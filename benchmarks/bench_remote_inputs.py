@@ -45,7 +45,7 @@ def _timed_build(src: str, out: Path) -> dict:
     t0 = time.perf_counter()
     report = build([src], out, CONFIG, engine=InProcessEngine())
     seconds = time.perf_counter() - t0
-    return {"seconds": seconds, "samples": sum(d.manifest["total_samples"] for d in report.datasets),
+    return {"seconds": seconds, "samples": sum(d.manifest.total_samples for d in report.datasets),
             "videos_fetched": report.videos_fetched, "digest": tree_digest(out)}
 
 

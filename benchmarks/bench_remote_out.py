@@ -61,7 +61,7 @@ def timed(name: str, fn) -> dict:
     t0 = time.perf_counter()
     report = fn()
     return {"case": name, "seconds": time.perf_counter() - t0,
-            "samples": sum(d.manifest["total_samples"] for d in report.datasets)}
+            "samples": sum(d.manifest.total_samples for d in report.datasets)}
 
 
 def main() -> None:

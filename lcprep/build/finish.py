@@ -76,7 +76,7 @@ def finish_dataset(
     remove_markers(folder)
     folder.sync()
     data = folder.read_bytes(MANIFEST) or b""
-    return DatasetReport(name, parse_manifest(data, join(folder.location, MANIFEST)).raw, kept, data)
+    return DatasetReport(name, parse_manifest(data, join(folder.location, MANIFEST)), kept)
 
 
 def gather(results: Iterable[UnitResult], datasets: Sequence[str]) -> tuple[dict[str, list[Entry]], dict[str, list[dict[str, Any]]]]:

@@ -39,7 +39,7 @@ from lcprep.engine.local import Engine, Failure, UnitsFailed, make_engine
 from lcprep.errors import ConfigError, LcprepError
 from lcprep.format.names import BUILD_JSON, WORK
 from lcprep.format.records import input_record
-from lcprep.format.store import read_build_json, read_manifest, write_build_json
+from lcprep.format.store import load_manifest, read_build_json, write_build_json
 from lcprep.io import inputs as remote_inputs
 from lcprep.io.lock import LOCK_NAMES, out_lock
 from lcprep.io.store import LocalStore, Store, local_cache_for, open_store
@@ -219,7 +219,7 @@ def _build(
     if complete:
         report.already_complete = True
         report.failed_inputs = list(read_build_json(store.location).get("failed_inputs", []))
-        report.datasets = [DatasetReport(d, read_manifest(store.child(d).location)) for d in state.datasets]
+        report.datasets = [DatasetReport(d, load_manifest(store.child(d).location, schema=True)) for d in state.datasets]
         report.seconds = time.perf_counter() - t0
         return report
     # A URL here: every worker uploads its unit blobs and markers to OUT/.work/units directly.
@@ -301,7 +301,7 @@ def _build(
     # build.json after every manifest: it marks the build finished. Never under a lost lease.
     lock.check()
     write_build_json(store, config, inputs, state.datasets, failed_inputs=report.failed_inputs,
-                        manifests={d.name: d.manifest_bytes for d in report.datasets})
+                        manifests={d.name: d.manifest.data for d in report.datasets})
     store.remove_tree(WORK)
     store.sync()
     report.seconds = time.perf_counter() - t0

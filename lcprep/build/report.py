@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from lcprep.format.manifest import Manifest
 from lcprep.format.names import SPLITS
 from lcprep.pipeline.plan import Plan
 
@@ -14,9 +15,8 @@ from lcprep.pipeline.plan import Plan
 @dataclass
 class DatasetReport:
     name: str
-    manifest: dict[str, Any]
+    manifest: Manifest  # its bytes exactly as written (``data``): build.json pins their sha256
     shards_kept: int = 0
-    manifest_bytes: bytes = b""  # exactly as written: build.json pins their sha256
 
 
 @dataclass
@@ -46,7 +46,7 @@ class BuildReport:
 
     def empty_datasets(self) -> list[str]:
         """Datasets with no sample at all (the CLI exits non-zero unless --allow-empty)."""
-        return [d.name for d in self.datasets if not d.manifest.get("total_samples")]
+        return [d.name for d in self.datasets if not d.manifest.total_samples]
 
     def dataset_warnings(self) -> list[str]:
         """What a user should not miss: an empty dataset, a split with no samples or with no

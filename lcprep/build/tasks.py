@@ -27,7 +27,7 @@ from lcprep.config import BuildConfig
 from lcprep.engine.local import make_engine
 from lcprep.errors import ConfigError, FormatError, IntegrityError, MissingInputError
 from lcprep.format.names import BUILD_JSON, STATE, WORK
-from lcprep.format.store import read_build_json, read_manifest, write_build_json
+from lcprep.format.store import load_manifest, read_build_json, write_build_json
 from lcprep.io.atomic import atomic_write, sync_dir
 from lcprep.io.jsonio import json_bytes
 from lcprep.io.lock import FolderLock
@@ -203,7 +203,7 @@ def _merge(out: Path) -> BuildReport:
     if (out / BUILD_JSON).exists() and not state_path.exists():
         done = read_build_json(out)
         report = BuildReport(out=out, plan_text="", already_complete=True)
-        report.datasets = [DatasetReport(d, read_manifest(out / d)) for d in done.get("datasets", [])]
+        report.datasets = [DatasetReport(d, load_manifest(out / d, schema=True)) for d in done.get("datasets", [])]
         return report
     if not state_path.exists():
         raise MissingInputError(f"{out}: no split build here ({WORK}/{STATE} missing)")

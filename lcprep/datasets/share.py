@@ -184,7 +184,7 @@ def push_dataset(src: str | os.PathLike, url: str, storage_options: dict | None 
     # An identical manifest there still has its files checked: a previous push may have been cut.
     already = _retire_stale(manifest_url, data, storage_options)
     entries = manifest.listed_files()
-    with _bar(sum(e.bytes for e in entries), str(manifest.raw.get("dataset", src.name)), progress) as bar:
+    with _bar(sum(e.bytes for e in entries), manifest.dataset or src.name, progress) as bar:
         for entry in entries:
             target = join(url, entry.file)
             if _same_remote(target, entry.bytes, entry.sha256, storage_options):
@@ -287,7 +287,7 @@ def pull_dataset(url: str, dest: str | os.PathLike, storage_options: dict | None
     report = TransferReport()
     already = _retire_stale_local(dest / MANIFEST, data)
     entries = manifest.listed_files()
-    with _bar(sum(e.bytes for e in entries), str(manifest.raw.get("dataset", dest.name)), progress) as bar:
+    with _bar(sum(e.bytes for e in entries), manifest.dataset or dest.name, progress) as bar:
         for entry in entries:
             target = dest / entry.file
             source = join(url, entry.file)

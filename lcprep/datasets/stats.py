@@ -7,25 +7,26 @@ from pathlib import Path
 from typing import Any
 
 from lcprep.errors import MissingInputError
+from lcprep.format.manifest import Manifest
 from lcprep.format.names import SPLITS
-from lcprep.format.store import find_datasets, read_manifest
+from lcprep.format.store import find_datasets, load_manifest
 from lcprep.io.urls import join
 from lcprep.prevention.model import CLASS_NAMES
 
 
-def dataset_record(manifest: Mapping[str, Any]) -> dict[str, Any]:
+def dataset_record(manifest: Manifest) -> dict[str, Any]:
     """The part of a manifest the table shows: counts per split and class, skips per reason."""
     return {
-        "dataset": manifest["dataset"],
-        "roi_scale": manifest["roi_scale"],
-        "tte": manifest["tte"],
+        "dataset": manifest.dataset,
+        "roi_scale": manifest.roi_scale,
+        "tte": manifest.tte,
         "splits": {
-            s: {"samples": v["samples"], "shards": v.get("shards"), "classes": dict(v["classes"])}
-            | ({"pattern": v["pattern"]} if v.get("pattern") else {})
-            for s, v in manifest["splits"].items()
+            s: {"samples": e.samples, "shards": e.shards, "classes": dict(e.classes)}
+            | ({"pattern": e.pattern} if e.pattern else {})
+            for s, e in manifest.split_entries.items()
         },
-        "skipped": dict(manifest["skipped"]),
-        "total_samples": manifest["total_samples"],
+        "skipped": manifest.skipped,
+        "total_samples": manifest.total_samples,
     }
 
 
@@ -34,7 +35,7 @@ def collect(root: str | Path) -> list[dict[str, Any]]:
     names = find_datasets(root)
     if not names:
         raise MissingInputError(f"{root}: no dataset found (no manifest.json, no build.json)")
-    records = [dataset_record(read_manifest(join(root, n) if n != "." else root)) for n in names]
+    records = [dataset_record(load_manifest(join(root, n) if n != "." else root, schema=True)) for n in names]
     return sorted(records, key=lambda r: (r["roi_scale"], r["tte"], r["dataset"]))
 
 

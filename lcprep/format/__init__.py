@@ -1,13 +1,14 @@
 """The dataset format: lcprep's public surface for readers of its datasets (lctrain among them).
 
 ``sample``: the sample codec (``decode_sample`` is the one decoder); ``tar``: the safe shard reader;
-``manifest``: dataset and build records; ``dataset``: a dataset at a URL or path, every shard
-verified before it is read; ``png``: the flow.png writer;
+``manifest``: the typed ``Manifest`` and its one parser; ``names``, ``records`` and ``store``: what
+the files are called, the records a build writes and their reading and writing; ``dataset``: a
+dataset at a URL or path, every shard verified before it is read; ``png``: the flow.png writer;
 ``schemas_io``: the JSON Schemas.
 """
 
 from lcprep.format.dataset import RemoteDataset, open_dataset
-from lcprep.format.manifest import parse_manifest
+from lcprep.format.manifest import Manifest, ShardEntry, SplitEntry, parse_manifest
 from lcprep.format.sample import (
     CodedSample,
     Sample,
@@ -26,10 +27,13 @@ __all__ = [
     "ALLOWED_MEMBERS",
     "MAX_JSON_BYTES",
     "CodedSample",
+    "Manifest",
     "RemoteDataset",
     "RemoteError",
     "Sample",
     "SampleError",
+    "ShardEntry",
+    "SplitEntry",
     "decode_coded",
     "decode_rgb",
     "decode_sample",

@@ -41,9 +41,7 @@ class RemoteDataset:
         storage_options: dict | None = None,
     ):
         self.url = str(url).rstrip("/") if is_url(url) else str(url)
-        self.info = manifest
-        self.manifest = manifest.raw  # the JSON object, for readers of its other fields
-        self.manifest_bytes = manifest.data
+        self.manifest = manifest
         self.storage_options = storage_options
         self.local = not is_url(url) or (not is_pipe(url) and is_local_fs(filesystem(url, storage_options)[0]))
         self._verified: dict[str, Path] = {}
@@ -64,14 +62,14 @@ class RemoteDataset:
 
     @property
     def name(self) -> str:
-        return str(self.manifest.get("dataset", self.url))
+        return self.manifest.dataset or self.url
 
     @property
     def splits(self) -> list[str]:
-        return self.info.splits
+        return self.manifest.splits
 
     def shards(self, split: str | None = None) -> list[ShardEntry]:
-        return self.info.shards_of(split)
+        return self.manifest.shards_of(split)
 
     def num_samples(self, split: str | None = None) -> int:
         return sum(s.samples for s in self.shards(split))
@@ -82,9 +80,9 @@ class RemoteDataset:
         """Verified local path of a file the manifest lists (a shard or the samples index)."""
         if file in self._verified:
             return self._verified[file]
-        entry: FileEntry | ShardEntry | None = next((e for e in self.info.shards if e.file == file), None)
+        entry: FileEntry | ShardEntry | None = next((e for e in self.manifest.shards if e.file == file), None)
         if entry is None:
-            entry = next((e for e in self.info.listed_files() if e.file == file), None)
+            entry = next((e for e in self.manifest.listed_files() if e.file == file), None)
         if entry is None:
             raise MissingInputError(f"{join(self.url, MANIFEST)}: lists no file {file!r}")
         name = safe_name(file, join(self.url, MANIFEST))
@@ -125,14 +123,14 @@ class RemoteDataset:
         shards) fetched and verified, then (for a remote dataset) the manifest's exact bytes
         written beside them, last.
         """
-        entries = self.info.shards if shards_only else self.info.listed_files()
+        entries = self.manifest.shards if shards_only else self.manifest.listed_files()
         for entry in entries:
             self.local_path(entry.file, progress)
         if not self.local:
             self.cache_dir.mkdir(parents=True, exist_ok=True)
             target = self.cache_dir / MANIFEST
-            if not (target.is_file() and target.read_bytes() == self.manifest_bytes):
-                atomic_write(target, lambda f: f.write(self.manifest_bytes), durable=False)
+            if not (target.is_file() and target.read_bytes() == self.manifest.data):
+                atomic_write(target, lambda f: f.write(self.manifest.data), durable=False)
         return self.cache_dir
 
     def samples(self, split: str | None = None, max_member_bytes: int = DEFAULT_MAX_MEMBER_BYTES) -> Iterator[dict]:

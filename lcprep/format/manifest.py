@@ -78,12 +78,25 @@ class FileEntry:
 
 
 @dataclass(frozen=True)
+class SplitEntry:
+    """One split as the manifest's ``splits`` block counts it."""
+
+    samples: int
+    shards: int
+    classes: dict[str, int]  # class name -> written samples
+    pattern: str | None = None  # train-{000000..000007}.tar; absent for a split without shards
+
+
+@dataclass(frozen=True)
 class Manifest:
     """A dataset's manifest.json, parsed once (:func:`parse_manifest`) and checked safe to act on:
     every file it lists is a plain name in the dataset folder with a size and a sha256.
 
-    ``raw`` is the whole JSON object (verify checks it against the schema; stats and the MCAP
-    export read its counts); ``data`` its exact bytes (lctrain records their sha256).
+    Its fields are read through typed properties (``horizon``, ``size``, ``split_entries``, ...);
+    one that is missing or of another type is a FormatError naming the manifest, so a reader
+    needs no schema check to get a clear line (readers that use every field parse with
+    ``schema=True``). ``raw`` is the whole JSON object (verify checks it against the schema,
+    lctrain's checkpoints record it); ``data`` its exact bytes (lctrain records their sha256).
     """
 
     raw: dict[str, Any]
@@ -95,9 +108,94 @@ class Manifest:
     def sha256(self) -> str:
         return hashlib.sha256(self.data).hexdigest()
 
+    def _field(self, key: str, kind: type | tuple[type, ...], what: str, block: Mapping[str, Any] | None = None) -> Any:
+        """``key`` of the manifest (or of one of its blocks), of type ``kind`` (never a bool)."""
+        value = (self.raw if block is None else block).get(key)
+        if isinstance(value, bool) or not isinstance(value, kind):
+            raise FormatError(self.where, None, repr(value)[:80], f'"{key}" as {what}')
+        return value
+
+    def _count_of(self, key: str, block: Mapping[str, Any] | None = None) -> int:
+        value = self._field(key, int, "a non-negative integer", block)
+        if value < 0:
+            raise FormatError(self.where, None, repr(value), f'"{key}" as a non-negative integer')
+        return value
+
     @property
     def dataset(self) -> str:
         return str(self.raw.get("dataset", ""))
+
+    @property
+    def roi_scale(self) -> int:
+        return self._count_of("roi_scale")
+
+    @property
+    def tte(self) -> int:
+        return self._count_of("tte")
+
+    @property
+    def horizon(self) -> int:
+        """Frames per stored window."""
+        return self._count_of("horizon")
+
+    @property
+    def size(self) -> int:
+        """Side of the square crops, in pixels."""
+        return self._count_of("size")
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        names = self._field("classes", list, "a list of class names")
+        if not all(isinstance(c, str) for c in names):
+            raise FormatError(self.where, None, repr(names)[:80], '"classes" as a list of names')
+        return tuple(names)
+
+    @property
+    def total_samples(self) -> int:
+        return self._count_of("total_samples")
+
+    @property
+    def skipped(self) -> dict[str, int]:
+        """Skip reason -> planned windows skipped for it."""
+        block = self._field("skipped", dict, "an object of counts")
+        return {str(reason): self._count_of(reason, block) for reason in block}
+
+    @property
+    def split_entries(self) -> dict[str, SplitEntry]:
+        """The ``splits`` block: split name -> its counts, in the manifest's order."""
+        splits = self._field("splits", dict, "an object per split")
+        out = {}
+        for name in splits:
+            entry = self._field(name, dict, "an object with samples, shards and classes", splits)
+            classes = self._field("classes", dict, "an object of counts", entry)
+            pattern = entry.get("pattern")
+            out[str(name)] = SplitEntry(
+                self._count_of("samples", entry),
+                self._count_of("shards", entry),
+                {str(c): self._count_of(c, classes) for c in classes},
+                pattern if isinstance(pattern, str) else None,
+            )
+        return out
+
+    @property
+    def flow_bound(self) -> float:
+        """The flow quantisation bound, in pixels."""
+        flow = self._field("flow", dict, "an object")
+        return float(self._field("bound", (int, float), "a number", flow))
+
+    @property
+    def config_fingerprint(self) -> str:
+        return self._field("config_fingerprint", str, "a string")
+
+    @property
+    def versions(self) -> dict[str, Any]:
+        """Versions that shaped the bytes (lcprep, numpy, opencv, ...)."""
+        return self._field("versions", dict, "an object")
+
+    @property
+    def inputs(self) -> list[Any]:
+        """The input drives' records (files by size and sha256)."""
+        return self._field("inputs", list, "a list")
 
     def shards_of(self, split: str | None = None) -> list[ShardEntry]:
         return [s for s in self.shards if split is None or s.split == split]

@@ -109,12 +109,6 @@ def load_manifest(dir_or_url: str | Path, storage_options: dict | None = None, *
     return parse_manifest(read_bytes(where, MAX_JSON_BYTES, storage_options), where, schema=schema)
 
 
-def read_manifest(dir_or_url: str | Path) -> dict[str, Any]:
-    """The manifest.json of a dataset folder (or URL) as a dict, parsed by :func:`parse_manifest`
-    and checked against its schema (its callers use every field)."""
-    return load_manifest(dir_or_url, schema=True).raw
-
-
 def read_build(url: str | Path, storage_options: dict | None = None, *, confine: bool = True) -> tuple[dict, bytes]:
     """(build.json, its exact bytes) of the build root at ``url``; dataset folders checked safe.
 
@@ -162,9 +156,9 @@ def read_samples_index(dir_or_url: str | Path) -> list[dict[str, Any]]:
     return rows
 
 
-def shard_urls(dir_or_url: str | Path, manifest: Mapping[str, Any], split: str) -> list[str]:
+def shard_urls(dir_or_url: str | Path, manifest: Manifest, split: str) -> list[str]:
     """Full paths/URLs of one split's shards, in manifest order (for WebDataset or lctrain)."""
-    return [join(str(dir_or_url), sh["file"]) for sh in manifest["shards"] if sh["split"] == split]
+    return [join(str(dir_or_url), sh.file) for sh in manifest.shards_of(split)]
 
 
 def find_datasets(root: str | Path) -> list[str]:

@@ -14,8 +14,9 @@ from pathlib import Path
 from typing import Any
 
 from lcprep.errors import ConfigError, FormatError, IntegrityError, MissingInputError
+from lcprep.format.manifest import Manifest
 from lcprep.format.names import BUILD_JSON, MANIFEST, SAMPLES_INDEX, SHARD_RE
-from lcprep.format.store import find_datasets, read_manifest, read_samples_index
+from lcprep.format.store import find_datasets, load_manifest, read_samples_index
 from lcprep.format.tar import iter_tar_samples, member_cap
 from lcprep.io.urls import file_digest
 from lcprep.prevention.model import CLASS_NAMES
@@ -24,11 +25,11 @@ from lcprep.prevention.model import CLASS_NAMES
 @dataclass(frozen=True)
 class Dataset:
     root: Path  # the dataset folder (holds manifest.json)
-    manifest: dict[str, Any]
+    manifest: Manifest
 
     @property
     def name(self) -> str:
-        return str(self.manifest.get("dataset", self.root.name))
+        return self.manifest.dataset or self.root.name
 
 
 @dataclass(frozen=True)
@@ -55,10 +56,10 @@ def open_dataset(path: str | Path) -> Dataset:
         raise MissingInputError(f"{p}: not a dataset (no {MANIFEST}) and not a build (no {BUILD_JSON})")
     names = find_datasets(p)
     if names == ["."]:
-        return Dataset(p, read_manifest(p))
+        return Dataset(p, load_manifest(p, schema=True))
     done = [n for n in names if (p / n / MANIFEST).is_file()]
     if len(done) == 1:
-        return Dataset(p / done[0], read_manifest(p / done[0]))
+        return Dataset(p / done[0], load_manifest(p / done[0], schema=True))
     if not done:
         raise MissingInputError(f"{p}: build has no finished dataset (no */*/{MANIFEST})")
     raise ConfigError(f"{p} holds {len(done)} datasets; name one: " + ", ".join(str(p / n) for n in done))
@@ -137,7 +138,7 @@ def shard_path(ds: Dataset, shard: str) -> Path:
     """The local file of a shard that samples.jsonl names, only if the manifest lists it and the
     file inside the dataset folder has the size and sha256 the manifest records: samples.jsonl
     is as untrusted as the shards, so a name in it ("/etc/passwd", "../x.tar") is never opened."""
-    listed = {sh.get("file"): sh for sh in ds.manifest.get("shards", []) if isinstance(sh, dict)}
+    listed = {sh.file: sh for sh in ds.manifest.shards}
     entry = listed.get(shard)
     if entry is None or SHARD_RE.match(str(shard)) is None:
         raise IntegrityError(f"{ds.root / SAMPLES_INDEX}: names shard {str(shard)[:80]!r}, which the manifest "
@@ -148,7 +149,7 @@ def shard_path(ds: Dataset, shard: str) -> Path:
     if path.resolve().parent != ds.root.resolve():
         raise IntegrityError(f"{path}: resolves outside the dataset folder (a link?); not opened")
     size, digest = file_digest(path)
-    if size != entry.get("bytes") or digest != entry.get("sha256"):
+    if size != entry.bytes or digest != entry.sha256:
         raise IntegrityError(f"{path}: size or sha256 differs from the manifest's; not read (run lcprep verify)")
     return path
 
@@ -164,8 +165,7 @@ def iter_raw(ds: Dataset, entries: Sequence[Entry]) -> Iterator[tuple[Entry, dic
     by_shard: dict[str, list[Entry]] = {}
     for e in entries:
         by_shard.setdefault(e.shard, []).append(e)
-    horizon, size = ds.manifest.get("horizon"), ds.manifest.get("size")
-    cap = member_cap(horizon, size)
+    cap = member_cap(ds.manifest.horizon, ds.manifest.size)
     for shard, group in by_shard.items():
         path = shard_path(ds, shard)
         wanted = {e.key for e in group}
@@ -183,4 +183,4 @@ def decode_entry(ds: Dataset, raw: dict[str, Any]):
     """``decode_sample`` with the manifest's frame count and size (headers checked before decoding)."""
     from lcprep.format.sample import decode_sample
 
-    return decode_sample(raw, size=ds.manifest.get("size"), n_frames=ds.manifest.get("horizon"))
+    return decode_sample(raw, size=ds.manifest.size, n_frames=ds.manifest.horizon)

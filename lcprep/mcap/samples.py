@@ -151,10 +151,10 @@ def export_samples(
         man = ds.manifest
         out.metadata("lcprep.dataset", schemas.drop_none({
             "dataset": ds.name, "lcprep_version": __version__,
-            "dataset_lcprep_version": (man.get("versions") or {}).get("lcprep"),
-            "config_fingerprint": man.get("config_fingerprint"), "roi_scale": man.get("roi_scale"),
-            "tte": man.get("tte"), "size": man.get("size"), "inputs": man.get("inputs"),
-            "flow_bound": (man.get("flow") or {}).get("bound"), "flow_colour_scale_px": flow_scale,
+            "dataset_lcprep_version": man.versions.get("lcprep"),
+            "config_fingerprint": man.config_fingerprint, "roi_scale": man.roi_scale,
+            "tte": man.tte, "size": man.size, "inputs": man.inputs,
+            "flow_bound": man.flow_bound, "flow_colour_scale_px": flow_scale,
             "flow_colours": "hue = direction (OpenCV angle, y down), brightness = magnitude, "
                             f"full at {flow_scale:g} px/frame",
             "timeline": f"sample frames every {period} ns; each sample starts on a whole second",

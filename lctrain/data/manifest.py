@@ -12,14 +12,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from lcprep.errors import MissingInputError
-from lcprep.format import MAX_JSON_BYTES, parse_manifest, read_bytes
+from lcprep.format import MAX_JSON_BYTES, Manifest, parse_manifest, read_bytes
 
 _REQUIRED = ("format", "format_version", "dataset", "horizon", "size", "classes", "splits", "shards")
 
 
 @dataclass(frozen=True)
 class ShardInfo:
-    """A shard of lcprep's manifest (lcprep.format.manifest.ShardEntry) and where lctrain reads it."""
+    """A shard of lcprep's manifest (its ``ShardEntry``) and where lctrain reads it."""
 
     file: str
     split: str
@@ -30,22 +30,58 @@ class ShardInfo:
 
 @dataclass(frozen=True)
 class DatasetInfo:
-    """What lctrain needs from a manifest; ``sha256`` is the hash of the manifest bytes."""
+    """A dataset as lctrain reads it: lcprep's typed ``Manifest`` and where each of its shards is read.
+
+    Its fields are the manifest's (``name``, ``horizon``, ``size``, ``classes``, ...); ``sha256`` is
+    the hash of the manifest bytes, ``doc`` the parsed manifest itself: checkpoints record it so
+    that `lctrain predict` makes its inputs exactly as this dataset was made (ROI scale, size,
+    flow, codecs), without the dataset at hand.
+    """
 
     root: str
-    name: str
-    horizon: int
-    size: int
-    tte: int | None
-    roi_scale: int | None
-    classes: tuple[str, ...]
+    manifest: Manifest = field(repr=False)
     shards: tuple[ShardInfo, ...]
-    class_counts: dict[str, dict[str, int]]  # split -> class name -> count
-    flow_bound: float
-    sha256: str
-    # The parsed manifest itself: checkpoints record it so that `lctrain predict` makes its inputs
-    # exactly as this dataset was made (ROI scale, size, flow, codecs), without the dataset at hand.
-    doc: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def name(self) -> str:
+        return self.manifest.dataset
+
+    @property
+    def horizon(self) -> int:
+        return self.manifest.horizon
+
+    @property
+    def size(self) -> int:
+        return self.manifest.size
+
+    @property
+    def tte(self) -> int:
+        return self.manifest.tte
+
+    @property
+    def roi_scale(self) -> int:
+        return self.manifest.roi_scale
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        return self.manifest.classes
+
+    @property
+    def class_counts(self) -> dict[str, dict[str, int]]:
+        """split -> class name -> count."""
+        return {split: dict(entry.classes) for split, entry in self.manifest.split_entries.items()}
+
+    @property
+    def flow_bound(self) -> float:
+        return self.manifest.flow_bound
+
+    @property
+    def sha256(self) -> str:
+        return self.manifest.sha256
+
+    @property
+    def doc(self) -> dict[str, Any]:
+        return self.manifest.raw
 
     def split_shards(self, split: str) -> list[ShardInfo]:
         return [s for s in self.shards if s.split == split]
@@ -109,24 +145,5 @@ def load_manifest(root: str | os.PathLike) -> DatasetInfo:
     # Every field is used below (sizes decide what is allocated, names what is opened): the
     # whole manifest follows its schema first (schema=True), or this is one line naming the first violation.
     parsed = parse_manifest(blob, url, require=_REQUIRED, schema=True)  # lcprep's one manifest parser
-    doc = parsed.raw
     shards = [ShardInfo(s.file, s.split, s.samples, _join(root, s.file), s.sha256) for s in parsed.shards]
-    counts = {
-        split: {str(k): int(v) for k, v in (info.get("classes") or {}).items()}
-        for split, info in doc["splits"].items()
-    }
-    bound = float((doc.get("flow") or {}).get("bound", 20.0))
-    return DatasetInfo(
-        root=root,
-        name=str(doc["dataset"]),
-        horizon=int(doc["horizon"]),
-        size=int(doc["size"]),
-        tte=doc.get("tte"),
-        roi_scale=doc.get("roi_scale"),
-        classes=tuple(doc["classes"]),
-        shards=tuple(shards),
-        class_counts=counts,
-        flow_bound=bound,
-        sha256=parsed.sha256,
-        doc=doc,
-    )
+    return DatasetInfo(root, parsed, tuple(shards))

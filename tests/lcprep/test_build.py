@@ -253,7 +253,7 @@ def test_unreadable_frame_skips_its_windows_and_records_why(mini_root, tmp_path,
     rows = [json.loads(x) for x in (tmp_path / "o" / "roi-x1" / "tte-0" / "samples.jsonl").read_text().splitlines()]
     bad = [r for r in rows if r.get("reason") == "unreadable-frame"]
     assert bad and all(r["key"].startswith("r1d1-") and "35" in r["detail"] for r in bad)
-    assert ds.manifest["skipped"]["unreadable-frame"] == len(bad)
+    assert ds.manifest.skipped["unreadable-frame"] == len(bad)
     for r in bad:  # the window covered frame 35
         last = int(r["key"].rsplit("-f", 1)[1])
         assert last - 9 <= 35 <= last

@@ -70,7 +70,7 @@ def test_one_drive_folder_at_a_url(remote_drives, mini_root, tmp_path):
     assert report.videos_fetched == 1
     local = build([mini_root / "RECORD1" / "DRIVE2"], tmp_path / "local", CFG, workers=1)
     assert tree_bytes(tmp_path / "one") == tree_bytes(tmp_path / "local")
-    assert report.datasets[0].manifest["total_samples"] == local.datasets[0].manifest["total_samples"] > 0
+    assert report.datasets[0].manifest.total_samples == local.datasets[0].manifest.total_samples > 0
 
 
 class Interrupted(Exception):

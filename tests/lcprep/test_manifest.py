@@ -14,14 +14,14 @@ import pytest
 from lcprep.build import skipped_row
 from lcprep.config import BuildConfig
 from lcprep.errors import FormatError, IntegrityError, MissingInputError
-from lcprep.format.manifest import ShardEntry
+from lcprep.format.manifest import Manifest, ShardEntry, SplitEntry, parse_manifest
 from lcprep.format.names import brace_pattern, dataset_name, shard_name
 from lcprep.format.records import build_manifest, file_fingerprint, input_record, written_row
 from lcprep.format.schemas_io import MANIFEST_SCHEMA, SAMPLE_SCHEMA, schema_errors, validator
 from lcprep.format.store import (
     find_datasets,
+    load_manifest,
     read_build_json,
-    read_manifest,
     read_samples_index,
     shard_urls,
     write_build_json,
@@ -71,19 +71,22 @@ def test_manifest_is_schema_valid_deterministic_and_counts_from_rows(tmp_path):
                           rows=list(reversed(rows)), versions_=VERSIONS)
     assert a.read_bytes() == b.read_bytes()
     assert (tmp_path / "a/samples.jsonl").read_bytes() == (tmp_path / "b/samples.jsonl").read_bytes()
-    m = read_manifest(tmp_path / "a")
+    typed = load_manifest(tmp_path / "a", schema=True)
+    assert typed.data == a.read_bytes()
+    m = typed.raw
     assert schema_errors(m, MANIFEST_SCHEMA) == []
-    assert m["dataset"] == "roi-x3/tte-20" and m["roi_scale"] == 3 and m["tte"] == 20
-    assert m["splits"]["train"] == {"samples": 2, "shards": 1, "classes": {"NLC": 1, "LLC": 1, "RLC": 0},
-                                    "pattern": "train-000000.tar"}
-    assert m["splits"]["val"] == {"samples": 1, "shards": 1, "classes": {"NLC": 0, "LLC": 0, "RLC": 1},
-                                  "pattern": "val-000000.tar"}
-    assert m["skipped"] == {"before-video-start": 1, "gap": 1} and m["total_samples"] == 3
-    assert [s["file"] for s in m["shards"]] == ["train-000000.tar", "val-000000.tar"]
-    assert m["config"]["scales"] == [1, 3] and m["config_fingerprint"] == cfg.fingerprint()
+    assert typed.dataset == "roi-x3/tte-20" and typed.roi_scale == 3 and typed.tte == 20
+    assert typed.horizon == 40 and typed.size == 112 and typed.classes == ("NLC", "LLC", "RLC")
+    assert typed.split_entries == {
+        "train": SplitEntry(2, 1, {"NLC": 1, "LLC": 1, "RLC": 0}, "train-000000.tar"),
+        "val": SplitEntry(1, 1, {"NLC": 0, "LLC": 0, "RLC": 1}, "val-000000.tar"),
+    }
+    assert typed.skipped == {"before-video-start": 1, "gap": 1} and typed.total_samples == 3
+    assert [s.file for s in typed.shards] == ["train-000000.tar", "val-000000.tar"]
+    assert m["config"]["scales"] == [1, 3] and typed.config_fingerprint == cfg.fingerprint()
     assert m["codecs"]["rgb"] == {"member": "rgb.jpg", "codec": "jpg", "layout": "filmstrip-vertical",
                                   "lossy": True, "quality": 90, "sampling": "4:4:4"}
-    assert m["flow"]["bound"] == 20.0 and m["flow"]["lossy"] is True
+    assert typed.flow_bound == 20.0 and m["flow"]["lossy"] is True
     index = (tmp_path / "a/samples.jsonl").read_bytes()
     assert m["samples_index"] == {"file": "samples.jsonl", "bytes": len(index),
                                   "sha256": hashlib.sha256(index).hexdigest()}
@@ -92,6 +95,21 @@ def test_manifest_is_schema_valid_deterministic_and_counts_from_rows(tmp_path):
     assert read_samples_index(tmp_path / "a")[0] == json.loads(index.splitlines()[0])
     text = a.read_text()
     assert not re.search(r"\d{4}-\d{2}-\d{2}[T ]\d{2}:", text) and str(tmp_path) not in text  # no timestamps
+
+
+def test_typed_fields_name_the_manifest_when_missing_or_ill_typed(tmp_path):
+    rows, shards = rows_and_shards()
+    write_manifest(tmp_path, config=BuildConfig(), scale=3, tte=20, inputs=[], shards=shards, rows=rows,
+                   versions_=VERSIONS)
+    doc = json.loads((tmp_path / "manifest.json").read_bytes())
+    doc["horizon"] = "40"
+    del doc["splits"]["val"]["classes"]
+    m = parse_manifest(json_bytes(doc), "ds/manifest.json")  # no schema check: the fields say it
+    with pytest.raises(FormatError, match=r"^ds/manifest.json: expected \"horizon\" as a non-negative integer, got \"'40'\"$"):
+        _ = m.horizon
+    with pytest.raises(FormatError, match='"classes" as an object of counts'):
+        _ = m.split_entries
+    assert m.size == 112 and m.skipped == {"before-video-start": 1, "gap": 1}
 
 
 def test_manifest_refuses_to_disagree_with_itself(tmp_path):
@@ -147,14 +165,14 @@ def test_versions_and_no_torch_or_webdataset_import():
 
 def test_read_errors_name_file_and_line(tmp_path):
     with pytest.raises(MissingInputError):
-        read_manifest(tmp_path)
+        load_manifest(tmp_path, schema=True)
     (tmp_path / "manifest.json").write_text('{\n  "format": "lcprep-dataset",\n  "x": ,\n}\n')
     with pytest.raises(FormatError) as exc:
-        read_manifest(tmp_path)
+        load_manifest(tmp_path, schema=True)
     assert exc.value.line == 3 and exc.value.path.endswith("manifest.json") and '"x": ,' in str(exc.value)
     (tmp_path / "manifest.json").write_text('{"format": "something-else"}')
     with pytest.raises(FormatError, match="lcprep-dataset"):
-        read_manifest(tmp_path)
+        load_manifest(tmp_path, schema=True)
     (tmp_path / "samples.jsonl").write_text('{"key": "a", "status": "written", "split": "train", "label": 0, "shard": "train-000000.tar"}\nnot json\n')
     with pytest.raises(FormatError) as exc:
         read_samples_index(tmp_path)
@@ -171,8 +189,8 @@ def test_names_and_brace_patterns():
     assert brace_pattern(names[:1]) == "train-000000.tar"
     assert brace_pattern(names[:2] + names[3:]) is None
     assert brace_pattern(["train-000000.tar", "val-000001.tar"]) is None
-    m = {"shards": [{"file": "train-000000.tar", "split": "train"}, {"file": "val-000000.tar", "split": "val"}]}
-    assert shard_urls("s3://bucket/ds/", m, "val") == ["s3://bucket/ds/val-000000.tar"]
+    shards = (ShardEntry("train-000000.tar", "train", 1, 1, H), ShardEntry("val-000000.tar", "val", 1, 1, H))
+    assert shard_urls("s3://bucket/ds/", Manifest({}, b"", "manifest.json", shards), "val") == ["s3://bucket/ds/val-000000.tar"]
 
 
 def test_schemas_are_valid_2020_12_and_strict():

@@ -55,7 +55,7 @@ def test_s3_dataset_is_fetched_into_the_cache_and_reused(dataset: Path, s3_bucke
     push(dataset.parent.parent, url, progress=False)
     cache = tmp_path / "cache"
     ds = remote.open_dataset(f"{url}/roi-x3/tte-20", cache=cache)
-    assert ds.manifest["dataset"] == "roi-x3/tte-20"
+    assert ds.manifest.dataset == "roi-x3/tte-20"
     assert not list(cache.rglob("*.tar"))  # lazy: nothing fetched before it is asked for
     paths = ds.shard_paths()
     assert all(p.read_bytes() == (dataset / p.name).read_bytes() for p in paths)

@@ -62,5 +62,5 @@ def test_open_dataset_serves_decodable_samples_of_a_real_build(built_dataset: Pa
     push(built_dataset / "roi-x3" / "tte-20", url, progress=False)
     with remote.open_dataset(url, cache=tmp_path / "cache") as ds:
         samples = [decode_sample(raw) for raw in ds.samples("train")]
-        assert len(samples) == ds.manifest["splits"]["train"]["samples"] > 0
-        assert samples[0].rgb.shape[1:] == (ds.manifest["size"], ds.manifest["size"], 3)
+        assert len(samples) == ds.manifest.split_entries["train"].samples > 0
+        assert samples[0].rgb.shape[1:] == (ds.manifest.size, ds.manifest.size, 3)
