@@ -28,8 +28,8 @@ from lcprep.engine.local import make_engine
 from lcprep.errors import ConfigError, FormatError, IntegrityError, MissingInputError
 from lcprep.format.names import BUILD_JSON, STATE, WORK
 from lcprep.format.store import load_manifest, read_build_json, write_build_json
-from lcprep.io.atomic import atomic_write, sync_dir
-from lcprep.io.jsonio import json_bytes
+from lcprep.io.atomic import sync_dir
+from lcprep.io.jsonio import atomic_write_json
 from lcprep.io.lock import FolderLock
 from lcprep.pipeline import plan as planner
 from lcprep.pipeline.blobs import BlobReader
@@ -69,13 +69,6 @@ def check_task(num_tasks: int, task_index: int) -> None:
         raise ConfigError(f"--num-tasks must be >= 1, got {num_tasks}")
     if not 0 <= task_index < num_tasks:
         raise ConfigError(f"--task-index must be within 0..{num_tasks - 1} for --num-tasks {num_tasks}, got {task_index}")
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    data = json_bytes(obj)
-    atomic_write(path, lambda f: f.write(data))
-    sync_dir(path.parent)  # these are the split build's commit points (state, task parts)
 
 
 def run_task(
@@ -131,7 +124,7 @@ def _run_task(
         str(tte): sorted((asdict(s) for dp in plans.values() for s in dp[tte].skipped), key=lambda r: r["key"])
         for tte in config.ttes
     }
-    _write_json(
+    part = atomic_write_json(
         part_path(out, task_index, num_tasks),
         {
             "format": PART_FORMAT,
@@ -144,6 +137,7 @@ def _run_task(
             "planned_skips": skipped,
         },
     )
+    sync_dir(part.parent)  # the part marker is the task's commit point
     report.seconds = time.perf_counter() - t0
     return report
 

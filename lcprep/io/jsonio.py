@@ -18,14 +18,25 @@ def plain(obj: Any) -> Any:
     return json.loads(json.dumps(obj, allow_nan=False))
 
 
-def json_bytes(obj: Any) -> bytes:
-    """Canonical JSON: sorted keys, indent 2, trailing newline (same object, same bytes)."""
-    return (json.dumps(obj, sort_keys=True, indent=2, ensure_ascii=False, allow_nan=False) + "\n").encode()
+def json_bytes(obj: Any, *, indent: int = 2, ensure_ascii: bool = False, allow_nan: bool = False) -> bytes:
+    """Canonical JSON: sorted keys, ``indent``, trailing newline (same object, same bytes).
+
+    lcprep's files (manifest.json, build.json, the build's state) keep the defaults: UTF-8 text,
+    NaN refused (it is not JSON). lctrain's report.json files and predict.json have always been
+    written with ``json``'s own defaults (``\\uXXXX`` escapes, NaN written as ``NaN``) and say so
+    (``ensure_ascii=True, allow_nan=True``), so that their bytes stay what they were.
+    """
+    text = json.dumps(obj, sort_keys=True, indent=indent, ensure_ascii=ensure_ascii, allow_nan=allow_nan)
+    return (text + "\n").encode()
 
 
-def atomic_write_json(path: str | Path, obj: Any) -> Path:
-    """Canonical JSON written atomically; an object that is not JSON leaves the old file as it was."""
-    return atomic_write_bytes(path, json_bytes(obj))
+def atomic_write_json(
+    path: str | Path, obj: Any, *, indent: int = 2, ensure_ascii: bool = False, allow_nan: bool = False
+) -> Path:
+    """:func:`json_bytes` written atomically (the folder made if needed); an object that is not
+    JSON leaves the old file as it was."""
+    data = json_bytes(obj, indent=indent, ensure_ascii=ensure_ascii, allow_nan=allow_nan)
+    return atomic_write_bytes(path, data)
 
 
 def parse_json(data: bytes, where: str) -> Any:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import shutil
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -12,6 +11,7 @@ from tqdm import tqdm
 
 from lcprep._version import __version__
 from lcprep.errors import ConfigError
+from lcprep.io.jsonio import json_bytes
 from lcprep.prevention.model import LaneChange, ManualLabel, Track
 from lcprep.synth import writers
 from lcprep.synth.detect import Truth, detect
@@ -75,7 +75,7 @@ def _provenance(scn: Scenario, raw: bool) -> str:
         "raw": raw,
         "config": asdict(scn.config),
     }
-    return json.dumps(doc, indent=2, sort_keys=True) + "\n"
+    return json_bytes(doc, ensure_ascii=True, allow_nan=True).decode()
 
 
 def odd_rows(scn: Scenario, truth: Truth) -> tuple[list[LaneChange], list[tuple[int, int, int, int]]]:

@@ -7,13 +7,12 @@ REPORT/false_alarms_vs_threshold.png. Every file is written whole, then renamed 
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from lcprep.errors import ConfigError
-from lcprep.io import atomic_write_bytes
+from lcprep.io import atomic_write_bytes, atomic_write_json
 from lctrain.fit.report import figure_png
 
 from .score import (
@@ -161,7 +160,7 @@ def write_report(res: Evaluation, pred: Predictions, events: list[Event], out: s
     atomic_write_bytes(out / RECALL_PNG, recall_png(rep))
     atomic_write_bytes(out / FALSE_ALARM_PNG, false_alarm_png(rep))
     atomic_write_bytes(out / "report.md", markdown(rep).encode())
-    atomic_write_bytes(out / "report.json", (json.dumps(rep, indent=1, sort_keys=True) + "\n").encode())
+    atomic_write_json(out / "report.json", rep, indent=1, ensure_ascii=True, allow_nan=True)
     return rep
 
 

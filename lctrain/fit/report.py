@@ -7,7 +7,6 @@ it the JSON files are still written and a warning says what is missing.
 from __future__ import annotations
 
 import io
-import json
 import logging
 import os
 from collections.abc import Sequence
@@ -17,7 +16,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from lcprep.io import atomic_write, atomic_write_bytes
+from lcprep.io import atomic_write_bytes, atomic_write_json
 
 from .metrics import majority_baseline, summarise
 
@@ -65,11 +64,6 @@ def versions() -> dict[str, str]:
     return out
 
 
-def write_json(obj, path: str | Path) -> None:
-    data = (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode()
-    atomic_write(path, lambda f: f.write(data))
-
-
 def write_png(png: bytes, path: str | Path) -> None:
     atomic_write_bytes(path, png)
 
@@ -77,7 +71,8 @@ def write_png(png: bytes, path: str | Path) -> None:
 def write(rep: dict, out: str | Path) -> None:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    write_json(rep, out / "report.json")
+    # json's own escapes and NaN, as report.json has always been written (lcprep.io.json_bytes)
+    atomic_write_json(out / "report.json", rep, ensure_ascii=True, allow_nan=True)
     if plots_available():
         title = f"{rep['model']} on {rep['dataset']} [{rep['split']}], epoch {rep['epoch']}"
         write_png(confusion_png(np.asarray(rep["metrics"]["confusion_matrix"]), rep["classes"], title,

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import json
 import logging
 import os
 import sys
@@ -37,7 +36,7 @@ import torch
 from torch.utils.data import IterableDataset
 
 from lcprep.errors import ConfigError, shown
-from lcprep.io import atomic_write_bytes
+from lcprep.io import atomic_write_bytes, atomic_write_json
 from lcprep.pipeline import Extracted, ExtractStats, Failed, extract_windows, sweep_drive
 from lcprep.prevention import DriveFiles
 from lctrain.anticipation.score import CLASSES, COLUMNS, PROB_COLUMNS
@@ -555,7 +554,7 @@ def predict(
         "lcprep_version": __version__,
         "versions": versions(),
     }
-    atomic_write_bytes(out / "predict.json", (json.dumps(record, indent=1, sort_keys=True) + "\n").encode())
+    atomic_write_json(out / "predict.json", record, indent=1, ensure_ascii=True, allow_nan=True)
     report = PredictReport(out, results, table.num_rows, time.perf_counter() - t0, record)
     if evaluate:
         from lctrain.anticipation.report import run

@@ -58,6 +58,10 @@ def test_canonical_json_and_atomic_write(tmp_path):
     with pytest.raises(ValueError):  # NaN is not JSON: the old file must survive untouched
         atomic_write_json(p, {"v": float("nan")})
     assert p.read_bytes() == data and sorted(f.name for f in tmp_path.iterdir()) == ["x.json"]
+    # lctrain's report.json and predict.json: json's own escapes and NaN, as they were always written
+    report = {"b": float("nan"), "a": ["é", 1]}
+    assert json_bytes(report, indent=1, ensure_ascii=True, allow_nan=True) == (
+        json.dumps(report, indent=1, sort_keys=True) + "\n").encode()
 
 
 def test_manifest_is_schema_valid_deterministic_and_counts_from_rows(tmp_path):
