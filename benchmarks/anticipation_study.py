@@ -28,8 +28,9 @@ A stage whose output exists is not run again, so an interrupted study continues 
 (delete a run folder to retrain it). Models (``--budget`` sets epochs and widths):
 
     trajectory        the kinematic baseline: the box-trajectory MLP (width 1)
-    framepool         a 4-layer 2D CNN on each of the horizon's last 8 frames, max over time, then
-                      over each cell of a 3x3 grid (--clip-pool grid: where the lit lamp is)
+    framepool         a 4-layer 2D CNN on each of the horizon's last 8 frames, max over each half
+                      of the clip, then over each cell of a 3x3 grid (--clip-pool grid-halves:
+                      where the lit lamp is, and which way the vehicle drifts)
     fused             framepool + trajectory, logits summed, started from the two runs above at the
                       same TTE (--init-from both: a late fusion of experts) and trained as one model
     framepool-global  framepool with the spatial max over the whole map (--clip-pool global, the
@@ -37,6 +38,8 @@ A stage whose output exists is not run again, so an interrupted study continues 
     fused-scratch     fused trained from scratch (the first recipe; the anticipation TTE only)
     r2plus1d          R(2+1)D-18 on the same clip (eighth width on CPU; the anticipation TTE only)
     framepool-<b>     framepool on the build variant b (--builds: anchor-last by default, mark-target)
+    fused-<b>         fused on the build variant b, from framepool-<b> and trajectory (and its
+                      anticipation)
 
 What the first study (seed 41) tried and dropped from the default list: class weights
 (``--class-weights auto``) and a TTE curriculum (``--init-from`` the TTE-0 run) on the first recipe;
@@ -92,7 +95,7 @@ class Budget:
 
 def _visual(epochs: int, fp_width: float, r3_width: float, r3_epochs: int, fused_epochs: int) -> dict[str, tuple[str, ...]]:
     common = ("--batch-size", "16", "--clip-frames", "8")
-    fp = ("--width", str(fp_width), "--clip-pool", "grid")
+    fp = ("--width", str(fp_width), "--clip-pool", "grid-halves")
     return {
         "framepool": ("--epochs", str(epochs), *common, *fp),
         "r2plus1d": ("--epochs", str(r3_epochs), *common, "--width", str(r3_width)),
@@ -300,14 +303,19 @@ def run_study(a: argparse.Namespace) -> dict:
     build_drives, heldout = synth(out, a.seed, b, st)
     specs = list(b.models)
     base = next(s for s in b.models if s.name == "framepool")
-    specs += [ModelSpec(f"framepool-{v}", "framepool", "visual", base.args, build=v) for v in a.builds]
+    fused = next(s for s in b.models if s.name == "fused")
+    for v in a.builds:  # the clip net on the variant's shards, and fused from it and the trajectory run
+        specs += [ModelSpec(f"framepool-{v}", "framepool", "visual", base.args, build=v),
+                  ModelSpec(f"fused-{v}", "fused", "fused", fused.args, build=v,
+                            experts=(f"framepool-{v}", "trajectory"))]
     if a.models:  # with the experts a chosen fused run starts from
         keep = set(a.models) | {"trajectory"} | {e for s in specs if s.name in a.models for e in s.experts}
         specs = [s for s in specs if s.name in keep]
     order = [s.name for s in specs]
     results: dict[tuple[str, int], dict] = {}
     antic: dict[str, dict] = {}
-    ant_names = [s.name for s in specs if s.name in b.anticipation_models or s.name in a.anticipate]
+    ant_names = [s.name for s in specs if s.name in b.anticipation_models or s.name in a.anticipate
+                 or s.name in (f"fused-{v}" for v in a.builds)]
 
     def fit_task(spec: ModelSpec, tte: int) -> Task:
         needs = ["build/" + (f"shards-{spec.build}" if spec.build else "shards")]

@@ -51,7 +51,7 @@ TRAINING_OPTIONS = [
                  help="T of framepool, r2plus1d and fused: the horizon's last T frames (a 1.5 Hz lamp is lit in 3-4 of 7)."),
     click.option("--fused-visual", type=click.Choice(["framepool", "r2plus1d"]), default="framepool", show_default=True,
                  help="The clip net of --model fused (its logits are added to the trajectory MLP's)."),
-    click.option("--clip-pool", type=click.Choice(["global", "grid", "grid-halves"]), default="global", show_default=True,
+    click.option("--clip-pool", type=click.Choice(["global", "grid", "grid-halves"]), default="grid-halves", show_default=True,
                  help="framepool (alone or fused): after the max over time, max over the whole map, or over each cell of a 3x3 grid "
                       "(keeps which side a lamp is lit on); grid-halves: each half of the clip apart (which way the vehicle drifts)."),
     click.option("--init-from", type=click.Path(dir_okay=False, exists=True), multiple=True,

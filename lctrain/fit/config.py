@@ -41,7 +41,9 @@ class FitConfig:
     frames: int = 5
     clip_frames: int = 8  # T of the clip models (framepool, r2plus1d, fused): the horizon's last T frames
     fused_visual: str = "framepool"  # the fused model's clip net
-    clip_pool: str = "global"  # framepool (alone or fused): models/video.CLIP_POOLS
+    # framepool (alone or fused): models/video.CLIP_POOLS; grid-halves by the anticipation study
+    # (docs/training.md): where a lamp is lit, and which way the vehicle drifts
+    clip_pool: str = "grid-halves"
     # Checkpoints whose weights start this run: one of the same model (a TTE curriculum), or for
     # fused, runs of its branches (its clip net's, trajectory's): a late fusion of trained experts.
     init_from: tuple[str, ...] = ()
@@ -94,7 +96,7 @@ class FitConfig:
             raise ConfigError(f"--clip-pool {self.clip_pool!r}: choose from {', '.join(CLIP_POOLS)}")
         if self.model in CLIP_MODELS and self.clip_frames < CLIP_POOLS[self.clip_pool][1]:
             raise ConfigError(f"--clip-pool {self.clip_pool} cuts the clip into {CLIP_POOLS[self.clip_pool][1]} spans: "
-                              f"--clip-frames {self.clip_frames} is too few")
+                              f"--clip-frames {self.clip_frames} is too few (give more, or --clip-pool grid)")
         if self.clip_frames < 1:
             raise ConfigError("--clip-frames must be at least 1")
         if self.dropout is not None and not 0 <= self.dropout < 1:
@@ -132,6 +134,7 @@ class FitConfig:
             d["resnet_layers"] = tuple(d["resnet_layers"])
         if "init_from" in d:
             d["init_from"] = (d["init_from"],) if isinstance(d["init_from"], str) else tuple(d["init_from"] or ())
+        d.setdefault("clip_pool", "global")  # absent: global (recorded for every other value; runs from before it)
         return cls(**d)
 
     def with_(self, **changes) -> FitConfig:

@@ -274,6 +274,11 @@ def test_fused_run_starts_from_its_experts_and_records_its_sources(tmp_path):
     assert sum("branch from" in n for n in t.notes) == 2
     assert t.state(0)["config"]["init_from"] == list(runs)
     assert FitConfig.from_dict(t.state(0)["config"]).init_from == runs
+    # runs recorded before these options: init_from None, no clip_pool (a global max)
+    old = {**t.state(0)["config"], "init_from": None}
+    del old["clip_pool"]
+    checkpoint.check_config(old)
+    assert FitConfig.from_dict(old).init_from == () and FitConfig.from_dict(old).clip_pool == "global"
     with pytest.raises(ConfigError, match="a trajectory run cannot start a framepool run"):
         Trainer(base.with_(out=str(tmp_path / "x"), init_from=runs[1]), load_verified(str(ds)),
                 resolve_device("cpu"), Dist())
