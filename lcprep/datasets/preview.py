@@ -12,6 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from lcprep.format import png
 from lcprep.format.sample import Sample, event_of, frames_to_event_of
 from lcprep.io.atomic import atomic_write_bytes
 from lcprep.mcap.flowviz import DEFAULT_MAX_MAGNITUDE, colour_wheel, flow_to_rgb
@@ -236,10 +237,5 @@ def drive_frame_image(drive: Drive, frame: int, image_bgr: np.ndarray, roi_scale
 
 
 def write_png(path: str | Path, rgb: np.ndarray) -> Path:
-    """Atomic PNG write (temp name, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, 6])
-    if not ok:
-        raise ValueError(f"cannot PNG-encode an image of shape {rgb.shape}")
-    return atomic_write_bytes(path, buf.tobytes(), durable=False)
+    """Atomic PNG write (temp name, then rename; the folder made if needed)."""
+    return atomic_write_bytes(path, png.encode_image(rgb, 6), durable=False)

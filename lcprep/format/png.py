@@ -1,4 +1,6 @@
-"""A greyscale PNG writer that assembles an image from independently compressed row blocks.
+"""lcprep's PNG encoders: :func:`encode_image` for colour pictures (preview sheets, the MCAP
+export's flow images), and a greyscale writer that assembles an image from independently
+compressed row blocks (flow.png members).
 
 A flow member is a vertical strip of ``N - 1`` fields, and a field is shared by every window that
 overlaps it (up to ``horizon`` windows, and every TTE of an NLC clip). Compressing the strip of
@@ -25,6 +27,7 @@ import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -104,3 +107,11 @@ def encode_grey(image: np.ndarray, block_rows: int) -> bytes:
         raise ValueError(f"expected a 2-D greyscale image, got shape {image.shape}")
     step = max(1, int(block_rows))
     return assemble([block(image[i : i + step]) for i in range(0, image.shape[0], step)])
+
+
+def encode_image(rgb: np.ndarray, compression: int) -> bytes:
+    """An (H, W, 3) uint8 RGB image as PNG bytes, by OpenCV at zlib level ``compression`` (0-9)."""
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, int(compression)])
+    if not ok:
+        raise ValueError(f"cannot PNG-encode an image of shape {rgb.shape}")
+    return buf.tobytes()

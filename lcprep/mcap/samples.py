@@ -17,6 +17,7 @@ from tqdm import tqdm
 
 from lcprep._version import __version__
 from lcprep.errors import FormatError
+from lcprep.format import png
 from lcprep.format.sample import (
     Sample,
     event_of,
@@ -37,6 +38,9 @@ FLOW_TOPIC = "/sample/flow"
 LABEL_TOPIC = "/sample/label"
 EVENTS_TOPIC = "/events"
 SECOND = 1_000_000_000
+# Level 1: the zstd chunk recompresses anyway; on 112 px flow images levels 0-3 end within
+# ~10 % of each other in bytes, level 3 encoding slowest (docs/performance.md, MCAP section).
+FLOW_PNG_COMPRESSION = 1
 
 
 @dataclass
@@ -117,7 +121,7 @@ def write_sample(out: McapFile, sample: Sample, index: int, start_ns: int, shard
             sample_overlay(m["boxes"][j], m["roi_boxes"][j], size, text, colour), ns), ns)
         if j > 0:  # field j-1 is the motion from frame j-1 to frame j: shown at frame j
             out.proto(FLOW_TOPIC, schemas.compressed_image(
-                schemas.encode_png(flow_to_rgb(sample.flow[j - 1], flow_scale)), "png", ns,
+                png.encode_image(flow_to_rgb(sample.flow[j - 1], flow_scale), FLOW_PNG_COMPRESSION), "png", ns,
                 frame_id), ns)
         out.json(LABEL_TOPIC, schemas.LABEL_SCHEMA, _label_record(sample, index, j, period_ns), ns)
     end_ns = start_ns + (n - 1) * period_ns

@@ -98,15 +98,6 @@ def encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
     return buf.tobytes()
 
 
-def encode_png(rgb: np.ndarray) -> bytes:
-    # Level 1: the zstd chunk recompresses anyway; on 112 px flow images levels 0-3 end within
-    # ~10 % of each other in bytes, level 3 encoding slowest (docs/performance.md, MCAP section).
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, 1])
-    if not ok:
-        raise ValueError(f"cannot PNG-encode an image of shape {rgb.shape}")
-    return buf.tobytes()
-
-
 def compressed_image(data: bytes, fmt: str, ns: int, frame_id: str) -> CompressedImage:
     return CompressedImage(timestamp=stamp(ns), frame_id=frame_id, data=data, format=fmt)
 

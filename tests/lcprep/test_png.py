@@ -117,3 +117,10 @@ def test_flow_png_round_trips_and_prebuilt_blocks_give_the_same_member():
     # blocks are ignored for npy flow, which stores the codes themselves
     assert encode_sample("k", rgb, q, 1, meta, "png", "npy", flow_blocks=blocks)["flow.npy"] == \
         encode_flow_codes(q, "npy")[1]
+
+
+def test_colour_images_decode_to_their_rgb_pixels_at_every_level():
+    rgb = np.random.default_rng(5).integers(0, 256, (9, 13, 3), dtype=np.uint8)
+    for level in (1, 6):  # the MCAP export's flow images, the preview sheets
+        data = png.encode_image(rgb, level)
+        assert np.array_equal(np.asarray(Image.open(io.BytesIO(data)).convert("RGB")), rgb)  # RGB, not BGR
