@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import IterableDataset
+from torch.utils.data import IterableDataset, get_worker_info
 
 from lcprep.errors import ConfigError, shown
 from lcprep.io import atomic_write_bytes, atomic_write_json
@@ -239,7 +239,7 @@ def unit_batches(recipe: Recipe, spec, ds: DriveSweep, unit: int, batch_size: in
         }
         for k in ("spatial", "temporal", "trajectory"):
             if k in inputs[0]:
-                item[k] = torch.stack([it[k] for it in inputs])
+                item[k] = _stack([it[k] for it in inputs])
         return item
 
     for ex in out:
@@ -255,6 +255,17 @@ def unit_batches(recipe: Recipe, spec, ds: DriveSweep, unit: int, batch_size: in
         yield batch()
     yield {"drive": ds.index, "unit": unit, "end": True, "failed": failed, "round_trips": maker.round_trips,
            "stats": {k: int(v) for k, v in vars(stats).items()}}
+
+
+def _stack(tensors: list[torch.Tensor]) -> torch.Tensor:
+    """torch.stack; in a DataLoader worker straight into shared memory (as torch's default_collate
+    does), since a batch in ordinary memory is copied into shared memory again to reach the parent."""
+    if get_worker_info() is None:
+        return torch.stack(tensors)
+    first = tensors[0]
+    storage = first.untyped_storage()._new_shared(len(tensors) * first.numel() * first.element_size())
+    out = first.new_empty(0).set_(storage).view(len(tensors), *first.shape)
+    return torch.stack(tensors, out=out)
 
 
 class UnitStream(IterableDataset):
