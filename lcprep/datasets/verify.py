@@ -28,6 +28,10 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
     """
     root = str(root)
     if is_url(root) and not is_local_fs(filesystem(root)[0]):
+        if not exists(join(root, MANIFEST)) and not exists(join(root, BUILD_JSON)):
+            # Nothing a copy could be made from (a copy goes by manifest.json or build.json): a root
+            # whose build never finished is judged in place, as an interrupted local root is.
+            return _unfinished_remote_root(root)
         with local_copy(root, cache, progress=progress) as local:
             report = verify(local, progress)
         report.root = root
@@ -99,6 +103,15 @@ def _note_lens_opencv(report: Report, build: dict) -> None:
             f"warning: {BUILD_JSON}: {len(lens)} drive(s) were undistorted with OpenCV {built} (cubic remap "
             f"{remap_family(built)}); this is OpenCV {cv2.__version__} ({remap_family(cv2.__version__)}), so a rebuild "
             "here would give their crops other pixels (a few grey levels; docs/performance.md); other bytes are the same")
+
+
+def _unfinished_remote_root(root: str) -> Report:
+    names, state = find_datasets(root), _interrupted_state(root)
+    if not names and state is None:
+        raise MissingInputError(f"{root}: no dataset found (no manifest.json, no build.json)")
+    report = Report(root)
+    _check_complete(report, root, names, None, state)
+    return report
 
 
 def _interrupted_state(root: str) -> dict | None:

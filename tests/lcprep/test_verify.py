@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from servers import s3_bucket, s3_server  # noqa: F401
 
 from lcprep.build import skipped_row
 from lcprep.cli import cli
@@ -390,3 +391,20 @@ def test_a_root_without_build_json_or_missing_a_listed_dataset_is_incomplete(bui
     assert not r.ok and r.incomplete == ["no build.json (written last, when every dataset is done)"]
     assert r.findings == [] and "--resume" in r.resume and r.summary().endswith("INCOMPLETE")
     assert verify(d).ok
+
+
+def test_an_interrupted_root_at_a_url_is_incomplete_too(build, s3_bucket):  # noqa: F811
+    """The remote path copies the root before checking it: a root uploaded before its build
+    finished (no build.json, a .work/ left) must not come back from the copy looking whole."""
+    import s3fs
+
+    (build / BUILD_JSON).unlink()
+    (build / ".work").mkdir()
+    (build / ".work" / "units.json").write_text("{}")
+    url = f"{s3_bucket}/roots/interrupted"
+    s3fs.S3FileSystem(anon=False).put(str(build), url, recursive=True)
+    r = verify(url)
+    assert not r.ok and r.root == url
+    assert r.incomplete[:2] == ["no build.json (written last, when every dataset is done)",
+                                ".work/ is still there (removed only once the build finished)"], r.incomplete
+    assert r.summary().endswith("INCOMPLETE") and f"--out {url} --resume" in r.resume
