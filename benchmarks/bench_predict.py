@@ -93,7 +93,7 @@ def main() -> None:
                  "batch_size": a.batch_size, "chunk_frames": sweep.CHUNK_FRAMES}
     with tempfile.TemporaryDirectory() as tmp:
         drive = setup(a.frames, Path(tmp))
-        cfg = FitConfig("-", "-", model=a.model, width=a.width, batch_size=a.batch_size)
+        cfg = FitConfig(model=a.model, width=a.width, batch_size=a.batch_size)
         parts = build_parts(cfg.model_config(3, rec.build.size))
         for m in parts.values():
             m.to(dev).eval()

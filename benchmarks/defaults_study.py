@@ -39,6 +39,7 @@ import time
 from pathlib import Path
 
 from lctrain.fit.config import FitConfig
+from lctrain.fit.options import FitOptions
 from lctrain.fit.train import fit
 
 BEFORE = {"cnn_init": "pytorch", "crop_scale_min": 0.66, "max_shift": 10_000, "dropout": 0.5, "lr": 1e-2,
@@ -113,9 +114,9 @@ def run(dataset: str, runs: Path, model: str, variant: str, a: argparse.Namespac
     rep_file = out / "report.json"
     if not rep_file.exists() and not a.report_only:
         t = time.perf_counter()
-        fit(FitConfig(dataset, str(out), model=model, horizon=a.horizon, epochs=a.epochs, width=a.width,
-                      workers=a.workers, seed=a.seed, progress=False, decoded_cache=a.decoded_cache,
-                      **VARIANTS[variant]))
+        fit(FitConfig(model=model, horizon=a.horizon, epochs=a.epochs, width=a.width, seed=a.seed,
+                      **VARIANTS[variant]),
+            FitOptions(dataset, str(out), workers=a.workers, progress=False, decoded_cache=a.decoded_cache))
         (out / "wall_s.txt").write_text(f"{time.perf_counter() - t:.0f}\n")
     hist = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     wall = (out / "wall_s.txt").read_text().strip() if (out / "wall_s.txt").exists() else "?"

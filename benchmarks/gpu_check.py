@@ -79,6 +79,7 @@ def main() -> None:
     from lctrain_fixtures import write_dataset
 
     from lctrain.fit.config import FitConfig
+    from lctrain.fit.options import FitOptions
     from lctrain.fit.train import fit
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -86,8 +87,8 @@ def main() -> None:
         ds = write_dataset(Path(tmp) / "ds", n_train=n, n_val=n // 4, train_shards=4, val_shards=2, horizon=20)
         for model, extra in (("disjoint", {"width": width}), ("multiplier", {"width": 0.25 * width, "resnet_layers": (2, 2, 2, 2)})):
             t = time.perf_counter()
-            rep = fit(FitConfig(str(ds), f"{tmp}/run-{model}", model=model, epochs=2, batch_size=16, workers=2,
-                                device=dev.type, progress=False, **extra))
+            rep = fit(FitConfig(model=model, epochs=2, batch_size=16, **extra),
+                      FitOptions(str(ds), f"{tmp}/run-{model}", workers=2, device=dev.type, progress=False))
             dt = time.perf_counter() - t
             result["fit"].append({"model": model, "seconds": dt, "val_accuracy": rep["metrics"]["accuracy"],
                                   "val_macro_f1": rep["metrics"]["macro_f1"]})
@@ -131,14 +132,14 @@ def predict_check(dev, smoke: bool) -> dict:
     print("|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         drive = setup(frames, Path(tmp))
-        spec = FitConfig("-", "-").input_spec(train=False)
+        spec = FitConfig().input_spec(train=False)
         t = time.perf_counter()
         rows = sum(1 for _ in sweep_inputs(rec, spec, drive)[1])
         dt = time.perf_counter() - t
         res["extractor+inputs"] = {"rows": rows, "seconds": dt}
         print(f"| extractor + inputs alone (CPU, one core) | 1 | {rows} | {dt:.1f} | {rows / dt:.1f} |", flush=True)
         for model in ("disjoint", "multiplier"):
-            cfg = FitConfig("-", "-", model=model, width=width, batch_size=batch)
+            cfg = FitConfig(model=model, width=width, batch_size=batch)
             parts = build_parts(cfg.model_config(3, rec.build.size))
             for m in parts.values():
                 m.to(dev).eval()

@@ -26,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "support"
 
 from lctrain.data.manifest import load_manifest  # noqa: E402
 from lctrain.fit.config import FitConfig  # noqa: E402
+from lctrain.fit.options import FitOptions  # noqa: E402
 from lctrain.fit.train import fit  # noqa: E402
 
 # Faint cues under heavy noise; 25 % of lane changes carry no cue at all (look like NLC).
@@ -72,11 +73,10 @@ def main() -> None:
         for model in a.models.split(","):
             t = time.perf_counter()
             rep = fit(FitConfig(
-                str(ds), f"{tmp}/run-{model}", model=model, horizon=a.horizon, epochs=a.epochs,
-                batch_size=a.batch_size, lr=a.lr, optimizer=a.optimizer, class_weights=a.class_weights,
-                width=a.width, resnet_layers=tuple(int(x) for x in a.resnet_layers.split(",")), frames=a.frames,
-                workers=a.workers, seed=a.seed, progress=False,
-            ))
+                model=model, horizon=a.horizon, epochs=a.epochs, batch_size=a.batch_size, lr=a.lr,
+                optimizer=a.optimizer, class_weights=a.class_weights, width=a.width,
+                resnet_layers=tuple(int(x) for x in a.resnet_layers.split(",")), frames=a.frames, seed=a.seed,
+            ), FitOptions(str(ds), f"{tmp}/run-{model}", workers=a.workers, progress=False))
             m, b = rep["metrics"], rep["majority_baseline"]
             reports[model] = rep
             rows.append(f"| {model} | {m['accuracy'] * 100:.1f} | {m['balanced_accuracy'] * 100:.1f} | "

@@ -99,20 +99,26 @@ def training_options(fn):
 
 
 def config_kwargs(opts: dict) -> dict:
-    """FitConfig keyword arguments from the TRAINING_OPTIONS values."""
+    """FitConfig keyword arguments (what the fit computes) from the TRAINING_OPTIONS values."""
     return dict(
         epochs=opts["epochs"], batch_size=opts["batch_size"], lr=opts["lr"], optimizer=opts["optimizer"],
-        weight_decay=opts["weight_decay"], device=opts["device"], workers=opts["workers"],
-        class_weights=opts["class_weights"], width=opts["width"], resnet_layers=opts["resnet_layers"],
+        weight_decay=opts["weight_decay"], class_weights=opts["class_weights"], width=opts["width"], resnet_layers=opts["resnet_layers"],
         flow_fields=opts["flow_fields"], frames=opts["frames"], clip_frames=opts["clip_frames"], clip_pool=opts["clip_pool"],
         fused_visual=opts["fused_visual"], init_from=opts["init_from"], dropout=opts["dropout"], cnn_init=opts["cnn_init"],
         st_pool=opts["st_pool"], appearance_loss_weight=opts["appearance_loss_weight"],
         crop_scale_min=opts["crop_scale_min"], max_shift=opts["max_shift"],
         spatial_frame=opts["spatial_frame"], flow_scale=opts["flow_scale"], augment=not opts["no_augment"],
         shuffle_buffer=opts["shuffle_buffer"], pretrained_rgb=opts["pretrained_rgb"],
-        pretrained_flow=opts["pretrained_flow"], flow_from_rgb=opts["flow_from_rgb"], amp=not opts["no_amp"],
-        progress=not opts["quiet"], cache=opts["cache"], tensorboard=opts["tensorboard"],
-        decoded_cache=opts["decoded_cache"], skip_bad_samples=opts["skip_bad_samples"],
+        pretrained_flow=opts["pretrained_flow"], flow_from_rgb=opts["flow_from_rgb"],
+    )
+
+
+def options_kwargs(opts: dict) -> dict:
+    """FitOptions keyword arguments (how the fit runs) from the TRAINING_OPTIONS values."""
+    return dict(
+        device=opts["device"], workers=opts["workers"], amp=not opts["no_amp"], progress=not opts["quiet"],
+        cache=opts["cache"], tensorboard=opts["tensorboard"], decoded_cache=opts["decoded_cache"],
+        skip_bad_samples=opts["skip_bad_samples"],
     )
 
 
@@ -143,11 +149,12 @@ def command(dataset, roi, tte, model, horizon, out, resume, seed, **opts) -> Non
     from lctrain.data.buildroot import resolve
     from lctrain.fit.config import FitConfig
     from lctrain.fit.distributed import is_main_process
+    from lctrain.fit.options import FitOptions
     from lctrain.fit.report import format_table
     from lctrain.fit.train import fit
 
-    cfg = FitConfig(dataset=resolve(dataset, roi, tte), out=out, model=model, horizon=horizon, seed=seed,
-                    resume=resume, **config_kwargs(opts))
-    rep = fit(cfg)
+    dataset = resolve(dataset, roi, tte)
+    cfg = FitConfig(model=model, horizon=horizon, seed=seed, **config_kwargs(opts))
+    rep = fit(cfg, FitOptions(dataset=dataset, out=out, resume=resume, **options_kwargs(opts)))
     if is_main_process():  # under torchrun, one table
         click.echo(format_table(rep))

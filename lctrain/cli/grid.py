@@ -7,7 +7,7 @@ import click
 from lcprep.clikit import MAX_HORIZON, IntIn, OutPath
 from lctrain import MODELS
 
-from .fit import config_kwargs, training_options
+from .fit import config_kwargs, options_kwargs, training_options
 from .options import ChoiceList, IntList
 
 DEFAULT_MODELS = "disjoint,multiplier,trajectory"
@@ -42,6 +42,7 @@ def command(build_root, out, models, horizons, seeds, engine, ray_address, **opt
     from lctrain.data.buildroot import datasets
     from lctrain.data.manifest import load_manifest
     from lctrain.fit.config import FitConfig
+    from lctrain.fit.options import FitOptions
     from lctrain.grid import plan_grid, run_grid
 
     refs = datasets(build_root)
@@ -59,6 +60,6 @@ def command(build_root, out, models, horizons, seeds, engine, ray_address, **opt
                           f"({', '.join(r.name for r in refs)})")
     click.echo(f"grid: {len(p.cells)} run(s) on {len(refs)} dataset(s): Table I {len(p.table1)}, Table II {len(p.table2)}",
                err=True)
-    base = FitConfig(dataset=build_root, out=out, **config_kwargs(opts))
-    status = run_grid(p, base, out, engine=engine, ray_address=ray_address)  # names the tables it wrote
+    base, options = FitConfig(**config_kwargs(opts)), FitOptions(dataset=build_root, out=out, **options_kwargs(opts))
+    status = run_grid(p, base, options, out, engine=engine, ray_address=ray_address)  # names the tables it wrote
     click.echo(f"grid: done: {len(status)} run(s) under {out}")

@@ -348,13 +348,15 @@ _SCALARS = {"int": (int,), "float": (int, float), "bool": (bool,), "str": (str,)
 
 
 def check_config(config: dict) -> None:
-    """Every recorded FitConfig field has its field's type (unknown fields are dropped by
-    FitConfig.from_dict), so a crafted config fails here and not as a TypeError in __post_init__."""
+    """Every recorded FitConfig and FitOptions field has its field's type (unknown fields are
+    dropped by their from_dict), so a crafted config fails here and not as a TypeError in
+    __post_init__."""
     from dataclasses import fields
 
     from .config import FitConfig
+    from .options import FitOptions
 
-    for f in fields(FitConfig):
+    for f in (*fields(FitConfig), *fields(FitOptions)):
         if f.name not in config:
             continue
         v = config[f.name]

@@ -1,4 +1,6 @@
-"""The fit configuration, recorded whole in every checkpoint and report."""
+"""What a fit computes (the model, its inputs, the optimiser, augmentation, seed), as opposed to
+how it runs (lctrain.fit.options.FitOptions); both are recorded, as one dict, in every checkpoint
+and report."""
 
 from __future__ import annotations
 
@@ -11,15 +13,17 @@ from lctrain.models.cnn_m import INITS
 from lctrain.models.multiplier import POOLS
 from lctrain.models.video import CLIP_POOLS, VISUAL_NETS
 
-# Fields that may change on --resume without changing what the run computes.
+from .options import FitOptions
+
+# Recorded fields that may change on --resume: the options that leave the computed numbers as
+# they are, and epochs (more of them continue the run). The other options (workers: the order
+# samples arrive in; AMP; skipping bad samples) and every other config field may not.
 RESUME_MAY_CHANGE = frozenset({"dataset", "out", "epochs", "device", "resume", "progress", "cache", "tensorboard",
                                "decoded_cache"})
 
 
 @dataclass(frozen=True)
 class FitConfig:
-    dataset: str
-    out: str
     model: str = "disjoint"
     horizon: int = 20
     epochs: int = 10
@@ -31,8 +35,6 @@ class FitConfig:
     optimizer: str = "adamw"
     momentum: float = 0.9
     weight_decay: float = 5e-4
-    device: str = "auto"
-    workers: int = 2
     class_weights: str = "none"  # none | auto (inverse frequency of the training split)
     seed: int = 0
     width: float = 1.0
@@ -61,13 +63,6 @@ class FitConfig:
     pretrained_rgb: str | None = None
     pretrained_flow: str | None = None
     flow_from_rgb: bool = False
-    amp: bool = True  # only ever used on CUDA
-    resume: bool = False
-    progress: bool = True
-    cache: str | None = None  # where shards of a dataset URL are fetched to (None: a temp folder)
-    tensorboard: bool = False  # also log each epoch's scalars to OUT/tensorboard/
-    decoded_cache: str | None = None  # lctrain.data.decoded_cache folder (None: decode the shards every epoch)
-    skip_bad_samples: bool = False  # a sample that fails its checks: stop (default) or skip and count
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -76,8 +71,8 @@ class FitConfig:
             raise ConfigError(f"--optimizer {self.optimizer!r}: choose sgd or adamw")
         if self.class_weights not in ("none", "auto"):
             raise ConfigError(f"--class-weights {self.class_weights!r}: choose none or auto")
-        if self.epochs < 1 or self.batch_size < 1 or self.workers < 0:
-            raise ConfigError("--epochs and --batch-size must be at least 1, --workers at least 0")
+        if self.epochs < 1 or self.batch_size < 1:
+            raise ConfigError("--epochs and --batch-size must be at least 1")
         if not 0 < self.crop_scale_min <= 1:
             raise ConfigError(f"--crop-scale-min {self.crop_scale_min}: choose a value in (0, 1]")
         if self.max_shift < 0:
@@ -109,6 +104,7 @@ class FitConfig:
         return DEFAULT_DROPOUT[self.model] if self.dropout is None else self.dropout
 
     def to_dict(self) -> dict:
+        """The config's part of the record (lctrain.fit.config.record adds the options)."""
         d = asdict(self)
         d["resnet_layers"] = list(self.resnet_layers)
         d["dropout_used"] = self.dropout_used  # recorded for readers; from_dict ignores it
@@ -128,6 +124,7 @@ class FitConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> FitConfig:
+        """The config of a record (a checkpoint's or report's "config"): the options' keys are left out."""
         known = {f.name for f in fields(cls)}
         d = {k: v for k, v in d.items() if k in known}
         if "resnet_layers" in d:
@@ -167,6 +164,31 @@ class FitConfig:
         return PretrainedSpec(self.pretrained_rgb, self.pretrained_flow, self.flow_from_rgb)
 
 
-def resume_conflicts(saved: FitConfig, now: FitConfig) -> list[str]:
-    a, b = saved.to_dict(), now.to_dict()
+# The record keeps the key order of the one FitConfig there was before the options had a class of
+# their own (checkpoints store it in insertion order, and their bytes are pinned): the dataset and run
+# folder first, each other option after the config field it followed, a new option at the end.
+_RECORD_HEAD = ("dataset", "out")
+_RECORDED_AFTER = {
+    "weight_decay": ("device", "workers"),
+    "flow_from_rgb": ("amp", "resume", "progress", "cache", "tensorboard", "decoded_cache", "skip_bad_samples"),
+}
+
+
+def record(config: FitConfig, options: FitOptions) -> dict:
+    """The fit as checkpoints and reports record it: one flat dict of the config and the options."""
+    opts = options.to_dict()
+    d = {k: opts.pop(k) for k in _RECORD_HEAD}
+    for k, v in config.to_dict().items():
+        d[k] = v
+        d.update((o, opts.pop(o)) for o in _RECORDED_AFTER.get(k, ()))
+    return d | opts
+
+
+def from_record(d: dict) -> tuple[FitConfig, FitOptions]:
+    return FitConfig.from_dict(d), FitOptions.from_dict(d)
+
+
+def resume_conflicts(saved: tuple[FitConfig, FitOptions], now: tuple[FitConfig, FitOptions]) -> list[str]:
+    """The recorded fields of ``saved`` that ``now`` changes and a resumed run may not."""
+    a, b = record(*saved), record(*now)
     return sorted(k for k in a if k not in RESUME_MAY_CHANGE and a[k] != b.get(k))

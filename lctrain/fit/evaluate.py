@@ -20,6 +20,7 @@ from .config import FitConfig
 from .device import resolve_device
 from .distributed import Dist, all_sum
 from .metrics import confusion_matrix
+from .options import FitOptions
 from .state import TrainingState
 
 
@@ -33,7 +34,7 @@ def autocast(device: torch.device, enabled: bool):
     return nullcontext()
 
 
-def eval_stream(info: DatasetInfo, split: str, cfg: FitConfig, d: Dist) -> tuple[ShardStream | None, int]:
+def eval_stream(info: DatasetInfo, split: str, cfg: FitConfig, opts: FitOptions, d: Dist) -> tuple[ShardStream | None, int]:
     """The split's stream for this rank and its worker count. With fewer shards than ranks, rank 0
     reads everything (evaluation has no gradient sync, so uneven ranks are fine)."""
     shards = info.split_shards(split)
@@ -46,8 +47,8 @@ def eval_stream(info: DatasetInfo, split: str, cfg: FitConfig, d: Dist) -> tuple
     else:
         return None, 0
     stream = ShardStream(info, split, _transform(cfg), shuffle=False, rank=rank, world_size=world, seed=cfg.seed,
-                         decoded_cache=cfg.decoded_cache, skip_bad=cfg.skip_bad_samples)
-    workers = min(cfg.workers, len(shards) // world)
+                         decoded_cache=opts.decoded_cache, skip_bad=opts.skip_bad_samples)
+    workers = min(opts.workers, len(shards) // world)
     return stream, workers
 
 
@@ -62,6 +63,7 @@ def confusion(
     stream: ShardStream | None,
     workers: int,
     cfg: FitConfig,
+    opts: FitOptions,
     device: torch.device,
     d: Dist,
     n_classes: int,
@@ -69,7 +71,7 @@ def confusion(
     rows: list | None = None,
 ) -> np.ndarray:
     """Confusion matrix of the fused prediction over the split, summed over ranks."""
-    return confusion_and_loss(parts, stream, workers, cfg, device, d, n_classes, desc, rows=rows)[0]
+    return confusion_and_loss(parts, stream, workers, cfg, opts, device, d, n_classes, desc, rows=rows)[0]
 
 
 @torch.no_grad()
@@ -78,6 +80,7 @@ def confusion_and_loss(
     stream: ShardStream | None,
     workers: int,
     cfg: FitConfig,
+    opts: FitOptions,
     device: torch.device,
     d: Dist,
     n_classes: int,
@@ -94,12 +97,12 @@ def confusion_and_loss(
             m.eval()
         loader = make_loader(stream, cfg.batch_size, workers)
         total = batches_per_epoch(stream, cfg.batch_size, workers)
-        bar = tqdm(loader, total=total, desc=desc, leave=False, disable=None if (cfg.progress and d.is_main) else True)
+        bar = tqdm(loader, total=total, desc=desc, leave=False, disable=None if (opts.progress and d.is_main) else True)
         for batch in bar:
             batch = to_device(batch, device)
             labels = batch["label"]
             logits: list[torch.Tensor] = []
-            with autocast(device, cfg.amp):
+            with autocast(device, opts.amp):
                 for name, m in parts.items():
                     out = part_logits(name, m, batch)
                     sums[0] += float(part_loss(name, out, labels, loss_weight)) * labels.shape[0]
@@ -140,19 +143,19 @@ def evaluate_checkpoint(
     dev = resolve_device(device)
     state = TrainingState.load(ckpt)
     cfg, parts = state.config(), state.parts(dev)
-    cfg = cfg.with_(workers=workers, progress=progress, batch_size=batch_size or cfg.batch_size,
-                    decoded_cache=decoded_cache)
+    cfg = cfg.with_(batch_size=batch_size or cfg.batch_size)
+    opts = state.options().with_(workers=workers, progress=progress, decoded_cache=decoded_cache)
     info = load_verified(dataset, cache)
     if info.horizon < cfg.horizon:
         raise ConfigError(f"{dataset}: stores {info.horizon}-frame windows; the checkpoint was trained on --horizon {cfg.horizon}")
     if not info.has_split(split):
         raise ConfigError(f"{dataset}: has no samples in split {split!r} (splits: {sorted({s.split for s in info.shards})})")
     classes = state.classes or tuple(info.classes)
-    stream, w = eval_stream(info, split, cfg, Dist())
+    stream, w = eval_stream(info, split, cfg, opts, Dist())
     rows: list = []
-    cm = confusion(parts, stream, w, cfg, dev, Dist(), len(classes), rows=rows)
+    cm = confusion(parts, stream, w, cfg, opts, dev, Dist(), len(classes), rows=rows)
     rep = report.build_report(
-        cm, classes, state.train_counts or info.counts("train") or info.counts(split), cfg,
+        cm, classes, state.train_counts or info.counts("train") or info.counts(split), cfg, opts,
         dataset=info, split=split, checkpoint=str(ckpt), epoch=state.epoch,
     )
     folder = Path(out) if out is not None else default_eval_dir(ckpt, info.name, split)

@@ -18,14 +18,16 @@ import numpy as np
 
 from lcprep.io import atomic_write_bytes, atomic_write_json
 
+from .config import FitConfig, record
 from .metrics import majority_baseline, summarise
+from .options import FitOptions
 
 log = logging.getLogger(__name__)
 
 FORMAT = "lctrain-report"
 
 
-def build_report(cm, classes: Sequence[str], train_counts: Sequence[int], cfg, *, dataset, split: str,
+def build_report(cm, classes: Sequence[str], train_counts: Sequence[int], cfg: FitConfig, opts: FitOptions, *, dataset, split: str,
                  checkpoint: str, epoch: int) -> dict:
     cm = np.asarray(cm)
     return {
@@ -41,7 +43,7 @@ def build_report(cm, classes: Sequence[str], train_counts: Sequence[int], cfg, *
         "classes": list(classes),
         "metrics": summarise(cm, classes),
         "majority_baseline": majority_baseline(train_counts, cm, classes),
-        "config": cfg.to_dict(),
+        "config": record(cfg, opts),
         "versions": versions(),
         "note": "accuracy alone misleads on this class balance: compare balanced accuracy and macro-F1 "
                 "with the majority-class baseline",

@@ -19,6 +19,7 @@ from lctrain.models.bundle import build_parts
 
 from . import checkpoint
 from .config import FitConfig
+from .options import FitOptions
 
 if TYPE_CHECKING:  # the recipe type, for the signature only
     from lctrain.data.recipe import Recipe
@@ -85,10 +86,18 @@ class TrainingState:
         return self.raw["rng"]
 
     def config(self) -> FitConfig:
+        """What the run computed."""
         try:
             return FitConfig.from_dict(self.config_dict)
         except ConfigError as exc:
             raise IntegrityError(f"checkpoint records an invalid fit config: {exc}") from None
+
+    def options(self) -> FitOptions:
+        """How the run ran (its dataset, run folder, device, workers, AMP, caches)."""
+        try:
+            return FitOptions.from_dict(self.config_dict)
+        except (ConfigError, TypeError) as exc:  # TypeError: a record without its dataset or out
+            raise IntegrityError(f"checkpoint records invalid fit options: {exc}") from None
 
     def parts(self, device: torch.device) -> dict[str, nn.Module]:
         """The model parts, built as the checkpoint's config says, weights restored, on ``device``."""

@@ -39,11 +39,12 @@ from lctrain.models.bundle import (
 )
 
 from . import checkpoint, report, tblog
-from .config import FitConfig, resume_conflicts
+from .config import FitConfig, from_record, record, resume_conflicts
 from .device import resolve_device
 from .distributed import Dist, all_sum, barrier, setup, teardown
 from .evaluate import autocast, confusion, confusion_and_loss, eval_stream, to_device
 from .metrics import confusion_matrix, majority_baseline, summarise
+from .options import FitOptions
 from .state import TrainingState
 
 log = logging.getLogger(__name__)
@@ -95,8 +96,8 @@ def _write_history(history: list[dict], path: Path) -> None:
 
 
 class Trainer:
-    def __init__(self, cfg: FitConfig, info: DatasetInfo, device: torch.device, d: Dist):
-        self.cfg, self.info, self.device, self.d = cfg, info, device, d
+    def __init__(self, cfg: FitConfig, opts: FitOptions, info: DatasetInfo, device: torch.device, d: Dist):
+        self.cfg, self.opts, self.info, self.device, self.d = cfg, opts, info, device, d
         self.classes = info.classes
         self.train_counts = info.counts("train")
         # What always answering the training split's majority class scores on the validation split
@@ -105,13 +106,13 @@ class Trainer:
         self.val_baseline = majority_baseline(self.train_counts, np.diag(val), self.classes) if any(val) else None
         _seed_all(cfg.seed)
         self.parts = build_parts(cfg.model_config(len(self.classes), info.size))
-        self.notes = load_weights(self.parts, cfg.pretrained()) if not cfg.resume else []
-        if not cfg.resume:
+        self.notes = load_weights(self.parts, cfg.pretrained()) if not opts.resume else []
+        if not opts.resume:
             self.notes += [init_from(self.parts, path, cfg.model) for path in cfg.init_from]
         for m in self.parts.values():
             m.to(device)
         self.optimizers = {n: make_optimizer(cfg, m.parameters()) for n, m in self.parts.items()}
-        use_amp = cfg.amp and device.type == "cuda"
+        use_amp = opts.amp and device.type == "cuda"
         self.scalers = {n: torch.amp.GradScaler("cuda", enabled=use_amp) for n in self.parts}
         self.wrapped: dict[str, nn.Module] = {
             n: (DDP(m, device_ids=[device.index] if device.type == "cuda" else None) if d.enabled else m)
@@ -122,9 +123,9 @@ class Trainer:
         self.train_stream = ShardStream(
             info, "train", ModelInputs(cfg.input_spec(train=True)), seed=cfg.seed,
             shuffle=True, shuffle_buffer=cfg.shuffle_buffer, rank=d.rank, world_size=d.world_size,
-            decoded_cache=cfg.decoded_cache, skip_bad=cfg.skip_bad_samples,
+            decoded_cache=opts.decoded_cache, skip_bad=opts.skip_bad_samples,
         )
-        self.val_stream, self.val_workers = eval_stream(info, "val", cfg, d)
+        self.val_stream, self.val_workers = eval_stream(info, "val", cfg, opts, d)
         self.history: list[dict] = []
         self.best = -1.0
         self.start_epoch = 0
@@ -133,7 +134,7 @@ class Trainer:
     def state(self, epoch: int) -> dict:
         return {
             "epoch": epoch + 1,  # epochs completed
-            "config": self.cfg.to_dict(),
+            "config": record(self.cfg, self.opts),
             "classes": list(self.classes),
             "input_size": self.info.size,
             "train_counts": self.train_counts,
@@ -168,7 +169,7 @@ class Trainer:
 
     # -- one epoch -----------------------------------------------------------------------------
     def train_epoch(self, epoch: int) -> dict:
-        cfg, dev = self.cfg, self.device
+        cfg, opts, dev = self.cfg, self.opts, self.device
         # Dropout (and DataLoader worker seeds) draw from torch's RNG: reseeding it per (seed,
         # epoch, rank) makes every epoch reproducible on its own, so a resumed run (DDP included)
         # repeats exactly what an uninterrupted one does. Masks differ between ranks.
@@ -176,21 +177,21 @@ class Trainer:
         self.train_stream.set_epoch(epoch)
         for m in self.parts.values():
             m.train()
-        loader = make_loader(self.train_stream, cfg.batch_size, cfg.workers)
-        total = batches_per_epoch(self.train_stream, cfg.batch_size, cfg.workers)
+        loader = make_loader(self.train_stream, cfg.batch_size, opts.workers)
+        total = batches_per_epoch(self.train_stream, cfg.batch_size, opts.workers)
         k = len(self.classes)
         sums = {n: torch.zeros((), dtype=torch.float64) for n in self.parts}
         seen = torch.zeros((), dtype=torch.float64)
         cm = np.zeros((k, k), dtype=np.int64)
         bar = tqdm(loader, total=total, desc=f"epoch {epoch + 1}/{cfg.epochs}", file=sys.stderr,
-                   disable=None if (cfg.progress and self.d.is_main) else True)
+                   disable=None if (opts.progress and self.d.is_main) else True)
         with self._join():
             for batch in bar:
                 batch = to_device(batch, dev)
                 labels = batch["label"]
                 logits_all: list[torch.Tensor] = []
                 for n, m in self.wrapped.items():
-                    with autocast(dev, cfg.amp):
+                    with autocast(dev, opts.amp):
                         logits = part_logits(n, m, batch)
                     loss = part_loss(n, logits, labels, self.loss_weight, cfg.appearance_loss_weight)
                     opt = self.optimizers[n]
@@ -208,7 +209,7 @@ class Trainer:
         cm = all_sum(torch.from_numpy(cm).to(self._reduce_device()), self.d).cpu().numpy()
         n_seen = float(totals[0])
         out = {"samples": int(n_seen), "loss": float(totals[1:].sum() / max(n_seen, 1))}
-        if cfg.skip_bad_samples:  # every sample is read once per epoch: the rest were skipped
+        if opts.skip_bad_samples:  # every sample is read once per epoch: the rest were skipped
             out["skipped_bad_samples"] = self.info.split_samples("train") - int(n_seen)
         if len(self.parts) > 1:
             out["loss_parts"] = {n: float(totals[i + 1] / max(n_seen, 1)) for i, n in enumerate(self.parts)}
@@ -233,44 +234,44 @@ class Trainer:
     def validate(self) -> dict | None:
         if self.val_stream is None and not self.info.has_split("val"):
             return None
-        cm, loss = confusion_and_loss(self.parts, self.val_stream, self.val_workers, self.cfg, self.device,
+        cm, loss = confusion_and_loss(self.parts, self.val_stream, self.val_workers, self.cfg, self.opts, self.device,
                                       self.d, len(self.classes), desc="val", loss_weight=self.loss_weight)
         s = summarise(cm, self.classes)
-        extra = {"skipped_bad_samples": self.info.split_samples("val") - int(s["samples"])} if self.cfg.skip_bad_samples else {}
+        extra = {"skipped_bad_samples": self.info.split_samples("val") - int(s["samples"])} if self.opts.skip_bad_samples else {}
         return {key: s[key] for key in ("samples", "accuracy", "balanced_accuracy", "macro_f1")} | {
             "loss": loss, "confusion_matrix": s["confusion_matrix"]
         } | extra
 
 
-def fit(cfg: FitConfig) -> dict:
-    """Train as configured; returns the final report (also written under cfg.out; the command
-    line prints its table)."""
-    device = resolve_device(cfg.device)
+def fit(cfg: FitConfig, opts: FitOptions) -> dict:
+    """Train ``cfg`` as ``opts`` say; returns the final report (also written under opts.out; the
+    command line prints its table)."""
+    device = resolve_device(opts.device)
     d = setup(device)
     if device.type == "cuda" and d.enabled:
         device = torch.device("cuda", d.local_rank)
         torch.cuda.set_device(device)
     try:
-        return _fit(cfg, device, d)
+        return _fit(cfg, opts, device, d)
     finally:
         teardown(d)
 
 
-def _fit(cfg: FitConfig, device: torch.device, d: Dist) -> dict:
-    out = Path(cfg.out)
-    if cfg.tensorboard:
+def _fit(cfg: FitConfig, opts: FitOptions, device: torch.device, d: Dist) -> dict:
+    out = Path(opts.out)
+    if opts.tensorboard:
         tblog.require()
-    info = load_verified(cfg.dataset, cfg.cache)
+    info = load_verified(opts.dataset, opts.cache)
     log.debug("dataset %s: %d train / %d val samples in %d shards; device %s, %d process(es)", info.name,
               info.split_samples("train"), info.split_samples("val"), len(info.shards), device, d.world_size)
     if not info.has_split("train"):
-        raise ConfigError(f"{cfg.dataset}: the manifest lists no training samples")
+        raise ConfigError(f"{opts.dataset}: the manifest lists no training samples")
     cfg.input_spec(True).validate(info.horizon)
     last = out / "last.pt"
     saved = None
-    if cfg.resume:
+    if opts.resume:
         saved = TrainingState.load(last)
-        conflicts = resume_conflicts(type(cfg).from_dict(saved.config_dict), cfg)
+        conflicts = resume_conflicts(from_record(saved.config_dict), (cfg, opts))
         if conflicts:
             raise ConfigError(f"--resume: {last} was trained with different {', '.join(conflicts)}; use the same options")
     elif last.exists():
@@ -278,18 +279,18 @@ def _fit(cfg: FitConfig, device: torch.device, d: Dist) -> dict:
     if d.is_main:
         out.mkdir(parents=True, exist_ok=True)
     barrier(d)
-    trainer = Trainer(cfg, info, device, d)
+    trainer = Trainer(cfg, opts, info, device, d)
     if saved is not None:
         trainer.restore(saved)
         if trainer.start_epoch >= cfg.epochs and d.is_main:
             log.warning("%s already finished epoch %d; raise --epochs to train more", last, trainer.start_epoch)
-    tb = tblog.open_writer(out) if cfg.tensorboard and d.is_main else None
+    tb = tblog.open_writer(out) if opts.tensorboard and d.is_main else None
     try:
         _epochs(cfg, trainer, d, out, last, tb)
     finally:
         if tb is not None:
             tb.close()
-    return final_report(cfg, info, device, d, out)
+    return final_report(cfg, opts, info, device, d, out)
 
 
 def _epochs(cfg: FitConfig, trainer: Trainer, d: Dist, out: Path, last: Path, tb) -> None:
@@ -322,15 +323,15 @@ def _epochs(cfg: FitConfig, trainer: Trainer, d: Dist, out: Path, last: Path, tb
         barrier(d)
 
 
-def final_report(cfg: FitConfig, info: DatasetInfo, device: torch.device, d: Dist, out: Path) -> dict:
+def final_report(cfg: FitConfig, opts: FitOptions, info: DatasetInfo, device: torch.device, d: Dist, out: Path) -> dict:
     """Evaluate best.pt on the validation split (the training split when there is none)."""
     best = out / "best.pt"
     state = TrainingState.load(best if best.exists() else out / "last.pt")
     parts = state.parts(device)
     split = "val" if info.has_split("val") else "train"
-    stream, workers = eval_stream(info, split, cfg, d)
-    cm = confusion(parts, stream, workers, cfg, device, d, len(info.classes), desc=f"report [{split}]")
-    rep = report.build_report(cm, info.classes, info.counts("train"), cfg, dataset=info, split=split,
+    stream, workers = eval_stream(info, split, cfg, opts, d)
+    cm = confusion(parts, stream, workers, cfg, opts, device, d, len(info.classes), desc=f"report [{split}]")
+    rep = report.build_report(cm, info.classes, info.counts("train"), cfg, opts, dataset=info, split=split,
                               checkpoint=str(best), epoch=state.epoch)
     rep["notes"] = state.notes
     if d.is_main:

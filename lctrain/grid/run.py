@@ -23,43 +23,44 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 from lcprep.errors import ConfigError, LcprepError, needs_extra
-from lctrain.fit.config import FitConfig, resume_conflicts
+from lctrain.fit.config import FitConfig, from_record, record, resume_conflicts
+from lctrain.fit.options import FitOptions
 
 from .plan import Cell, GridPlan
 
 _log = logging.getLogger(__name__)
 
 
-def cell_config(base: FitConfig, cell: Cell, runs: str | os.PathLike) -> FitConfig:
-    return base.with_(dataset=cell.dataset, out=str(Path(runs) / cell.run), model=cell.model,
-                      horizon=cell.horizon, seed=cell.seed, resume=False)
+def cell_config(base: FitConfig, options: FitOptions, cell: Cell, runs: str | os.PathLike) -> tuple[FitConfig, FitOptions]:
+    return (base.with_(model=cell.model, horizon=cell.horizon, seed=cell.seed),
+            options.with_(dataset=cell.dataset, out=str(Path(runs) / cell.run), resume=False))
 
 
-def is_finished(cfg: FitConfig) -> bool:
-    """True when cfg.out holds a report.json of a run with these options and at least these epochs;
+def is_finished(cfg: FitConfig, opts: FitOptions) -> bool:
+    """True when opts.out holds a report.json of a run with these options and at least these epochs;
     a run with other options there is an error (the grid never overwrites a stranger's run)."""
-    path = Path(cfg.out) / "report.json"
+    path = Path(opts.out) / "report.json"
     if not path.is_file():
         return False
     try:
-        saved = FitConfig.from_dict(json.loads(path.read_text())["config"])
+        saved = from_record(json.loads(path.read_text())["config"])
     except (ValueError, KeyError, TypeError, LcprepError) as exc:
         raise ConfigError(f"{path}: not a readable lctrain report ({exc}); remove the run folder to redo it") from None
-    conflicts = resume_conflicts(saved, cfg)
+    conflicts = resume_conflicts(saved, (cfg, opts))
     if conflicts:
-        raise ConfigError(f"{cfg.out} holds a run with other {', '.join(conflicts)}: "
+        raise ConfigError(f"{opts.out} holds a run with other {', '.join(conflicts)}: "
                           f"use the same options or another --out")
-    return saved.epochs >= cfg.epochs
+    return saved[0].epochs >= cfg.epochs
 
 
-def run_cell(cfg: FitConfig) -> str:
+def run_cell(cfg: FitConfig, opts: FitOptions) -> str:
     """Train one cell unless it is finished; "done" (nothing to do) or "trained"."""
-    if is_finished(cfg):
+    if is_finished(cfg, opts):
         return "done"
     from lctrain.fit.train import fit
 
-    resume = (Path(cfg.out) / "last.pt").is_file()  # an interrupted run: continue it
-    fit(cfg.with_(resume=resume))
+    resume = (Path(opts.out) / "last.pt").is_file()  # an interrupted run: continue it
+    fit(cfg, opts.with_(resume=resume))
     return "trained"
 
 
@@ -79,33 +80,34 @@ class GridFailed(LcprepError):
 
 
 Log = Callable[[str], None]
+Cells = Sequence[tuple[Cell, FitConfig, FitOptions]]
 
 
-def run_local(cfgs: Sequence[tuple[Cell, FitConfig]], log: Log = _log.info) -> tuple[dict[str, str], list[tuple[str, str]]]:
+def run_local(cfgs: Cells, log: Log = _log.info) -> tuple[dict[str, str], list[tuple[str, str]]]:
     """Cells one after another in this process; returns (status per run, failures)."""
     status: dict[str, str] = {}
     failures: list[tuple[str, str]] = []
-    for i, (cell, cfg) in enumerate(cfgs):
+    for i, (cell, cfg, opts) in enumerate(cfgs):
         try:
-            finished = is_finished(cfg)
+            finished = is_finished(cfg, opts)
             if not finished:
                 log(f"grid: [{i + 1}/{len(cfgs)}] {cell.name}: training")
-            status[cell.run] = "done" if finished else run_cell(cfg)
+            status[cell.run] = "done" if finished else run_cell(cfg, opts)
         except Exception as exc:  # noqa: BLE001 - one failing cell must not stop the others
             failures.append((cell.name, one_line(exc)))
             log(f"grid: [{i + 1}/{len(cfgs)}] {cell.name}: FAILED: {one_line(exc)}")
     return status, failures
 
 
-def _ray_cell(cfg_dict: dict) -> tuple[str, str]:
+def _ray_cell(fit_record: dict) -> tuple[str, str]:
     """The Ray task: one cell. Its own errors come back as data, so Ray retries only a dead worker."""
     try:
-        return "ok", run_cell(FitConfig.from_dict(cfg_dict))
+        return "ok", run_cell(*from_record(fit_record))
     except Exception as exc:  # noqa: BLE001
         return "error", one_line(exc)
 
 
-def run_ray(cfgs: Sequence[tuple[Cell, FitConfig]], address: str | None = None, max_retries: int = 2,
+def run_ray(cfgs: Cells, address: str | None = None, max_retries: int = 2,
             log: Log = _log.info) -> tuple[dict[str, str], list[tuple[str, str]]]:
     """One Ray task per cell (1 GPU each when the cluster has GPUs). A worker that dies (OOM, node
     lost) is retried by Ray and resumes the cell from its last.pt. RUNS must be a folder every
@@ -128,11 +130,11 @@ def run_ray(cfgs: Sequence[tuple[Cell, FitConfig]], address: str | None = None, 
         status: dict[str, str] = {}
         failures: list[tuple[str, str]] = []
         pending = {}
-        for cell, cfg in cfgs:
+        for cell, cfg, opts in cfgs:
             # A cell's DataLoader workers run inside its task: reserve a CPU for each.
-            need = min(cpus, max(1, cfg.workers))
+            need = min(cpus, max(1, opts.workers))
             task = ray.remote(num_cpus=need, num_gpus=gpus, max_retries=max_retries, retry_exceptions=False)(_ray_cell)
-            pending[task.remote(cfg.to_dict())] = cell
+            pending[task.remote(record(cfg, opts))] = cell
         log(f"grid: {len(pending)} cell(s) submitted to Ray ({cpus} CPU(s), {int(resources.get('GPU', 0))} GPU(s))")
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
@@ -153,15 +155,16 @@ def run_ray(cfgs: Sequence[tuple[Cell, FitConfig]], address: str | None = None, 
             ray.shutdown()
 
 
-def run_grid(plan_: GridPlan, base: FitConfig, runs: str | os.PathLike, engine: str = "local",
+def run_grid(plan_: GridPlan, base: FitConfig, options: FitOptions, runs: str | os.PathLike, engine: str = "local",
              ray_address: str | None = None, log: Log = _log.info) -> dict[str, str]:
     """Run (or skip, or resume) every cell, then write the tables; raises GridFailed at the end if
-    any cell failed (the tables then hold the others)."""
+    any cell failed (the tables then hold the others). ``base`` and ``options`` hold what the cells
+    share; each cell sets its model, horizon, seed, dataset and run folder."""
     from . import tables
 
     runs = Path(runs)
     runs.mkdir(parents=True, exist_ok=True)
-    cfgs = [(c, cell_config(base, c, runs)) for c in plan_.cells]
+    cfgs = [(c, *cell_config(base, options, c, runs)) for c in plan_.cells]
     if engine == "ray":
         status, failures = run_ray(cfgs, ray_address, log=log)
     elif engine == "local":

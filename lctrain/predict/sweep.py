@@ -58,6 +58,7 @@ class Model:
     device: torch.device
     checkpoint: str
     epoch: int
+    amp: bool = True  # the training run's AMP option (used on CUDA only)
 
 
 def load_model(checkpoint: str | Path, device: str = "auto", manifest: str | None = None) -> Model:
@@ -76,7 +77,7 @@ def load_model(checkpoint: str | Path, device: str = "auto", manifest: str | Non
         m.eval()
     if cfg.horizon > recipe.stored_horizon:
         raise ConfigError(f"{checkpoint}: trained on --horizon {cfg.horizon} but its dataset stores {recipe.stored_horizon} frames")
-    return Model(cfg, parts, recipe, dev, str(checkpoint), state.epoch)
+    return Model(cfg, parts, recipe, dev, str(checkpoint), state.epoch, state.options().amp)
 
 
 def batch_probs(model: Model, items: Sequence[dict]) -> np.ndarray:
@@ -92,7 +93,7 @@ def forward(model: Model, batch: dict[str, Any]) -> np.ndarray:
 
     batch = {k: batch[k].to(model.device) for k in ("spatial", "temporal", "trajectory") if k in batch}
     logits: list[torch.Tensor] = []
-    with autocast(model.device, model.cfg.amp):
+    with autocast(model.device, model.amp):
         for name, m in model.parts.items():
             logits += scored_logits(name, part_logits(name, m, batch))
     return fused_probs(logits).float().cpu().numpy()

@@ -22,7 +22,8 @@ from safetensors import safe_open
 from lcprep.errors import IntegrityError
 from lctrain.cli import main
 from lctrain.fit import checkpoint, checkpoint_v2
-from lctrain.fit.config import FitConfig
+from lctrain.fit.config import FitConfig, record
+from lctrain.fit.options import FitOptions
 from lctrain.fit.train import fit
 
 pytestmark = pytest.mark.torch
@@ -40,7 +41,7 @@ class _RunsCode:
 
 def _state(**extra) -> dict:
     return {
-        "epoch": 1, "config": FitConfig("d", "o").to_dict(), "classes": ["NLC", "LLC", "RLC"],
+        "epoch": 1, "config": record(FitConfig(), FitOptions("d", "o")), "classes": ["NLC", "LLC", "RLC"],
         "parts": {}, "optimizers": {}, "scalers": {}, "history": [], "best_macro_f1": 0.5,
         "rng": checkpoint.rng_state(), "manifest_sha256": "0" * 64, **extra,
     }
@@ -171,8 +172,9 @@ def test_the_same_state_gives_the_same_bytes_in_every_process(tmp_path):
     import subprocess
     import sys
 
-    code = ("import torch; from lctrain.fit import checkpoint; from lctrain.fit.config import FitConfig; "
-            "torch.manual_seed(0); s = {'epoch': 1, 'config': FitConfig('d', 'o').to_dict(), 'parts': "
+    code = ("import torch; from lctrain.fit import checkpoint; from lctrain.fit.config import FitConfig, record; "
+            "from lctrain.fit.options import FitOptions; torch.manual_seed(0); "
+            "s = {'epoch': 1, 'config': record(FitConfig(), FitOptions('d', 'o')), 'parts': "
             "{'p': {'w': torch.randn(3)}}, 'history': [{'a': 1.0}], 'rng': torch.get_rng_state()}; "
             "import sys; checkpoint.save(sys.argv[1], s)")
     for i in range(3):  # safetensors writes metadata keys in a per-process hash order
@@ -281,8 +283,8 @@ def tiny(tmp_path_factory):
     ds = write_dataset(tmp_path_factory.mktemp("ck") / "ds", n_train=6, n_val=3, train_shards=1,
                        val_shards=1, horizon=8, size=48)
     out = tmp_path_factory.mktemp("ck") / "run"
-    fit(FitConfig(str(ds), str(out), model="temporal", epochs=1, width=0.125, batch_size=4, workers=0,
-                  progress=False, resnet_layers=(1, 1, 1, 1), horizon=8, flow_fields=4))
+    fit(FitConfig(model="temporal", epochs=1, width=0.125, batch_size=4, resnet_layers=(1, 1, 1, 1), horizon=8,
+                  flow_fields=4), FitOptions(str(ds), str(out), workers=0, progress=False))
     return ds, out
 
 

@@ -19,6 +19,7 @@ from lctrain.data.manifest import load_manifest
 from lctrain.data.stream import ShardStream
 from lctrain.data.transforms import InputSpec, ModelInputs, box_trajectory
 from lctrain.fit.config import FitConfig
+from lctrain.fit.options import FitOptions
 
 pytestmark = pytest.mark.torch
 
@@ -70,10 +71,10 @@ def test_fit_gives_the_same_weights_and_report_with_and_without_the_cache(tmp_pa
     from lctrain.fit.train import fit
 
     ds = write_dataset(tmp_path / "ds", n_train=12, n_val=6, train_shards=2, val_shards=1, horizon=12, size=48)
-    base = dict(dataset=str(ds), model="temporal", horizon=10, flow_fields=4, epochs=1, width=0.125,
-                batch_size=6, workers=0, progress=False)
-    ra = fit(FitConfig(out=str(tmp_path / "a"), **base))
-    rb = fit(FitConfig(out=str(tmp_path / "b"), decoded_cache=str(tmp_path / "cache"), **base))
+    cfg = FitConfig(model="temporal", horizon=10, flow_fields=4, epochs=1, width=0.125, batch_size=6)
+    base = dict(dataset=str(ds), workers=0, progress=False)
+    ra = fit(cfg, FitOptions(out=str(tmp_path / "a"), **base))
+    rb = fit(cfg, FitOptions(out=str(tmp_path / "b"), decoded_cache=str(tmp_path / "cache"), **base))
     assert ra["metrics"] == rb["metrics"]
     from lctrain.fit import checkpoint
 

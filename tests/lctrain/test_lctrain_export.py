@@ -17,14 +17,15 @@ from lctrain.fit.config import FitConfig
 from lctrain.fit.distributed import Dist
 from lctrain.fit.evaluate import eval_stream, parts_from_checkpoint
 from lctrain.fit.export import FusedModel, input_shapes, run_onnx
+from lctrain.fit.options import FitOptions
 from lctrain.fit.train import fit
 
 pytestmark = [pytest.mark.torch, pytest.mark.slow]
 onnx = pytest.importorskip("onnx", reason="the [onnx] extra is not installed")
 pytest.importorskip("onnxruntime", reason="the [onnx] extra is not installed")
 
-FAST = dict(width=0.125, batch_size=4, workers=0, progress=False, resnet_layers=(2, 2, 2, 2), frames=2,
-            horizon=8, flow_fields=4, epochs=1)
+FAST = dict(width=0.125, batch_size=4, resnet_layers=(2, 2, 2, 2), frames=2, horizon=8, flow_fields=4, epochs=1)
+RUN = dict(workers=0, progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -34,8 +35,8 @@ def ds(tmp_path_factory):
 
 
 def _real_inputs(state: dict, ds) -> tuple[dict[str, np.ndarray], FitConfig]:
-    cfg = FitConfig.from_dict(state["config"]).with_(workers=0)
-    stream, _ = eval_stream(load_verified(str(ds), None), "val", cfg, Dist())
+    cfg, opts = FitConfig.from_dict(state["config"]), FitOptions.from_dict(state["config"]).with_(workers=0)
+    stream, _ = eval_stream(load_verified(str(ds), None), "val", cfg, opts, Dist())
     items = list(stream)
     names = input_shapes(cfg, int(state["input_size"]))
     return {k: torch.stack([it[k] for it in items]).numpy() for k in names}, cfg
@@ -44,7 +45,7 @@ def _real_inputs(state: dict, ds) -> tuple[dict[str, np.ndarray], FitConfig]:
 @pytest.mark.parametrize("model", MODELS)
 def test_export_runs_in_onnxruntime_as_in_torch(ds, tmp_path, model, capsys):
     run = tmp_path / "run"
-    fit(FitConfig(str(ds), str(run), model=model, **FAST))
+    fit(FitConfig(model=model, **FAST), FitOptions(str(ds), str(run), **RUN))
     out = tmp_path / "model.onnx"
     main(["export", str(run / "best.pt"), "--onnx", str(out)])
     printed = capsys.readouterr().out

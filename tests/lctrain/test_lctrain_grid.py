@@ -59,7 +59,7 @@ def _count_epochs(monkeypatch) -> list[str]:
     orig = Trainer.train_epoch
 
     def counted(self, epoch):
-        calls.append(self.cfg.out)
+        calls.append(self.opts.out)
         return orig(self, epoch)
 
     monkeypatch.setattr(Trainer, "train_epoch", counted)

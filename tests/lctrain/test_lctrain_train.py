@@ -16,11 +16,13 @@ from lctrain.fit import checkpoint
 from lctrain.fit.config import FitConfig
 from lctrain.fit.evaluate import evaluate_checkpoint
 from lctrain.fit.metrics import majority_baseline, summarise
+from lctrain.fit.options import FitOptions
 from lctrain.fit.train import class_weights, fit
 
 pytestmark = pytest.mark.torch
 
-FAST = dict(width=0.125, batch_size=8, workers=0, progress=False, resnet_layers=(2, 2, 2, 2), frames=2)
+FAST = dict(width=0.125, batch_size=8, resnet_layers=(2, 2, 2, 2), frames=2)
+RUN = dict(workers=0, progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -31,8 +33,8 @@ def ds(tmp_path_factory):
 
 def test_tiny_dataset_overfits_and_writes_the_run(ds, tmp_path):
     out = tmp_path / "run"
-    rep = fit(FitConfig(str(ds), str(out), model="disjoint", epochs=8, optimizer="adamw", lr=2e-3,
-                        dropout=0.0, augment=False, **FAST))
+    rep = fit(FitConfig(model="disjoint", epochs=8, optimizer="adamw", lr=2e-3, dropout=0.0, augment=False, **FAST),
+              FitOptions(str(ds), str(out), **RUN))
     history = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     assert [h["epoch"] for h in history] == list(range(1, 9))
     assert min(h["train"]["loss"] for h in history) < 0.5 * history[0]["train"]["loss"]
@@ -68,10 +70,10 @@ def test_resume_gives_the_same_weights_as_uninterrupted(small_ds, tmp_path, mode
     base = dict(model=model, optimizer="sgd", lr=1e-2, dropout=0.3, augment=True, seed=3,
                 **(FAST | {"batch_size": 4, "flow_fields": 4}), horizon=12)
     full = tmp_path / "full"
-    fit(FitConfig(str(ds), str(full), epochs=2, **base))
+    fit(FitConfig(epochs=2, **base), FitOptions(str(ds), str(full), **RUN))
     part = tmp_path / "part"
-    fit(FitConfig(str(ds), str(part), epochs=1, **base))
-    fit(FitConfig(str(ds), str(part), epochs=2, resume=True, **base))
+    fit(FitConfig(epochs=1, **base), FitOptions(str(ds), str(part), **RUN))
+    fit(FitConfig(epochs=2, **base), FitOptions(str(ds), str(part), resume=True, **RUN))
     a, b = checkpoint.load(full / "last.pt"), checkpoint.load(part / "last.pt")
     for name in a["parts"]:
         for key, t in a["parts"][name].items():
@@ -81,15 +83,15 @@ def test_resume_gives_the_same_weights_as_uninterrupted(small_ds, tmp_path, mode
 
 def test_resume_refuses_other_options_and_other_data(ds, tmp_path):
     out = tmp_path / "run"
-    cfg = FitConfig(str(ds), str(out), model="spatial", epochs=1, **FAST)
-    fit(cfg)
+    cfg, opts = FitConfig(model="spatial", epochs=1, **FAST), FitOptions(str(ds), str(out), **RUN)
+    fit(cfg, opts)
     with pytest.raises(ConfigError, match="already holds a run"):
-        fit(cfg)
+        fit(cfg, opts)
     with pytest.raises(ConfigError, match="different lr"):
-        fit(cfg.with_(resume=True, epochs=2, lr=0.5))
+        fit(cfg.with_(epochs=2, lr=0.5), opts.with_(resume=True))
     other = write_dataset(tmp_path / "other", n_train=6, n_val=3, train_shards=1, val_shards=1, seed=9)
     with pytest.raises(IntegrityError, match="manifest sha256"):
-        fit(cfg.with_(dataset=str(other), resume=True, epochs=2))
+        fit(cfg.with_(epochs=2), opts.with_(dataset=str(other), resume=True))
 
 
 def test_cli_fit_eval_and_one_line_errors(ds, tmp_path, capsys):
@@ -147,8 +149,8 @@ def test_model_options_are_recorded_and_rebuilt_from_the_checkpoint(small_ds, tm
     net = parts["multiplier"]
     assert net.pool == "space-first" and net.appearance.dropout.p == 0.8
     assert fit_cfg.input_spec(train=True).max_shift == 2 and fit_cfg.input_spec(train=True).crop_scale == (0.9, 1.0)
-    assert FitConfig("d", "o", model="temporal").dropout_used == 0.5
-    assert FitConfig("d", "o", model="temporal").with_(model="multiplier").dropout_used == 0.8
+    assert FitConfig(model="temporal").dropout_used == 0.5
+    assert FitConfig(model="temporal").with_(model="multiplier").dropout_used == 0.8
     for bad, expect in (
         (["--max-shift", "-1"], "--max-shift"),
         (["--dropout", "1"], "--dropout"),

@@ -130,7 +130,7 @@ def test_framepool_grid_keeps_which_side_the_lamp_is_on():
     from lctrain.fit.config import FitConfig
 
     with pytest.raises(ConfigError, match="cuts the clip into 2 spans"):
-        FitConfig("ds", "out", model="framepool", clip_pool="grid-halves", clip_frames=1)
+        FitConfig(model="framepool", clip_pool="grid-halves", clip_frames=1)
 
 
 def _sample(label: int, n: int = 20, size: int = 32, drift: float = 0.0):
@@ -208,12 +208,12 @@ def test_fit_checkpoint_eval_round_trip(tmp_path, model):
     from lctrain.fit import checkpoint
     from lctrain.fit.config import FitConfig
     from lctrain.fit.evaluate import evaluate_checkpoint, parts_from_checkpoint
+    from lctrain.fit.options import FitOptions
     from lctrain.fit.train import fit
 
     ds = write_dataset(tmp_path / "ds", n_train=8, n_val=6, train_shards=2, val_shards=1, horizon=8, size=32)
-    cfg = FitConfig(str(ds), str(tmp_path / "run"), model=model, horizon=8, epochs=1, batch_size=4, width=0.125,
-                    workers=0, clip_frames=3, progress=False)
-    rep = fit(cfg)
+    cfg = FitConfig(model=model, horizon=8, epochs=1, batch_size=4, width=0.125, clip_frames=3)
+    rep = fit(cfg, FitOptions(str(ds), str(tmp_path / "run"), workers=0, progress=False))
     state = checkpoint.load(tmp_path / "run" / "best.pt")
     cfg2, parts = parts_from_checkpoint(state, torch.device("cpu"))
     assert cfg2.model == model and cfg2.clip_frames == 3
@@ -233,14 +233,15 @@ def test_init_from_starts_a_run_from_another_runs_weights(tmp_path):
     from lctrain.fit.config import FitConfig
     from lctrain.fit.device import resolve_device
     from lctrain.fit.distributed import Dist
+    from lctrain.fit.options import FitOptions
     from lctrain.fit.train import Trainer, fit
 
     ds = write_dataset(tmp_path / "ds", n_train=8, n_val=4, train_shards=2, val_shards=1, horizon=8, size=32)
-    base = FitConfig(str(ds), str(tmp_path / "a"), model="framepool", horizon=8, epochs=1, batch_size=4,
-                     width=0.125, workers=0, clip_frames=3, progress=False)
-    fit(base)
+    base = FitConfig(model="framepool", horizon=8, epochs=1, batch_size=4, width=0.125, clip_frames=3)
+    opts = FitOptions(str(ds), str(tmp_path / "a"), workers=0, progress=False)
+    fit(base, opts)
     src = checkpoint.load(tmp_path / "a" / "best.pt")["parts"]["framepool"]
-    t = Trainer(base.with_(out=str(tmp_path / "b"), seed=5, init_from=str(tmp_path / "a" / "best.pt")),
+    t = Trainer(base.with_(seed=5, init_from=str(tmp_path / "a" / "best.pt")), opts.with_(out=str(tmp_path / "b")),
                 load_verified(str(ds)), resolve_device("cpu"), Dist())
     for k, v in t.parts["framepool"].state_dict().items():
         assert torch.equal(v, src[k])
@@ -257,15 +258,17 @@ def test_fused_run_starts_from_its_experts_and_records_its_sources(tmp_path):
     from lctrain.fit.config import FitConfig
     from lctrain.fit.device import resolve_device
     from lctrain.fit.distributed import Dist
+    from lctrain.fit.options import FitOptions
     from lctrain.fit.train import Trainer, fit
 
     ds = write_dataset(tmp_path / "ds", n_train=8, n_val=4, train_shards=2, val_shards=1, horizon=8, size=32)
-    base = FitConfig(str(ds), str(tmp_path / "fp"), model="framepool", horizon=8, epochs=1, batch_size=4,
-                     width=0.125, workers=0, clip_frames=3, progress=False, clip_pool="grid")
-    fit(base)
-    fit(base.with_(out=str(tmp_path / "traj"), model="trajectory", width=1.0))  # fused keeps its MLP at width 1
+    base = FitConfig(model="framepool", horizon=8, epochs=1, batch_size=4, width=0.125, clip_frames=3,
+                     clip_pool="grid")
+    opts = FitOptions(str(ds), str(tmp_path / "fp"), workers=0, progress=False)
+    fit(base, opts)
+    fit(base.with_(model="trajectory", width=1.0), opts.with_(out=str(tmp_path / "traj")))  # fused keeps its MLP at width 1
     runs = (str(tmp_path / "fp" / "best.pt"), str(tmp_path / "traj" / "best.pt"))
-    t = Trainer(base.with_(out=str(tmp_path / "fused"), model="fused", init_from=runs), load_verified(str(ds)),
+    t = Trainer(base.with_(model="fused", init_from=runs), opts.with_(out=str(tmp_path / "fused")), load_verified(str(ds)),
                 resolve_device("cpu"), Dist())
     fused = t.parts["fused"]
     for branch, src, name in ((fused.visual, runs[0], "framepool"), (fused.trajectory, runs[1], "trajectory")):
@@ -280,9 +283,9 @@ def test_fused_run_starts_from_its_experts_and_records_its_sources(tmp_path):
     checkpoint.check_config(old)
     assert FitConfig.from_dict(old).init_from == () and FitConfig.from_dict(old).clip_pool == "global"
     with pytest.raises(ConfigError, match="a trajectory run cannot start a framepool run"):
-        Trainer(base.with_(out=str(tmp_path / "x"), init_from=runs[1]), load_verified(str(ds)),
+        Trainer(base.with_(init_from=runs[1]), opts.with_(out=str(tmp_path / "x")), load_verified(str(ds)),
                 resolve_device("cpu"), Dist())
     with pytest.raises(Exception, match="does not fit"):  # a global-pool clip net into a grid one
-        fit(base.with_(out=str(tmp_path / "fp-global"), clip_pool="global"))
-        Trainer(base.with_(out=str(tmp_path / "y"), init_from=str(tmp_path / "fp-global" / "best.pt")),
+        fit(base.with_(clip_pool="global"), opts.with_(out=str(tmp_path / "fp-global")))
+        Trainer(base.with_(init_from=str(tmp_path / "fp-global" / "best.pt")), opts.with_(out=str(tmp_path / "y")),
                 load_verified(str(ds)), resolve_device("cpu"), Dist())

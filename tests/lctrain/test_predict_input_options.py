@@ -73,7 +73,7 @@ def test_predict_inputs_equal_the_shards_samples(src, tmp_path, option) -> None:
     assert stored
     # A model horizon shorter than the stored one: predict's windows are the suffix it reads, and
     # a last-anchored ROI is the same for the suffix (it hangs on the last frame).
-    spec = FitConfig(dataset=str(ds), out="unused", horizon=6, flow_fields=4).input_spec(train=False)
+    spec = FitConfig(horizon=6, flow_fields=4).input_spec(train=False)
     drive = open_drive(find_drives(src)[0])
     sweep, items = sweep_inputs(recipe, spec, drive)
     rng = np.random.default_rng(0)

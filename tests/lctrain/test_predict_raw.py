@@ -52,7 +52,7 @@ def test_raw_drive_inputs_equal_the_undistorted_training_samples(raw_build) -> N
     doc = json.loads(body)
     assert doc["config"]["undistort"] == "auto"
     recipe = recipe_from_manifest(doc, hashlib.sha256(body).hexdigest(), "manifest")
-    spec = FitConfig(dataset=str(ds), out="unused", horizon=8, flow_fields=4).input_spec(train=False)
+    spec = FitConfig(horizon=8, flow_fields=4).input_spec(train=False)
     stored = {}
     for s in load_manifest(ds).shards:
         for raw in safe_tarfile_to_samples([{"url": s.url}]):

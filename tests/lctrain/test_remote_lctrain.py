@@ -25,7 +25,8 @@ from lctrain.fit.train import fit  # noqa: E402
 
 pytestmark = pytest.mark.torch
 
-FAST = dict(model="disjoint", horizon=12, epochs=1, width=0.125, batch_size=8, workers=0, progress=False)
+FAST = dict(model="disjoint", horizon=12, epochs=1, width=0.125, batch_size=8)
+RUN = dict(workers=0, progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -44,6 +45,7 @@ def _upload(ds: Path, url: str) -> None:
 
 def test_fit_reads_an_s3_dataset_through_the_cache(ds: Path, s3_bucket: str, tmp_path: Path):
     from lctrain.fit.config import FitConfig
+    from lctrain.fit.options import FitOptions
 
     url = f"{s3_bucket}/lc/roi-x3/tte-20"
     _upload(ds, url)
@@ -51,12 +53,13 @@ def test_fit_reads_an_s3_dataset_through_the_cache(ds: Path, s3_bucket: str, tmp
     info = load_verified(url, cache)
     assert info.root == url and info.split_samples("train") == 12
     assert all(Path(s.url).is_file() and cache in Path(s.url).parents for s in info.shards)
-    rep = fit(FitConfig(url, str(tmp_path / "run"), cache=str(cache), **FAST))
+    rep = fit(FitConfig(**FAST), FitOptions(url, str(tmp_path / "run"), cache=str(cache), **RUN))
     assert rep["dataset_root"] == url
 
 
 def test_a_tampered_remote_shard_stops_training_naming_it(ds: Path, http_server, tmp_path: Path):
     from lctrain.fit.config import FitConfig
+    from lctrain.fit.options import FitOptions
 
     shutil.copytree(ds, http_server.root / "ds")
     shard = http_server.root / "ds" / "train-000001.tar"
@@ -64,7 +67,7 @@ def test_a_tampered_remote_shard_stops_training_naming_it(ds: Path, http_server,
     data[2000] ^= 0xFF
     shard.write_bytes(bytes(data))
     with pytest.raises(IntegrityError, match=r"train-000001\.tar: sha256"):
-        fit(FitConfig(f"{http_server.url}/ds", str(tmp_path / "run"), **FAST))
+        fit(FitConfig(**FAST), FitOptions(f"{http_server.url}/ds", str(tmp_path / "run"), **RUN))
     assert not (tmp_path / "run" / "last.pt").exists()  # never trained on
 
 
