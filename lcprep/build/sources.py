@@ -67,7 +67,8 @@ def load_drives(
             found.append(Source(drive, str(src), decision))
     found.sort(key=lambda s: (s.drive.files.record, s.drive.files.drive, s.drive.name))
     # A drive the frames alone could not decide takes its record's pooled evidence (same camera).
-    pooled = prevention.pool_by_record([(s.drive.name, prevention.record_key(s.drive), s.undistort) for s in found])
+    pooled = prevention.decide_undistort_drives([s.drive for s in found], config.undistort,
+                                                decisions=[s.undistort for s in found])
     return [replace(s, undistort=d) for s, d in zip(found, pooled, strict=True)]
 
 

@@ -86,13 +86,13 @@ def command(source: Path, out: Path, start, end, roi, clock, frame_offset, undis
         raise ConfigError(f"--keys/--limit/--class apply to datasets; {source} is not one "
                           "(no manifest.json or build.json)")
     from lcprep.mcap.drive import export_drive, resolve_range
-    from lcprep.prevention import decide_undistort, open_drive
+    from lcprep.prevention import decide_undistort_drives, open_drive
     from lcprep.prevention.undistort import format_decision
 
     drive = open_drive(source, frame_offset=frame_offset)
     scale = roi
     resolve_range(drive, start, end)  # a bad range is refused before any frame is decoded
-    decision = decide_undistort(drive, undistort)
+    (decision,) = decide_undistort_drives([drive], undistort)  # an undecided drive: by its record
     res = export_drive(drive, out, start=start, end=end, roi_scale=scale, clock=clock,
                        progress=not quiet, undistort=decision.apply)
     bad = f", {len(res.unreadable)} unreadable frames skipped" if res.unreadable else ""

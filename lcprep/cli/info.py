@@ -13,10 +13,9 @@ from lcprep.prevention import (
     NEGATIVE_ID_POLICIES,
     VEHICLE_CATEGORIES,
     decide_undistort,
+    decide_undistort_drives,
     find_drives,
     open_drive,
-    pool_by_record,
-    record_key,
 )
 from lcprep.prevention.summary import format_summary, summarize
 
@@ -90,7 +89,7 @@ def command(
         opened.append(d)
         decisions.append(None if no_video else decide_undistort(d, undistort))
     if not no_video:  # as the build does: an undecided drive takes its record's pooled evidence
-        decisions = pool_by_record([(d.name, record_key(d), dec) for d, dec in zip(opened, decisions, strict=True)])
+        decisions = decide_undistort_drives(opened, undistort, decisions=decisions)
     summaries = [summarize(d, dec) for d, dec in zip(opened, decisions, strict=True)]
     if as_json:
         click.echo(json.dumps({"drives": summaries}, indent=2, sort_keys=False))

@@ -64,11 +64,11 @@ def command(source: Path, key, out: Path, frame, roi, frame_offset, undistort, c
         raise ConfigError("give --frame F to preview a drive frame")
     from lcprep.datasets.preview import drive_frame_image
     from lcprep.mcap.drive import resolve_range
-    from lcprep.prevention import decide_undistort, open_drive, read_frame
+    from lcprep.prevention import decide_undistort_drives, open_drive, read_frame
 
     drive = open_drive(source, frame_offset=frame_offset)
     resolve_range(drive, frame, frame)  # a clear error for a frame outside the video
-    decision = decide_undistort(drive, undistort)
+    (decision,) = decide_undistort_drives([drive], undistort)  # an undecided drive: by its record
     img = drive_frame_image(drive, frame, read_frame(drive, frame, undistort=decision.apply),
                             roi)
     write_png(out, img)

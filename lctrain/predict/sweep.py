@@ -440,16 +440,16 @@ def find_drive_files(sources: Sequence[str | Path]) -> list[DriveFiles]:
 def undistort_decisions(files: Sequence[DriveFiles], recipe: Recipe) -> dict[str, bool]:
     """Drive name -> frames undistorted, as the build decides: each drive alone, then the
     undecided ``auto`` mp4 drives by the pooled evidence of their record
-    (lcprep.prevention.pool_by_record), over the drives given to predict. Each drive is parsed
-    here and let go (only its decision is kept)."""
-    from lcprep.prevention import decide_undistort, open_drive, pool_by_record, record_key
+    (lcprep.prevention.decide_undistort_drives: the drives given, and their record's others on
+    disk). Each drive is parsed here and let go (only its decision is kept)."""
+    from lcprep.prevention import UndistortEvidence, decide_by_record, decide_undistort, open_drive
 
     b = recipe.build
-    members = []
+    given = []
     for f in files:
         drive = open_drive(f, frame_offset=b.frame_offset)
-        members.append((drive.name, record_key(drive), decide_undistort(drive, b.undistort)))
-    return {name: d.apply for (name, _, _), d in zip(members, pool_by_record(members), strict=True)}
+        given.append(UndistortEvidence.of(drive, decide_undistort(drive, b.undistort)))
+    return {e.name: d.apply for e, d in zip(given, decide_by_record(given, b.undistort), strict=True)}
 
 
 def predict(

@@ -18,6 +18,7 @@ from lcprep.prevention import (
     UndistortDecision,
     calibration_warning,
     decide_undistort,
+    decide_undistort_drives,
     find_drives,
     open_drive,
     pool_by_record,
@@ -208,3 +209,31 @@ def test_predict_decides_by_record_as_the_build_does(record_with_a_blind_drive) 
     recipe = Recipe(BuildConfig(), 3, 40, "roi-x3/tte-20", "0" * 64)
     got = undistort_decisions(find_drives(record_with_a_blind_drive), recipe)
     assert got == {"r1d1": True, "r1d2": True}
+
+
+@pytest.mark.slow
+def test_one_drive_given_alone_is_decided_by_its_record_on_disk(record_with_a_blind_drive, capsys) -> None:
+    """preview, export-mcap and predict of the blind drive alone: its record's other drive lies
+    beside it, so it is decided as the build of the whole record decides it (undistorted)."""
+    blind = record_with_a_blind_drive / "RECORD1" / "DRIVE2"
+    assert blind.is_dir()
+    out, _ = _cli(["preview", str(blind), "--frame", "3", "--out", str(blind.parent.parent.parent / "f3.png")], capsys)
+    assert "undistorted)" in out, out
+    mcap = blind.parent.parent.parent / "d2.mcap"
+    out, _ = _cli(["export-mcap", str(blind), "--out", str(mcap), "--quiet"], capsys)
+    line = [ln for ln in out.splitlines() if ln.startswith("undistort r1d2")]
+    assert line and "frames undistorted (auto: decided by its record" in line[0] and "r1d1, r1d2" in line[0]
+    (d1,) = decide_undistort_drives([open_drive(find_drives(blind)[0])], "auto")
+    assert d1.apply and d1.record_drives == ("r1d1", "r1d2")
+
+
+@pytest.mark.slow
+@pytest.mark.torch
+def test_predict_of_the_blind_drive_alone_decides_it_by_its_record(record_with_a_blind_drive) -> None:
+    pytest.importorskip("torch")
+    from lcprep.config import BuildConfig
+    from lctrain.data.recipe import Recipe
+    from lctrain.predict.sweep import undistort_decisions
+
+    recipe = Recipe(BuildConfig(), 3, 40, "roi-x3/tte-20", "0" * 64)
+    assert undistort_decisions(find_drives(record_with_a_blind_drive / "RECORD1" / "DRIVE2"), recipe) == {"r1d2": True}
