@@ -93,7 +93,9 @@ class Budget:
     extra: dict = field(default_factory=dict)
 
 
-def _visual(epochs: int, fp_width: float, r3_width: float, r3_epochs: int, fused_epochs: int) -> dict[str, tuple[str, ...]]:
+def _visual(
+    epochs: int, fp_width: float, r3_width: float, r3_epochs: int, fused_epochs: int
+) -> dict[str, tuple[str, ...]]:
     common = ("--batch-size", "16", "--clip-frames", "8")
     fp = ("--width", str(fp_width), "--clip-pool", "grid-halves")
     return {
@@ -178,7 +180,8 @@ def synth(out: Path, seed: int, b: Budget, st: Stage) -> tuple[list[Path], list[
     return _drive_dirs(drives, 1, b.drives), _drive_dirs(drives, b.drives + 1, b.heldout)
 
 
-def build(out: Path, root: str, seed: int, b: Budget, sources: list[Path], st: Stage, extra: tuple[str, ...] = ()) -> Path:
+def build(out: Path, root: str, seed: int, b: Budget, sources: list[Path], st: Stage,
+          extra: tuple[str, ...] = ()) -> Path:
     shards = out / root
     if not (shards / "build.json").exists():
         st.run(f"build/{root}", [
@@ -486,7 +489,8 @@ def markdown(study: dict, rows: list[dict], majority: list[dict], antic: list[di
                      f"{_f(r['balanced_accuracy'])} | {_f(r['macro_f1'])} | {r.get('_epoch', '')} | {r['run']} |")
     lines += ["", f"## Whole-drive anticipation (held-out drives, TTE-{b.anticipation_tte} models, `lctrain predict` "
               "+ `lctrain anticipation`, argmax rule, lookahead 4 s)", "",
-              "| model | kind | events | recall | median s before fe (q1–q3) | false alarms / h | wrong direction | run |",
+              "| model | kind | events | recall | median s before fe (q1–q3) | false alarms / h | wrong "
+              "direction | run |",
               "|---|---|---|---|---|---|---|---|"]
     for r in antic:
         s = r["_summary"]

@@ -166,12 +166,14 @@ def main() -> None:
     for name, bomb in bombs.items():
         ds = make(work, name, bomb)
         v_rc, v_peak, _ = peak([str(BIN / "lcprep"), "verify", str(ds)])
-        f_rc, f_peak, f_err = peak([str(BIN / "lctrain"), "fit", str(ds), "--out", str(ds) + "-run", "--model", "temporal",
+        f_rc, f_peak, f_err = peak([str(BIN / "lctrain"), "fit", str(ds), "--out", str(ds) + "-run",
+                                    "--model", "temporal",
                                     "--epochs", "1", "--width", "0.125", "--batch-size", "4", "--workers", "0",
                                     "--quiet"])
         worst = max(worst, v_peak, f_peak) if bomb is not None else worst
         said = f_err.replace("|", "\\|")[:110] if f_rc else "trained"
-        print(f"| {name} | {v_peak / 2**20:.0f} MiB | {v_rc} | {f_peak / 2**20:.0f} MiB | {f_rc} | {said} |", flush=True)
+        print(f"| {name} | {v_peak / 2**20:.0f} MiB | {v_rc} | {f_peak / 2**20:.0f} MiB | {f_rc} | {said} |",
+              flush=True)
         shutil.rmtree(ds, ignore_errors=True)
         shutil.rmtree(str(ds) + "-run", ignore_errors=True)
     print(f"worst peak over the bombs: {worst / 2**20:.0f} MiB (limit {LIMIT / 1e9:.1f} GB): "

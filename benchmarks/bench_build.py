@@ -12,7 +12,8 @@ the best build over the best floor (the least disturbed run of each, as timeit a
 machine may be shared), with the range of the per-run ratios beside it. The Farneback time spent
 *inside* the build (the same calls, timed where they run) is reported beside the floor's.
 
-    python benchmarks/bench_build.py [--frames 600] [--overlap 2] [--drives longdrive,synth] [--only x3|grid] [--skip-naive]
+    python benchmarks/bench_build.py [--frames 600] [--overlap 2] [--drives longdrive,synth] [--only x3|grid]
+        [--skip-naive]
 
 Writes the drives into a temp folder (1920x600, 10 fps): ``longdrive`` with benchmarks/longdrive.py
 (``overlap`` flat-coloured vehicles on a scrolling texture) and ``synth`` with lcprep.synth (about
@@ -243,7 +244,8 @@ def main() -> None:
         b = best(r["runs"], grid)
         (gw, gc), grep = b["build"], b["rep"]
         print()
-        print(f"| grid (12 datasets), 1 worker, {kind} | wall s | CPU s | seeks | frames decoded | flow fields computed |")
+        print(f"| grid (12 datasets), 1 worker, {kind} | wall s | CPU s | seeks | frames decoded | flow "
+              "fields computed |")
         print("|---|---:|---:|---:|---:|---:|")
         print(f"| naive per-window extractor | {nw:.1f} | {nc:.1f} | {stats['seeks']} | {stats['frames_decoded']} | "
               f"{stats['flows']} |")

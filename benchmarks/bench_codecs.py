@@ -92,7 +92,8 @@ def measure(samples: list, quality: int) -> list[dict]:
         sec = timed(lambda: [dec(b, s.rgb.shape[0]) for b, s in zip(blobs, samples, strict=True)])
         back = [dec(b, s.rgb.shape[0]) for b, s in zip(blobs, samples, strict=True)]
         q = np.mean([psnr(s.rgb, x) for s, x in zip(samples, back, strict=True)]) if lossy else None
-        rows.append({"stream": "rgb", "candidate": name, "bytes": size, "ms": 1000 * sec / n, "lossy": lossy, "psnr": q})
+        rows.append({"stream": "rgb", "candidate": name, "bytes": size, "ms": 1000 * sec / n,
+                     "lossy": lossy, "psnr": q})
 
     rgb_row("npy (N,S,S,3) uint8", lambda r: encode_rgb(r, "npy")[1], lambda b, n_: decode_rgb("npy", b, n_), False)
     rgb_row(
@@ -111,8 +112,10 @@ def measure(samples: list, quality: int) -> list[dict]:
     for name, codec in (("npy (N-1,S,S,2) uint8", "npy"), ("PNG filmstrip (uint8 codes)", "png")):
         blobs = [encode_flow_codes(c, codec)[1] for c in codes]
         size = sum(len(b) for b in blobs) / n
-        sec = timed(lambda blobs=blobs, codec=codec: [decode_flow_codes(codec, b, c.shape[0]) for b, c in zip(blobs, codes, strict=True)])
-        rows.append({"stream": "flow", "candidate": name, "bytes": size, "ms": 1000 * sec / n, "lossy": False, "psnr": None})
+        sec = timed(lambda blobs=blobs, codec=codec: [decode_flow_codes(codec, b, c.shape[0])
+                                                      for b, c in zip(blobs, codes, strict=True)])
+        rows.append({"stream": "flow", "candidate": name, "bytes": size, "ms": 1000 * sec / n, "lossy": False,
+                     "psnr": None})
     return rows
 
 

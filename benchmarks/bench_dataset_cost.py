@@ -84,8 +84,9 @@ def main() -> None:
 
     cv2.setNumThreads(1)
     cfg = BuildConfig(**GRID, undistort="on")
-    print(f"# {platform.machine()} {os.cpu_count()} cpus, python {platform.python_version()}, OpenCV {cv2.__version__}, "
-          f"1 thread; {a.frames}-frame synthetic raw drive, seed {a.seed}; load average at start {load()}", flush=True)
+    print(f"# {platform.machine()} {os.cpu_count()} cpus, python {platform.python_version()}, OpenCV "
+          f"{cv2.__version__}, 1 thread; {a.frames}-frame synthetic raw drive, seed {a.seed}; load average "
+          f"at start {load()}", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         (d,) = generate(Path(tmp) / "src", drives=1, frames=a.frames, seed=a.seed, raw=True)
         web = open_drive(d.path)  # the mp4 (web layout), for comparison
@@ -153,7 +154,8 @@ def main() -> None:
             shard_bytes += sum(int(s["bytes"]) for s in m["shards"])
             hz, size = int(m["config"]["horizon"]), int(m["config"]["size"])
             cache_bytes += n * (hz * size * size * 3 + (hz - 1) * size * size * 2)
-        stages_cpu = b["frames"] * (per["decode"] + per["undistort"]) + b["crops"] * per["crops"] + b["flows"] * per["flow"]
+        stages_cpu = (b["frames"] * (per["decode"] + per["undistort"]) + b["crops"] * per["crops"]
+                      + b["flows"] * per["flow"])
         rest = max(b["cpu"] - stages_cpu, 0.0)
         per_sample_rest = rest / max(samples, 1)
     fs = a.real_frames / b["frames"]  # per-frame stages: every frame decoded and corrected (an upper bound)
@@ -169,8 +171,8 @@ def main() -> None:
           f"{b['flows']} flow fields, {samples} samples, {shard_bytes / 1e6:.1f} MB of shards; "
           f"mp4 decode {mp4_ms:.2f} ms/frame (web layout, for comparison)")
     print()
-    print(f"| stage | per | CPU ms each | in the synthetic build | for {a.real_frames:,} frames / {a.real_samples:,} samples | "
-          "CPU h (1 core) |")
+    print(f"| stage | per | CPU ms each | in the synthetic build | for {a.real_frames:,} frames / {a.real_samples:,} "
+          "samples | CPU h (1 core) |")
     print("|---|---|---:|---:|---:|---:|")
     total = 0.0
     for name, unit, sec, n, k in rows:

@@ -145,9 +145,9 @@ def main() -> None:
             DecodedCache(cache).open(s, size=info.size, n_frames=info.horizon)
         fill = CLOCK() - t
         size = sum(p.stat().st_size for p in (Path(cache) / FOLDER).rglob("*") if p.is_file())
-        print(f"# {platform.machine()} {os.cpu_count()} cores, torch {torch.__version__}, 1 thread; {len(shards)} shards, "
-              f"{n} samples, {mb:.1f} MB of shards, stored horizon {info.horizon}, size {info.size}; best of {a.repeat}; "
-              f"{a.clock} clock; load average {os.getloadavg()[0]:.1f}")
+        print(f"# {platform.machine()} {os.cpu_count()} cores, torch {torch.__version__}, 1 thread; {len(shards)} "
+              f"shards, {n} samples, {mb:.1f} MB of shards, stored horizon {info.horizon}, size {info.size}; best of "
+              f"{a.repeat}; {a.clock} clock; load average {os.getloadavg()[0]:.1f}")
         print(f"# cache fill: {fill:.1f} s ({n / fill:.0f} samples/s), {size / 1e6:.1f} MB = "
               f"{size / n / 1e6:.2f} MB per sample ({size / (mb * 1e6):.1f}x the shards)")
         print(f"| model (h{a.horizon}, augment) | from shards, samples/s | from cache, samples/s | ratio | "
@@ -155,7 +155,8 @@ def main() -> None:
         print("|---|---|---|---|---|---|---|")
         ns, ts = best_of(a.repeat, lambda: decode_only(info, None))
         nc, tc = best_of(a.repeat, lambda: decode_only(info, cache))
-        print(f"| whole window as uint8 arrays, no transform | {ns / ts:.0f} | {nc / tc:.0f} | {ts / tc:.1f}x | - | - | - |")
+        print(f"| whole window as uint8 arrays, no transform | {ns / ts:.0f} | {nc / tc:.0f} | "
+              f"{ts / tc:.1f}x | - | - | - |")
         for model in a.models.split(","):
             ns, ts = best_of(a.repeat, lambda model=model: epoch(info, model, a.horizon, None))
             # with and without the check alternately, so that both see the same load

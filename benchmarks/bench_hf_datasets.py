@@ -124,8 +124,10 @@ def main() -> None:
             cache = str(work / f"cache-{name}-{split}")
             shutil.rmtree(cache, ignore_errors=True)
             files = sorted(glob.glob(f"{root}/{split}-*.tar"))
-            print("  " + attempt(f'load_dataset("webdataset", data_files={{"{split}": ...}})', lambda files=files, split=split, cache=cache: len(
-                load_dataset("webdataset", data_files={split: files}, split=split, cache_dir=cache))))
+            print("  " + attempt(
+                f'load_dataset("webdataset", data_files={{"{split}": ...}})',
+                lambda files=files, split=split, cache=cache: len(
+                    load_dataset("webdataset", data_files={split: files}, split=split, cache_dir=cache))))
         cache = str(work / f"cache-{name}-folder")
         shutil.rmtree(cache, ignore_errors=True)
         print("  " + attempt("load_dataset(FOLDER)", lambda root=root, cache=cache: {

@@ -72,7 +72,8 @@ def main() -> None:
                     if lit and lb is not None:
                         u0, v0, u1, v1 = ((lb[0] - roi.x) * s, (lb[1] - roi.y) * s,
                                           (lb[2] - roi.x) * s, (lb[3] - roi.y) * s)
-                        mask[max(0, int(np.floor(v0))):int(np.ceil(v1)), max(0, int(np.floor(u0))):int(np.ceil(u1))] = True
+                        mask[max(0, int(np.floor(v0))):int(np.ceil(v1)),
+                             max(0, int(np.floor(u0))):int(np.ceil(u1))] = True
                 masks.append(mask)
             strip = np.concatenate(crops, axis=0)
             mstrip = np.concatenate(masks, axis=0)

@@ -102,7 +102,8 @@ def main() -> None:
         urls = [s.url for s in info.split_shards("train")]
         mb = sum(os.path.getsize(u) for u in urls) / 1e6
         print(f"# {platform.machine()} {os.cpu_count()} cores, torch {torch.__version__}; {len(urls)} shards, "
-              f"{info.split_samples('train')} samples, {mb:.1f} MB, stored horizon {info.horizon}, flow {a.flow_codec}, "
+              f"{info.split_samples('train')} samples, {mb:.1f} MB, stored horizon {info.horizon}, flow "
+              f"{a.flow_codec}, "
           f"best of {a.repeat}, load average {os.getloadavg()[0]:.1f}")
         print("| stage | workers | samples/s | samples/s per worker |")
         print("|---|---|---|---|")

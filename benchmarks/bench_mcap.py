@@ -2,8 +2,9 @@
 
 Usage (defaults make their own synthetic input under a temp folder)::
 
-    python benchmarks/bench_mcap.py                       # lcprep synth 1 drive x 300 frames, build x3 tte 20 horizon 40
-    python benchmarks/bench_mcap.py --drive D --dataset S # measure on existing data
+    python benchmarks/bench_mcap.py                          # lcprep synth 1 drive x 300 frames, build x3 tte 20,
+                                                             # horizon 40
+    python benchmarks/bench_mcap.py --drive D --dataset S    # measure on existing data
 
 Each figure is the best of ``--repeat`` runs (wall clock, one process). The drive figure is
 end to end (decode + JPEG + annotations + zstd write); ``decode only`` is the floor the video

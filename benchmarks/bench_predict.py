@@ -147,7 +147,8 @@ def main() -> None:
             print(f"| {name} | {sec:.2f} | {sec / rows * 1e3:.2f} | {rows / sec:.1f} | "
                   f"{sec / stages['extractor']:.2f} |")
         feed = stages["extractor"] + stages["inputs"]
-        print(f"| extractor + inputs (what a worker does) | {feed:.2f} | {feed / rows * 1e3:.2f} | {rows / feed:.1f} | |")
+        print(f"| extractor + inputs (what a worker does) | {feed:.2f} | {feed / rows * 1e3:.2f} | "
+              f"{rows / feed:.1f} | |")
         out["stages_cpu_s"] = stages
         results = {}
         for n in (int(v) for v in a.workers.split(",")):

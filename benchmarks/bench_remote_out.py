@@ -116,7 +116,8 @@ def main() -> None:
     print("| case | s | vs local folder | samples | output |")
     print("|---|---|---|---|---|")
     for row in rows:
-        print(f"| {row['case']} | {row['seconds']:.2f} | {row['seconds'] / base:.2f}x | {row['samples']} | {row['output']} |")
+        print(f"| {row['case']} | {row['seconds']:.2f} | {row['seconds'] / base:.2f}x | {row['samples']} | "
+              f"{row['output']} |")
     result = {"machine": f"{platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}",
               "args": vars(args) | {"json": str(args.json) if args.json else None}, "rows": rows}
     print(json.dumps(result, indent=2, default=str))

@@ -6,8 +6,8 @@ Writes the two benchmark drives of bench_build.py (longdrive and a lcprep.synth 
 decodes every ``every``-th frame and cuts each tracked vehicle's ROI at scales x1..x4 (zero padding
 included), then resizes every square to 112 px both ways. Reports, per band of ROI side L, the
 mean time of each (OpenCV on one thread, CPU time) and the PSNR of resize_square's output against
-INTER_AREA's (colour, uint8), and plain INTER_LINEAR to 112 px for comparison. Squares with L <= 112 are the same code in both (copy / bilinear
-enlargement) and are left out.
+INTER_AREA's (colour, uint8), and plain INTER_LINEAR to 112 px for comparison. Squares with L <= 112
+are the same code in both (copy / bilinear enlargement) and are left out.
 """
 
 from __future__ import annotations

@@ -29,7 +29,8 @@ CLIP_MODELS = ("framepool", "r2plus1d", "fused")
 def batch_for(model: str, b: int, frames: int, device, clip_frames: int = 8) -> dict:
     if model in CLIP_MODELS:
         return {"spatial": torch.randn(b, clip_frames, 3, 112, 112, device=device),
-                "trajectory": torch.rand(b, 20, 4, device=device) + 0.5, "label": torch.randint(0, 3, (b,), device=device)}
+                "trajectory": torch.rand(b, 20, 4, device=device) + 0.5,
+                "label": torch.randint(0, 3, (b,), device=device)}
     if model == "multiplier":
         return {"spatial": torch.randn(b, frames, 3, 112, 112, device=device),
                 "temporal": torch.randn(b, frames, 20, 112, 112, device=device),

@@ -208,7 +208,8 @@ def bench_auto(args) -> None:
                          config=replace(SynthConfig(), mp4_distorted=True))
         print("| video | auto decision |")
         print("|---|---|")
-        for name, drive in (("mp4 written undistorted", open_drive(d.path)), ("mp4 written distorted", open_drive(dd.path)),
+        for name, drive in (("mp4 written undistorted", open_drive(d.path)),
+                            ("mp4 written distorted", open_drive(dd.path)),
                             ("raw", open_drive(d.path, video=d.path / "video_camera1.raw"))):
             print(f"| {name} | {format_decision(decide_undistort(drive, 'auto').to_dict())} |")
 

@@ -124,7 +124,8 @@ def main() -> None:
             own = [prevention.decide_undistort(d, "auto") for d in drives]
             cpu += time.process_time() - t0
             # what decide_undistort_drives (and lcprep build) does, without deciding each drive again
-            rec = (prevention.pool_by_record([(d.name, prevention.record_key(d), a) for d, a in zip(drives, own, strict=True)])
+            rec = (prevention.pool_by_record([(d.name, prevention.record_key(d), a)
+                                              for d, a in zip(drives, own, strict=True)])
                    if pooling else own)
             for d, a, p in zip(drives, own, rec, strict=True):
                 alone[outcome(a, truth)] += 1

@@ -143,8 +143,8 @@ def row(r: dict) -> str:
     m, b, loss = r["metrics"], r["majority"], r["loss"]
     stopped = "" if r["finished"] else f" (stopped after epoch {len(loss)})"
     curve = " ".join(f"{x * 100:.0f}" for x in r["val_macro_f1"])
-    return (f"| {r['model']} | {r['variant']}{stopped} | {loss[0]:.3f} → {loss[-1]:.3f} (min {min(loss):.3f}) | {curve} | "
-            f"{r['best_epoch']} | {m['macro_f1'] * 100:.1f} | {m['balanced_accuracy'] * 100:.1f} | "
+    return (f"| {r['model']} | {r['variant']}{stopped} | {loss[0]:.3f} → {loss[-1]:.3f} (min {min(loss):.3f}) | "
+            f"{curve} | {r['best_epoch']} | {m['macro_f1'] * 100:.1f} | {m['balanced_accuracy'] * 100:.1f} | "
             f"{m['accuracy'] * 100:.1f} | {b['macro_f1'] * 100:.1f} / {b['accuracy'] * 100:.1f} | {r['wall_s']} |")
 
 

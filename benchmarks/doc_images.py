@@ -70,7 +70,8 @@ def main() -> None:
     try:
         # The preview's drive: one drive, 300 frames (the documented sample lives there).
         one = work / "one"
-        run("-m", "lcprep", "synth", str(one / "drives"), "--records", "1", "--drives", "1", "--frames", "300", "--seed", "0")
+        run("-m", "lcprep", "synth", str(one / "drives"), "--records", "1", "--drives", "1", "--frames", "300",
+            "--seed", "0")
         run("-m", "lcprep", "build", str(one / "drives"), "--out", str(one / "shards"), "--roi", "x3", "--tte", "20",
             "--horizon", "20", "-q")
         key = first_llc(one / "shards" / "roi-x3" / "tte-20")
@@ -85,7 +86,8 @@ def main() -> None:
             return
         # The example run: more drives so that both splits hold lane changes.
         many = work / "many"
-        run("-m", "lcprep", "synth", str(many / "drives"), "--records", "2", "--drives", "2", "--frames", "400", "--seed", "0")
+        run("-m", "lcprep", "synth", str(many / "drives"), "--records", "2", "--drives", "2", "--frames", "400",
+            "--seed", "0")
         run("-m", "lcprep", "build", str(many / "drives"), "--out", str(many / "shards"), "--roi", "x3", "--tte", "20",
             "--horizon", "20", "-q")
         runs = work / "run"

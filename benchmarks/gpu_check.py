@@ -85,14 +85,16 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         n = 16 if a.cpu_smoke else 64
         ds = write_dataset(Path(tmp) / "ds", n_train=n, n_val=n // 4, train_shards=4, val_shards=2, horizon=20)
-        for model, extra in (("disjoint", {"width": width}), ("multiplier", {"width": 0.25 * width, "resnet_layers": (2, 2, 2, 2)})):
+        for model, extra in (("disjoint", {"width": width}),
+                             ("multiplier", {"width": 0.25 * width, "resnet_layers": (2, 2, 2, 2)})):
             t = time.perf_counter()
             rep = fit(FitConfig(model=model, epochs=2, batch_size=16, **extra),
                       FitOptions(str(ds), f"{tmp}/run-{model}", workers=2, device=dev.type, progress=False))
             dt = time.perf_counter() - t
             result["fit"].append({"model": model, "seconds": dt, "val_accuracy": rep["metrics"]["accuracy"],
                                   "val_macro_f1": rep["metrics"]["macro_f1"]})
-            print(f"fit {model} on {dev.type} (AMP on CUDA): 2 epochs in {dt:.1f} s, val macro-F1 {rep['metrics']['macro_f1']:.3f}")
+            print(f"fit {model} on {dev.type} (AMP on CUDA): 2 epochs in {dt:.1f} s, val macro-F1 "
+                  f"{rep['metrics']['macro_f1']:.3f}")
     result["predict"] = predict_check(dev, a.cpu_smoke)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -128,7 +130,8 @@ def predict_check(dev, smoke: bool) -> dict:
     rec = recipe()
     res: dict = {"frames": frames, "width": width, "batch_size": batch, "cores": cores, "workers": workers,
                  "chunk_frames": sweep.CHUNK_FRAMES}
-    print(f"| predict ({frames} frames, units of {sweep.CHUNK_FRAMES}) | workers | vehicle-frames | s | vehicle-frames/s |")
+    print(f"| predict ({frames} frames, units of {sweep.CHUNK_FRAMES}) | workers | vehicle-frames | s | "
+          "vehicle-frames/s |")
     print("|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         drive = setup(frames, Path(tmp))

@@ -62,7 +62,8 @@ def naive_build(sources: list[Path], out: Path, config: BuildConfig) -> dict:
                         rois.append(r)
                         pads.append(r.padding_fraction(frame.shape[1], frame.shape[0]))
                     grey = [cv2.cvtColor(b, cv2.COLOR_BGR2GRAY) for b in bgr]
-                    fields = [quantise(flow_fn(a, b), config.flow.bound) for a, b in zip(grey[:-1], grey[1:], strict=True)]
+                    fields = [quantise(flow_fn(a, b), config.flow.bound)
+                              for a, b in zip(grey[:-1], grey[1:], strict=True)]
                     stats["flows"] += len(fields)
                     ex = Extracted(w, scale, np.ascontiguousarray(np.stack(bgr)[..., ::-1]),
                                    np.stack([q for q, _ in fields]), sum(c for _, c in fields), rois, pads)

@@ -7,7 +7,8 @@ PREVENTION's class balance; they say nothing about lane-change prediction on rea
 By default the data is generated here (tests/support/lctrain_fixtures.py): NLC/LLC/RLC in the paper's
 proportions (80 / 9 / 11 %), a faint vehicle-position cue in RGB and a faint flow cue, both under
 heavy noise, and a quarter of the lane changes without any cue, so the best possible scores are
-about 95 % accuracy, 83 % balanced accuracy and 0.89 macro-F1 (cue-less lane changes look NLC). Pass --dataset to use shards from `lcprep build` (e.g. of `lcprep synth` drives).
+about 95 % accuracy, 83 % balanced accuracy and 0.89 macro-F1 (cue-less lane changes look NLC).
+Pass --dataset to use shards from `lcprep build` (e.g. of `lcprep synth` drives).
 
     .venv/bin/python benchmarks/synthetic_study.py --train 400 --val 100 --epochs 4 --width 0.25 \
         --out docs/synthetic_study.md
@@ -83,8 +84,9 @@ def main() -> None:
                         f"{m['macro_f1'] * 100:.1f} | {b['accuracy'] * 100:.1f} | {b['macro_f1'] * 100:.1f} | "
                         f"{time.perf_counter() - t:.0f} |")
             print(rows[-1], flush=True)
-    src = a.dataset or (f"generated: {a.train} train / {a.val} val samples, horizon {a.horizon}, 112x112, "
-                        "paper class mix, faint planted cues, 25 % of lane changes cue-less (ceiling ~95 % accuracy, ~83 % balanced accuracy, ~89 % macro-F1)")
+    src = a.dataset or (f"generated: {a.train} train / {a.val} val samples, horizon {a.horizon}, 112x112, paper class "
+                        "mix, faint planted cues, 25 % of lane changes cue-less (ceiling ~95 % accuracy, ~83 % "
+                        "balanced accuracy, ~89 % macro-F1)")
     text = "\n".join([
         "**Synthetic numbers, not the paper's.** They show the pipeline learns a planted signal under "
         "PREVENTION's class balance, nothing about real lane changes.",

@@ -137,7 +137,8 @@ def parse_roi(text: str, option: str = "--roi") -> tuple[int, ...]:
             raise ConfigError(f"{option} {text}: write the scale as x{p}, as the dataset folders name it (roi-x{p})")
         k = p.removeprefix("x")
         if not (p.startswith("x") and k.isdigit() and int(k) in ROI_SCALES):
-            raise ConfigError(f"{option} {text}: expected ROI scales among x1, x2, x3, x4 (e.g. x3 or x1,x2), got {part.strip()!r}")
+            raise ConfigError(f"{option} {text}: expected ROI scales among x1, x2, x3, x4 (e.g. x3 or x1,x2), got "
+                              f"{part.strip()!r}")
         scales.append(int(k))
     return tuple(scales)
 

@@ -79,7 +79,9 @@ def finish_dataset(
     return DatasetReport(name, parse_manifest(data, join(folder.location, MANIFEST)), kept)
 
 
-def gather(results: Iterable[UnitResult], datasets: Sequence[str]) -> tuple[dict[str, list[Entry]], dict[str, list[dict[str, Any]]]]:
+def gather(
+    results: Iterable[UnitResult], datasets: Sequence[str]
+) -> tuple[dict[str, list[Entry]], dict[str, list[dict[str, Any]]]]:
     """Each dataset's packed-sample entries and failed-window rows from the units' results, in unit
     order (what a local build and the merge of a split build both pack)."""
     entries: dict[str, list[Entry]] = {d: [] for d in datasets}

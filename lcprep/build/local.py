@@ -219,7 +219,8 @@ def _build(
     if complete:
         report.already_complete = True
         report.failed_inputs = list(read_build_json(store.location).get("failed_inputs", []))
-        report.datasets = [DatasetReport(d, load_manifest(store.child(d).location, schema=True)) for d in state.datasets]
+        report.datasets = [DatasetReport(d, load_manifest(store.child(d).location, schema=True))
+                           for d in state.datasets]
         report.seconds = time.perf_counter() - t0
         return report
     # A URL here: every worker uploads its unit blobs and markers to OUT/.work/units directly.

@@ -141,16 +141,19 @@ def claim(
         same = old.get("config_fingerprint") == state.config_fingerprint
         if shared:
             if not same:
-                raise ConfigError(f"{where} holds an unfinished build with a different config; every task needs the same options")
+                raise ConfigError(f"{where} holds an unfinished build with a different config; every task needs "
+                                  "the same options")
             if old.get("inputs") != state.inputs:
-                raise ConfigError(f"{where}: the inputs differ from those of the build's other tasks (drives or file contents)")
+                raise ConfigError(f"{where}: the inputs differ from those of the build's other tasks (drives "
+                                  "or file contents)")
             state = replace(state, chunk_frames=int(old.get("chunk_frames", state.chunk_frames)))
             store.makedirs(f"{WORK}/{UNITS}")
             return state, False
         if resume:
             if not same:
                 diff = config_difference(old.get("config", {}), state.config)
-                raise ConfigError(f"--resume: the unfinished build in {where} has a different config: {'; '.join(diff)}")
+                raise ConfigError(f"--resume: the unfinished build in {where} has a different config: "
+                                  f"{'; '.join(diff)}")
             if old.get("inputs") != state.inputs:
                 raise ConfigError(f"--resume: the inputs changed since the unfinished build in {where} started")
             state = replace(state, chunk_frames=int(old.get("chunk_frames", state.chunk_frames)))

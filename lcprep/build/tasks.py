@@ -68,7 +68,8 @@ def check_task(num_tasks: int, task_index: int) -> None:
     if num_tasks < 1:
         raise ConfigError(f"--num-tasks must be >= 1, got {num_tasks}")
     if not 0 <= task_index < num_tasks:
-        raise ConfigError(f"--task-index must be within 0..{num_tasks - 1} for --num-tasks {num_tasks}, got {task_index}")
+        raise ConfigError(f"--task-index must be within 0..{num_tasks - 1} for --num-tasks {num_tasks}, "
+                          f"got {task_index}")
 
 
 def run_task(
@@ -171,8 +172,10 @@ def _read_parts(out: Path, fingerprint: str) -> list[dict[str, Any]]:
     missing = sorted(set(range(k)) - have)
     if missing:
         shown = ", ".join(str(i) for i in missing[:20]) + (" ..." if len(missing) > 20 else "")
-        raise MissingInputError(f"{out}: {len(missing)} of {k} tasks have not finished (--task-index {shown}); run them, then merge")
-    if len({json.dumps(p["all_units"]) for p in parts}) != 1 or len({json.dumps(p["planned_skips"], sort_keys=True) for p in parts}) != 1:
+        raise MissingInputError(f"{out}: {len(missing)} of {k} tasks have not finished (--task-index {shown}); run "
+                                "them, then merge")
+    if (len({json.dumps(p["all_units"]) for p in parts}) != 1
+            or len({json.dumps(p["planned_skips"], sort_keys=True) for p in parts}) != 1):
         raise IntegrityError(f"{out}: the tasks planned different work (inputs changed between tasks?); rebuild")
     return sorted(parts, key=lambda p: p["task_index"])
 

@@ -47,13 +47,13 @@ def _keys(values: tuple[str, ...]) -> list[str]:
               help="Drive: log times from the frame index at 10 Hz, or the camera log's t_0.")
 @click.option("--frame-offset", type=IntIn(-MAX_OFFSET, MAX_OFFSET), default=0, show_default=True,
               help="Drive: video frame = label frame + offset.")
-@click.option("--undistort", type=click.Choice(["auto", "on", "off"]), default="auto",
-              show_default=True,
+@click.option("--undistort", type=click.Choice(["auto", "on", "off"]), default="auto", show_default=True,
               help="Drive: lens undistortion of the frames (auto decides from the data, as build).")
 @click.option("--keys", multiple=True, help="Dataset: sample keys (repeat, or comma-separated).")
 @click.option("--limit", type=IntIn(1, MAX_COUNT), help="Dataset: the first N samples (in key order).")
 @click.option("--class", "class_name", help="Dataset: only samples of this class (NLC/LLC/RLC).")
-@click.option("--flow-scale", type=FloatIn(min=0.0, min_open=True, max=MAX_SIZE), default=DEFAULT_MAX_MAGNITUDE, show_default=True,
+@click.option("--flow-scale", type=FloatIn(min=0.0, min_open=True, max=MAX_SIZE), default=DEFAULT_MAX_MAGNITUDE,
+              show_default=True,
               help="Dataset: flow magnitude (px/frame) shown at full brightness, for every frame.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def command(source: Path, out: Path, start, end, roi, clock, frame_offset, undistort, keys, limit,

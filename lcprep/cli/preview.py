@@ -24,15 +24,16 @@ Examples:
 @click.option("--out", "out", required=True, type=OutPath(folder=False, path_type=Path),
               help="PNG file to write.")
 @click.option("--frame", type=IntIn(0, MAX_FRAME), help="Drive: the label frame to draw.")
-@click.option("--roi", "roi", type=RoiOption(), default="x3", show_default=True, help="Drive: ROI scale drawn (x1..x4).")
+@click.option("--roi", "roi", type=RoiOption(), default="x3", show_default=True,
+              help="Drive: ROI scale drawn (x1..x4).")
 @click.option("--frame-offset", type=IntIn(-MAX_OFFSET, MAX_OFFSET), default=0, show_default=True,
               help="Drive: video frame = label frame + offset.")
-@click.option("--undistort", type=click.Choice(["auto", "on", "off"]), default="auto",
-              show_default=True,
+@click.option("--undistort", type=click.Choice(["auto", "on", "off"]), default="auto", show_default=True,
               help="Drive: lens undistortion of the frames (auto decides from the data, as build).")
 @click.option("--columns", type=IntIn(1, 1000), default=10, show_default=True, help="Sample: tiles per row.")
 @click.option("--tile", type=IntIn(8, MAX_SIZE), help="Sample: tile side in pixels (default: the stored size).")
-@click.option("--flow-scale", type=FloatIn(min=0.0, min_open=True, max=MAX_SIZE), default=DEFAULT_MAX_MAGNITUDE, show_default=True,
+@click.option("--flow-scale", type=FloatIn(min=0.0, min_open=True, max=MAX_SIZE), default=DEFAULT_MAX_MAGNITUDE,
+              show_default=True,
               help="Sample: flow magnitude (px/frame) shown at full brightness.")
 def command(source: Path, key, out: Path, frame, roi, frame_offset, undistort, columns, tile,
             flow_scale) -> None:

@@ -204,7 +204,8 @@ def _agree(key, sample, meta, shard, manifest, row, report) -> None:
         report(key, f"flow shape {sample.flow.shape}, expected {(n - 1 if isinstance(n, int) else '?', s, s, 2)}")
     label = sample.label
     if label != meta.get("label") or (row is not None and row.get("label") != label):
-        report(key, f"labels disagree: cls {label}, json {meta.get('label')}, samples.jsonl {None if row is None else row.get('label')}")
+        report(key, f"labels disagree: cls {label}, json {meta.get('label')}, samples.jsonl "
+                    f"{None if row is None else row.get('label')}")
     if 0 <= label < len(CLASS_NAMES) and meta.get("class_name") != CLASS_NAMES[label]:
         report(key, f"class_name {meta.get('class_name')!r} does not match label {label}")
     for field_, want in (("split", shard["split"]), ("roi_scale", manifest.get("roi_scale")),
@@ -378,7 +379,8 @@ def verify_dataset(
         try:
             return fn()
         except (AttributeError, TypeError, KeyError, ValueError, IndexError) as exc:
-            report(MANIFEST, "", f"{what} not checked: the manifest's fields have the wrong types ({type(exc).__name__})")
+            report(MANIFEST, "",
+                   f"{what} not checked: the manifest's fields have the wrong types ({type(exc).__name__})")
             return default
 
     if name != "." and manifest.get("dataset") != name:
@@ -402,7 +404,8 @@ def verify_dataset(
     for shard in shard_iter:
         if SHARD_RE.match(str(shard["file"])) is None:
             continue  # already reported by the schema; never open a path the manifest made up
-        samples += stage(f"shard {shard['file']}", lambda shard=shard: _check_shard(loc, name, shard, manifest, index, seen, report), 0)
+        samples += stage(f"shard {shard['file']}",
+                         lambda shard=shard: _check_shard(loc, name, shard, manifest, index, seen, report), 0)
     for key, row in index.items():
         if row.get("status") == "written" and key not in seen:
             report(SAMPLES_INDEX, key, f"written to {row.get('shard')} per samples.jsonl, but in no shard")

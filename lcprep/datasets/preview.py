@@ -215,7 +215,8 @@ def drive_frame_image(drive: Drive, frame: int, image_bgr: np.ndarray, roi_scale
     overlay = overlays.at(frame)
     legend = [("box: vehicle", _rgb255(VEHICLE)), ("left lane change (LLC)", _rgb255(LANE_CHANGE["LLC"])),
               ("right (RLC)", _rgb255(LANE_CHANGE["RLC"])), ("other event", _rgb255(LANE_CHANGE["other"])),
-              (f"square: ROI x{roi_scale}", _rgb255(ROI)), ("label: #id type, then class, event and frames to fe", TEXT)]
+              (f"square: ROI x{roi_scale}", _rgb255(ROI)),
+              ("label: #id type, then class, event and frames to fe", TEXT)]
     legend_px = 0.8 * HEADER_PX
     # The legend only where it fits on one line (a camera frame, not a thumbnail).
     fits = sum(text_width(t, legend_px) + int(legend_px) for t, _ in legend) < img.shape[1] - 12

@@ -210,7 +210,8 @@ def push(src: str | os.PathLike, url: str, storage_options: dict | None = None,
     src = Path(src)
     fs, _ = filesystem(url, storage_options)
     if is_http_fs(fs):
-        raise ConfigError(f"{url}: web servers are read-only here; push to s3://, gs://, file:// or a path, and serve that")
+        raise ConfigError(f"{url}: web servers are read-only here; push to s3://, gs://, file:// or a "
+                          "path, and serve that")
     if (src / MANIFEST).is_file():
         with _held(url, storage_options, "push") as lock:
             return push_dataset(src, url, storage_options, progress, before_publish=lock.check)
@@ -219,7 +220,8 @@ def push(src: str | os.PathLike, url: str, storage_options: dict | None = None,
     build, data = read_build(str(src))
     for name in build["datasets"]:
         if not (src / name / MANIFEST).is_file():
-            raise MissingInputError(f"{src / name}: no {MANIFEST}; finish the build (or run lcprep merge) before pushing")
+            raise MissingInputError(f"{src / name}: no {MANIFEST}; finish the build (or run lcprep "
+                                    "merge) before pushing")
         _local_dataset(src / name, name)  # every dataset checked before anything is uploaded
     _check_pins(src, build)
     with _held(url, storage_options, "push") as lock:

@@ -56,7 +56,8 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
                 report.findings.append(Finding("", BUILD_JSON, "", f"fields missing {missing}, unexpected {extra}"))
             listed = build.get("datasets")
             if not isinstance(listed, list):
-                report.findings.append(Finding("", BUILD_JSON, "", f"datasets is {str(listed)[:60]!r}, expected a list"))
+                report.findings.append(Finding("", BUILD_JSON, "",
+                                               f"datasets is {str(listed)[:60]!r}, expected a list"))
                 build["datasets"] = []
             _note_lens_opencv(report, build)
             for d in build["datasets"]:
@@ -95,14 +96,16 @@ def _note_lens_opencv(report: Report, build: dict) -> None:
     from lcprep.prevention.undistort import remap_family
 
     inputs = build.get("inputs") if isinstance(build.get("inputs"), list) else []
-    lens = [i for i in inputs if isinstance(i, dict) and isinstance(i.get("undistort"), dict) and i["undistort"].get("apply")]
+    lens = [i for i in inputs
+            if isinstance(i, dict) and isinstance(i.get("undistort"), dict) and i["undistort"].get("apply")]
     versions = build.get("versions") if isinstance(build.get("versions"), dict) else {}
     built = str(versions.get("opencv", "unknown"))
     if lens and remap_family(built) != remap_family(cv2.__version__):
         report.warnings.append(
             f"warning: {BUILD_JSON}: {len(lens)} drive(s) were undistorted with OpenCV {built} (cubic remap "
             f"{remap_family(built)}); this is OpenCV {cv2.__version__} ({remap_family(cv2.__version__)}), so a rebuild "
-            "here would give their crops other pixels (a few grey levels; docs/performance.md); other bytes are the same")
+            "here would give their crops other pixels (a few grey levels; docs/performance.md); other "
+            "bytes are the same")
 
 
 def _unfinished_remote_root(root: str) -> Report:

@@ -3,8 +3,8 @@
 ``sample``: the sample codec (``decode_sample`` is the one decoder); ``tar``: the safe shard reader;
 ``manifest``: the typed ``Manifest`` and its one parser; ``names``, ``records`` and ``store``: what
 the files are called, the records a build writes and their reading and writing; ``dataset``: a
-dataset at a URL or path, every shard verified before it is read; ``png``: the flow.png writer and the one colour-PNG encoder;
-``schemas_io``: the JSON Schemas.
+dataset at a URL or path, every shard verified before it is read; ``png``: the flow.png writer and
+the one colour-PNG encoder; ``schemas_io``: the JSON Schemas.
 """
 
 from lcprep.format.dataset import RemoteDataset, open_dataset

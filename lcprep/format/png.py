@@ -111,7 +111,8 @@ def encode_grey(image: np.ndarray, block_rows: int) -> bytes:
 
 def encode_image(rgb: np.ndarray, compression: int) -> bytes:
     """An (H, W, 3) uint8 RGB image as PNG bytes, by OpenCV at zlib level ``compression`` (0-9)."""
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, int(compression)])
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]),
+                           [cv2.IMWRITE_PNG_COMPRESSION, int(compression)])
     if not ok:
         raise ValueError(f"cannot PNG-encode an image of shape {rgb.shape}")
     return buf.tobytes()

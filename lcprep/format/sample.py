@@ -247,7 +247,8 @@ def _npy_array(data: bytes, shape: tuple[int, ...], what: str) -> np.ndarray:
             raise ValueError(f"npy version {version}")
     except Exception as exc:  # noqa: BLE001 - numpy's header parser (ast.literal_eval, tokenize) raises
         # SyntaxError, TokenError, ValueError, ... on damaged headers; all mean "not a readable .npy".
-        raise ValueError(f"{what} is not a readable .npy ({str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__})") from None
+        raise ValueError(f"{what} is not a readable .npy "
+                         f"({str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__})") from None
     if dtype.hasobject:
         raise ValueError(f"{what} .npy holds Python objects (a pickle); lcprep never unpickles")
     if dtype != np.uint8 or fortran:
@@ -387,7 +388,8 @@ def decode_coded(
         rgb = decode_rgb(rgb_ext, rgb_data, n, s)
         q = decode_flow_codes(flow_ext, flow_data, n - 1, s)
     except (ValueError, cv2.error) as exc:
-        raise SampleError(shard, key, str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__) from None
+        raise SampleError(shard, key,
+                          str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__) from None
     return CodedSample(key=key, rgb=rgb, flow_codes=q, flow_bound=bound, label=label, meta=meta)
 
 

@@ -109,11 +109,13 @@ def _tar_stream_samples(raw: BinaryIO, shard: str, max_member_bytes: int) -> Ite
                 break
             key, ext = _safe_member_name(member.name, shard)
             if not member.isreg():
-                raise IntegrityError(f"{shard}: member {member.name!r} is not a regular file (links, folders and devices are refused)")
+                raise IntegrityError(f"{shard}: member {member.name!r} is not a regular file (links, folders and "
+                                     "devices are refused)")
             if member.issparse():
                 # A GNU sparse member stores a map of holes: a few KB in the tar read back as
                 # hundreds of MB of zeros. lcprep never writes one; refused before it is read.
-                raise IntegrityError(f"{shard}: member {member.name!r} is a sparse file (refused: it expands when read)")
+                raise IntegrityError(f"{shard}: member {member.name!r} is a sparse file "
+                                     "(refused: it expands when read)")
             if member.size > max_member_bytes:
                 raise IntegrityError(
                     f"{shard}: member {member.name!r} is {member.size} bytes, over the limit of {max_member_bytes}"

@@ -133,7 +133,8 @@ class Holder:
 
 
 def _refusal(out: str, holder: Holder | None, command: str = "build") -> OutLocked:
-    who = holder.describe() if holder is not None else "a process that has not written its name yet, or tasks of a split build"
+    who = (holder.describe() if holder is not None
+           else "a process that has not written its name yet, or tasks of a split build")
     other = holder.command if holder is not None else "build"
     then = "rerun with --resume" if command == "build" else f"rerun the {command}"
     return OutLocked(f"{out} is in use by another lcprep {other} ({who}); wait for it to finish, or stop it and {then}")
@@ -320,7 +321,8 @@ class LeaseLock:
     def _lose(self, why: str) -> None:
         # Announce first, then publish the state: whoever waits on ``lost`` (a test, a build's
         # check) then finds the warning already logged.
-        log.warning("%s: this %s lost its lease: %s; it stops before publishing anything", self.where, self.command, why)
+        log.warning("%s: this %s lost its lease: %s; it stops before publishing anything", self.where,
+                    self.command, why)
         self.lost = why
 
     def check(self) -> None:
@@ -367,7 +369,8 @@ def out_lock(store: Any, lease_seconds: float | None = None, command: str = "bui
 
 
 @contextlib.contextmanager
-def hold_out(store: Any, lease_seconds: float | None = None, command: str = "build") -> Iterator[FolderLock | LeaseLock]:
+def hold_out(store: Any, lease_seconds: float | None = None,
+             command: str = "build") -> Iterator[FolderLock | LeaseLock]:
     """Hold the OUT of ``store`` for the duration of the block; yields the lock (its ``check``
     before publishing)."""
     lock = out_lock(store, lease_seconds, command)

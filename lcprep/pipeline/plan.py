@@ -233,7 +233,8 @@ def _positives(drive: Drive, config: BuildConfig, events: list[LaneChange], tte:
             key = sample_key(rec, drv, ev.id_d, ev.fe, last)
             track = drive.tracks.get(ev.id_d)
             if track is None:
-                cut = Cut(None, (), "event-track-missing", f"event at frame {ev.fe} (line {ev.line}): no track {ev.id_d}")
+                cut = Cut(None, (), "event-track-missing",
+                          f"event at frame {ev.fe} (line {ev.line}): no track {ev.id_d}")
             elif track.category not in config.categories:
                 cut = Cut(None, (), "category-excluded", f"track {ev.id_d} has category {track.category}")
             else:

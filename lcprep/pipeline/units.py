@@ -177,8 +177,8 @@ def run_unit(spec: UnitSpec) -> UnitResult:
         writer = BlobWriter(f, blob_path.name)
         # png flow: each field's row block is compressed once, however many windows share it.
         encoder = flow_block if cfg.flow_codec == "png" else None
-        results = extract(_frames(spec, avlog), spec.windows, cfg.scales, cfg.size, flow_fn, cfg.flow.bound, stats, encoder,
-                          max_roi_side(spec.drive.width, spec.drive.height), roi_anchor=cfg.roi_anchor,
+        results = extract(_frames(spec, avlog), spec.windows, cfg.scales, cfg.size, flow_fn, cfg.flow.bound,
+                          stats, encoder, max_roi_side(spec.drive.width, spec.drive.height), roi_anchor=cfg.roi_anchor,
                           mark=cfg.mark_target, undistort=_undistort(spec))
         # The same clip is often planned for several TTEs (NLC windows): the extractor hands them the
         # same pixels under the same clip number, so its image members are encoded once. Such windows
@@ -188,10 +188,12 @@ def run_unit(spec: UnitSpec) -> UnitResult:
             w = item.window
             ds = dataset_name(item.scale, w.tte)
             if isinstance(item, Failed):
-                failed.append((ds, Skipped(w.key, w.drive, w.track_id, w.label, w.tte, w.last, item.reason, item.detail)))
+                failed.append((ds,
+                               Skipped(w.key, w.drive, w.track_id, w.label, w.tte, w.last, item.reason, item.detail)))
                 continue
             n_values = (len(w.frames) - 1) * n_fields_px
-            meta = sample_meta(item, cfg, spec.drive.files, spec.event_ids, item.clipped / n_values if n_values else 0.0)
+            meta = sample_meta(item, cfg, spec.drive.files, spec.event_ids,
+                               item.clipped / n_values if n_values else 0.0)
             first = pixels.get(item.clip)
             if first is None:
                 sample = encode_sample(

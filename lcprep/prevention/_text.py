@@ -26,7 +26,8 @@ def read_bytes(path: str | Path, what: str) -> bytes:
     with open(p, "rb") as f:
         data = read_capped(f, MAX_TEXT_BYTES)
     if len(data) > MAX_TEXT_BYTES:
-        raise FormatError(p, None, f"more than {MAX_TEXT_BYTES} bytes", f"a {what} file of at most {MAX_TEXT_BYTES} bytes")
+        raise FormatError(p, None, f"more than {MAX_TEXT_BYTES} bytes",
+                          f"a {what} file of at most {MAX_TEXT_BYTES} bytes")
     return data
 
 

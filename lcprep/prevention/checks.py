@@ -173,7 +173,8 @@ def check_detections(
                 "warning",
                 "contour-outside-image",
                 f"{rows.size} vehicle detections have contour points outside the "
-                f"{width}x{height} image (left out of their boxes): " + _examples([f"line {int(det.line[r])}" for r in rows]),
+                f"{width}x{height} image (left out of their boxes): "
+                + _examples([f"line {int(det.line[r])}" for r in rows]),
                 int(rows.size),
             )
         )

@@ -41,8 +41,8 @@ def read_detections(path: str | Path, negative_ids: str = "abs") -> Detections:
     removes those rows, ``"keep"`` keeps the signed id as its own track. ``raw_id`` always holds the
     id as written. Id 0 is never made a track (see ``build_tracks``). Frames before 0 and any
     16-bit category are read, as the toolkit reads them: such rows are counted by the drive's
-    checks (a frame before the video, a category outside the vehicle filter). An empty file is an error: a drive always has detections, and a 0-byte file is
-    the usual trace of an interrupted copy.
+    checks (a frame before the video, a category outside the vehicle filter). An empty file is an
+    error: a drive always has detections, and a 0-byte file is the usual trace of an interrupted copy.
     """
     if negative_ids not in NEGATIVE_ID_POLICIES:
         raise ConfigError(

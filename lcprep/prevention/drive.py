@@ -61,8 +61,8 @@ def open_drive(
     ``negative_ids``: "abs" (default), "drop" or "keep", see read_detections. ``categories``:
     detection categories that become tracks (None: all). ``probe_video=False`` skips the video:
     n_frames is then 0 (unknown), fps 10 and the size that of the intrinsics (or 1920x600), and
-    no check against the video end runs, and the video may be absent. ``count_frames`` decodes an mp4 to count its frames
-    exactly instead of trusting the container. Overrides replace discovered paths.
+    no check against the video end runs, and the video may be absent. ``count_frames`` decodes an mp4
+    to count its frames exactly instead of trusting the container. Overrides replace discovered paths.
     """
     files = _resolve(path_or_files, overrides, require_video=probe_video)
     categories = None if categories is None else frozenset(int(c) for c in categories)

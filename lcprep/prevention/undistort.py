@@ -254,7 +254,9 @@ def sample_frames(drive: Drive, n: int = SAMPLE_FRAMES, exclude: frozenset[int] 
     return [int(max(c.tolist(), key=lambda f: (count[f], -f))) for c in chunks if c.size]
 
 
-def frame_sums(drive: Drive, frames: list[int], read: Callable[[Drive, int], np.ndarray]) -> dict[int, tuple[float, float, int]]:
+def frame_sums(
+    drive: Drive, frames: list[int], read: Callable[[Drive, int], np.ndarray]
+) -> dict[int, tuple[float, float, int]]:
     """Per frame of ``frames`` with telling points: (sum of edge strength under them as decoded,
     the same undistorted, their number). Unreadable frames are left out."""
     fix = drive_undistorter(drive)

@@ -124,7 +124,8 @@ def markdown(rep: dict[str, Any]) -> str:
         f"| predicted vehicle time, h | {s['predicted_hours']:.4f} |",
         f"| false alarms per hour | {_f(s['false_alarms_per_hour'], 1)} |",
         f"| events with no prediction in their interval | {s['uncovered']} |",
-        f"| drives (without any row) | {len(s.get('drives', []))} ({', '.join(s.get('drives_without_rows', [])) or 'none'}) |",
+        f"| drives (without any row) | {len(s.get('drives', []))} "
+        f"({', '.join(s.get('drives_without_rows', [])) or 'none'}) |",
         "",
         "## Definitions",
         "",

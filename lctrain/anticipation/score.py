@@ -79,7 +79,8 @@ class Predictions:
             raise FormatError(where, None, "a probability outside 0..1 or not finite", "p_* within 0..1")
         order = np.lexsort((f, t, d))
         out = cls(d[order], t[order], f[order], p[order])
-        same = (out.drive[1:] == out.drive[:-1]) & (out.track_id[1:] == out.track_id[:-1]) & (out.frame[1:] == out.frame[:-1])
+        same = ((out.drive[1:] == out.drive[:-1]) & (out.track_id[1:] == out.track_id[:-1])
+                & (out.frame[1:] == out.frame[:-1]))
         if same.any():
             i = int(np.argmax(same))
             raise FormatError(where, None, f"{out.drive[i]} track {out.track_id[i]} frame {out.frame[i]} twice",
@@ -115,7 +116,8 @@ def read_predictions(path: str | Path) -> Predictions:
         raise FormatError(path, None, f"{type(exc).__name__}: {exc}"[:100], "a Parquet file") from None
     missing = [c for c in COLUMNS if c not in table.column_names]
     if missing:
-        raise FormatError(path, None, ", ".join(table.column_names), f"columns {', '.join(COLUMNS)} (missing {', '.join(missing)})")
+        raise FormatError(path, None, ", ".join(table.column_names),
+                          f"columns {', '.join(COLUMNS)} (missing {', '.join(missing)})")
     try:
         cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in COLUMNS}
         track = cols["track_id"].astype(np.int64, casting="safe")

@@ -12,17 +12,22 @@ from lcprep.clikit import MAX_COUNT, MAX_TTE, MAX_WORKERS, IntIn, OutPath, RoiOp
 @click.argument("dataset")
 @click.option("--out", default=None, type=OutPath(),
               help="Folder for report.json and confusion.png (default: eval-DATASET-SPLIT beside the checkpoint).")
-@click.option("--split", type=click.Choice(["train", "val"]), default="val", show_default=True, help="Split of DATASET to evaluate.")
+@click.option("--split", type=click.Choice(["train", "val"]), default="val", show_default=True,
+              help="Split of DATASET to evaluate.")
 @click.option("--device", default="auto", show_default=True, help="auto (CUDA if present), cpu, cuda, cuda:N.")
-@click.option("--workers", type=IntIn(0, MAX_WORKERS), default=2, show_default=True, help="DataLoader workers (each reads whole shards).")
+@click.option("--workers", type=IntIn(0, MAX_WORKERS), default=2, show_default=True,
+              help="DataLoader workers (each reads whole shards).")
 @click.option("--batch-size", type=IntIn(1, MAX_COUNT), default=None, help="Defaults to the training batch size.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.option("--cache", type=click.Path(file_okay=False), default=None, help="For a dataset URL: fetch shards here.")
-@click.option("--roi", type=RoiOption(), default=None, help="With a build root holding several datasets: its ROI scale (x3).")
-@click.option("--tte", type=IntIn(0, MAX_TTE), default=None, help="With a build root holding several datasets: its TTE.")
+@click.option("--roi", type=RoiOption(), default=None,
+              help="With a build root holding several datasets: its ROI scale (x3).")
+@click.option("--tte", type=IntIn(0, MAX_TTE), default=None,
+              help="With a build root holding several datasets: its TTE.")
 @click.option("--decoded-cache", type=click.Path(file_okay=False), default=None,
               help="Read decoded frames and flow codes from this cache (filled on first use).")
-def command(checkpoint, dataset, out, split, device, workers, batch_size, quiet, cache, roi, tte, decoded_cache) -> None:
+def command(checkpoint, dataset, out, split, device, workers, batch_size, quiet, cache, roi, tte,
+            decoded_cache) -> None:
     """Evaluate CHECKPOINT (a run's best.pt or last.pt) on a split of DATASET (a dataset folder or
     URL, or a build root with one dataset, or several and --roi/--tte to pick one).
 

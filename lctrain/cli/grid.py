@@ -15,7 +15,8 @@ DEFAULT_MODELS = "disjoint,multiplier,trajectory"
 
 @click.command("grid", short_help="Train and tabulate the paper's Tables I and II.")
 @click.argument("build_root")
-@click.option("--out", required=True, type=OutPath(), help="RUNS folder: one run per cell (RUNS/<model>/roi-x3/tte-20/h20/seed0), tables.")
+@click.option("--out", required=True, type=OutPath(),
+              help="RUNS folder: one run per cell (RUNS/<model>/roi-x3/tte-20/h20/seed0), tables.")
 @click.option("--models", type=ChoiceList(MODELS), default=DEFAULT_MODELS, show_default=True,
               help="Models to train per cell (trajectory: the box-trajectory baseline).")
 @click.option("--horizons", type=IntList(2, MAX_HORIZON), default="20,30,40", show_default=True,
@@ -58,7 +59,8 @@ def command(build_root, out, models, horizons, seeds, engine, ray_address, **opt
 
         raise ConfigError(f"{build_root}: no cell of Table I (TTE 0) or II (TTE 10, 20) fits its datasets "
                           f"({', '.join(r.name for r in refs)})")
-    click.echo(f"grid: {len(p.cells)} run(s) on {len(refs)} dataset(s): Table I {len(p.table1)}, Table II {len(p.table2)}",
+    click.echo(f"grid: {len(p.cells)} run(s) on {len(refs)} dataset(s): Table I {len(p.table1)}, "
+               f"Table II {len(p.table2)}",
                err=True)
     base, options = FitConfig(**config_kwargs(opts)), FitOptions(dataset=build_root, out=out, **options_kwargs(opts))
     status = run_grid(p, base, options, out, engine=engine, ray_address=ray_address)  # names the tables it wrote

@@ -56,7 +56,8 @@ def resolve(root: str, roi: int | None = None, tte: int | None = None) -> str:
         return root
     refs = datasets(root)
     if not refs:
-        raise MissingInputError(f"{root}: neither a dataset (manifest.json) nor a build root (roi-x*/tte-*/manifest.json)")
+        raise MissingInputError(f"{root}: neither a dataset (manifest.json) nor a build root "
+                                "(roi-x*/tte-*/manifest.json)")
     picked = [r for r in refs if (roi is None or r.roi == roi) and (tte is None or r.tte == tte)]
     listing = ", ".join(r.name for r in refs)
     if not picked:

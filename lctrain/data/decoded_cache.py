@@ -233,7 +233,8 @@ def _load(folder: Path, shard: ShardInfo, size: int, n_frames: int) -> CachedSha
         flow_digest = np.array([s["flow_xxh3"] if e is None else [0] * flow_shape[0]
                                 for s, e in zip(samples, errors, strict=True)], dtype=np.uint64)
     except (KeyError, TypeError, ValueError, OverflowError):
-        raise IntegrityError(f"{where}: a sample entry lacks key, label, bound, meta or digests; delete {folder}") from None
+        raise IntegrityError(f"{where}: a sample entry lacks key, label, bound, meta or digests; "
+                             f"delete {folder}") from None
     if rgb_digest.shape != (n, rgb_shape[0]) or flow_digest.shape != (n, flow_shape[0]):
         raise IntegrityError(f"{where}: digest lists do not match the shapes; delete {folder}")
     return CachedShard(shard.sha256, keys, labels, bounds, metas, arrays[0], arrays[1], shard.url,

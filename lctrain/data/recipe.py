@@ -58,7 +58,8 @@ def build_config(doc: dict[str, Any], where: str) -> BuildConfig:
     """The BuildConfig a manifest's ``config`` records; unknown or missing keys are refused."""
     cfg = doc.get("config")
     if not isinstance(cfg, dict):
-        raise IntegrityError(f"{where}: the dataset manifest has no build config (a manifest written by lcprep build has one)")
+        raise IntegrityError(f"{where}: the dataset manifest has no build config (a manifest written by "
+                             "lcprep build has one)")
     known = {f.name for f in dataclasses.fields(BuildConfig)}
     extra = sorted(set(cfg) - known)
     # Options recorded only when used (a manifest without them was built with their defaults).
@@ -108,7 +109,8 @@ def recipe_from_manifest(doc: dict[str, Any], sha256: str, where: str) -> Recipe
         raise IntegrityError(f"{where}: the dataset manifest's build config is invalid ({exc})") from None
     scale = doc.get("roi_scale")
     if scale not in build.scales:
-        raise IntegrityError(f"{where}: manifest roi_scale {scale!r} is not one of its config's scales {list(build.scales)}")
+        raise IntegrityError(f"{where}: manifest roi_scale {scale!r} is not one of its config's scales "
+                             f"{list(build.scales)}")
     if doc.get("size") != build.size or doc.get("horizon") != build.horizon:
         raise IntegrityError(f"{where}: manifest size/horizon {doc.get('size')}/{doc.get('horizon')} disagree with its "
                              f"config's {build.size}/{build.horizon}")
@@ -165,6 +167,7 @@ def refuse_differences(recipe: Recipe, horizon: int, asked: dict[str, Any]) -> N
         if value != want:
             shown = f"x{want}" if opt == "--roi" else want
             raise ConfigError(
-                f"{opt} {f'x{value}' if opt == '--roi' else value}: the checkpoint was trained on {recipe.dataset or 'a dataset'} "
-                f"made with {opt} {shown}; predict makes its inputs exactly as that dataset did"
+                f"{opt} {f'x{value}' if opt == '--roi' else value}: the checkpoint was trained on "
+                f"{recipe.dataset or 'a dataset'} made with {opt} {shown}; predict makes its inputs exactly as "
+                "that dataset did"
             )

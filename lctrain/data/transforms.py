@@ -69,11 +69,13 @@ class InputSpec:
 
     def validate(self, stored_horizon: int) -> None:
         if not 2 <= self.horizon <= stored_horizon:
-            raise ConfigError(f"--horizon {self.horizon}: the dataset stores windows of {stored_horizon} frames; choose 2..{stored_horizon}")
+            raise ConfigError(f"--horizon {self.horizon}: the dataset stores windows of {stored_horizon} frames; "
+                              f"choose 2..{stored_horizon}")
         if self.model in CLIP_MODELS and not 1 <= self.clip_frames <= self.horizon:
             raise ConfigError(f"--clip-frames {self.clip_frames}: choose 1..{self.horizon} (the horizon)")
         if reads_flow(self.model) and self.flow_fields > self.horizon - 1:
-            raise ConfigError(f"--flow-fields {self.flow_fields} needs a horizon of at least {self.flow_fields + 1} frames")
+            raise ConfigError(f"--flow-fields {self.flow_fields} needs a horizon of at least "
+                              f"{self.flow_fields + 1} frames")
         if self.spatial_frame not in ("last", "random"):
             raise ConfigError(f"--spatial-frame {self.spatial_frame!r}: choose last or random")
         if self.model == "multiplier" and self.frames < 1:
@@ -233,7 +235,8 @@ class ModelInputs:
         frames = [int(f) for f in frame_idx]
         if spec.spatial_frame == "random" and spec.augment and spec.model != "multiplier":
             frames = list(range(off, n_stored))
-        return ([] if spec.model == "temporal" else frames), ([] if spec.model == "spatial" else [int(f) + off for f in used])
+        return (([] if spec.model == "temporal" else frames),
+                ([] if spec.model == "spatial" else [int(f) + off for f in used]))
 
     def plan(self, n_stored: int, rng: np.random.Generator) -> tuple[np.ndarray, list[np.ndarray], int]:
         """Frame indices (stored window), field stacks (horizon coordinates) and the horizon's offset."""
@@ -247,10 +250,7 @@ class ModelInputs:
             return anchors + off, [np.arange(a - spec.flow_fields, a) for a in anchors], off
         if spec.model in CLIP_MODELS:
             return np.arange(n - spec.clip_frames, n) + off, [np.zeros(0, dtype=np.int64)], off
-        if spec.spatial_frame == "random" and spec.augment:
-            frame = int(rng.integers(0, n))
-        else:
-            frame = n - 1
+        frame = int(rng.integers(0, n)) if spec.spatial_frame == "random" and spec.augment else n - 1
         return np.array([frame + off]), [field_indices(n - 1, spec.flow_fields)], off
 
     def __call__(self, sample: Sample | CodedSample, rng: np.random.Generator) -> dict[str, torch.Tensor | int]:

@@ -222,7 +222,8 @@ def _read(path: Path, f: Any, size: int) -> dict[str, Any]:
             except (json.JSONDecodeError, RecursionError) as exc:
                 raise Bad(f"its {META_KEY!r} metadata is not JSON ({type(exc).__name__})") from None
             if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-                raise Bad(f"a safetensors file, but not an lctrain checkpoint ({META_KEY!r} metadata of another format)")
+                raise Bad(f"a safetensors file, but not an lctrain checkpoint "
+                          f"({META_KEY!r} metadata of another format)")
             if doc.get("format_version") != VERSION:
                 raise _Unsupported(f"checkpoint format version {str(doc.get('format_version'))[:20]}")
             if doc.get(DIGEST_KEY) != digest:
@@ -241,7 +242,8 @@ def _read(path: Path, f: Any, size: int) -> dict[str, Any]:
     except SafetensorError as exc:
         text = str(exc)
         if "not fully covered" in text:
-            raise Bad("bytes after (or missing from) its tensor data: the file does not end where its header says") from None
+            raise Bad("bytes after (or missing from) its tensor data: "
+                      "the file does not end where its header says") from None
         raise Bad(f"safetensors: {text[:200]}") from None
     return state
 
@@ -325,8 +327,8 @@ def _refuse_other_shapes(module: torch.nn.Module, state_dict: dict, what: str) -
         raise IntegrityError(f"checkpoint does not fit {what}: parameter {k!r} is expected as {list(want[k].shape)}, "
                              f"the checkpoint holds {list(state_dict[k].shape)}{more}")
     if missing or extra:
-        raise IntegrityError(f"checkpoint does not fit {what}: {len(missing)} parameter(s) missing {shown(missing, 4)}, "
-                             f"{len(extra)} unexpected {shown(extra, 4)}")
+        raise IntegrityError(f"checkpoint does not fit {what}: {len(missing)} parameter(s) missing "
+                             f"{shown(missing, 4)}, {len(extra)} unexpected {shown(extra, 4)}")
 
 
 def restore_into(target: Any, state_dict: Any, what: str) -> None:

@@ -70,9 +70,11 @@ class _Decoder(TreeDecoder):
         offset = _int(meta.get("offset"), f"arrays[{i}] offset", 0, self.size)
         nbytes = _int(meta.get("nbytes"), f"arrays[{i}] nbytes", 0, self.size)
         if nbytes != math.prod(shape) * itemsize:
-            raise Bad(f"arrays[{i}] holds {nbytes} bytes, its shape {shape} of {dtype} needs {math.prod(shape) * itemsize}")
+            raise Bad(f"arrays[{i}] holds {nbytes} bytes, its shape {shape} of {dtype} needs "
+                      f"{math.prod(shape) * itemsize}")
         if self.start + offset + nbytes > self.size:  # checked before allocating: the file bounds memory
-            raise Bad(f"arrays[{i}] ends at byte {self.start + offset + nbytes}, past the end of the file ({self.size})")
+            raise Bad(f"arrays[{i}] ends at byte {self.start + offset + nbytes}, "
+                      f"past the end of the file ({self.size})")
         buf = bytearray(nbytes)
         self.f.seek(self.start + offset)
         if self.f.readinto(buf) != nbytes:

@@ -34,7 +34,8 @@ def autocast(device: torch.device, enabled: bool):
     return nullcontext()
 
 
-def eval_stream(info: DatasetInfo, split: str, cfg: FitConfig, opts: FitOptions, d: Dist) -> tuple[ShardStream | None, int]:
+def eval_stream(info: DatasetInfo, split: str, cfg: FitConfig, opts: FitOptions,
+                d: Dist) -> tuple[ShardStream | None, int]:
     """The split's stream for this rank and its worker count. With fewer shards than ranks, rank 0
     reads everything (evaluation has no gradient sync, so uneven ranks are fine)."""
     shards = info.split_shards(split)
@@ -147,9 +148,11 @@ def evaluate_checkpoint(
     opts = state.options().with_(workers=workers, progress=progress, decoded_cache=decoded_cache)
     info = load_verified(dataset, cache)
     if info.horizon < cfg.horizon:
-        raise ConfigError(f"{dataset}: stores {info.horizon}-frame windows; the checkpoint was trained on --horizon {cfg.horizon}")
+        raise ConfigError(f"{dataset}: stores {info.horizon}-frame windows; the checkpoint was trained on "
+                          f"--horizon {cfg.horizon}")
     if not info.has_split(split):
-        raise ConfigError(f"{dataset}: has no samples in split {split!r} (splits: {sorted({s.split for s in info.shards})})")
+        raise ConfigError(f"{dataset}: has no samples in split {split!r} (splits: "
+                          f"{sorted({s.split for s in info.shards})})")
     classes = state.classes or tuple(info.classes)
     stream, w = eval_stream(info, split, cfg, opts, Dist())
     rows: list = []

@@ -40,7 +40,8 @@ def summarise(cm: np.ndarray, classes: Sequence[str]) -> dict:
         "balanced_accuracy": float(recall[present].mean()) if present.any() else 0.0,
         "macro_f1": float(f1[present].mean()) if present.any() else 0.0,
         "per_class": {
-            c: {"precision": float(precision[i]), "recall": float(recall[i]), "f1": float(f1[i]), "support": int(support[i])}
+            c: {"precision": float(precision[i]), "recall": float(recall[i]), "f1": float(f1[i]),
+                "support": int(support[i])}
             for i, c in enumerate(classes)
         },
         "confusion_matrix": cm.tolist(),

@@ -27,7 +27,8 @@ log = logging.getLogger(__name__)
 FORMAT = "lctrain-report"
 
 
-def build_report(cm, classes: Sequence[str], train_counts: Sequence[int], cfg: FitConfig, opts: FitOptions, *, dataset, split: str,
+def build_report(cm, classes: Sequence[str], train_counts: Sequence[int], cfg: FitConfig, opts: FitOptions, *,
+                 dataset, split: str,
                  checkpoint: str, epoch: int) -> dict:
     cm = np.asarray(cm)
     return {
@@ -90,7 +91,8 @@ def warn_no_plots() -> None:
 def format_table(rep: dict) -> str:
     m, b = rep["metrics"], rep["majority_baseline"]
     lines = [
-        f"{rep['model']} on {rep['dataset']} [{rep['split']}], {m['samples']} samples, checkpoint {rep['checkpoint']} (epoch {rep['epoch']})",
+        f"{rep['model']} on {rep['dataset']} [{rep['split']}], {m['samples']} samples, checkpoint {rep['checkpoint']} "
+        f"(epoch {rep['epoch']})",
         f"{'':22}{'model':>10}{'majority (' + b['class'] + ')':>18}",
     ]
     for key, label in (("accuracy", "accuracy"), ("balanced_accuracy", "balanced accuracy"), ("macro_f1", "macro-F1")):
@@ -98,7 +100,8 @@ def format_table(rep: dict) -> str:
     lines.append(f"{'class':10}{'precision':>11}{'recall':>9}{'F1':>8}{'support':>9}")
     for c in rep["classes"]:
         pc = m["per_class"][c]
-        lines.append(f"{c:10}{pc['precision'] * 100:>10.1f}%{pc['recall'] * 100:>8.1f}%{pc['f1'] * 100:>7.1f}%{pc['support']:>9}")
+        lines.append(f"{c:10}{pc['precision'] * 100:>10.1f}%{pc['recall'] * 100:>8.1f}%"
+                     f"{pc['f1'] * 100:>7.1f}%{pc['support']:>9}")
     lines.append("confusion (rows true, columns predicted): " + "  ".join(rep["classes"]))
     for c, row in zip(rep["classes"], m["confusion_matrix"], strict=True):
         lines.append(f"  {c:6}" + "".join(f"{v:>7}" for v in row))
@@ -188,7 +191,8 @@ def curves_png(history: Sequence[dict], baseline: dict | None = None) -> bytes:
                                                         ("val", "balanced_accuracy", "val balanced")], (0.0, 1.02)),
         ("macro-F1", "macro-F1 (0 to 1)", [("train", "macro_f1", "train"), ("val", "macro_f1", "val")], (0.0, 1.02)),
     )
-    styles = {"train": ("tab:blue", "-", "o"), "val": ("tab:orange", "-", "s"), "val balanced": ("tab:green", "--", "^")}
+    styles = {"train": ("tab:blue", "-", "o"), "val": ("tab:orange", "-", "s"),
+              "val balanced": ("tab:green", "--", "^")}
     f1 = _series(history, "val", "macro_f1")
     best = epochs[max((i for i, v in enumerate(f1) if v is not None), key=lambda i: f1[i])] if any(
         v is not None for v in f1) else None
@@ -202,10 +206,12 @@ def curves_png(history: Sequence[dict], baseline: dict | None = None) -> bytes:
         if best is not None:
             ax.axvline(best, color="grey", linestyle=":", linewidth=1, label=f"best (epoch {best})")
         if baseline is not None and title != "loss":
-            for key, colour, what in (("accuracy", "tab:orange", "val"), ("balanced_accuracy", "tab:green", "val balanced"),
+            for key, colour, what in (("accuracy", "tab:orange", "val"),
+                                      ("balanced_accuracy", "tab:green", "val balanced"),
                                       ("macro_f1", "tab:orange", "val")):
                 if (key == "macro_f1") == (title == "macro-F1") and key in baseline:
-                    ax.axhline(float(baseline[key]), color=colour, linestyle=(0, (1, 3)) if what == "val" else (0, (4, 4)),
+                    ax.axhline(float(baseline[key]), color=colour,
+                               linestyle=(0, (1, 3)) if what == "val" else (0, (4, 4)),
                                linewidth=1.2, alpha=0.8, label=f"majority baseline ({what})")
         ax.set_title(title)
         ax.set_xlabel("epoch")

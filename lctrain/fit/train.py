@@ -237,7 +237,8 @@ class Trainer:
         cm, loss = confusion_and_loss(self.parts, self.val_stream, self.val_workers, self.cfg, self.opts, self.device,
                                       self.d, len(self.classes), desc="val", loss_weight=self.loss_weight)
         s = summarise(cm, self.classes)
-        extra = {"skipped_bad_samples": self.info.split_samples("val") - int(s["samples"])} if self.opts.skip_bad_samples else {}
+        extra = ({"skipped_bad_samples": self.info.split_samples("val") - int(s["samples"])}
+                 if self.opts.skip_bad_samples else {})
         return {key: s[key] for key in ("samples", "accuracy", "balanced_accuracy", "macro_f1")} | {
             "loss": loss, "confusion_matrix": s["confusion_matrix"]
         } | extra
@@ -273,7 +274,8 @@ def _fit(cfg: FitConfig, opts: FitOptions, device: torch.device, d: Dist) -> dic
         saved = TrainingState.load(last)
         conflicts = resume_conflicts(from_record(saved.config_dict), (cfg, opts))
         if conflicts:
-            raise ConfigError(f"--resume: {last} was trained with different {', '.join(conflicts)}; use the same options")
+            raise ConfigError(f"--resume: {last} was trained with different {', '.join(conflicts)}; use "
+                              "the same options")
     elif last.exists():
         raise ConfigError(f"{out} already holds a run (last.pt): pass --resume to continue it or choose another --out")
     if d.is_main:
@@ -316,7 +318,8 @@ def _epochs(cfg: FitConfig, trainer: Trainer, d: Dist, out: Path, last: Path, tb
             if skipped:
                 msg += f", skipped {skipped} bad sample(s)"
             if v:
-                msg += f", val acc {v['accuracy']:.3f} bal.acc {v['balanced_accuracy']:.3f} macro-F1 {v['macro_f1']:.3f}"
+                msg += (f", val acc {v['accuracy']:.3f} bal.acc {v['balanced_accuracy']:.3f} "
+                        f"macro-F1 {v['macro_f1']:.3f}")
             log.info(msg + (" (best)" if improved else ""))
             if tb is not None:
                 tblog.log_epoch(tb, record)

@@ -31,7 +31,9 @@ from .plan import Cell, GridPlan
 _log = logging.getLogger(__name__)
 
 
-def cell_config(base: FitConfig, options: FitOptions, cell: Cell, runs: str | os.PathLike) -> tuple[FitConfig, FitOptions]:
+def cell_config(
+    base: FitConfig, options: FitOptions, cell: Cell, runs: str | os.PathLike
+) -> tuple[FitConfig, FitOptions]:
     return (base.with_(model=cell.model, horizon=cell.horizon, seed=cell.seed),
             options.with_(dataset=cell.dataset, out=str(Path(runs) / cell.run), resume=False))
 

@@ -94,7 +94,9 @@ def fmt_cell(values: Sequence[float]) -> str:
     return pct(mean) if std is None else f"{pct(mean)} ± {pct(std)}"
 
 
-def _groups(results: Sequence[CellResult], row_key: Callable[[Cell], int]) -> dict[tuple[str, int, int], list[CellResult]]:
+def _groups(
+    results: Sequence[CellResult], row_key: Callable[[Cell], int]
+) -> dict[tuple[str, int, int], list[CellResult]]:
     g: dict[tuple[str, int, int], list[CellResult]] = {}
     for r in results:
         g.setdefault((r.cell.model, row_key(r.cell), r.cell.roi), []).append(r)

@@ -71,7 +71,8 @@ class SpatioTemporalMultiplier(nn.Module):
     ):
         super().__init__()
         if min(layers) <= max(gated_unit, temporal_unit):
-            raise ValueError(f"every stage needs more than {max(gated_unit, temporal_unit)} units, got layers={tuple(layers)}")
+            raise ValueError(f"every stage needs more than {max(gated_unit, temporal_unit)} units, got "
+                             f"layers={tuple(layers)}")
         if gating and gated_unit < 1:
             raise ValueError("gated_unit must be at least 1: the gate reads the residual sum of the unit before it")
         if pool not in POOLS:

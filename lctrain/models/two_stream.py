@@ -31,7 +31,8 @@ class DisjointTwoStream(nn.Module):
     """Holds both streams; ``forward`` is the late fusion (inference). Training uses each stream."""
 
     def __init__(
-        self, flow_channels: int = 20, num_classes: int = 3, width: float = 1.0, dropout: float = 0.5, input_size: int = 112
+        self, flow_channels: int = 20, num_classes: int = 3, width: float = 1.0, dropout: float = 0.5,
+        input_size: int = 112
     ):
         super().__init__()
         self.spatial = spatial_stream(num_classes, width, dropout, input_size)

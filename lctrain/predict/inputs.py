@@ -80,7 +80,8 @@ class InputMaker:
             return ex.rgb  # png / npy: lossless
         if self.whole:
             if n != self.recipe.stored_horizon:
-                raise ValueError(f"a {n}-frame window cannot be round-tripped as the stored {self.recipe.stored_horizon}-frame strip")
+                raise ValueError(f"a {n}-frame window cannot be round-tripped as the stored "
+                                 f"{self.recipe.stored_horizon}-frame strip")
             return self._jpeg(ex.rgb)
         # Only the frames the eval transform reads are written (it reads no other): the rest of
         # the window is left unset rather than copied, a window's frames being ~20x those read.

@@ -69,14 +69,15 @@ def load_model(checkpoint: str | Path, device: str = "auto", manifest: str | Non
     state = TrainingState.load(checkpoint)
     classes = state.classes
     if classes != CLASSES:
-        raise ConfigError(f"{checkpoint}: predicts {len(classes)} classes {shown(classes)}; predict writes p_NLC, p_LLC, p_RLC "
-                          f"and needs a model of exactly {list(CLASSES)}")
+        raise ConfigError(f"{checkpoint}: predicts {len(classes)} classes {shown(classes)}; predict writes p_NLC, "
+                          f"p_LLC, p_RLC and needs a model of exactly {list(CLASSES)}")
     recipe = state.recipe(manifest)
     cfg, parts = state.config(), state.parts(dev)
     for m in parts.values():
         m.eval()
     if cfg.horizon > recipe.stored_horizon:
-        raise ConfigError(f"{checkpoint}: trained on --horizon {cfg.horizon} but its dataset stores {recipe.stored_horizon} frames")
+        raise ConfigError(f"{checkpoint}: trained on --horizon {cfg.horizon} but its dataset stores "
+                          f"{recipe.stored_horizon} frames")
     return Model(cfg, parts, recipe, dev, str(checkpoint), state.epoch, state.options().amp)
 
 
@@ -154,7 +155,8 @@ def sweep_inputs(recipe: Recipe, spec, drive, stride: int = 1,
 
 # Problems of the parsed drive (lcprep.prevention's checks, which count them exactly) that mean
 # labels no prediction covers: named in predict.json and on stderr rather than dropped in silence.
-_UNUSED_PROBLEMS = {"detection-outside-video": "detections_outside_video", "event-outside-video": "events_outside_video"}
+_UNUSED_PROBLEMS = {"detection-outside-video": "detections_outside_video",
+                    "event-outside-video": "events_outside_video"}
 UNUSED_TEXT = {
     "detections_outside_video": "detection rows on frames outside the video",
     "events_outside_video": "lane changes with frames outside the video",
@@ -388,7 +390,8 @@ def predictions_table(results: Sequence[DriveResult]):
     """One pyarrow table, rows sorted by (drive, track_id, frame)."""
     import pyarrow as pa
 
-    drive = np.concatenate([np.full(r.rows, r.drive, dtype=object) for r in results]) if results else np.zeros(0, object)
+    drive = (np.concatenate([np.full(r.rows, r.drive, dtype=object) for r in results]) if results
+             else np.zeros(0, object))
     track = np.concatenate([r.track_id for r in results]) if results else np.zeros(0, np.int64)
     frame = np.concatenate([r.frame for r in results]) if results else np.zeros(0, np.int64)
     probs = np.concatenate([r.probs for r in results]) if results else np.zeros((0, 3), np.float32)

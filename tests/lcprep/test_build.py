@@ -185,7 +185,8 @@ def test_sigkill_mid_build_then_resume_is_byte_identical_and_skips_done_units(re
     assert done_before >= 3
     assert not (out / "build.json").exists() and not list(out.glob("roi-x*/tte-*/manifest.json"))
     assert not [p for p in out.glob("roi-x*/tte-*/*.tar")], "no shard before all units are done"
-    r = cli("build", str(mini_root), "--out", str(out), *ARGS, "--workers", "1", "--chunk-frames", "8", "--resume", "-q")
+    r = cli("build", str(mini_root), "--out", str(out), *ARGS, "--workers", "1", "--chunk-frames", "8",
+            "--resume", "-q")
     assert r.returncode == 0, r.stderr
     kept = int(r.stdout.split("units: ")[1].split("(")[1].split(" kept")[0])
     assert kept >= done_before
@@ -218,7 +219,8 @@ def test_verify_passes_on_the_build(reference):
 
 
 def test_lcprep_build_never_imports_torch():
-    code = "import sys, lcprep.build.local, lcprep.engine.local, lcprep.pipeline.units, lcprep.cli.build; assert 'torch' not in sys.modules"
+    code = ("import sys, lcprep.build.local, lcprep.engine.local, lcprep.pipeline.units, lcprep.cli.build; "
+            "assert 'torch' not in sys.modules")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 

@@ -121,7 +121,8 @@ def test_dry_run_from_a_url_writes_nothing(remote_drives, mini_root, tmp_path):
 
 def test_static_split_from_a_url_is_refused_in_one_line(s3_bucket, tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
-        main(["build", f"{s3_bucket}/x", "--out", str(tmp_path / "out"), "--num-tasks", "2", "--task-index", "0", *ARGS])
+        main(["build", f"{s3_bucket}/x", "--out", str(tmp_path / "out"), "--num-tasks", "2", "--task-index",
+              "0", *ARGS])
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--num-tasks" in err[0] and "local SRC" in err[0]

@@ -26,7 +26,8 @@ from lcprep.io import store as store_mod
 from lcprep.pipeline.units import run_unit
 
 CFG = BuildConfig(scales=(3,), ttes=(10,), horizon=10, nlc_stride=10, size=32, min_shards=2)
-ARGS = ["--roi", "x3", "--tte", "10", "--horizon", "10", "--nlc-stride", "10", "--size", "32", "--min-shards", "2", "-q"]
+ARGS = ["--roi", "x3", "--tte", "10", "--horizon", "10", "--nlc-stride", "10", "--size", "32",
+        "--min-shards", "2", "-q"]
 CHUNK = 40  # several units per 120-frame mini drive, so that an interruption leaves some committed
 
 

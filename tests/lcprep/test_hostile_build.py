@@ -23,7 +23,8 @@ from lcprep.pipeline.flow import flow_function
 from lcprep.pipeline.windows import Window
 
 CFG = BuildConfig(scales=(1, 3), ttes=(10,), horizon=10, nlc_stride=10, size=32)
-ARGS = ["--roi", "x1,x3", "--tte", "10", "--horizon", "10", "--nlc-stride", "10", "--size", "32", "--workers", "1", "-q"]
+ARGS = ["--roi", "x1,x3", "--tte", "10", "--horizon", "10", "--nlc-stride", "10", "--size", "32",
+        "--workers", "1", "-q"]
 DET = Path("processed_data/detection_camera1")
 
 
@@ -91,7 +92,8 @@ def test_an_roi_over_the_bound_is_skipped_before_any_pixel_is_cut(monkeypatch):
                for i, b in ((1, huge), (2, small))]
     cut = []
     real_crop = extract_mod.crop
-    monkeypatch.setattr(extract_mod, "crop", lambda frame, roi, size: cut.append(roi.side) or real_crop(frame, roi, size))
+    monkeypatch.setattr(extract_mod, "crop",
+                        lambda frame, roi, size: cut.append(roi.side) or real_crop(frame, roi, size))
     got = list(extract(frames, windows, (3,), 16, flow_function(FlowConfig()), 20.0, max_side=max_roi_side(320, 200)))
     failed = [g for g in got if isinstance(g, Failed)]
     assert [(f.window.track_id, f.reason) for f in failed] == [(1, "roi-too-large")]
@@ -146,7 +148,8 @@ def test_unordered_event_frames_are_refused_and_events_outside_the_video_warned(
     lc.write_text(good + "-00001 000003 000003 000100 000110 000130 000000\n")
     r = cli("build", str(src), "--out", str(tmp_path / "out2"), *ARGS)
     assert r.returncode == 0, r.stderr
-    assert [line for line in r.stderr.splitlines() if "event-outside-video" in line][0].startswith("lcprep: warning: r1d1")
+    warned = [line for line in r.stderr.splitlines() if "event-outside-video" in line]
+    assert warned[0].startswith("lcprep: warning: r1d1")
 
 
 def test_a_one_pixel_image_named_as_the_video_is_a_clear_error(clean, tmp_path):

@@ -75,7 +75,8 @@ def _jpg_bomb(raw):
     (lambda r: with_json(r, n_frames="abc"), "sample schema"),
     (lambda r: with_json(r, flow=None), "sample schema"),
     (lambda r: {**r, "json": deep_json()}, "nests too deep"),
-    (lambda r: with_json(r, boxes=json.loads(deep_json(900))), "nests deeper than 64"),  # parses; the validator would recurse
+    # parses; the validator would recurse
+    (lambda r: with_json(r, boxes=json.loads(deep_json(900))), "nests deeper than 64"),
     (lambda r: {**r, "json": b"\xff\xfe"}, "not JSON"),
     (lambda r: {k: v for k, v in r.items() if k != "cls"}, "has no cls member"),
     (lambda r: {k: v for k, v in r.items() if k != "rgb.jpg"}, "has no rgb.* member"),
@@ -134,7 +135,8 @@ def test_verify_reports_bombs_by_shard_and_key_from_headers(tmp_path, capsys):
     assert exc.value.code == 2 and "Traceback" not in out + err
     assert "train-000000.tar: r1d1-v000000-en-f000100: does not decode: rgb image header says 30000x30000" in out
     assert "train-000001.tar: r1d1-v000002-en-f000102: does not decode: cls member is b'-1'" in out
-    assert "train-000002.tar: r1d1-v000004-en-f000104: does not decode: flow .npy header says shape (1000000000000,)" in out
+    assert ("train-000002.tar: r1d1-v000004-en-f000104: does not decode: "
+            "flow .npy header says shape (1000000000000,)") in out
 
 
 def test_deep_json_anywhere_is_one_line_never_a_recursion_error(tmp_path, capsys):
@@ -150,11 +152,13 @@ def test_deep_json_anywhere_is_one_line_never_a_recursion_error(tmp_path, capsys
     assert "train-000001.tar: r1d1-v000002-en-f000102: json: (top): nests deeper than 64 levels" in out
     for doc in (deep_json(), b'{"format": "lcprep-dataset", "format_version": 1, "x": ' + deep_json(900) + b"}"):
         (ds / "manifest.json").write_bytes(doc)
-        for args in (["verify", str(ds)], ["stats", str(ds)], ["export-mcap", str(ds), "--out", str(tmp_path / "x.mcap")]):
+        for args in (["verify", str(ds)], ["stats", str(ds)],
+                     ["export-mcap", str(ds), "--out", str(tmp_path / "x.mcap")]):
             with pytest.raises(SystemExit) as exc:
                 lcprep_main(args)
             out, err = capsys.readouterr()
-            assert exc.value.code == 2 and "Traceback" not in out + err and len(err.strip().splitlines()) == 1, (args, err)
+            assert (exc.value.code == 2 and "Traceback" not in out + err
+                    and len(err.strip().splitlines()) == 1), (args, err)
 
 
 def test_shuffle_buffer_is_bounded_by_bytes():
@@ -257,7 +261,8 @@ def test_export_and_preview_open_only_vouched_shards_inside_the_dataset(tmp_path
     (ds / "train-000000.tar").unlink()
     (ds / "train-000000.tar").symlink_to(outside)
     vouch(ds)
-    for args in (["export-mcap", str(ds), "--out", str(tmp_path / "x.mcap"), "--keys", "r1d1-v000000-en-f000100", "--quiet"],
+    for args in (["export-mcap", str(ds), "--out", str(tmp_path / "x.mcap"), "--keys",
+                  "r1d1-v000000-en-f000100", "--quiet"],
                  ["preview", str(ds), "r1d1-v000000-en-f000100", "--out", str(tmp_path / "x.png")]):
         with pytest.raises(SystemExit):
             lcprep_main(args)

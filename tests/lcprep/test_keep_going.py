@@ -83,7 +83,8 @@ def test_keep_going_writes_the_other_drives_and_records_the_failure(roots, tmp_p
     assert "warning:" in err and "r1d2" in err
 
     # A rerun of the same finished build says so, and still reports the dropped drive.
-    code, stdout, err = _run(["build", str(roots["broken"]), "--out", str(out), "--keep-going", "--resume", *ARGS], capsys)
+    code, stdout, err = _run(["build", str(roots["broken"]), "--out", str(out), "--keep-going", "--resume", *ARGS],
+                             capsys)
     assert code == 3 and "already holds this build" in stdout and "r1d2" in err
 
 

@@ -109,7 +109,8 @@ def test_typed_fields_name_the_manifest_when_missing_or_ill_typed(tmp_path):
     doc["horizon"] = "40"
     del doc["splits"]["val"]["classes"]
     m = parse_manifest(json_bytes(doc), "ds/manifest.json")  # no schema check: the fields say it
-    with pytest.raises(FormatError, match=r"^ds/manifest.json: expected \"horizon\" as a non-negative integer, got \"'40'\"$"):
+    with pytest.raises(FormatError,
+                       match=r"^ds/manifest.json: expected \"horizon\" as a non-negative integer, got \"'40'\"$"):
         _ = m.horizon
     with pytest.raises(FormatError, match='"classes" as an object of counts'):
         _ = m.split_entries
@@ -158,7 +159,8 @@ def test_fingerprints_inputs_and_build_json(tmp_path):
 def test_versions_and_no_torch_or_webdataset_import():
     code = (
         "import sys\n"
-        "import lcprep.format.records, lcprep.format.store, lcprep.datasets.verify, lcprep.pipeline.plan, lcprep.datasets.stats, lcprep.pipeline.split, lcprep.format.schemas_io\n"
+        "import lcprep.format.records, lcprep.format.store, lcprep.datasets.verify, lcprep.pipeline.plan, "
+        "lcprep.datasets.stats, lcprep.pipeline.split, lcprep.format.schemas_io\n"
         "v = lcprep.format.records.versions()\n"
         "assert set(v) == {'lcprep', 'python', 'numpy', 'opencv', 'zlib', 'webdataset'}, v\n"
         "bad = [m for m in ('torch', 'webdataset') if m in sys.modules]\n"
@@ -177,7 +179,8 @@ def test_read_errors_name_file_and_line(tmp_path):
     (tmp_path / "manifest.json").write_text('{"format": "something-else"}')
     with pytest.raises(FormatError, match="lcprep-dataset"):
         load_manifest(tmp_path, schema=True)
-    (tmp_path / "samples.jsonl").write_text('{"key": "a", "status": "written", "split": "train", "label": 0, "shard": "train-000000.tar"}\nnot json\n')
+    (tmp_path / "samples.jsonl").write_text('{"key": "a", "status": "written", "split": "train", "label": 0, "shard": '
+                                            '"train-000000.tar"}\nnot json\n')
     with pytest.raises(FormatError) as exc:
         read_samples_index(tmp_path)
     assert exc.value.line == 2 and "not json" in str(exc.value)
@@ -194,7 +197,8 @@ def test_names_and_brace_patterns():
     assert brace_pattern(names[:2] + names[3:]) is None
     assert brace_pattern(["train-000000.tar", "val-000001.tar"]) is None
     shards = (ShardEntry("train-000000.tar", "train", 1, 1, H), ShardEntry("val-000000.tar", "val", 1, 1, H))
-    assert shard_urls("s3://bucket/ds/", Manifest({}, b"", "manifest.json", shards), "val") == ["s3://bucket/ds/val-000000.tar"]
+    assert (shard_urls("s3://bucket/ds/", Manifest({}, b"", "manifest.json", shards), "val")
+            == ["s3://bucket/ds/val-000000.tar"])
 
 
 def test_schemas_are_valid_2020_12_and_strict():

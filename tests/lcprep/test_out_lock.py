@@ -174,7 +174,8 @@ def test_lease_is_renewed_while_held(s3_bucket):
 def test_build_to_a_url_held_by_another_build_is_refused(mini_root, s3_bucket):
     url = f"{s3_bucket}/out"
     store = open_store(url)
-    store.write_bytes(LEASE_OBJECT, Holder("elsewhere", 42, "2026-12-15T12:00:00+00:00", "t", time.time() + 600).to_bytes())
+    store.write_bytes(LEASE_OBJECT,
+                      Holder("elsewhere", 42, "2026-12-15T12:00:00+00:00", "t", time.time() + 600).to_bytes())
     with pytest.raises(OutLocked, match="host elsewhere, pid 42"):
         build([mini_root], url, CFG, workers=1)
     assert store.names() == [LEASE_OBJECT]  # nothing else written
@@ -217,7 +218,8 @@ def test_split_build_tasks_share_out_but_a_build_or_a_merge_is_refused_meanwhile
         for argv in (["build", str(mini_root), "--out", str(out), *ARGS, "--workers", "1", "-q", "--overwrite"],
                      ["merge", str(out)]):
             r = cli(*argv)
-            assert r.returncode == 2 and r.stderr.count("\n") == 1 and "in use by another lcprep build" in r.stderr, r.stderr
+            assert (r.returncode == 2 and r.stderr.count("\n") == 1
+                    and "in use by another lcprep build" in r.stderr), r.stderr
     finally:
         (tmp_path / "go").touch()
         _, err = first.communicate(timeout=120)
@@ -266,7 +268,8 @@ def test_a_pull_into_a_folder_another_pull_or_a_build_writes_is_refused(s3_bucke
         try:
             r = cli("pull", url, str(dest), "-q")
             assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
-            assert f"{dest} is in use by another lcprep {command} (host {socket.gethostname()}, pid {os.getpid()}" in r.stderr
+            assert (f"{dest} is in use by another lcprep {command} "
+                    f"(host {socket.gethostname()}, pid {os.getpid()}") in r.stderr
             assert not list(dest.rglob("*.tar"))
         finally:
             held.release()

@@ -114,7 +114,8 @@ def test_drive_frame_labels_do_not_cover_each_other() -> None:
     from lcprep.mcap.overlay import Label
 
     # eight vehicles bunched in the distance: their labels would all sit on one line
-    labels = [Label((900.0 + 12 * i, 200.0 + 2 * (i % 3)), f"#{i} car LLC left-lc fe-{i}", (1.0, 1.0, 1.0, 1.0), 14.0, i)
+    labels = [Label((900.0 + 12 * i, 200.0 + 2 * (i % 3)), f"#{i} car LLC left-lc fe-{i}",
+                    (1.0, 1.0, 1.0, 1.0), 14.0, i)
               for i in range(8)]
     placed = place_labels(labels, 1920, 600, top=50)
     rects = [_label_rect(lab) for lab, _ in placed]

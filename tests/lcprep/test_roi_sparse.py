@@ -152,7 +152,8 @@ def test_the_window_replica_equals_cv2_resize_on_large_sparse_squares(channels):
     for src, dst in ((2001, 1792), (1601, 896), (449, 448), (225, 224), (999, 896), (3583, 1792), (155, 112)):
         for _ in range(3):
             v0, u0 = int(rng.integers(0, src - 2)), int(rng.integers(0, src - 2))
-            v1, u1 = int(rng.integers(v0 + 1, min(src, v0 + 700) + 1)), int(rng.integers(u0 + 1, min(src, u0 + 900) + 1))
+            v1, u1 = (int(rng.integers(v0 + 1, min(src, v0 + 700) + 1)),
+                      int(rng.integers(u0 + 1, min(src, u0 + 900) + 1)))
             region = rng.integers(0, 256, (v1 - v0, u1 - u0) + channels, dtype=np.uint8)
             square = np.zeros((src, src) + channels, np.uint8)
             square[v0:v1, u0:u1] = region

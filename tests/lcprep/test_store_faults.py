@@ -28,8 +28,10 @@ def tiny(tmp_path: Path) -> Path:
     return out
 
 
-def _push(src: Path, url: str, endpoint: str, timeout: float = 0.5, retries: int = 1) -> tuple[subprocess.CompletedProcess, float]:
-    env = {**os.environ, "AWS_ENDPOINT_URL": endpoint, urls.IO_TIMEOUT_ENV: str(timeout), urls.IO_RETRIES_ENV: str(retries)}
+def _push(src: Path, url: str, endpoint: str, timeout: float = 0.5,
+          retries: int = 1) -> tuple[subprocess.CompletedProcess, float]:
+    env = {**os.environ, "AWS_ENDPOINT_URL": endpoint, urls.IO_TIMEOUT_ENV: str(timeout),
+           urls.IO_RETRIES_ENV: str(retries)}
     t0 = time.monotonic()
     r = subprocess.run([sys.executable, "-m", "lcprep", "push", str(src), url, "-q"], env=env,
                        capture_output=True, text=True, timeout=120)
@@ -83,7 +85,8 @@ def test_io_limits_come_from_the_environment_and_bad_values_are_one_line(monkeyp
     monkeypatch.setenv(urls.IO_RETRIES_ENV, "7")
     assert urls.io_limits() == (2.5, 7)
     s3 = urls.io_options("s3")["config_kwargs"]
-    assert (s3["connect_timeout"], s3["read_timeout"], s3["retries"]) == (2.5, 2.5, {"mode": "standard", "max_attempts": 8})
+    assert (s3["connect_timeout"], s3["read_timeout"], s3["retries"]) == (
+        2.5, 2.5, {"mode": "standard", "max_attempts": 8})
     timeout = urls.io_options("https")["client_kwargs"]["timeout"]
     assert (timeout.sock_connect, timeout.sock_read) == (2.5, 2.5)
     for bad in ("0", "-1", "soon"):
@@ -175,6 +178,7 @@ def test_a_body_cut_off_after_the_answer_started_is_fetched_again(http_server, t
     assert dest.read_bytes() == b"x" * 5000 and len(calls) == 3
     calls.clear()
     monkeypatch.setenv(urls.IO_RETRIES_ENV, "1")
-    with pytest.raises(urls.RemoteError, match=r"/blob: the store did not answer \(ConnectionResetError: .*2 attempt\(s\)"):
+    with pytest.raises(urls.RemoteError,
+                       match=r"/blob: the store did not answer \(ConnectionResetError: .*2 attempt\(s\)"):
         urls.fetch(f"{http_server.url}/blob", tmp_path / "blob2", sha256=sha, size=5000)
     assert not (tmp_path / "blob2").exists() and len(calls) == 2

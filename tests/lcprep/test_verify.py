@@ -377,7 +377,8 @@ def test_an_interrupted_build_root_is_incomplete_with_the_resume_that_completes_
     assert "incomplete build" in err and "no build.json" in err and ".work/ is still there" in err
     assert "1 of 2 dataset(s) without manifest.json: roi-x3/tte-10" in err
     resume = err.split("complete it with: ")[1].strip()
-    assert resume == f"lcprep build SRC... --out {out} --horizon 10 --nlc-stride 10 --roi x1,x3 --size 32 --tte 10 --resume"
+    assert resume == (f"lcprep build SRC... --out {out} --horizon 10 --nlc-stride 10 --roi x1,x3 --size 32 "
+                      "--tte 10 --resume")
     # the line, with the drives given again, completes the build; then verify passes
     main(resume.split()[1:2] + [str(mini_root)] + resume.split()[3:] + ["-q", "--workers", "1"])
     assert verify(out).ok and (out / "build.json").exists()

@@ -88,7 +88,8 @@ def _kill_and_check_nothing_runs(proc: subprocess.Popen) -> None:
 
 def _resume(mini_root: Path, out: Path) -> None:
     r = subprocess.run([sys.executable, "-m", "lcprep", "build", str(mini_root), "--out", str(out), *ARGS,
-                        "--workers", "2", "--chunk-frames", "4", "--resume"], capture_output=True, text=True, timeout=300)
+                        "--workers", "2", "--chunk-frames", "4", "--resume"], capture_output=True, text=True,
+                        timeout=300)
     assert r.returncode == 0, r.stderr
 
 
@@ -228,7 +229,8 @@ _REAPED = """
 import subprocess, sys, time
 from lcprep.engine import reaper as ray_reaper
 child = subprocess.Popen([sys.executable, "-c",
-    "import subprocess, sys, time; subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)']); time.sleep(60)"])
+    "import subprocess, sys, time; "
+    "subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)']); time.sleep(60)"])
 reaper = ray_reaper.start(__import__("os").getpid(), [child.pid])
 def has_child(pid):
     for d in __import__("os").listdir("/proc"):

@@ -147,7 +147,8 @@ def test_a_version_2_checkpoint_converts_by_a_load_and_save(tmp_path):
 
 
 def _saved(tmp_path) -> tuple[Path, dict]:
-    state = _state(parts={"spatial": {"conv.weight": torch.randn(8, 3, 3, 3), "bn.num_batches_tracked": torch.tensor(4)}})
+    state = _state(parts={"spatial": {"conv.weight": torch.randn(8, 3, 3, 3),
+                                      "bn.num_batches_tracked": torch.tensor(4)}})
     p = tmp_path / "c.pt"
     checkpoint.save(p, state)
     return p, state
@@ -156,7 +157,8 @@ def _saved(tmp_path) -> tuple[Path, dict]:
 def test_the_weights_open_with_safetensors_alone(tmp_path):
     p, state = _saved(tmp_path)
     with safe_open(str(p), "pt") as f:
-        spatial = {k.removeprefix("parts.spatial."): f.get_tensor(k) for k in f.keys() if k.startswith("parts.spatial.")}  # noqa: SIM118
+        spatial = {k.removeprefix("parts.spatial."): f.get_tensor(k)
+                   for k in f.keys() if k.startswith("parts.spatial.")}  # noqa: SIM118
         meta = f.metadata()
     assert spatial.keys() == state["parts"]["spatial"].keys()
     assert all(torch.equal(spatial[k], t) for k, t in state["parts"]["spatial"].items())
@@ -224,14 +226,16 @@ def _st_meta(state: dict | str = "{}", **extra) -> dict:
     body = extra.pop("data", b"\0" * 16)
     doc = json.dumps({"format": checkpoint.FORMAT, "format_version": checkpoint.VERSION,
                       "tensor_data_sha256": hashlib.sha256(body).hexdigest(), "state": "@STATE@"})
-    return {"__metadata__": {"lctrain": doc.replace('"@STATE@"', state if isinstance(state, str) else json.dumps(state))},
+    return {"__metadata__": {"lctrain": doc.replace('"@STATE@"',
+                                                    state if isinstance(state, str) else json.dumps(state))},
             **extra}
 
 
 @pytest.mark.parametrize("header, length, expect", [
     ({"a": {"dtype": "F32", "shape": [10**6, 10**6], "data_offsets": [0, 16]}}, None, "safetensors"),
     ({"a": {"dtype": "F32", "shape": [4], "data_offsets": [0, 4 * 10**12]}}, None, "safetensors|bytes after"),
-    ({"a": {"dtype": "F32", "shape": [2], "data_offsets": [0, 8]}, "b": {"dtype": "F32", "shape": [2], "data_offsets": [0, 8]}},
+    ({"a": {"dtype": "F32", "shape": [2], "data_offsets": [0, 8]},
+      "b": {"dtype": "F32", "shape": [2], "data_offsets": [0, 8]}},
      None, "safetensors|bytes after"),
     ({}, 10**15, "header of"),
     ({"__metadata__": {"format": "pt"}}, None, "not an lctrain checkpoint"),
@@ -255,7 +259,8 @@ def test_lying_safetensors_headers_are_one_line_errors(tmp_path, header, length,
 ])
 def test_lying_checkpoint_states_are_one_line_errors(tmp_path, state, tensors, expect):
     data = b"\0" * 16 if tensors else b""
-    header = _st_meta(state, data=data, **{k: {"dtype": "F32", "shape": [4], "data_offsets": v} for k, v in tensors.items()})
+    header = _st_meta(state, data=data,
+                      **{k: {"dtype": "F32", "shape": [4], "data_offsets": v} for k, v in tensors.items()})
     p = _st_file(tmp_path, header, data)
     with pytest.raises(IntegrityError, match=expect) as exc:
         checkpoint.load(p)
@@ -297,8 +302,8 @@ def test_cli_eval_and_resume_refuse_a_code_running_checkpoint(tiny, tmp_path, ca
     out.mkdir()
     torch.save({"x": _RunsCode(str(marker))}, out / "last.pt")
     for args in (["eval", str(evil), str(ds), "--out", str(tmp_path / "ev"), "--workers", "0", "--quiet"],
-                 ["fit", str(ds), "--out", str(out), "--resume", "--model", "temporal", "--horizon", "8", "--flow-fields", "4",
-                  "--workers", "0", "--quiet"]):
+                 ["fit", str(ds), "--out", str(out), "--resume", "--model", "temporal", "--horizon", "8",
+                  "--flow-fields", "4", "--workers", "0", "--quiet"]):
         with pytest.raises(SystemExit) as exc:
             main(args)
         err = capsys.readouterr().err

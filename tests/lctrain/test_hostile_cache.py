@@ -131,8 +131,8 @@ def test_a_damaged_entry_is_refused_in_one_line_naming_it_never_served(damage, t
     name, damage_it = DAMAGE[damage]
     ds = write_dataset(tmp_path / "ds", n_train=4, n_val=2, train_shards=2, val_shards=1, horizon=3, size=SIZE)
     cache = tmp_path / "cache"
-    args = ["fit", str(ds), "--model", "disjoint", "--horizon", "3", "--flow-fields", "2", "--epochs", "1", "--width", "0.25",
-            "--batch-size", "2", "--workers", "0", "--quiet", "--decoded-cache", str(cache)]
+    args = ["fit", str(ds), "--model", "disjoint", "--horizon", "3", "--flow-fields", "2", "--epochs", "1",
+            "--width", "0.25", "--batch-size", "2", "--workers", "0", "--quiet", "--decoded-cache", str(cache)]
     main([*args, "--out", str(tmp_path / "run1")])  # fills the cache
     plain = [x["key"] for x in _stream(ds, None)]
     entry = sorted(p for p in (cache / FOLDER).iterdir() if p.is_dir())[0]
@@ -159,7 +159,8 @@ def test_only_the_frames_and_fields_a_model_reads_are_checked_and_all_of_them(tm
     tf = ModelInputs(InputSpec("disjoint", horizon=6, flow_fields=3))
     frames, fields = tf.reads(6)
     assert frames == [5] and len(fields) == 3 and set(fields) <= set(range(5))  # L fields spread over the window
-    assert ModelInputs(InputSpec("disjoint", horizon=4, flow_fields=3, augment=True, spatial_frame="random")).reads(6)[0] \
+    assert ModelInputs(InputSpec("disjoint", horizon=4, flow_fields=3, augment=True,
+                                 spatial_frame="random")).reads(6)[0] \
         == [2, 3, 4, 5]  # any frame of the horizon may be drawn
     entry = DecodedCache(tmp_path / "cache").open(shard, size=32, n_frames=6)
     rgb = np.fromfile(entry.folder / "rgb.u8", dtype=np.uint8).reshape(2, 6, 32, 32, 3)

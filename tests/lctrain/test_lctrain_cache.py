@@ -122,7 +122,10 @@ def test_concurrent_readers_decode_a_shard_once(tmp_path: Path, monkeypatch):
     monkeypatch.setattr(dc, "decode_coded", counting)
     got = []
     # separate open() calls take separate flock locks, so threads exclude each other as processes do
-    threads = [threading.Thread(target=lambda: got.append(DecodedCache(tmp_path / "c").open(shard, size=16, n_frames=6))) for _ in range(4)]
+    def open_one():
+        got.append(DecodedCache(tmp_path / "c").open(shard, size=16, n_frames=6))
+
+    threads = [threading.Thread(target=open_one) for _ in range(4)]
     for t in threads:
         t.start()
     for t in threads:

@@ -216,8 +216,12 @@ def _reference(net: SpatioTemporalMultiplier, rgb, flow, post_relu_gate: bool = 
     out  = relu(x_b + F_b(a_sum * m_b))   (the shortcut of b carries the ungated x_b)."""
     b, t = rgb.shape[:2]
     A, M = net.appearance, net.motion
-    xa = torch.nn.functional.max_pool2d(torch.relu(_bn(torch.nn.functional.conv2d(rgb.flatten(0, 1), A.conv1.weight, stride=2, padding=3), A.bn1)), 3, 2, 1)
-    xm = torch.nn.functional.max_pool2d(torch.relu(_bn(torch.nn.functional.conv2d(flow.flatten(0, 1), M.conv1.weight, stride=2, padding=3), M.bn1)), 3, 2, 1)
+    xa = torch.nn.functional.max_pool2d(
+        torch.relu(_bn(torch.nn.functional.conv2d(rgb.flatten(0, 1), A.conv1.weight, stride=2, padding=3), A.bn1)),
+        3, 2, 1)
+    xm = torch.nn.functional.max_pool2d(
+        torch.relu(_bn(torch.nn.functional.conv2d(flow.flatten(0, 1), M.conv1.weight, stride=2, padding=3), M.bn1)),
+        3, 2, 1)
     for s in range(4):
         (a0, a1), (m0, m1) = A.stages[s], M.stages[s]
         ta, tm = net.appearance_temporal[s], net.motion_temporal[s]
@@ -289,7 +293,8 @@ def test_multiplier_loss_weights_and_dropout_default():
     y = torch.tensor([0, 1, 2, 1])
     equal = part_loss("multiplier", [a, m], y, None)
     assert torch.allclose(equal, F.cross_entropy(a, y) + F.cross_entropy(m, y))  # official: equal weights
-    assert torch.allclose(part_loss("multiplier", [a, m], y, None, 0.75), 0.75 * F.cross_entropy(a, y) + F.cross_entropy(m, y))
+    assert torch.allclose(part_loss("multiplier", [a, m], y, None, 0.75),
+                          0.75 * F.cross_entropy(a, y) + F.cross_entropy(m, y))
     assert DEFAULT_DROPOUT["multiplier"] == 0.8 and SpatioTemporalMultiplier().appearance.dropout.p == 0.8
 
 

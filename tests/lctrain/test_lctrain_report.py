@@ -16,7 +16,8 @@ def _history(n: int, val: bool = True) -> list[dict]:
     out = []
     for e in range(1, n + 1):
         rec = {"epoch": e, "lr": 0.01,
-               "train": {"loss": 1.0 / e, "accuracy": 0.5 + 0.04 * e, "balanced_accuracy": 0.4, "macro_f1": 0.3 + 0.05 * e}}
+               "train": {"loss": 1.0 / e, "accuracy": 0.5 + 0.04 * e, "balanced_accuracy": 0.4,
+                         "macro_f1": 0.3 + 0.05 * e}}
         rec["val"] = ({"loss": 1.2 / e, "accuracy": 0.5, "balanced_accuracy": 0.45, "macro_f1": 0.2 + 0.1 * (e % 3),
                        "samples": 10} if val else None)
         out.append(rec)

@@ -266,10 +266,11 @@ def test_fused_run_starts_from_its_experts_and_records_its_sources(tmp_path):
                      clip_pool="grid")
     opts = FitOptions(str(ds), str(tmp_path / "fp"), workers=0, progress=False)
     fit(base, opts)
-    fit(base.with_(model="trajectory", width=1.0), opts.with_(out=str(tmp_path / "traj")))  # fused keeps its MLP at width 1
+    # fused keeps its MLP at width 1
+    fit(base.with_(model="trajectory", width=1.0), opts.with_(out=str(tmp_path / "traj")))
     runs = (str(tmp_path / "fp" / "best.pt"), str(tmp_path / "traj" / "best.pt"))
-    t = Trainer(base.with_(model="fused", init_from=runs), opts.with_(out=str(tmp_path / "fused")), load_verified(str(ds)),
-                resolve_device("cpu"), Dist())
+    t = Trainer(base.with_(model="fused", init_from=runs), opts.with_(out=str(tmp_path / "fused")),
+                load_verified(str(ds)), resolve_device("cpu"), Dist())
     fused = t.parts["fused"]
     for branch, src, name in ((fused.visual, runs[0], "framepool"), (fused.trajectory, runs[1], "trajectory")):
         want = checkpoint.load(src)["parts"][name]

@@ -144,7 +144,8 @@ def test_mcap_holds_the_drive_and_its_predictions(predicted, synth_root) -> None
     assert c.counts["/predictions"] == drive.n_frames  # one message per frame
     pred = read_predictions(predicted)
     mine = pred.drive == "r1d1"
-    want = {(int(t), int(f)): p for t, f, p in zip(pred.track_id[mine], pred.frame[mine], pred.probs[mine], strict=True)}
+    want = {(int(t), int(f)): p
+            for t, f, p in zip(pred.track_id[mine], pred.frame[mine], pred.probs[mine], strict=True)}
     got = {}
     for m in c.topic("/predictions"):
         for v in m.value["vehicles"]:
@@ -268,5 +269,6 @@ def test_rows_and_events_past_the_video_end_are_counted_and_named_once(trained, 
     assert record["rows"] == clean["rows"]  # the same windows: nothing new to predict
     err = capsys.readouterr().err
     named = [ln for ln in err.splitlines() if "predict r1d1: not predicted:" in ln]
-    assert len(named) == 1 and f"{got['detections_outside_video']} {UNUSED_TEXT['detections_outside_video']}" in named[0]
+    assert len(named) == 1
+    assert f"{got['detections_outside_video']} {UNUSED_TEXT['detections_outside_video']}" in named[0]
     assert f"{got['events_outside_video']} {UNUSED_TEXT['events_outside_video']}" in named[0], named

@@ -21,7 +21,8 @@ from lcprep.prevention import find_drives, open_drive  # noqa: E402
 from lcprep.synth import generate  # noqa: E402
 from lctrain.data.manifest import load_manifest  # noqa: E402
 
-OPTIONS = {"mark": ["--mark-target"], "last": ["--roi-anchor", "last"], "both": ["--mark-target", "--roi-anchor", "last"]}
+OPTIONS = {"mark": ["--mark-target"], "last": ["--roi-anchor", "last"],
+           "both": ["--mark-target", "--roi-anchor", "last"]}
 
 
 def _key_parts(key: str) -> tuple[str, int, int]:

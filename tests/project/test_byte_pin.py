@@ -118,7 +118,8 @@ PINNED_LCTRAIN: dict[str, str] = {
     "run/last.pt": "27f65488dc49be67d9e8bae0051d0571568d10dfef112ca6ae4fc071ed88155e",
     "run/metrics.jsonl": "96dec3be8b36dfc926b079cf9897909bb0d990e19af450cd3440d58bf67e84a9",
     "run/report.json": "fab0d7121fc656f17cba5e07a9569bb30f82cf8684024942c43e39ae5f6ae495",
-    "pred/predict.json": "b772c4590e7cf4253fc21959de9aadd8cfca97093d6af5376aa5911c5393d220",  # issue 21: not_predicted, decoder_errors
+    # issue 21: not_predicted, decoder_errors
+    "pred/predict.json": "b772c4590e7cf4253fc21959de9aadd8cfca97093d6af5376aa5911c5393d220",
     "pred/predictions.parquet": "20afc7e7be3c943b64446415b6642371824d79782f47168607f2140e135f5d29",
     "pred/r1d1.mcap": "3bfa4976a225397d2b28e2d1ea638e179f5b6d27416bd213bdd97a4faadabbdd",
     "pred/r2d1.mcap": "0e49849b0856febcaa09054e4736272326e12535ebdb69e997902526a40c99a9",
@@ -155,7 +156,8 @@ def test_fit_and_predict_bytes_are_pinned(tmp_path, monkeypatch):
     finally:
         torch.set_num_threads(threads)
     got = {
-        p.as_posix(): _record_digest(p) if p.suffix in (".json", ".jsonl") else hashlib.sha256(p.read_bytes()).hexdigest()
+        p.as_posix(): (_record_digest(p) if p.suffix in (".json", ".jsonl")
+                       else hashlib.sha256(p.read_bytes()).hexdigest())
         for folder in ("run", "pred")
         for p in sorted(Path(folder).rglob("*"))
         if p.is_file() and p.suffix != ".png"  # the PNGs carry matplotlib's rendering, not ours

@@ -40,7 +40,8 @@ def test_every_option_has_help_and_numbers_are_ranges(prog):
             if isinstance(p.type, click.types.IntParamType | click.types.FloatParamType) and not isinstance(
                 p.type, FloatIn | IntIn
             ):
-                problems.append(f"{where}: {type(p.type).__name__}, not lcprep.clikit's FloatIn/IntIn (finite, bounded)")
+                problems.append(f"{where}: {type(p.type).__name__}, "
+                                "not lcprep.clikit's FloatIn/IntIn (finite, bounded)")
             if isinstance(p.type, IntIn) and (p.type.min is None or p.type.max is None):
                 problems.append(f"{where}: an integer without an upper bound")
     assert not problems, "\n".join(problems)
@@ -230,12 +231,14 @@ OUTS = list(_out_params())
 def test_every_command_that_writes_checks_where_before_any_work():
     named = {f"{prog} {name}" for prog, name, _, _ in OUTS}
     writers = {"lcprep build", "lcprep synth", "lcprep export-mcap", "lcprep preview", "lcprep pull",
-               "lctrain fit", "lctrain eval", "lctrain grid", "lctrain predict", "lctrain anticipation", "lctrain export"}
+               "lctrain fit", "lctrain eval", "lctrain grid", "lctrain predict", "lctrain anticipation",
+               "lctrain export"}
     assert writers <= named, writers - named
 
 
 @pytest.mark.parametrize("prog, name, cmd, p", OUTS, ids=_ids(OUTS))
-def test_an_out_that_is_a_file_or_under_a_file_is_one_line_and_exit_2(prog, name, cmd, p, capsys, monkeypatch, tmp_path):
+def test_an_out_that_is_a_file_or_under_a_file_is_one_line_and_exit_2(prog, name, cmd, p, capsys,
+                                                                      monkeypatch, tmp_path):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "file").write_bytes(b"x")
     (tmp_path / "folder").mkdir()

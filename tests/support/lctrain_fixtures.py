@@ -128,7 +128,8 @@ def write_dataset(
                  "computed_at": "size x size grey crops", "lossy": True},
         "codecs": codecs_meta(rgb_codec, flow_codec),
         "splits": splits, "shards": shards, "skipped": {},
-        "samples_index": {"file": "samples.jsonl", "bytes": 0, "sha256": hashlib.sha256(b"").hexdigest()}, "total_samples": n_train + n_val,
+        "samples_index": {"file": "samples.jsonl", "bytes": 0, "sha256": hashlib.sha256(b"").hexdigest()},
+        "total_samples": n_train + n_val,
     }
     tmp = root / "manifest.json.tmp"
     tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True))

@@ -24,12 +24,14 @@ def write_mini_drive(
     det_dir = d / "processed_data" / "detection_camera1"
     det_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
-    scene = cv2.resize(rng.integers(0, 255, (height // 8, (width + n_frames) // 8, 3), dtype=np.uint8), (width + n_frames, height))
+    scene = cv2.resize(rng.integers(0, 255, (height // 8, (width + n_frames) // 8, 3), dtype=np.uint8),
+                       (width + n_frames, height))
     writer = cv2.VideoWriter(str(d / "video_camera1.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 10.0, (width, height))
     lines = []
     for f in range(n_frames):
         frame = np.ascontiguousarray(scene[:, n_frames - f : n_frames - f + width])
-        for tid, (x, y, w, h, vx, vy) in {1: (40, 80, 40, 30, 1.0, -0.2), 2: (150, 90, 50, 36, 0.5, 0.2), 3: (250, 60, 30, 24, 0.3, 0.0)}.items():
+        for tid, (x, y, w, h, vx, vy) in {1: (40, 80, 40, 30, 1.0, -0.2), 2: (150, 90, 50, 36, 0.5, 0.2),
+                                          3: (250, 60, 30, 24, 0.3, 0.0)}.items():
             x0, y0 = int(x + vx * f), int(y + vy * f)
             x1, y1 = min(x0 + w, width - 1), min(y0 + h, height - 1)
             cv2.rectangle(frame, (x0, y0), (x1, y1), (40 * tid, 200, 255 - 60 * tid), -1)
