@@ -37,8 +37,10 @@ TRAINING_OPTIONS = [
     click.option("--batch-size", type=IntIn(1, MAX_COUNT), default=16, show_default=True,
                  help="Samples per optimiser step, per process."),
     click.option("--lr", type=FloatIn(min=0, min_open=True), default=1e-3, show_default=True,
-                 help="Learning rate (constant; for --optimizer sgd, 1e-3 is the paper recipe's 1e-2 at batch 256 "
-                      "scaled to batch 16)."),
+                 help="Learning rate (the start of --lr-schedule; for --optimizer sgd, 1e-3 is the paper "
+                      "recipe's 1e-2 at batch 256 scaled to batch 16)."),
+    click.option("--lr-schedule", type=click.Choice(["constant", "cosine"]), default="constant", show_default=True,
+                 help="cosine: the rate falls from --lr to 0 over the run (per step), so the last epochs settle."),
     click.option("--optimizer", type=click.Choice(["adamw", "sgd"]), default="adamw", show_default=True,
                  help="adamw: decoupled weight decay (fits from scratch in few epochs; docs/training.md); "
                       "sgd: momentum 0.9."),
@@ -127,6 +129,7 @@ def config_kwargs(opts: dict) -> dict:
     """FitConfig keyword arguments (what the fit computes) from the TRAINING_OPTIONS values."""
     return dict(
         epochs=opts["epochs"], batch_size=opts["batch_size"], lr=opts["lr"], optimizer=opts["optimizer"],
+        lr_schedule=opts["lr_schedule"],
         weight_decay=opts["weight_decay"], class_weights=opts["class_weights"], width=opts["width"],
         resnet_layers=opts["resnet_layers"], flow_fields=opts["flow_fields"], frames=opts["frames"],
         clip_frames=opts["clip_frames"], clip_pool=opts["clip_pool"], fused_visual=opts["fused_visual"],

@@ -4,6 +4,7 @@ and report."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, fields, replace
 
 from lcprep.errors import ConfigError
@@ -22,6 +23,14 @@ RESUME_MAY_CHANGE = frozenset({"dataset", "out", "epochs", "device", "resume", "
                                "decoded_cache"})
 
 
+LR_SCHEDULES = ("constant", "cosine")
+
+
+def lr_factor(schedule: str, progress: float) -> float:
+    """The learning rate's multiplier at ``progress`` (epochs done / epochs, in [0, 1))."""
+    return 1.0 if schedule == "constant" else 0.5 * (1.0 + math.cos(math.pi * progress))
+
+
 @dataclass(frozen=True)
 class FitConfig:
     model: str = "disjoint"
@@ -33,6 +42,9 @@ class FitConfig:
     # lr 1e-3 left the spatial stream at the class prior for 15 epochs and the temporal stream
     # too until epoch ~13, where AdamW at 1e-3 fitted both (docs/training.md, "Optimiser").
     optimizer: str = "adamw"
+    # constant | cosine (per step, from lr to 0 over the run: the last epochs settle, where a
+    # constant rate leaves a small clip net's validation score swinging by 0.1-0.2 between epochs)
+    lr_schedule: str = "constant"
     momentum: float = 0.9
     weight_decay: float = 5e-4
     class_weights: str = "none"  # none | auto (inverse frequency of the training split)
@@ -87,6 +99,8 @@ class FitConfig:
             raise ConfigError(f"--fused-visual {self.fused_visual!r}: choose from {', '.join(VISUAL_NETS)}")
         if isinstance(self.init_from, str | None):  # one path, as the Python API took it before
             object.__setattr__(self, "init_from", (self.init_from,) if self.init_from else ())
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ConfigError(f"--lr-schedule {self.lr_schedule!r}: choose from {', '.join(LR_SCHEDULES)}")
         if self.clip_pool not in CLIP_POOLS:
             raise ConfigError(f"--clip-pool {self.clip_pool!r}: choose from {', '.join(CLIP_POOLS)}")
         if self.model in CLIP_MODELS and self.clip_frames < CLIP_POOLS[self.clip_pool][1]:
@@ -116,6 +130,8 @@ class FitConfig:
             del d["fused_visual"]
         if self.model not in CLIP_MODELS or self.clip_pool == "global":
             del d["clip_pool"]  # a run from before --clip-pool: the same bytes
+        if self.lr_schedule == "constant":
+            del d["lr_schedule"]  # recorded only when used: runs from before it keep their bytes
         if not self.init_from:
             del d["init_from"]
         else:  # one path as a string: the record of a run from before several were allowed
@@ -191,4 +207,5 @@ def from_record(d: dict) -> tuple[FitConfig, FitOptions]:
 def resume_conflicts(saved: tuple[FitConfig, FitOptions], now: tuple[FitConfig, FitOptions]) -> list[str]:
     """The recorded fields of ``saved`` that ``now`` changes and a resumed run may not."""
     a, b = record(*saved), record(*now)
-    return sorted(k for k in a if k not in RESUME_MAY_CHANGE and a[k] != b.get(k))
+    may = RESUME_MAY_CHANGE - ({"epochs"} if saved[0].lr_schedule != "constant" else set())  # it spans the epochs
+    return sorted(k for k in a if k not in may and a[k] != b.get(k))

@@ -39,7 +39,7 @@ from lctrain.models.bundle import (
 )
 
 from . import checkpoint, report, tblog
-from .config import FitConfig, from_record, record, resume_conflicts
+from .config import FitConfig, from_record, lr_factor, record, resume_conflicts
 from .device import resolve_device
 from .distributed import Dist, all_sum, barrier, setup, teardown
 from .evaluate import autocast, confusion, confusion_and_loss, eval_stream, to_device
@@ -186,7 +186,13 @@ class Trainer:
         bar = tqdm(loader, total=total, desc=f"epoch {epoch + 1}/{cfg.epochs}", file=sys.stderr,
                    disable=None if (opts.progress and self.d.is_main) else True)
         with self._join():
-            for batch in bar:
+            for step, batch in enumerate(bar):
+                # The rate is a pure function of the run's progress (no scheduler state), so a
+                # resumed run sets the same rates as an uninterrupted one.
+                lr = cfg.lr * lr_factor(cfg.lr_schedule, (epoch + step / max(total, 1)) / cfg.epochs)
+                for opt in self.optimizers.values():
+                    for group in opt.param_groups:
+                        group["lr"] = lr
                 batch = to_device(batch, dev)
                 labels = batch["label"]
                 logits_all: list[torch.Tensor] = []

@@ -163,3 +163,24 @@ def test_model_options_are_recorded_and_rebuilt_from_the_checkpoint(small_ds, tm
             main(["fit", str(small_ds), "--out", str(tmp_path / "bad"), *bad])
         err = capsys.readouterr().err
         assert exc.value.code == 2 and expect in err, err
+
+
+def test_cosine_schedule_falls_per_step_is_recorded_and_fixes_the_epochs_of_a_resume(ds, tmp_path):
+    from lctrain.fit.config import lr_factor
+
+    assert lr_factor("constant", 0.7) == 1.0
+    assert lr_factor("cosine", 0.0) == 1.0 and abs(lr_factor("cosine", 0.5) - 0.5) < 1e-12
+    assert 0 < lr_factor("cosine", 0.99) < 0.001
+    out = tmp_path / "cos"
+    cfg, opts = FitConfig(model="spatial", epochs=2, lr_schedule="cosine", **FAST), FitOptions(str(ds), str(out), **RUN)
+    fit(cfg, opts)
+    state = checkpoint.load(out / "last.pt")
+    assert state["config"]["lr_schedule"] == "cosine"
+    last_lr = state["optimizers"]["spatial"]["param_groups"][0]["lr"]
+    assert 0 < last_lr < 0.5 * cfg.lr  # the last step of the second half of the run
+    const = tmp_path / "const"
+    fit(cfg.with_(lr_schedule="constant", epochs=1), FitOptions(str(ds), str(const), **RUN))
+    assert "lr_schedule" not in checkpoint.load(const / "last.pt")["config"]  # recorded only when used
+    with pytest.raises(ConfigError, match="epochs"):  # the cosine spans the run: its length is fixed
+        fit(cfg.with_(epochs=3), opts.with_(resume=True))
+    fit(cfg.with_(lr_schedule="constant", epochs=2), FitOptions(str(ds), str(const), resume=True, **RUN))
