@@ -41,7 +41,8 @@ A stage whose output exists is not run again, so an interrupted study continues 
     fused-<b>         fused on the build variant b, from framepool-<b> and trajectory (and its
                       anticipation)
 
-What the first study (seed 41) tried and dropped from the default list: class weights
+Every run uses ``--lr-schedule cosine`` (the seed-43 study, at a constant rate, kept best epochs
+that were luck). What the first study (seed 41) tried and dropped from the default list: class weights
 (``--class-weights auto``) and a TTE curriculum (``--init-from`` the TTE-0 run) on the first recipe;
 ``--mark-target`` (no gain). They stay options of ``lctrain fit`` and ``lcprep build``.
 """
@@ -93,10 +94,15 @@ class Budget:
     extra: dict = field(default_factory=dict)
 
 
+# Every model on one schedule (the baseline too): with a constant rate a small clip net's validation
+# score swings by 0.1-0.2 between epochs, so which epoch best.pt keeps is luck (seed 43).
+COSINE = ("--lr-schedule", "cosine")
+
+
 def _visual(
     epochs: int, fp_width: float, r3_width: float, r3_epochs: int, fused_epochs: int
 ) -> dict[str, tuple[str, ...]]:
-    common = ("--batch-size", "16", "--clip-frames", "8")
+    common = ("--batch-size", "16", "--clip-frames", "8", *COSINE)
     fp = ("--width", str(fp_width), "--clip-pool", "grid-halves")
     return {
         "framepool": ("--epochs", str(epochs), *common, *fp),
@@ -109,7 +115,7 @@ def _visual(
 def _models(epochs: int, traj_epochs: int, fp_width: float, r3_width: float, r3_epochs: int,
             fused_epochs: int) -> tuple[ModelSpec, ...]:
     v = _visual(epochs, fp_width, r3_width, r3_epochs, fused_epochs)
-    traj = ("--epochs", str(traj_epochs), "--width", "1")
+    traj = ("--epochs", str(traj_epochs), "--width", "1", *COSINE)
     return (
         ModelSpec("trajectory", "trajectory", "kinematic", traj),
         ModelSpec("framepool", "framepool", "visual", v["framepool"]),
