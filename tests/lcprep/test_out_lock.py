@@ -9,6 +9,7 @@ import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -460,19 +461,37 @@ def test_a_build_that_lost_its_lease_publishes_nothing(mini_root, s3_bucket, mon
     monkeypatch.setattr(type(store), "read_bytes", read_bytes)
     seen = []
 
+    done = threading.Event()
+
+    def other_build() -> None:
+        # The taker is a live build: it renews its own lease (as ours renews ours), so a renewal of
+        # ours that read the lease just before the takeover and wrote just after it cannot hide it
+        # (a test that wrote the takeover once lost that race under load, 1 run in ~10 at load 4-5).
+        other = Holder("elsewhere", 9, "x", "other", time.time() + 600).to_bytes()
+        while not done.is_set():
+            store.write_bytes(LEASE_OBJECT, other)
+            done.wait(0.05)
+
+    taker = threading.Thread(target=other_build, daemon=True)
+
     def run(spec):
         if not seen:
             seen.append(1)
             if how == "taken-over":  # another build took OUT over (its lease looked expired to it)
-                store.write_bytes(LEASE_OBJECT, Holder("elsewhere", 9, "x", "other", time.time() + 600).to_bytes())
+                taker.start()
             else:  # the lease object cannot be read or renewed until well past its expiry
                 broken["on"] = True
                 time.sleep(1.2)
                 broken["on"] = False
         return run_unit(spec)
 
-    with pytest.raises(LeaseLost, match=f"{url}/{LEASE_OBJECT}: this build lost its lease") as exc:
-        build([mini_root], url, CFG, workers=1, run=run)
+    try:
+        with pytest.raises(LeaseLost, match=f"{url}/{LEASE_OBJECT}: this build lost its lease") as exc:
+            build([mini_root], url, CFG, workers=1, run=run)
+    finally:
+        done.set()
+        if taker.is_alive():
+            taker.join(timeout=5)
     assert "\n" not in str(exc.value)
     names = {n for n in store.names()}
     assert "build.json" not in names
