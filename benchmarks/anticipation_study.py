@@ -129,8 +129,9 @@ def _models(epochs: int, traj_epochs: int, fp_width: float, r3_width: float, r3_
 
 BUDGETS = {
     # 2-core CPU, one thread per process, two processes at once: <= 45 min with nothing else running.
+    # 24 epochs for the clip nets: on seed 45 framepool was still climbing at 12 (0.49; 0.62 at 24).
     "quick": Budget(drives=6, heldout=1, frames=1200, roi=1, size=112, ttes=(0, 20), anticipation_tte=20,
-                    val_fraction=0.33, models=_models(12, 30, 0.5, 0.125, 8, 6),
+                    val_fraction=0.33, models=_models(24, 30, 0.5, 0.125, 8, 6),
                     anticipation_models=("trajectory", "framepool", "fused")),
     # The script itself end to end in minutes (numbers meaningless): tiny drives, one epoch.
     "smoke": Budget(drives=2, heldout=1, frames=300, roi=1, size=56, ttes=(0, 20), anticipation_tte=20,
