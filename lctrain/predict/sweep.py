@@ -92,7 +92,7 @@ def forward(model: Model, batch: dict[str, Any]) -> np.ndarray:
     """Fused class probabilities (n, 3) of a batch of stacked ``spatial`` / ``temporal`` / ``trajectory`` inputs."""
     from lctrain.fit.evaluate import autocast
 
-    batch = {k: batch[k].to(model.device) for k in ("spatial", "temporal", "trajectory") if k in batch}
+    batch = {k: batch[k].to(model.device) for k in INPUT_KEYS if k in batch}
     logits: list[torch.Tensor] = []
     with autocast(model.device, model.amp):
         for name, m in model.parts.items():
@@ -219,12 +219,15 @@ def drive_sweep(recipe: Recipe, spec, drive, stride: int = 1, index: int = 0,
     return DriveSweep(index, drive, undistort, tuple((c, tuple(chunks[c])) for c in sorted(chunks)), len(windows))
 
 
-def unit_batches(recipe: Recipe, spec, ds: DriveSweep, unit: int, batch_size: int) -> Iterator[dict[str, Any]]:
+def unit_batches(recipe: Recipe, spec, ds: DriveSweep, unit: int, batch_size: int,
+                 slots: BatchSlots | None = None) -> Iterator[dict[str, Any]]:
     """The model's input batches of one unit, then a last item with its counts (``"end"``).
 
     Each batch: ``drive``, ``unit``, ``seq`` (its place in the unit), ``track_id``, ``frame`` and
-    ``boxes`` of its rows, and the stacked ``spatial`` / ``temporal`` / ``trajectory`` tensors. Batches are cut
-    from the unit's windows in the order they finish, so a unit's batches are always the same."""
+    ``boxes`` of its rows (numpy), and the stacked ``spatial`` / ``temporal`` / ``trajectory`` tensors;
+    in a worker with ``slots``, stacked into one of its reused shared buffers, named by ``slot``.
+    Batches are cut from the unit's windows in the order they finish, so a unit's batches are always
+    the same."""
     _, windows = ds.units[unit]
     maker = InputMaker(recipe, spec)
     stats = ExtractStats()
@@ -234,15 +237,22 @@ def unit_batches(recipe: Recipe, spec, ds: DriveSweep, unit: int, batch_size: in
     failed, seq, rows, inputs = 0, 0, [], []
 
     def batch() -> dict[str, Any]:
+        # The row columns are small numpy arrays: pickled by value, where a tensor would cost a new
+        # shared-memory segment each on its way to the parent.
         item: dict[str, Any] = {
             "drive": ds.index, "unit": unit, "seq": seq,
-            "track_id": torch.tensor([w.track_id for w in rows], dtype=torch.int64),
-            "frame": torch.tensor([w.last for w in rows], dtype=torch.int64),
-            "boxes": torch.from_numpy(np.asarray([w.boxes[-1] for w in rows], dtype=np.float32).reshape(-1, 4)),
+            "track_id": np.asarray([w.track_id for w in rows], dtype=np.int64),
+            "frame": np.asarray([w.last for w in rows], dtype=np.int64),
+            "boxes": np.asarray([w.boxes[-1] for w in rows], dtype=np.float32).reshape(-1, 4),
         }
-        for k in ("spatial", "temporal", "trajectory"):
-            if k in inputs[0]:
-                item[k] = _stack([it[k] for it in inputs])
+        keys = [k for k in INPUT_KEYS if k in inputs[0]]
+        if slots is not None and get_worker_info() is not None:
+            item["slot"] = slot = slots.take()
+            for k in keys:
+                item[k] = slots.stack(slot, k, [it[k] for it in inputs], batch_size)
+        else:
+            for k in keys:
+                item[k] = torch.stack([it[k] for it in inputs])
         return item
 
     for ex in out:
@@ -260,15 +270,55 @@ def unit_batches(recipe: Recipe, spec, ds: DriveSweep, unit: int, batch_size: in
            "stats": {k: int(v) for k, v in vars(stats).items()}}
 
 
-def _stack(tensors: list[torch.Tensor]) -> torch.Tensor:
-    """torch.stack; in a DataLoader worker straight into shared memory (as torch's default_collate
-    does), since a batch in ordinary memory is copied into shared memory again to reach the parent."""
-    if get_worker_info() is None:
-        return torch.stack(tensors)
-    first = tensors[0]
-    storage = first.untyped_storage()._new_shared(len(tensors) * first.numel() * first.element_size())
-    out = first.new_empty(0).set_(storage).view(len(tensors), *first.shape)
-    return torch.stack(tensors, out=out)
+INPUT_KEYS = ("spatial", "temporal", "trajectory")
+# Batches of one worker in flight at once: the loader's prefetch (2), the one the model reads, and
+# one spare, so a worker rarely waits for a buffer.
+SLOTS_PER_WORKER = 4
+
+
+class BatchSlots:
+    """Shared-memory batch buffers that each worker reuses once the model here has read them.
+
+    A batch stacked into fresh shared memory costs a new segment, its page faults in the worker and
+    again in this process (~11 ms for an 18 MB disjoint batch, about as much as cutting it); a
+    reused one costs neither: torch maps a shared storage this process still holds from its cache.
+    Each worker stacks into its ``SLOTS_PER_WORKER`` buffers in turn, after taking one from its
+    semaphore; this process gives it back (``release``) after the forward pass, keeping a reference
+    so the next batch in that buffer arrives mapped. A worker's batches are read in the order it
+    sent them, so the buffer given back is always the oldest: the next in turn."""
+
+    def __init__(self, workers: int, slots: int = SLOTS_PER_WORKER):
+        import multiprocessing as mp
+
+        ctx = mp.get_context("fork")
+        self.slots = slots
+        self.free = [ctx.Semaphore(slots) for _ in range(workers)]
+        self._turn = 0  # per worker process (each has its own copy after the fork)
+        self._bufs: dict[tuple[int, str], torch.UntypedStorage] = {}
+        self._held: dict[tuple[int, int], list[torch.Tensor]] = {}
+
+    def take(self) -> tuple[int, int]:
+        """(worker, buffer) for the next batch, in a worker; waits while all its buffers are read."""
+        wid = get_worker_info().id
+        self.free[wid].acquire()
+        slot, self._turn = self._turn, (self._turn + 1) % self.slots
+        return wid, slot
+
+    def stack(self, slot: tuple[int, int], key: str, tensors: list[torch.Tensor], batch_size: int) -> torch.Tensor:
+        """torch.stack of ``tensors`` into the buffer ``slot`` holds for ``key`` (a view of its first rows)."""
+        first = tensors[0]
+        need = batch_size * first.numel() * first.element_size()
+        buf = self._bufs.get((slot[1], key))
+        if buf is None or buf.nbytes() < need:
+            buf = self._bufs[(slot[1], key)] = first.untyped_storage()._new_shared(need)
+        out = first.new_empty(0).set_(buf, 0, (len(tensors), *first.shape))
+        return torch.stack(tensors, out=out)
+
+    def release(self, item: dict[str, Any]) -> None:
+        """After the model has read a worker's batch: its buffer may be written again."""
+        wid, slot = item["slot"]
+        self._held[(wid, slot)] = [item[k] for k in INPUT_KEYS if k in item]
+        self.free[wid].release()
 
 
 class UnitStream(IterableDataset):
@@ -276,10 +326,11 @@ class UnitStream(IterableDataset):
     each worker takes the next unit not yet taken (a counter shared through fork), so units spread
     by their cost; the parent sorts what comes back by (drive, unit, seq)."""
 
-    def __init__(self, recipe: Recipe, spec, sweeps: Sequence[DriveSweep], batch_size: int):
+    def __init__(self, recipe: Recipe, spec, sweeps: Sequence[DriveSweep], batch_size: int,
+                 slots: BatchSlots | None = None):
         import multiprocessing as mp
 
-        self.recipe, self.spec, self.batch_size = recipe, spec, batch_size
+        self.recipe, self.spec, self.batch_size, self.slots = recipe, spec, batch_size, slots
         self.sweeps = list(sweeps)
         self.todo = [(i, u) for i, ds in enumerate(self.sweeps) for u in range(len(ds.units))]
         self.next = mp.get_context("fork").Value("l", 0)
@@ -292,7 +343,7 @@ class UnitStream(IterableDataset):
             if k >= len(self.todo):
                 return
             i, u = self.todo[k]
-            yield from unit_batches(self.recipe, self.spec, self.sweeps[i], u, self.batch_size)
+            yield from unit_batches(self.recipe, self.spec, self.sweeps[i], u, self.batch_size, self.slots)
 
 
 @contextlib.contextmanager
@@ -310,9 +361,10 @@ def opencv_pool_stopped() -> Iterator[None]:
         cv2.setNumThreads(n)
 
 
-def _collect(model: Model, items: Any, n_drives: int, on_batch: Any) -> tuple[dict, dict]:
+def _collect(model: Model, items: Any, n_drives: int, on_batch: Any,
+             slots: BatchSlots | None = None) -> tuple[dict, dict]:
     """Every batch of ``items`` through the model: the rows per drive as (unit, seq, part), and
-    the units' end records per drive."""
+    the units' end records per drive. A batch in a worker's buffer gives it back once read."""
     got: dict[int, list[tuple[int, int, dict]]] = {i: [] for i in range(n_drives)}
     ends: dict[int, list[dict]] = {i: [] for i in range(n_drives)}
     for it in items:
@@ -321,9 +373,11 @@ def _collect(model: Model, items: Any, n_drives: int, on_batch: Any) -> tuple[di
             ends[d].append(it)
             continue
         probs = forward(model, it)
-        got[d].append((int(it["unit"]), int(it["seq"]), {"track_id": it["track_id"].numpy(),
-                                                          "frame": it["frame"].numpy(),
-                                                          "boxes": it["boxes"].numpy(), "probs": probs}))
+        if slots is not None and "slot" in it:
+            slots.release(it)
+        got[d].append((int(it["unit"]), int(it["seq"]), {"track_id": np.asarray(it["track_id"]),
+                                                          "frame": np.asarray(it["frame"]),
+                                                          "boxes": np.asarray(it["boxes"]), "probs": probs}))
         if on_batch is not None:
             on_batch(len(probs))
     return got, ends
@@ -344,7 +398,8 @@ def run_sweeps(model: Model, sweeps: Sequence[DriveSweep], batch_size: int, work
     from lctrain.data.stream import _Loader
 
     spec = model.cfg.input_spec(train=False)
-    stream = UnitStream(model.recipe, spec, sweeps, batch_size)
+    slots = BatchSlots(workers) if workers > 1 else None
+    stream = UnitStream(model.recipe, spec, sweeps, batch_size, slots)
     if workers > 1:
         items: Any = _Loader(stream, batch_size=None, num_workers=workers, worker_init_fn=_init_extractor,
                              multiprocessing_context="fork", prefetch_factor=2, in_order=False)
@@ -352,7 +407,7 @@ def run_sweeps(model: Model, sweeps: Sequence[DriveSweep], batch_size: int, work
         items = iter(stream)
     t0 = time.perf_counter()
     with opencv_pool_stopped() if workers > 1 else contextlib.nullcontext():
-        got, ends = _collect(model, items, len(sweeps), on_batch)
+        got, ends = _collect(model, items, len(sweeps), on_batch, slots)
     results = []
     for i, ds in enumerate(sweeps):
         parts = [p for _, _, p in sorted(got[i], key=lambda x: (x[0], x[1]))]

@@ -154,3 +154,43 @@ def test_workers_forked_while_opencv_pool_is_stopped_can_set_their_threads():
                 assert done[0] == pid and done[1] == 0, "a forked worker hung in cv2.setNumThreads"
     finally:
         cv2.setNumThreads(threads)
+
+
+def test_workers_reuse_their_batch_buffers_only_once_the_model_has_read_them():
+    # Worker batches are stacked into a few shared buffers per worker, reused once this process
+    # gives them back: every batch must still arrive intact (no worker writes a buffer the model
+    # has not read yet, even with a prefetch deep enough to lap its buffers), and the buffers are
+    # reused (the same shared-memory files), not made anew.
+    import os
+    import time
+
+    import torch
+    from torch.utils.data import IterableDataset, get_worker_info
+
+    from lctrain.data.stream import _Loader
+    from lctrain.predict.sweep import SLOTS_PER_WORKER, BatchSlots
+
+    workers, per_worker = 2, 5 * SLOTS_PER_WORKER
+    slots = BatchSlots(workers)
+
+    class Batches(IterableDataset):
+        def __iter__(self):
+            wid = get_worker_info().id
+            for i in range(per_worker):
+                v = float(100 * wid + i)
+                slot = slots.take()
+                rows = [torch.full((3, 8, 8), v)] * (1 + i % 4)  # short batches too
+                yield {"slot": slot, "v": v, "spatial": slots.stack(slot, "spatial", rows, 4)}
+
+    seen, buffers = [], set()
+    for it in _Loader(Batches(), batch_size=None, num_workers=workers, multiprocessing_context="fork",
+                      prefetch_factor=3 * SLOTS_PER_WORKER, in_order=False, timeout=60):
+        time.sleep(0.005)  # the workers run ahead meanwhile
+        assert bool((it["spatial"] == it["v"]).all()), "a buffer was written before the model read it"
+        seen.append(it["v"])
+        fd, _ = it["spatial"].untyped_storage()._share_fd_cpu_()
+        st = os.fstat(fd)
+        buffers.add((st.st_dev, st.st_ino))
+        slots.release(it)
+    assert sorted(seen) == sorted(float(100 * w + i) for w in range(workers) for i in range(per_worker))
+    assert len(buffers) <= workers * SLOTS_PER_WORKER < len(seen)
