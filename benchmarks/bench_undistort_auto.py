@@ -53,9 +53,11 @@ def _shifts(intrinsics, line_groups: list[str]) -> np.ndarray:
     return np.hypot(*(distort_points(intrinsics, a) - a).T)
 
 
-def keep_tracks(drive_dir: Path, intrinsics, causes: frozenset[str], rng: np.random.Generator) -> int:
+def keep_tracks(drive_dir: Path, intrinsics, causes: frozenset[str], rng: np.random.Generator,
+                mode: str = "mixed") -> int:
     """Cut the drive's detections as ``causes`` say (``centre``, ``one-track``) and drop its lane
-    changes; returns the number of tracks kept."""
+    changes; returns the number of tracks kept. ``single`` mode: ``centre`` keeps every track
+    whose median shift is under 3 px, ``one-track`` a random one of the long tracks."""
     det = drive_dir / "processed_data" / "detection_camera1"
     by: dict[int, list[str]] = {}
     for ln in (det / "detections_tracked.txt").read_text().splitlines():
@@ -68,7 +70,7 @@ def keep_tracks(drive_dir: Path, intrinsics, causes: frozenset[str], rng: np.ran
     if "one-track" in causes:
         longest = max(len(by[t]) for t in keep)
         candidates = [t for t in keep if len(by[t]) * 2 >= longest]
-        keep = [min(candidates, key=lambda t: (median[t], t)) if "centre" in causes
+        keep = [min(candidates, key=lambda t: (median[t], t)) if "centre" in causes and mode == "mixed"
                 else candidates[int(rng.integers(len(candidates)))]]
     (det / "detections_tracked.txt").write_text("".join(ln + "\n" for t in keep for ln in by[t]))
     (det / "lane_changes.txt").write_text("")
@@ -78,11 +80,15 @@ def keep_tracks(drive_dir: Path, intrinsics, causes: frozenset[str], rng: np.ran
 CAUSES = ("centre", "one-track", "short", "weak-lens")
 
 
-def hard_record(root: Path, seed: int, index: int) -> tuple[bool, frozenset[str], list]:
-    """One record under ``root``: (frames through the lens?, its causes, its drive files)."""
+def hard_record(root: Path, seed: int, index: int, mode: str = "mixed") -> tuple[bool, frozenset[str], list]:
+    """One record under ``root``: (frames through the lens?, its causes, its drive files). ``mixed``:
+    a random non-empty set of causes; ``single``: one cause, the record's index modulo 4."""
     rng = np.random.default_rng([seed, index])
     through_lens = bool(rng.random() < 0.75)
-    causes = frozenset(c for c in CAUSES if rng.random() < 0.5) or frozenset([CAUSES[int(rng.integers(4))]])
+    if mode == "single":
+        causes = frozenset([CAUSES[index % len(CAUSES)]])
+    else:
+        causes = frozenset(c for c in CAUSES if rng.random() < 0.5) or frozenset([CAUSES[int(rng.integers(4))]])
     drives = int(rng.integers(2, 5))
     frames = int(rng.integers(10, 21)) if "short" in causes else int(rng.integers(40, 101))
     lens = SynthConfig().distortion
@@ -93,8 +99,18 @@ def hard_record(root: Path, seed: int, index: int) -> tuple[bool, frozenset[str]
     generate(out, records=1, drives=drives, frames=frames, seed=seed * 1000 + index, config=cfg)
     files = prevention.find_drives(out)
     for f in files:
-        keep_tracks(f.drive_dir, prevention.open_drive(f).intrinsics, causes, rng)
+        keep_tracks(f.drive_dir, prevention.open_drive(f).intrinsics, causes, rng, mode)
     return through_lens, causes, files
+
+
+def largest_shift(drive) -> float:
+    """The most the lens moves any contour point of the drive (px): below ~0.3 px on every point, no
+    test on the contours can tell the two geometries apart."""
+    pts = [c for t in drive.tracks.values() for c in t.contours if len(c)]
+    if not pts:
+        return 0.0
+    a = np.concatenate(pts).astype(np.float64)
+    return float(np.hypot(*(distort_points(drive.intrinsics, a) - a).T).max())
 
 
 def outcome(decision, truth: bool) -> str:
@@ -107,6 +123,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--records", type=int, default=24)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--mode", choices=("mixed", "single"), default="mixed",
+                    help="mixed: each record a random set of the causes (the harsh mode); single: one cause each")
     ap.add_argument("--keep", type=Path, default=None, help="write the cases here (default: a temporary folder)")
     args = ap.parse_args()
     pooling = hasattr(prevention, "pool_by_record")
@@ -118,7 +136,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = args.keep or Path(tmp)
         for i in range(args.records):
-            truth, causes, files = hard_record(root, args.seed, i)
+            truth, causes, files = hard_record(root, args.seed, i, args.mode)
             drives = [prevention.open_drive(f) for f in files]
             t0 = time.process_time()
             own = [prevention.decide_undistort(d, "auto") for d in drives]
@@ -133,12 +151,13 @@ def main() -> None:
                 if not a.decided:
                     rescued[outcome(p, truth)] += 1
                 rows.append((f"case{i:03d}", ",".join(sorted(causes)), d.name, d.n_frames, len(d.tracks),
-                             "lens" if truth else "undistorted", a.points,
+                             "lens" if truth else "undistorted", f"{largest_shift(d):.2f}", a.points,
                              outcome(a, truth), outcome(p, truth) if pooling else "-"))
-    print(f"{args.records} records, {len(rows)} drives, seed {args.seed}; lcprep {prevention.__name__} from "
-          f"{Path(prevention.__file__).parents[1]}; load {os.getloadavg()[0]:.2f}")
-    print("| case | causes | drive | frames | tracks | mp4 | points | alone | with its record |")
-    print("|---|---|---|---:|---:|---|---:|---|---|")
+    print(f"{args.records} records ({args.mode}), {len(rows)} drives, seed {args.seed}; lcprep "
+          f"{prevention.__name__} from {Path(prevention.__file__).parents[1]}; load {os.getloadavg()[0]:.2f}")
+    print("| case | causes | drive | frames | tracks | mp4 | largest shift px | points >= 3 px | alone "
+          "| with its record |")
+    print("|---|---|---|---:|---:|---|---:|---:|---|---|")
     for r in rows:
         print("| " + " | ".join(str(v) for v in r) + " |")
     print()
@@ -149,6 +168,16 @@ def main() -> None:
         print(f"| with its record's evidence | {pooled['right']} | {pooled['undecided']} | {pooled['wrong']} |")
         print(f"| of the {sum(rescued.values())} undecided alone | {rescued['right']} | {rescued['undecided']} | "
               f"{rescued['wrong']} |")
+    final = [r for r in rows if r[-1 if pooling else -2] == "undecided"]
+    print(f"\nstill undecided: {len(final)}; of them, every contour point moved by the lens by < 0.3 px: "
+          f"{sum(float(r[6]) < 0.3 for r in final)}, < 1 px: {sum(float(r[6]) < 1.0 for r in final)}")
+    by_cause: dict[str, Counter] = {}
+    for r in rows:
+        by_cause.setdefault(r[1], Counter())[r[-1 if pooling else -2]] += 1
+    print("\n| causes | drives | right | undecided | wrong |")
+    print("|---|---:|---:|---:|---:|")
+    for c, k in sorted(by_cause.items()):
+        print(f"| {c} | {sum(k.values())} | {k['right']} | {k['undecided']} | {k['wrong']} |")
     self_cpu = resource.getrusage(resource.RUSAGE_SELF)
     print(f"\nauto's CPU per drive alone: {cpu / max(1, len(rows)) * 1e3:.0f} ms (process time); "
           f"whole script {self_cpu.ru_utime + self_cpu.ru_stime:.0f} s CPU")
