@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from lcprep import prevention
+from lcprep.prevention import undistort
 from lcprep.prevention.undistort import distort_points
 from lcprep.synth import SynthConfig, generate
 
@@ -104,8 +105,10 @@ def hard_record(root: Path, seed: int, index: int, mode: str = "mixed") -> tuple
 
 
 def largest_shift(drive) -> float:
-    """The most the lens moves any contour point of the drive (px): below ~0.3 px on every point, no
-    test on the contours can tell the two geometries apart."""
+    """The most the lens moves any contour point of the drive (px); ``undistort.largest_shift``
+    where this lcprep has it (an older checkout, run through PYTHONPATH, may not)."""
+    if hasattr(undistort, "largest_shift"):
+        return undistort.largest_shift(drive)
     pts = [c for t in drive.tracks.values() for c in t.contours if len(c)]
     if not pts:
         return 0.0

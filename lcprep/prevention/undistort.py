@@ -241,6 +241,19 @@ def _frame_points(drive: Drive) -> dict[int, list[np.ndarray]]:
     return out
 
 
+def largest_shift(drive: Drive) -> float:
+    """The most the lens moves any contour point of the drive's frames in the video (px; 0 without
+    points or intrinsics). Far below MIN_SHIFT (a few tenths of a pixel, under the labels' own
+    pixel or two of jitter) the contours cannot tell the two geometries apart at all."""
+    if drive.intrinsics is None:
+        return 0.0
+    most = 0.0
+    for contours in _frame_points(drive).values():
+        p = np.concatenate(contours).astype(np.float64)
+        most = max(most, float(np.hypot(*(distort_points(drive.intrinsics, p) - p).T).max()))
+    return most
+
+
 def sample_frames(drive: Drive, n: int = SAMPLE_FRAMES, exclude: frozenset[int] = frozenset()) -> list[int]:
     """Up to ``n`` label frames spread over the drive (less ``exclude``), each the frame with the
     most telling contour points in its stretch (deterministic); frames without any are never
@@ -378,7 +391,8 @@ def decide(
         return UndistortDecision(mode, True, True, f"raw video: undistorted, as the toolkit does ({told})", **scores)
     if undistort is None:
         why = (f"{n} contour points the lens moves by >= {MIN_SHIFT:g} px on {len(frames)} scored frames "
-               f"(< {MIN_POINTS})") if n < MIN_POINTS else f"scores within {abs(rel):.1%} (< {MARGIN:.0%})"
+               f"(< {MIN_POINTS}; the most it moves any: {largest_shift(drive):.2f} px)") if n < MIN_POINTS \
+            else f"scores within {abs(rel):.1%} (< {MARGIN:.0%})"
         return UndistortDecision(mode, False, False, f"cannot tell: {why}; frames used as decoded", **scores)
     if undistort:
         return UndistortDecision(

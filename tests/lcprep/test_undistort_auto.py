@@ -181,6 +181,20 @@ def record_with_a_blind_drive(tmp_path_factory) -> Path:
 
 
 @pytest.mark.slow
+def test_an_undecided_drive_says_how_far_the_lens_moves_its_contours(record_with_a_blind_drive) -> None:
+    """"cannot tell" gives the most the lens moves any contour point: a few tenths of a pixel, far
+    under the labels' own jitter, and no number of frames helps (bench_undistort_weak.py)."""
+    seen, blind = (open_drive(f) for f in find_drives(record_with_a_blind_drive))
+    pts = np.concatenate([c for t in blind.tracks.values() for c in t.contours]).astype(float)
+    most = float(np.hypot(*(und.distort_points(blind.intrinsics, pts) - pts).T).max())
+    assert und.largest_shift(blind) == pytest.approx(most) and 0 < most < und.MIN_SHIFT
+    d = decide_undistort(blind, "auto")
+    assert not d.decided and f"the most it moves any: {most:.2f} px" in d.reason
+    assert f"the most it moves any: {most:.2f} px" in und.format_decision(d.to_dict())
+    assert und.largest_shift(seen) >= und.MIN_SHIFT  # the other drive's traffic reaches the edges
+
+
+@pytest.mark.slow
 def test_the_build_decides_a_blind_drive_by_its_record_and_says_so(record_with_a_blind_drive, capsys) -> None:
     drives = [open_drive(f) for f in find_drives(record_with_a_blind_drive)]
     alone = [decide_undistort(d, "auto") for d in drives]
