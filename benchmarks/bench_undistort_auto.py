@@ -4,12 +4,13 @@ The hard cases (issue 22, item 4) are those an outside stress test found undecid
 more of four causes: traffic near the image centre, where the lens moves contour points by under
 3 px; one track in the drive; drives of 10-20 frames; scores a few percent apart. This script
 generates records with ``lcprep synth`` (its default density, 40-100 frames, 2-4 drives of one
-camera and intrinsics file) and gives each record a random non-empty set of those causes, each
-drawn with probability 1/2 (seeded):
+camera and intrinsics file) and gives each record, in the harsh ``--mode mixed`` (the default), a
+random non-empty set of those causes, each drawn with probability 1/2 (seeded), or, in ``--mode
+single``, one cause, in turn:
 
 * ``centre``: only tracks whose median lens shift is under 3 px are kept;
-* ``one-track``: one track is kept (of those spanning at least half the longest: the one nearest
-  the image centre under ``centre``, else one drawn at random);
+* ``one-track``: one track is kept (of those spanning at least half the longest: in mixed mode
+  under ``centre`` too, the one nearest the image centre, else one drawn at random);
 * ``short``: 10-20 frames;
 * ``weak-lens``: the lens's coefficients scaled by 0.3-0.5, so the scores end closer together;
 
@@ -20,9 +21,11 @@ Each drive is decided alone (``decide_undistort``) and, where this lcprep has it
 record's pooled evidence (``pool_by_record``, what ``lcprep build`` does). Counts per
 drive: right (decided, and right), undecided (then used as decoded), wrong (decided, and wrong: a
 confident mistake). Run it on an older checkout (PYTHONPATH) to compare: without pooling the
-second table is left out.
+second table is left out. Each drive's row gives the most the lens moves any of its contour
+points: a drive left undecided whose contours it moves by a few tenths of a pixel is out of any
+contour test's reach (bench_undistort_weak.py).
 
-    python benchmarks/bench_undistort_auto.py [--records 24] [--seed 0] [--keep DIR]
+    python benchmarks/bench_undistort_auto.py [--records 24] [--seed 0] [--mode mixed|single] [--keep DIR]
 """
 
 from __future__ import annotations
