@@ -37,7 +37,11 @@ A stage whose output exists is not run again, so an interrupted study continues 
                       first recipe; the anticipation TTE only)
     fused-scratch     fused trained from scratch (the first recipe; the anticipation TTE only)
     r2plus1d          R(2+1)D-18 on the same clip (eighth width on CPU; the anticipation TTE only)
+    disjoint          the paper's disjoint two-stream net (spatial: the last frame; temporal: the
+                      last 10 flow fields), quarter width on CPU
     framepool-<b>     framepool on the build variant b (--builds: anchor-last by default, mark-target)
+    disjoint-<b>      disjoint on the build variant b: on last-anchored crops the flow holds the
+                      vehicle's own lateral motion, the TTE-0 cue
     fused-<b>         fused on the build variant b, from framepool-<b> and trajectory (and its
                       anticipation)
 
@@ -113,12 +117,16 @@ def _visual(
 
 
 def _models(epochs: int, traj_epochs: int, fp_width: float, r3_width: float, r3_epochs: int,
-            fused_epochs: int) -> tuple[ModelSpec, ...]:
+            fused_epochs: int, disjoint: tuple[int, float] = (16, 0.25)) -> tuple[ModelSpec, ...]:
     v = _visual(epochs, fp_width, r3_width, r3_epochs, fused_epochs)
     traj = ("--epochs", str(traj_epochs), "--width", "1", *COSINE)
+    # The paper's two-stream net: its temporal stream reads the flow of the horizon's last 10 fields,
+    # the motion that decides TTE 0 (seed-7 probe: 0.94 on last-anchored crops, framepool 0.88).
+    two = ("--epochs", str(disjoint[0]), "--batch-size", "16", "--width", str(disjoint[1]), *COSINE)
     return (
         ModelSpec("trajectory", "trajectory", "kinematic", traj),
         ModelSpec("framepool", "framepool", "visual", v["framepool"]),
+        ModelSpec("disjoint", "disjoint", "visual", two),
         ModelSpec("fused", "fused", "fused", v["fused"], experts=("framepool", "trajectory")),
         ModelSpec("framepool-global", "framepool", "visual", v["framepool"][:-2] + ("--clip-pool", "global"),
                   only_anticipation_tte=True),
@@ -135,11 +143,11 @@ BUDGETS = {
                     anticipation_models=("trajectory", "framepool", "fused")),
     # The script itself end to end in minutes (numbers meaningless): tiny drives, one epoch.
     "smoke": Budget(drives=2, heldout=1, frames=300, roi=1, size=56, ttes=(0, 20), anticipation_tte=20,
-                    val_fraction=0.5, models=_models(1, 1, 0.125, 0.125, 1, 1),
+                    val_fraction=0.5, models=_models(1, 1, 0.125, 0.125, 1, 1, (1, 0.125)),
                     anticipation_models=("trajectory", "framepool", "fused")),
     # A GPU: more drives, TTE 10 too, full-width R(2+1)D, longer schedules.
     "full": Budget(drives=16, heldout=4, frames=1200, roi=1, size=112, ttes=(0, 10, 20), anticipation_tte=20,
-                   val_fraction=0.33, models=_models(30, 60, 1.0, 1.0, 30, 10),
+                   val_fraction=0.33, models=_models(30, 60, 1.0, 1.0, 30, 10, (30, 1.0)),
                    anticipation_models=("trajectory", "framepool", "r2plus1d", "fused", "fused-scratch")),
 }
 
@@ -188,11 +196,11 @@ def synth(out: Path, seed: int, b: Budget, st: Stage) -> tuple[list[Path], list[
 
 
 def build(out: Path, root: str, seed: int, b: Budget, sources: list[Path], st: Stage,
-          extra: tuple[str, ...] = ()) -> Path:
+          extra: tuple[str, ...] = (), roi: int = 0) -> Path:
     shards = out / root
     if not (shards / "build.json").exists():
         st.run(f"build/{root}", [
-            _bin("lcprep"), "build", *map(str, sources), "--out", str(shards), "--roi", f"x{b.roi}",
+            _bin("lcprep"), "build", *map(str, sources), "--out", str(shards), "--roi", f"x{roi or b.roi}",
             "--tte", ",".join(map(str, b.ttes)), "--horizon", str(b.horizon), "--size", str(b.size),
             "--val-fraction", str(b.val_fraction), "--seed", str(seed), "--workers", "2", "--overwrite", *extra])
     return shards
@@ -200,6 +208,7 @@ def build(out: Path, root: str, seed: int, b: Budget, sources: list[Path], st: S
 
 def fit_and_eval(out: Path, spec: ModelSpec, tte: int, seed: int, b: Budget, st: Stage) -> dict:
     shards = out / ("shards" if not spec.build else f"shards-{spec.build}")
+    roi = roi_of(spec, b)
     run = out / "runs" / spec.name / f"tte-{tte}"
     rel = run.relative_to(out).as_posix()
     if not (run / "report.json").exists():
@@ -211,17 +220,17 @@ def fit_and_eval(out: Path, spec: ModelSpec, tte: int, seed: int, b: Budget, st:
         if (run / "last.pt").exists():
             args.append("--resume")
         st.run(f"fit/{spec.name}/tte-{tte}", [
-            _bin("lctrain"), "fit", str(shards), "--roi", f"x{b.roi}", "--tte", str(tte), "--model", spec.model,
+            _bin("lctrain"), "fit", str(shards), "--roi", f"x{roi}", "--tte", str(tte), "--model", spec.model,
             "--horizon", str(b.horizon), "--out", str(run), "--seed", str(seed), "--workers", "0", "--quiet",
             "--device", st.device, "--decoded-cache", str(out / "cache"), *args])
     ev = run / "eval-val"
     if not (ev / "report.json").exists():
         st.run(f"eval/{spec.name}/tte-{tte}", [
-            _bin("lctrain"), "eval", str(run / "best.pt"), str(shards), "--roi", f"x{b.roi}", "--tte", str(tte),
+            _bin("lctrain"), "eval", str(run / "best.pt"), str(shards), "--roi", f"x{roi}", "--tte", str(tte),
             "--out", str(ev), "--workers", "0", "--quiet", "--device", st.device])
     rep = json.loads((ev / "report.json").read_text())
     m = rep["metrics"]
-    return {"model": spec.name, "kind": spec.kind, "roi": f"x{b.roi}", "tte": tte, "horizon": b.horizon,
+    return {"model": spec.name, "kind": spec.kind, "roi": f"x{roi}", "tte": tte, "horizon": b.horizon,
             "split": rep.get("split", "val"), "n": int(m["samples"]), "accuracy": m["accuracy"],
             "balanced_accuracy": m["balanced_accuracy"], "macro_f1": m["macro_f1"], "run": rel,
             "_majority": rep["majority_baseline"], "_epoch": rep.get("epoch")}
@@ -314,10 +323,13 @@ def run_study(a: argparse.Namespace) -> dict:
     specs = list(b.models)
     base = next(s for s in b.models if s.name == "framepool")
     fused = next(s for s in b.models if s.name == "fused")
-    for v in a.builds:  # the clip net on the variant's shards, and fused from it and the trajectory run
-        specs += [ModelSpec(f"framepool-{v}", "framepool", "visual", base.args, build=v),
-                  ModelSpec(f"fused-{v}", "fused", "fused", fused.args, build=v,
-                            experts=(f"framepool-{v}", "trajectory"))]
+    two = next(s for s in b.models if s.name == "disjoint")
+    for v in a.builds:  # the variant's nets on its shards (fused from framepool-<v> and the trajectory run)
+        variant = {"framepool": ModelSpec(f"framepool-{v}", "framepool", "visual", base.args, build=v),
+                   "disjoint": ModelSpec(f"disjoint-{v}", "disjoint", "visual", two.args, build=v),
+                   "fused": ModelSpec(f"fused-{v}", "fused", "fused", fused.args, build=v,
+                                      experts=(f"framepool-{v}", "trajectory"))}
+        specs += [variant[m] for m in BUILD_VARIANTS[v].models]
     if a.models:  # with the experts a chosen fused run starts from
         keep = set(a.models) | {"trajectory"} | {e for s in specs if s.name in a.models for e in s.experts}
         specs = [s for s in specs if s.name in keep]
@@ -325,7 +337,7 @@ def run_study(a: argparse.Namespace) -> dict:
     results: dict[tuple[str, int], dict] = {}
     antic: dict[str, dict] = {}
     ant_names = [s.name for s in specs if s.name in b.anticipation_models or s.name in a.anticipate
-                 or s.name in (f"fused-{v}" for v in a.builds)]
+                 or s.name in (f"fused-{v}" for v in a.builds if "fused" in BUILD_VARIANTS[v].models)]
 
     def fit_task(spec: ModelSpec, tte: int) -> Task:
         needs = ["build/" + (f"shards-{spec.build}" if spec.build else "shards")]
@@ -342,8 +354,8 @@ def run_study(a: argparse.Namespace) -> dict:
             antic[spec.name] = anticipate(out, spec, b, heldout, st)
         return Task(f"anticipation/{spec.name}", go, (f"fit/{spec.name}/{b.anticipation_tte}",))
 
-    def build_task(root: str, flags: tuple[str, ...]) -> Task:
-        return Task(f"build/{root}", lambda: build(out, root, a.seed, b, build_drives, st, flags))
+    def build_task(root: str, flags: tuple[str, ...], roi: int = 0) -> Task:
+        return Task(f"build/{root}", lambda: build(out, root, a.seed, b, build_drives, st, flags, roi))
 
     # In order of importance (schedule() starts the first ready task first).
     hi = b.anticipation_tte
@@ -353,7 +365,7 @@ def run_study(a: argparse.Namespace) -> dict:
     key_runs = [r for r in runs if r[0].name in ("trajectory", "fused", "framepool")]
     tasks += [fit_task(s, t) for s, t in sorted(key_runs, key=lambda r: (r[1] != hi, order.index(r[0].name)))]
     tasks += [ant_task(s) for s in specs if s.name in ant_names and s.name in ("trajectory", "fused")]
-    tasks += [build_task(f"shards-{v}", BUILD_VARIANTS[v]) for v in a.builds]
+    tasks += [build_task(f"shards-{v}", BUILD_VARIANTS[v].flags, BUILD_VARIANTS[v].roi) for v in a.builds]
     # Then the other runs at the anticipation TTE, their anticipation, the other TTEs, and last the
     # costly R(2+1)D (at the quick widths ~7x the CPU of a framepool step).
     rest = [r for r in runs if r not in key_runs]
@@ -412,10 +424,24 @@ def _atomic_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode(), durable=False)
 
 
+@dataclass(frozen=True)
+class BuildVariant:
+    flags: tuple[str, ...]  # lcprep build flags
+    models: tuple[str, ...]  # the nets trained on it: framepool-<v>, disjoint-<v>, fused-<v>
+    roi: int = 0  # its ROI scale (0: the budget's)
+
+
 BUILD_VARIANTS = {  # lcprep build flags of issue 20 item 3 (Liang, Wang & Bhalerao's inputs)
-    "mark-target": ("--mark-target",),
-    "anchor-last": ("--roi-anchor", "last"),
+    "mark-target": BuildVariant(("--mark-target",), ("framepool", "fused")),
+    "anchor-last": BuildVariant(("--roi-anchor", "last"), ("framepool", "fused")),
+    # The TTE-0 recipe (seed-7 probe): the flow of last-anchored crops with some context around the
+    # vehicle, x2 (disjoint 0.94 at x2 against 0.89 at x1; framepool 0.89 and 0.88).
+    "anchor-last-x2": BuildVariant(("--roi-anchor", "last"), ("disjoint",), roi=2),
 }
+
+
+def roi_of(spec: ModelSpec, b: Budget) -> int:
+    return (BUILD_VARIANTS[spec.build].roi if spec.build else 0) or b.roi
 
 
 def _best(rows: list[dict], tte: int, kinds: tuple[str, ...]) -> dict | None:
@@ -530,9 +556,10 @@ def main() -> None:
                     help="only these model names (default: the budget's)")
     ap.add_argument("--anticipate", type=lambda s: [x for x in s.split(",") if x], default=[],
                     help="also run predict + anticipation for these model names")
-    ap.add_argument("--builds", type=lambda s: [x for x in s.split(",") if x], default=["anchor-last"],
-                    help=f"build variants ({', '.join(BUILD_VARIANTS)}; default anchor-last; '' for none), each "
-                         "with a framepool run at every TTE")
+    ap.add_argument("--builds", type=lambda s: [x for x in s.split(",") if x],
+                    default=["anchor-last", "anchor-last-x2"],
+                    help=f"build variants ({', '.join(BUILD_VARIANTS)}; default anchor-last,anchor-last-x2; '' for "
+                         "none), each with its nets (BUILD_VARIANTS) at every TTE")
     a = ap.parse_args()
     unknown = sorted(set(a.builds) - set(BUILD_VARIANTS))
     if unknown:
