@@ -31,6 +31,9 @@ A stage whose output exists is not run again, so an interrupted study continues 
     framepool         a 4-layer 2D CNN on each of the horizon's last 8 frames, max over each half
                       of the clip, then over each cell of a 3x3 grid (--clip-pool grid-halves:
                       where the lit lamp is, and which way the vehicle drifts)
+                      at TTE > 0 it starts from its own TTE-0 run (a TTE curriculum: on seed 47
+                      framepool from scratch never left the class prior at TTE 20, 0.31; from
+                      its TTE-0 weights 0.73); so do framepool-<b> and disjoint-<b>
     fused             framepool + trajectory, logits summed, started from the two runs above at the
                       same TTE (--init-from both: a late fusion of experts) and trained as one model
     framepool-global  framepool with the spatial max over the whole map (--clip-pool global, the
@@ -47,7 +50,7 @@ A stage whose output exists is not run again, so an interrupted study continues 
 
 Every run uses ``--lr-schedule cosine`` (the seed-43 study, at a constant rate, kept best epochs
 that were luck). What the first study (seed 41) tried and dropped from the default list: class weights
-(``--class-weights auto``) and a TTE curriculum (``--init-from`` the TTE-0 run) on the first recipe;
+(``--class-weights auto``) and a TTE curriculum for the fused model on the first recipe;
 ``--mark-target`` (no gain). They stay options of ``lctrain fit`` and ``lcprep build``.
 """
 
@@ -75,7 +78,7 @@ class ModelSpec:
     model: str  # lctrain fit --model
     kind: str  # visual | kinematic | fused
     args: tuple[str, ...] = ()
-    curriculum: bool = False  # TTE > 0: --init-from the same spec's TTE-0 best.pt
+    curriculum: bool = False  # TTE > 0: --init-from this spec's own TTE-0 best.pt (a TTE curriculum)
     build: str = ""  # a build variant's root (shards-<build>), "" for the default build
     only_anticipation_tte: bool = False  # trained at the anticipation TTE alone (a variant of a cheap budget)
     experts: tuple[str, ...] = ()  # fused: --init-from these specs' best.pt at the same TTE
@@ -125,7 +128,7 @@ def _models(epochs: int, traj_epochs: int, fp_width: float, r3_width: float, r3_
     two = ("--epochs", str(disjoint[0]), "--batch-size", "16", "--width", str(disjoint[1]), *COSINE)
     return (
         ModelSpec("trajectory", "trajectory", "kinematic", traj),
-        ModelSpec("framepool", "framepool", "visual", v["framepool"]),
+        ModelSpec("framepool", "framepool", "visual", v["framepool"], curriculum=True),
         ModelSpec("disjoint", "disjoint", "visual", two),
         ModelSpec("fused", "fused", "fused", v["fused"], experts=("framepool", "trajectory")),
         ModelSpec("framepool-global", "framepool", "visual", v["framepool"][:-2] + ("--clip-pool", "global"),
@@ -213,8 +216,8 @@ def fit_and_eval(out: Path, spec: ModelSpec, tte: int, seed: int, b: Budget, st:
     rel = run.relative_to(out).as_posix()
     if not (run / "report.json").exists():
         args = list(spec.args)
-        if spec.curriculum:
-            args += ["--init-from", str(out / "runs" / spec.name.removesuffix("-curr") / "tte-0" / "best.pt")]
+        if spec.curriculum and tte > 0:
+            args += ["--init-from", str(out / "runs" / spec.name / "tte-0" / "best.pt")]
         for e in spec.experts:
             args += ["--init-from", str(out / "runs" / e / f"tte-{tte}" / "best.pt")]
         if (run / "last.pt").exists():
@@ -325,8 +328,8 @@ def run_study(a: argparse.Namespace) -> dict:
     fused = next(s for s in b.models if s.name == "fused")
     two = next(s for s in b.models if s.name == "disjoint")
     for v in a.builds:  # the variant's nets on its shards (fused from framepool-<v> and the trajectory run)
-        variant = {"framepool": ModelSpec(f"framepool-{v}", "framepool", "visual", base.args, build=v),
-                   "disjoint": ModelSpec(f"disjoint-{v}", "disjoint", "visual", two.args, build=v),
+        variant = {"framepool": ModelSpec(f"framepool-{v}", "framepool", "visual", base.args, build=v, curriculum=True),
+                   "disjoint": ModelSpec(f"disjoint-{v}", "disjoint", "visual", two.args, build=v, curriculum=True),
                    "fused": ModelSpec(f"fused-{v}", "fused", "fused", fused.args, build=v,
                                       experts=(f"framepool-{v}", "trajectory"))}
         specs += [variant[m] for m in BUILD_VARIANTS[v].models]
@@ -341,8 +344,8 @@ def run_study(a: argparse.Namespace) -> dict:
 
     def fit_task(spec: ModelSpec, tte: int) -> Task:
         needs = ["build/" + (f"shards-{spec.build}" if spec.build else "shards")]
-        if spec.curriculum:
-            needs.append(f"fit/{spec.name.removesuffix('-curr')}/{0}")
+        if spec.curriculum and tte > 0:
+            needs.append(f"fit/{spec.name}/0")
         needs += [f"fit/{e}/{tte}" for e in spec.experts]
 
         def go() -> None:
@@ -361,7 +364,7 @@ def run_study(a: argparse.Namespace) -> dict:
     hi = b.anticipation_tte
     tasks = [build_task("shards", ())]
     runs = [(s, t) for s in specs for t in b.ttes
-            if not ((s.curriculum or s.only_anticipation_tte) and t != b.anticipation_tte)]
+            if not (s.only_anticipation_tte and t != b.anticipation_tte)]
     key_runs = [r for r in runs if r[0].name in ("trajectory", "fused", "framepool")]
     tasks += [fit_task(s, t) for s, t in sorted(key_runs, key=lambda r: (r[1] != hi, order.index(r[0].name)))]
     tasks += [ant_task(s) for s in specs if s.name in ant_names and s.name in ("trajectory", "fused")]
