@@ -34,8 +34,10 @@ A stage whose output exists is not run again, so an interrupted study continues 
                       at TTE > 0 it starts from its own TTE-0 run (a TTE curriculum: on seed 47
                       framepool from scratch never left the class prior at TTE 20, 0.31; from
                       its TTE-0 weights 0.73); so do framepool-<b> and disjoint-<b>
-    fused             framepool + trajectory, logits summed, started from the two runs above at the
-                      same TTE (--init-from both: a late fusion of experts) and trained as one model
+    fused             framepool + trajectory (lctrain's default --fusion evidence: the MLP's logits
+                      plus framepool's evidence for a lane change; the seventh recipe, from the
+                      sixth's sum), started from the two runs above at the same TTE (--init-from
+                      both: a late fusion of experts) and trained as one model
     framepool-global  framepool with the spatial max over the whole map (--clip-pool global, the
                       first recipe; the anticipation TTE only)
     fused-scratch     fused trained from scratch (the first recipe; the anticipation TTE only)

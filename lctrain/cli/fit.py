@@ -63,7 +63,11 @@ TRAINING_OPTIONS = [
                  help="T of framepool, r2plus1d and fused: the horizon's last T frames (a 1.5 Hz lamp is "
                       "lit in 3-4 of 7)."),
     click.option("--fused-visual", type=click.Choice(["framepool", "r2plus1d"]), default="framepool", show_default=True,
-                 help="The clip net of --model fused (its logits are added to the trajectory MLP's)."),
+                 help="The clip net of --model fused (joined to the trajectory MLP by --fusion)."),
+    click.option("--fusion", type=click.Choice(["evidence", "sum"]), default="evidence", show_default=True,
+                 help="--model fused: add the two branches' logits (sum), or add to the trajectory MLP's logits only "
+                      "the clip net's evidence for a lane change, its margin over NLC where positive (evidence: a "
+                      "clip without a visible lamp leaves the kinematic call as it is)."),
     click.option("--clip-pool", type=click.Choice(["global", "grid", "grid-halves"]), default="grid-halves",
                  show_default=True,
                  help="framepool (alone or fused): after the max over time, max over the whole map, or over each cell "
@@ -133,6 +137,7 @@ def config_kwargs(opts: dict) -> dict:
         weight_decay=opts["weight_decay"], class_weights=opts["class_weights"], width=opts["width"],
         resnet_layers=opts["resnet_layers"], flow_fields=opts["flow_fields"], frames=opts["frames"],
         clip_frames=opts["clip_frames"], clip_pool=opts["clip_pool"], fused_visual=opts["fused_visual"],
+        fusion=opts["fusion"],
         init_from=opts["init_from"], dropout=opts["dropout"], cnn_init=opts["cnn_init"], st_pool=opts["st_pool"],
         appearance_loss_weight=opts["appearance_loss_weight"], crop_scale_min=opts["crop_scale_min"],
         max_shift=opts["max_shift"], spatial_frame=opts["spatial_frame"], flow_scale=opts["flow_scale"],

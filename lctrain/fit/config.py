@@ -12,7 +12,7 @@ from lctrain.data.transforms import InputSpec
 from lctrain.models.bundle import CLIP_MODELS, DEFAULT_DROPOUT, MODELS, ModelConfig, PretrainedSpec
 from lctrain.models.cnn_m import INITS
 from lctrain.models.multiplier import POOLS
-from lctrain.models.video import CLIP_POOLS, VISUAL_NETS
+from lctrain.models.video import CLIP_POOLS, FUSIONS, VISUAL_NETS
 
 from .options import FitOptions
 
@@ -55,6 +55,11 @@ class FitConfig:
     frames: int = 5
     clip_frames: int = 8  # T of the clip models (framepool, r2plus1d, fused): the horizon's last T frames
     fused_visual: str = "framepool"  # the fused model's clip net
+    # How fused joins its branches: the clip net's evidence for a lane change added to the
+    # trajectory MLP's logits (models/video.evidence_fusion), or the sum of both logits. evidence by
+    # the anticipation study (docs/training.md, "seventh recipe"): at TTE 20 about half the
+    # lane-change windows show no lit lamp, and a sum let the clip net vote the kinematics down there.
+    fusion: str = "evidence"
     # framepool (alone or fused): models/video.CLIP_POOLS; grid-halves by the anticipation study
     # (docs/training.md): where a lamp is lit, and which way the vehicle drifts
     clip_pool: str = "grid-halves"
@@ -97,6 +102,8 @@ class FitConfig:
             raise ConfigError(f"--appearance-loss-weight {self.appearance_loss_weight}: choose 0 or more")
         if self.fused_visual not in VISUAL_NETS:
             raise ConfigError(f"--fused-visual {self.fused_visual!r}: choose from {', '.join(VISUAL_NETS)}")
+        if self.fusion not in FUSIONS:
+            raise ConfigError(f"--fusion {self.fusion!r}: choose from {', '.join(FUSIONS)}")
         if isinstance(self.init_from, str | None):  # one path, as the Python API took it before
             object.__setattr__(self, "init_from", (self.init_from,) if self.init_from else ())
         if self.lr_schedule not in LR_SCHEDULES:
@@ -128,6 +135,8 @@ class FitConfig:
             del d["clip_frames"], d["fused_visual"]
         elif self.model != "fused":
             del d["fused_visual"]
+        if self.model != "fused" or self.fusion == "sum":
+            del d["fusion"]  # recorded where it acts, unless sum: a record without it is a run from before it
         if self.model not in CLIP_MODELS or self.clip_pool == "global":
             del d["clip_pool"]  # a run from before --clip-pool: the same bytes
         if self.lr_schedule == "constant":
@@ -148,6 +157,7 @@ class FitConfig:
         if "init_from" in d:
             d["init_from"] = (d["init_from"],) if isinstance(d["init_from"], str) else tuple(d["init_from"] or ())
         d.setdefault("clip_pool", "global")  # absent: global (recorded for every other value; runs from before it)
+        d.setdefault("fusion", "sum")  # absent: sum (runs from before --fusion, and every run of it)
         return cls(**d)
 
     def with_(self, **changes) -> FitConfig:
@@ -158,7 +168,7 @@ class FitConfig:
             self.model, num_classes, self.flow_fields, self.width, tuple(self.resnet_layers), self.dropout_used,
             input_size=input_size, horizon=self.horizon, cnn_init=self.cnn_init, st_pool=self.st_pool,
             appearance_loss_weight=self.appearance_loss_weight, fused_visual=self.fused_visual,
-            clip_pool=self.clip_pool,
+            clip_pool=self.clip_pool, fusion=self.fusion,
         )
 
     def input_spec(self, train: bool) -> InputSpec:

@@ -8,7 +8,7 @@
 - trajectory: one MLP part on the box trajectory from the sample json (the kinematic baseline).
 - framepool / r2plus1d: one part on a clip of the horizon's last T RGB frames (models/video.py):
   a small 2D CNN max-pooled over space and time, or R(2+1)D-18 (torchvision names);
-- fused: one part holding a clip net (``fused_visual``) and the trajectory MLP, logits summed;
+- fused: one part holding a clip net (``fused_visual``) and the trajectory MLP, joined by ``fusion``;
   loss CE(fused) + CE(visual) + CE(trajectory), prediction the fused softmax.
 """
 
@@ -53,6 +53,7 @@ class ModelConfig:
     horizon: int = 20  # the trajectory model's input length
     fused_visual: str = "framepool"  # the clip net of the fused model
     clip_pool: str = "global"  # FramePool's pooling: global | grid | grid-halves (models/video.CLIP_POOLS)
+    fusion: str = "evidence"  # the fused model's join of its branches (models/video.FUSIONS)
 
     def to_dict(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in self.__dict__.items()}
@@ -100,7 +101,7 @@ def _build_parts(cfg: ModelConfig) -> dict[str, nn.Module]:
             if cfg.fused_visual not in VISUAL_NETS:
                 raise ConfigError(f"--fused-visual {cfg.fused_visual!r}: choose from {', '.join(VISUAL_NETS)}")
             parts[name] = FusedNet(cfg.fused_visual, cfg.horizon, cfg.num_classes, cfg.width, cfg.dropout,
-                                   cfg.clip_pool)
+                                   cfg.clip_pool, cfg.fusion)
         else:
             width = max(1, int(round(64 * cfg.width)))
             parts[name] = SpatioTemporalMultiplier(

@@ -218,18 +218,35 @@ def visual_net(kind: str, num_classes: int = 3, width: float = 1.0, dropout: flo
     raise ConfigError(f"visual net {kind!r}: choose from {', '.join(VISUAL_NETS)}")
 
 
+# --fusion: how FusedNet joins its branches' logits
+FUSIONS = ("sum", "evidence")
+
+
+def evidence_fusion(visual: torch.Tensor, trajectory: torch.Tensor) -> torch.Tensor:
+    """trajectory's logits plus the visual net's evidence *for* each lane-change class: its margin
+    over NLC (class 0) where positive, 0 elsewhere. A clip without a visible cue (no blinker, or a
+    lamp hidden behind a nearer vehicle) then leaves the kinematic decision as it is, instead of
+    voting it down; a lit lamp still adds its margin."""
+    margins = torch.relu(visual[:, 1:] - visual[:, :1])
+    return trajectory + torch.cat([torch.zeros_like(visual[:, :1]), margins], dim=1)
+
+
 class FusedNet(nn.Module):
     """A clip net and the trajectory MLP; ``forward`` returns (fused, visual, trajectory) logits,
-    fused = visual + trajectory."""
+    fused = ``evidence_fusion`` (the default; class 0 must be NLC) or visual + trajectory
+    (``fusion="sum"``, lctrain's fused model before the anticipation study's seventh recipe)."""
 
     def __init__(self, visual: str, horizon: int, num_classes: int = 3, width: float = 1.0, dropout: float = 0.5,
-                 pool: str = "global"):
+                 pool: str = "global", fusion: str = "evidence"):
         super().__init__()
+        if fusion not in FUSIONS:
+            raise ConfigError(f"--fusion {fusion!r}: choose from {', '.join(FUSIONS)}")
         self.visual_kind = visual
+        self.fusion = fusion
         self.visual = visual_net(visual, num_classes, width, dropout, pool)
         self.trajectory = TrajectoryNet(horizon, num_classes, 1.0, dropout)
 
     def forward(self, clip: torch.Tensor, trajectory: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         v = self.visual(clip)
         t = self.trajectory(trajectory)
-        return v + t, v, t
+        return (v + t if self.fusion == "sum" else evidence_fusion(v, t)), v, t

@@ -84,7 +84,7 @@ def test_clip_nets_take_b_t_3_s_s_and_give_logits(frames):
     clip = torch.randn(2, frames, 3, 56, 56)
     for net in (r2plus1d_18(width=0.125), FramePool(width=0.25)):
         assert net.eval()(clip).shape == (2, 3)
-    fused = FusedNet("framepool", horizon=20, width=0.25).eval()
+    fused = FusedNet("framepool", horizon=20, width=0.25, fusion="sum").eval()
     f, v, t = fused(clip, torch.rand(2, 20, 4) + 0.5)
     assert f.shape == v.shape == t.shape == (2, 3)
     assert torch.allclose(f, v + t)
@@ -199,6 +199,50 @@ def test_fused_loss_trains_both_branches_and_scores_the_fused_logits():
     assert net.visual.fc.weight.grad.abs().sum() > 0 and net.trajectory.net[-1].weight.grad.abs().sum() > 0
     probs = fused_probs(scored_logits("fused", logits))
     assert torch.allclose(probs, torch.softmax(logits[0], 1))
+
+
+def test_evidence_fusion_adds_only_the_clip_nets_evidence_for_a_lane_change():
+    """--fusion evidence: a clip that speaks for NLC leaves the trajectory's logits as they are; one
+    that speaks for LLC or RLC adds its margin over NLC to that class; and, since it treats LLC and
+    RLC alike, swapping them in both branches swaps them in the fused logits (the flip)."""
+    from lctrain.models.video import evidence_fusion
+
+    t = torch.tensor([[2.0, 0.5, -1.0], [0.0, 1.0, 2.0]])
+    no_cue = torch.tensor([[3.0, 0.0, -2.0], [1.0, 1.0, 1.0]])
+    assert torch.equal(evidence_fusion(no_cue, t), t)
+    lamp = torch.tensor([[0.0, 2.5, -1.0], [-1.0, 0.0, 4.0]])
+    assert torch.equal(evidence_fusion(lamp, t), torch.tensor([[2.0, 3.0, -1.0], [0.0, 2.0, 7.0]]))
+    swap = [0, 2, 1]
+    v, tr = torch.randn(5, 3), torch.randn(5, 3)
+    assert torch.equal(evidence_fusion(v[:, swap], tr[:, swap]), evidence_fusion(v, tr)[:, swap])
+
+    net = FusedNet("framepool", horizon=20, width=0.25, dropout=0.0, fusion="evidence").eval()
+    f, v, t = net(torch.rand(2, 4, 3, 32, 32), torch.rand(2, 20, 4) + 0.5)
+    assert torch.equal(f, evidence_fusion(v, t))
+    with pytest.raises(ConfigError, match="--fusion"):
+        FusedNet("framepool", horizon=20, fusion="max")
+
+
+def test_fusion_is_recorded_only_when_it_is_evidence_and_comes_back_from_the_checkpoint(tmp_path):
+    from lctrain_fixtures import write_dataset
+
+    from lctrain.fit import checkpoint
+    from lctrain.fit.config import FitConfig
+    from lctrain.fit.evaluate import parts_from_checkpoint
+    from lctrain.fit.options import FitOptions
+    from lctrain.fit.train import fit
+
+    assert "fusion" not in FitConfig(model="fused", fusion="sum").to_dict()  # as runs from before --fusion
+    assert "fusion" not in FitConfig(model="framepool").to_dict()
+    assert FitConfig(model="fused").to_dict()["fusion"] == "evidence"  # the default, recorded
+    old = FitConfig(model="fused", fusion="sum").to_dict()
+    assert FitConfig.from_dict(old).fusion == "sum"  # a fused run from before --fusion summed
+    ds = write_dataset(tmp_path / "ds", n_train=8, n_val=6, train_shards=2, val_shards=1, horizon=8, size=32)
+    cfg = FitConfig(model="fused", horizon=8, epochs=1, batch_size=4, width=0.125, clip_frames=3)
+    fit(cfg, FitOptions(str(ds), str(tmp_path / "run"), workers=0, progress=False))
+    state = checkpoint.load(tmp_path / "run" / "best.pt")
+    cfg2, parts = parts_from_checkpoint(state, torch.device("cpu"))
+    assert cfg2.fusion == "evidence" and parts["fused"].fusion == "evidence"
 
 
 @pytest.mark.parametrize("model", ["framepool", "r2plus1d", "fused"])
