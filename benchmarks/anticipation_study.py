@@ -47,6 +47,9 @@ A stage whose output exists is not run again, so an interrupted study continues 
     framepool-<b>     framepool on the build variant b (--builds: anchor-last by default, mark-target)
     disjoint-<b>      disjoint on the build variant b: on last-anchored crops the flow holds the
                       vehicle's own lateral motion, the TTE-0 cue
+    framepool-jitter3 framepool on `lcprep build --jitter 3` shards (4 positives per event)
+    fused-jitter3     fused from framepool-jitter3 and trajectory, on the base shards (the eighth
+                      recipe)
     fused-<b>         fused on the build variant b, from framepool-<b> and trajectory (and its
                       anticipation)
 
@@ -229,9 +232,10 @@ def fit_and_eval(out: Path, spec: ModelSpec, tte: int, seed: int, b: Budget, st:
             "--horizon", str(b.horizon), "--out", str(run), "--seed", str(seed), "--workers", "0", "--quiet",
             "--device", st.device, "--decoded-cache", str(out / "cache"), *args])
     ev = run / "eval-val"
+    judged = out / "shards" if spec.build and BUILD_VARIANTS[spec.build].same_crops else shards
     if not (ev / "report.json").exists():
         st.run(f"eval/{spec.name}/tte-{tte}", [
-            _bin("lctrain"), "eval", str(run / "best.pt"), str(shards), "--roi", f"x{roi}", "--tte", str(tte),
+            _bin("lctrain"), "eval", str(run / "best.pt"), str(judged), "--roi", f"x{roi}", "--tte", str(tte),
             "--out", str(ev), "--workers", "0", "--quiet", "--device", st.device])
     rep = json.loads((ev / "report.json").read_text())
     m = rep["metrics"]
@@ -332,7 +336,8 @@ def run_study(a: argparse.Namespace) -> dict:
     for v in a.builds:  # the variant's nets on its shards (fused from framepool-<v> and the trajectory run)
         variant = {"framepool": ModelSpec(f"framepool-{v}", "framepool", "visual", base.args, build=v, curriculum=True),
                    "disjoint": ModelSpec(f"disjoint-{v}", "disjoint", "visual", two.args, build=v, curriculum=True),
-                   "fused": ModelSpec(f"fused-{v}", "fused", "fused", fused.args, build=v,
+                   "fused": ModelSpec(f"fused-{v}", "fused", "fused", fused.args,
+                                      build=None if BUILD_VARIANTS[v].same_crops else v,
                                       experts=(f"framepool-{v}", "trajectory"))}
         specs += [variant[m] for m in BUILD_VARIANTS[v].models]
     if a.models:  # with the experts a chosen fused run starts from
@@ -346,6 +351,8 @@ def run_study(a: argparse.Namespace) -> dict:
 
     def fit_task(spec: ModelSpec, tte: int) -> Task:
         needs = ["build/" + (f"shards-{spec.build}" if spec.build else "shards")]
+        if spec.build and BUILD_VARIANTS[spec.build].same_crops:
+            needs.append("build/shards")  # where it is judged
         if spec.curriculum and tte > 0:
             needs.append(f"fit/{spec.name}/0")
         needs += [f"fit/{e}/{tte}" for e in spec.experts]
@@ -434,6 +441,9 @@ class BuildVariant:
     flags: tuple[str, ...]  # lcprep build flags
     models: tuple[str, ...]  # the nets trained on it: framepool-<v>, disjoint-<v>, fused-<v>
     roi: int = 0  # its ROI scale (0: the budget's)
+    # The variant changes only which windows are built, not the crops: its nets are judged on the
+    # base shards' validation windows (the study's own), and fused-<v> also trains there
+    same_crops: bool = False
 
 
 BUILD_VARIANTS = {  # lcprep build flags of issue 20 item 3 (Liang, Wang & Bhalerao's inputs)
@@ -442,6 +452,11 @@ BUILD_VARIANTS = {  # lcprep build flags of issue 20 item 3 (Liang, Wang & Bhale
     # The TTE-0 recipe (seed-7 probe): the flow of last-anchored crops with some context around the
     # vehicle, x2 (disjoint 0.94 at x2 against 0.89 at x1; framepool 0.89 and 0.88).
     "anchor-last-x2": BuildVariant(("--roi-anchor", "last"), ("disjoint",), roi=2),
+    # The clip expert of the eighth recipe: --jitter 3 gives it 4 positives per event (windows ending
+    # 0-3 frames earlier, the same lamp), and it reads a visible lit lamp more often (seeds 48-50:
+    # 0.96, 0.93, 0.71 of them against 0.83, 0.82, 0.66); the MLP stays on the exact windows
+    # (trained on jittered ones it over-calls lane changes: 0.657 against 0.735 on seed 48).
+    "jitter3": BuildVariant(("--jitter", "3"), ("framepool", "fused"), same_crops=True),
 }
 
 
@@ -562,9 +577,9 @@ def main() -> None:
     ap.add_argument("--anticipate", type=lambda s: [x for x in s.split(",") if x], default=[],
                     help="also run predict + anticipation for these model names")
     ap.add_argument("--builds", type=lambda s: [x for x in s.split(",") if x],
-                    default=["anchor-last", "anchor-last-x2"],
-                    help=f"build variants ({', '.join(BUILD_VARIANTS)}; default anchor-last,anchor-last-x2; '' for "
-                         "none), each with its nets (BUILD_VARIANTS) at every TTE")
+                    default=["anchor-last", "anchor-last-x2", "jitter3"],
+                    help=f"build variants ({', '.join(BUILD_VARIANTS)}; default anchor-last,anchor-last-x2,jitter3; "
+                         "'' for none), each with its nets (BUILD_VARIANTS) at every TTE")
     a = ap.parse_args()
     unknown = sorted(set(a.builds) - set(BUILD_VARIANTS))
     if unknown:
