@@ -119,6 +119,29 @@ def largest_shift(drive) -> float:
     return float(np.hypot(*(distort_points(drive.intrinsics, a) - a).T).max())
 
 
+def roi_shift(drive, scale: float = 3.0) -> float:
+    """The most the lens moves any pixel of the drive's x``scale`` ROI squares (clipped to the
+    frame), px: how far from right an undecided drive's crops (cut as decoded) can be. The lens
+    displacement grows with the radius here, so each square's largest is on its border (sampled
+    every 4 px and at the corners)."""
+    from lcprep.pipeline.roi import square_rois
+
+    m1, m2 = undistort._maps(drive.intrinsics, drive.width, drive.height)
+    grid_u, grid_v = np.meshgrid(np.arange(drive.width), np.arange(drive.height))
+    disp = np.hypot(m1 - grid_u, m2 - grid_v)
+    best = 0.0
+    for t in drive.tracks.values():
+        for r in square_rois(t.box, scale):
+            x0, y0 = max(r.x, 0), max(r.y, 0)
+            x1, y1 = min(r.x + r.side, drive.width) - 1, min(r.y + r.side, drive.height) - 1
+            if x1 < x0 or y1 < y0:
+                continue
+            xs = np.unique(np.r_[np.arange(x0, x1 + 1, 4), x1])
+            ys = np.unique(np.r_[np.arange(y0, y1 + 1, 4), y1])
+            best = max(best, float(disp[[y0, y1]][:, xs].max()), float(disp[ys][:, [x0, x1]].max()))
+    return best
+
+
 def outcome(decision, truth: bool) -> str:
     if not decision.decided:
         return "undecided"
@@ -157,13 +180,14 @@ def main() -> None:
                 if not a.decided:
                     rescued[outcome(p, truth)] += 1
                 rows.append((f"case{i:03d}", ",".join(sorted(causes)), d.name, d.n_frames, len(d.tracks),
-                             "lens" if truth else "undistorted", f"{largest_shift(d):.2f}", a.points,
+                             "lens" if truth else "undistorted", f"{largest_shift(d):.2f}", f"{roi_shift(d):.2f}",
+                             a.points,
                              outcome(a, truth), outcome(p, truth) if pooling else "-"))
     print(f"{args.records} records ({args.mode}), {len(rows)} drives, seed {args.seed}; lcprep "
           f"{prevention.__name__} from {Path(prevention.__file__).parents[1]}; load {os.getloadavg()[0]:.2f}")
-    print("| case | causes | drive | frames | tracks | mp4 | largest shift px | points >= 3 px | alone "
-          "| with its record |")
-    print("|---|---|---|---:|---:|---|---:|---:|---|---|")
+    print("| case | causes | drive | frames | tracks | mp4 | largest shift px | x3 ROI shift px | points >= 3 px "
+          "| alone | with its record |")
+    print("|---|---|---|---:|---:|---|---:|---:|---:|---|---|")
     for r in rows:
         print("| " + " | ".join(str(v) for v in r) + " |")
     print()
@@ -177,6 +201,11 @@ def main() -> None:
     final = [r for r in rows if r[-1 if pooling else -2] == "undecided"]
     print(f"\nstill undecided: {len(final)}; of them, every contour point moved by the lens by < 0.3 px: "
           f"{sum(float(r[6]) < 0.3 for r in final)}, < 1 px: {sum(float(r[6]) < 1.0 for r in final)}")
+    lens = [r for r in final if r[5] == "lens"]
+    print(f"of them mp4s through the lens (cut as decoded: wrong pixels): {len(lens)}; the lens moves every pixel of "
+          f"their x3 ROIs by < 0.5 px: {sum(float(r[7]) < 0.5 for r in lens)}, < 1 px: "
+          f"{sum(float(r[7]) < 1.0 for r in lens)}, < 2 px: {sum(float(r[7]) < 2.0 for r in lens)}; "
+          f"the most: {max((float(r[7]) for r in lens), default=0.0):.2f} px")
     by_cause: dict[str, Counter] = {}
     for r in rows:
         by_cause.setdefault(r[1], Counter())[r[-1 if pooling else -2]] += 1
