@@ -1,7 +1,7 @@
 """Lens undistortion: the build's CPU with --undistort on against off, and where regions stop paying.
 
     python benchmarks/bench_undistort.py [--frames 200] [--repeat 3] [--densities 8,24]
-                                         [--crossover] [--decode] [--auto]
+                                         [--crossover] [--decode] [--auto] [--interp] [--opencv DIR]
 
 Default (build): for each traffic density (``SynthConfig.vehicles``: 8 is the synth default, 24
 dense traffic), one synthetic raw drive (toolkit layout, raw Bayer video only) is built at x3,
@@ -17,6 +17,9 @@ against the regions' remaps for regions covering a growing share of the frame (8
 overlapping, then a whole-height band), so FULL_FRAME_SHARE comes from a measurement.
 ``--decode``: decode against decode + whole-frame undistort per frame (``iter_frames``).
 ``--auto``: the ``--undistort auto`` decision of a raw, an undistorted mp4 and a distorted mp4.
+``--interp``: crops of ``--undistort-interp linear`` against cubic on lossless filmstrips (x1..x4,
+PSNR median / p5 / worst per scale); with ``--opencv DIR`` also against the cubic crops of DIR's
+OpenCV (a 4.x: the toolkit's pixels). The default build table has an ``on, linear`` build too.
 ``--opencv DIR``: whole-frame undistortion of 10 frames of a synthetic raw drive with this OpenCV
 and with the one installed in DIR (``pip install --target DIR opencv-python-headless==4.14.0.94``):
 CPU ms per frame of each, and how their frames differ (max |d|, share of equal values, PSNR).
@@ -46,12 +49,14 @@ cv2.setNumThreads(1)
 from lcprep.build.local import build
 from lcprep.config import BuildConfig
 import lcprep.prevention.undistort as u
-src, out, mode, share = sys.argv[1:5]
+src, out, mode, share, interp, codec, scales = sys.argv[1:8]
 if share != "-":
     u.FULL_FRAME_SHARE = float(share)
+cfg = BuildConfig(scales=tuple(int(k) for k in scales.split(",")), ttes=(20,), undistort=mode,
+                  undistort_interp=interp, rgb_codec=codec)
 t = time.process_time()
 w = time.perf_counter()
-build([src], out, BuildConfig(scales=(3,), ttes=(20,), undistort=mode), workers=1, progress=False)
+build([src], out, cfg, workers=1, progress=False)
 print(json.dumps({"cpu": time.process_time() - t, "wall": time.perf_counter() - w}))
 """
 
@@ -65,9 +70,11 @@ def shard_digests(out: Path) -> dict[str, str]:
             for p in sorted(out.rglob("*.tar"))}
 
 
-def child_build(src: Path, out: Path, mode: str, share: str) -> dict:
-    res = subprocess.run([sys.executable, "-c", CHILD, str(src), str(out), mode, share], check=True,
-                         capture_output=True, text=True, cwd=ROOT)
+def child_build(src: Path, out: Path, mode: str, share: str, interp: str = "cubic", codec: str = "jpg",
+                scales: str = "3", opencv: str | None = None) -> dict:
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (opencv, str(ROOT)) if p)) if opencv else None
+    res = subprocess.run([sys.executable, "-c", CHILD, str(src), str(out), mode, share, interp, codec, scales],
+                         check=True, capture_output=True, text=True, cwd=ROOT, env=env)
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
@@ -105,8 +112,8 @@ def bench_build(args) -> None:
     print(f"build: {args.frames}-frame raw drive, x3, TTE 20, 1 worker, OpenCV 1 thread, best of {args.repeat}")
     print(f"load average at start: {load()}")
     print("| traffic (vehicles) | frames with ROIs | mean share undistorted | off CPU s | on CPU s | "
-          "on, whole frame CPU s | on / off | whole frame / off | shards equal |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---|")
+          "on, whole frame CPU s | on, linear CPU s | on / off | whole frame / off | linear / off | shards equal |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for vehicles in (float(v) for v in args.densities.split(",")):
             src = raw_drive(Path(tmp) / f"v{vehicles:g}", args.frames, vehicles, args.seed)
@@ -114,14 +121,16 @@ def bench_build(args) -> None:
             best: dict[str, float] = {}
             digests: dict[str, dict[str, str]] = {}
             for rep in range(args.repeat):
-                for name, mode, full in (("off", "off", "-"), ("on", "on", "-"), ("whole", "on", "0")):
+                for name, mode, full, interp in (("off", "off", "-", "cubic"), ("on", "on", "-", "cubic"),
+                                                 ("whole", "on", "0", "cubic"), ("linear", "on", "-", "linear")):
                     out = Path(tmp) / f"out-{vehicles:g}-{name}-{rep}"
-                    r = child_build(src, out, mode, full)
+                    r = child_build(src, out, mode, full, interp)
                     best[name] = min(best.get(name, float("inf")), r["cpu"])
                     digests.setdefault(name, shard_digests(out))
             same = digests["on"] == digests["whole"] and bool(digests["on"])
             print(f"| {vehicles:g} | {n_frames} | {share:.1%} | {best['off']:.2f} | {best['on']:.2f} | "
-                  f"{best['whole']:.2f} | **{best['on'] / best['off']:.2f}** | {best['whole'] / best['off']:.2f} | "
+                  f"{best['whole']:.2f} | {best['linear']:.2f} | **{best['on'] / best['off']:.2f}** | "
+                  f"{best['whole'] / best['off']:.2f} | **{best['linear'] / best['off']:.2f}** | "
                   f"{'yes' if same else 'NO'} |", flush=True)
     print(f"load average at end: {load()}")
 
@@ -257,6 +266,64 @@ def bench_opencv(args) -> None:
               f"PSNR {psnr:.1f} dB")
 
 
+def filmstrips(ds: Path) -> dict:
+    """Every sample's lossless RGB filmstrip (rgb.png) of a dataset, by key."""
+    import tarfile
+
+    import cv2
+    import numpy as np
+
+    out = {}
+    for shard in sorted(ds.glob("*.tar")):
+        with tarfile.open(shard) as tar:
+            for m in tar:
+                if m.name.endswith(".rgb.png"):
+                    data = np.frombuffer(tar.extractfile(m).read(), np.uint8)
+                    out[m.name.split(".", 1)[0]] = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    return out
+
+
+def psnr_stats(a: dict, b: dict) -> str:
+    import numpy as np
+
+    assert sorted(a) == sorted(b) and a, "the two builds hold other samples"
+    db = []
+    for k in a:
+        mse = float(np.mean((a[k].astype(np.float64) - b[k].astype(np.float64)) ** 2))
+        db.append(float("inf") if mse == 0 else 10 * np.log10(255.0 ** 2 / mse))
+    v = np.array(db)
+    return f"{np.median(v):.1f} / {np.percentile(v, 5):.1f} / {v.min():.1f}"
+
+
+def bench_interp(args) -> None:
+    """Crops of --undistort-interp linear against cubic (this OpenCV, and the toolkit's where
+    --opencv DIR holds a 4.x), on lossless filmstrips (rgb.png), per ROI scale."""
+    scales = "1,2,3,4"
+    print(f"crops, {args.frames}-frame raw drive, TTE 20, rgb.png (lossless), PSNR dB median / p5 / worst over "
+          f"samples; load {load()}")
+    cols = ["linear vs cubic (this OpenCV)"]
+    if args.opencv:
+        cols += ["linear vs the toolkit's cubic (OpenCV in DIR)", "cubic vs the toolkit's cubic"]
+    print("| traffic (vehicles) | ROI | samples | " + " | ".join(cols) + " |")
+    print("|---|---|---:|" + "---|" * len(cols))
+    with tempfile.TemporaryDirectory() as tmp:
+        for vehicles in (float(v) for v in args.densities.split(",")):
+            src = raw_drive(Path(tmp) / f"v{vehicles:g}", args.frames, vehicles, args.seed)
+            outs = {}
+            for name, interp, opencv in (("cubic", "cubic", None), ("linear", "linear", None),
+                                         ("toolkit", "cubic", args.opencv)):
+                if opencv is None and name == "toolkit":
+                    continue
+                outs[name] = Path(tmp) / f"out-{vehicles:g}-{name}"
+                child_build(src, outs[name], "on", "-", interp, "png", scales, opencv)
+            for k in scales.split(","):
+                got = {n: filmstrips(o / f"roi-x{k}" / "tte-20") for n, o in outs.items()}
+                row = [psnr_stats(got["linear"], got["cubic"])]
+                if "toolkit" in got:
+                    row += [psnr_stats(got["linear"], got["toolkit"]), psnr_stats(got["cubic"], got["toolkit"])]
+                print(f"| {vehicles:g} | x{k} | {len(got['cubic'])} | " + " | ".join(row) + " |", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=200)
@@ -267,6 +334,8 @@ def main() -> None:
     ap.add_argument("--decode", action="store_true")
     ap.add_argument("--auto", action="store_true")
     ap.add_argument("--opencv", metavar="DIR", help="compare with the OpenCV installed in DIR")
+    ap.add_argument("--interp", action="store_true",
+                    help="crops of --undistort-interp linear against cubic (and, with --opencv DIR, the toolkit's)")
     args = ap.parse_args()
     import cv2
 
@@ -278,9 +347,11 @@ def main() -> None:
         bench_decode(args)
     if args.auto:
         bench_auto(args)
-    if args.opencv:
+    if args.interp:
+        bench_interp(args)
+    elif args.opencv:
         bench_opencv(args)
-    if not (args.crossover or args.decode or args.auto or args.opencv):
+    if not (args.crossover or args.decode or args.auto or args.opencv or args.interp):
         bench_build(args)
 
 

@@ -36,9 +36,12 @@ FLOW_CODECS = ("npy", "png")
 # Where a window's ROI is cut: "vehicle" (the paper's: around each frame's box) or "last" (one ROI
 # for the whole window, around its last frame's box).
 ROI_ANCHORS = ("vehicle", "last")
+# The remap's kernel where frames are undistorted: "cubic" (the toolkit's) or "linear" (cheaper;
+# its crops stay 47-58 dB from the cubic ones: docs/performance.md, "Lens undistortion").
+UNDISTORT_INTERPS = ("cubic", "linear")
 # Fields recorded (build.json, manifests, state, fingerprint) only when they differ from these
 # defaults, so that a build without them writes the bytes it wrote before they existed.
-RECORDED_WHEN_USED: dict[str, Any] = {"roi_anchor": "vehicle", "mark_target": False}
+RECORDED_WHEN_USED: dict[str, Any] = {"roi_anchor": "vehicle", "mark_target": False, "undistort_interp": "cubic"}
 
 
 @dataclass(frozen=True)
@@ -72,6 +75,7 @@ class BuildConfig:
     # Lens undistortion of the frames before cropping: "auto" decides per drive from the data
     # (raw video: undistorted, as the toolkit does), "on" always, "off" never.
     undistort: str = "auto"
+    undistort_interp: str = "cubic"  # UNDISTORT_INTERPS; recorded only when used (RECORDED_WHEN_USED)
     rgb_codec: str = "jpg"
     flow_codec: str = "png"  # by measurement: docs/performance.md "Build: codecs"
     jpeg_quality: int = 90
@@ -158,6 +162,9 @@ def _pixel_problems(config: BuildConfig) -> list[str]:
         problems.append(f"--mark-target must be true or false, got {config.mark_target!r}")
     if config.undistort not in ("auto", "on", "off"):
         problems.append(f"--undistort must be auto, on or off, got {config.undistort!r}")
+    if config.undistort_interp not in UNDISTORT_INTERPS:
+        problems.append(f"--undistort-interp must be one of {', '.join(UNDISTORT_INTERPS)}, "
+                        f"got {config.undistort_interp!r}")
     if config.jpeg_sampling not in ("444", "420"):
         problems.append(f"--jpeg-sampling must be 444 or 420, got {config.jpeg_sampling!r}")
     if not config.scales or any(s not in (1, 2, 3, 4) for s in config.scales):

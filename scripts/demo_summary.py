@@ -22,11 +22,13 @@ def main(out: Path) -> None:
     base = traj["majority_baseline"]
     rows = [("always NLC (the majority baseline)", base),
             (f"trajectory baseline, {traj['config']['epochs']} epochs", traj["metrics"]),
-            (f"disjoint two-stream, {disj['config']['epochs']} epochs, width {disj['config']['width']:g}", disj["metrics"])]
+            (f"disjoint two-stream, {disj['config']['epochs']} epochs, width {disj['config']['width']:g}",
+             disj["metrics"])]
     say = print
     say("")
     say("Demo finished. What the numbers mean")
-    say(f"  Validation split: {m['samples']} windows ({n['NLC']} NLC, {n['LLC']} LLC, {n['RLC']} RLC). Most hold no lane")
+    say(f"  Validation split: {m['samples']} windows ({n['NLC']} NLC, {n['LLC']} LLC, {n['RLC']} RLC). "
+        "Most hold no lane")
     say("  change, so accuracy flatters a model that always answers NLC. Read balanced accuracy (the")
     say("  mean of the three classes' recall; chance is 33 %) and macro-F1 instead:")
     say("")

@@ -89,8 +89,9 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
 
 
 def _note_lens_opencv(report: Report, build: dict) -> None:
-    """A warning when drives were undistorted under another cubic remap than this OpenCV's: a
-    rebuild here would give other pixels for them (nothing else in the build depends on it)."""
+    """A warning when drives were undistorted under another remap than this OpenCV's (OpenCV 5 changed
+    cubic and linear alike): a rebuild here would give other pixels for them (nothing else in the
+    build depends on it)."""
     import cv2
 
     from lcprep.prevention.undistort import remap_family
@@ -102,7 +103,7 @@ def _note_lens_opencv(report: Report, build: dict) -> None:
     built = str(versions.get("opencv", "unknown"))
     if lens and remap_family(built) != remap_family(cv2.__version__):
         report.warnings.append(
-            f"warning: {BUILD_JSON}: {len(lens)} drive(s) were undistorted with OpenCV {built} (cubic remap "
+            f"warning: {BUILD_JSON}: {len(lens)} drive(s) were undistorted with OpenCV {built} (remap "
             f"{remap_family(built)}); this is OpenCV {cv2.__version__} ({remap_family(cv2.__version__)}), so a rebuild "
             "here would give their crops other pixels (a few grey levels; docs/performance.md); other "
             "bytes are the same")

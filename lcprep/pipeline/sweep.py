@@ -39,7 +39,7 @@ def extract_windows(
     return _extract_counted(drive, start, stop, stats, windows, (scale,), config.size, flow_function(config.flow),
                             config.flow.bound, stats, max_side=max_roi_side(drive.width, drive.height),
                             roi_anchor=config.roi_anchor, mark=config.mark_target,
-                            undistort=drive_region_undistorter(drive) if undistort else None)
+                            undistort=drive_region_undistorter(drive, config.undistort_interp) if undistort else None)
 
 
 def _extract_counted(drive: Drive, start: int, stop: int, stats: ExtractStats | None, *args,

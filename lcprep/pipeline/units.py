@@ -145,7 +145,8 @@ def _undistort(spec: UnitSpec) -> Any:
     built once per drive and process, cached)."""
     if not spec.undistort:
         return None
-    return importlib.import_module("lcprep.prevention").drive_region_undistorter(spec.drive)
+    return importlib.import_module("lcprep.prevention").drive_region_undistorter(spec.drive,
+                                                                                 spec.config.undistort_interp)
 
 
 def unit_paths(units_dir: str | Path, unit_id: str) -> tuple[Path, Path]:

@@ -141,38 +141,46 @@ def disjoint_rects(rects: Sequence[Rect]) -> list[Rect]:
     return out
 
 
-def region_undistorter(intrinsics: Intrinsics, width: int, height: int) -> RegionUndistorter:
-    """A function (frame, regions) -> a frame that equals the toolkit's undistorted frame (the
-    ``undistorter``'s) byte for byte on every pixel of the regions, and is 0 elsewhere.
+# The remap's kernel per BuildConfig.undistort_interp (lcprep.config.UNDISTORT_INTERPS).
+INTERPOLATIONS = {"cubic": cv2.INTER_CUBIC, "linear": cv2.INTER_LINEAR}
+
+
+def region_undistorter(intrinsics: Intrinsics, width: int, height: int, interp: str = "cubic") -> RegionUndistorter:
+    """A function (frame, regions) -> a frame that equals the undistorted frame byte for byte on
+    every pixel of the regions, and is 0 elsewhere: the toolkit's (the ``undistorter``'s) with
+    ``interp="cubic"``; with ``"linear"``, the same maps under a bilinear kernel (cheaper, crops
+    47-58 dB from the cubic ones, docs/performance.md).
 
     Each output pixel of ``remap`` depends only on its own map entries and the whole source frame,
     so the same call on a window of the maps gives that window of the full remap, bytes included
-    (tested at every border, with the cubic kernel's reach outside the image). When the regions
-    cover more than ``FULL_FRAME_SHARE`` of the frame, the whole frame is remapped at once."""
+    (tested at every border, with the kernel's reach outside the image). When the regions cover
+    more than ``FULL_FRAME_SHARE`` of the frame, the whole frame is remapped at once."""
     w, h = int(width), int(height)
     map1, map2 = _maps(intrinsics, w, h)
+    kernel = INTERPOLATIONS[interp]
 
     def fix(img: np.ndarray, regions: Sequence[Rect]) -> np.ndarray:
         rects = disjoint_rects(regions)
         if sum((r[2] - r[0]) * (r[3] - r[1]) for r in rects) > FULL_FRAME_SHARE * w * h:
-            return cv2.remap(img, map1, map2, cv2.INTER_CUBIC)
+            return cv2.remap(img, map1, map2, kernel)
         out = np.zeros(img.shape, dtype=img.dtype)
         for x0, y0, x1, y1 in rects:
-            out[y0:y1, x0:x1] = cv2.remap(img, map1[y0:y1, x0:x1], map2[y0:y1, x0:x1], cv2.INTER_CUBIC)
+            out[y0:y1, x0:x1] = cv2.remap(img, map1[y0:y1, x0:x1], map2[y0:y1, x0:x1], kernel)
         return out
 
     return fix
 
 
-# OpenCV 5.0 changed cubic ``remap`` with float maps: the toolkit's OpenCV (3.4-4.x, byte-identical
-# to one another) and 5.x differ by up to 1-3 grey levels on some pixels (about 62-65 dB on a frame,
-# benchmarks/bench_undistort.py --opencv). Only undistorted frames depend on it; every other byte
-# of a build is the same under both (tests/project/test_byte_pin.py). Measured and chosen in issue 22.
+# OpenCV 5.0 changed ``remap`` with float maps, cubic (the toolkit's) and linear alike: the toolkit's
+# OpenCV (3.4-4.x, byte-identical to one another) and 5.x differ by up to 1-3 grey levels on some
+# pixels (about 62-65 dB on a frame, benchmarks/bench_undistort.py --opencv). Only undistorted
+# frames depend on it; every other byte of a build is the same under both
+# (tests/project/test_byte_pin.py). Measured and chosen in issue 22.
 REMAP_CHANGED_MAJOR = 5
 
 
 def remap_family(opencv_version: str) -> str:
-    """Which cubic remap an OpenCV version computes: "3.4-4.x" (the toolkit's) or "5.x"."""
+    """Which remap an OpenCV version computes: "3.4-4.x" (the toolkit's) or "5.x"."""
     try:
         major = int(str(opencv_version).split(".")[0])
     except ValueError:
@@ -180,10 +188,10 @@ def remap_family(opencv_version: str) -> str:
     return "5.x" if major >= REMAP_CHANGED_MAJOR else "3.4-4.x"
 
 
-def drive_region_undistorter(drive: Drive) -> RegionUndistorter:
+def drive_region_undistorter(drive: Drive, interp: str = "cubic") -> RegionUndistorter:
     if drive.intrinsics is None:
         raise ConfigError(f"{drive.name}: undistortion needs camera1_intrinsic_calibration.dat")
-    return region_undistorter(drive.intrinsics, drive.width, drive.height)
+    return region_undistorter(drive.intrinsics, drive.width, drive.height, interp)
 
 
 def edge_map(frame: np.ndarray) -> np.ndarray:

@@ -104,8 +104,36 @@ def test_raw_and_mp4_of_one_scene_give_the_same_crops(scene):
     assert np.median(agree) < 6.0 and np.median(disagree) > 1.3 * np.median(agree)
 
 
+def _psnr(a: np.ndarray, b: np.ndarray) -> float:
+    mse = float(np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2))
+    return float("inf") if mse == 0 else 10 * np.log10(255.0**2 / mse)
+
+
+def test_linear_undistortion_is_recorded_and_keeps_the_crops_within_the_bar(scene):
+    # --undistort-interp linear: a cheaper kernel, whose crops must stay within issue 22's bar of
+    # the toolkit's (cubic) ones on lossless filmstrips: 45 dB median, 40 dB worst.
+    base, _, _ = scene
+    cubic = _samples_of(base, "raw", CFG)
+    linear = _samples_of(base, "raw", replace(CFG, undistort_interp="linear"))
+    assert sorted(linear) == sorted(cubic) and cubic
+    db = [_psnr(_rgb(linear[k]), _rgb(cubic[k])) for k in cubic]
+    assert np.median(db) >= 45.0 and min(db) >= 40.0
+    assert any(np.isfinite(v) for v in db)  # the kernel does change the pixels
+    for k in cubic:  # only the pixels: labels and flow's geometry are the same windows
+        assert json.loads(linear[k]["json"])["boxes"] == json.loads(cubic[k]["json"])["boxes"]
+    out = base / "out-raw-auto-linear"
+    build_json = json.loads((out / "build.json").read_text())
+    assert build_json["config"]["undistort_interp"] == "linear"
+    assert "undistort_interp" not in json.loads((base / "out-raw-auto" / "build.json").read_text())["config"]
+    from lcprep.format.manifest import parse_manifest
+
+    body = (out / "roi-x3" / "tte-0" / "manifest.json").read_bytes()
+    assert parse_manifest(body, schema=True).raw["config"]["undistort_interp"] == "linear"
+
+
 def _samples_of(base: Path, which: str, cfg: BuildConfig) -> dict[str, dict]:
-    out = base / f"out-{which}-{cfg.undistort}"
+    interp = "" if cfg.undistort_interp == "cubic" else f"-{cfg.undistort_interp}"
+    out = base / f"out-{which}-{cfg.undistort}{interp}"
     if not out.exists():
         build([base / which], out, cfg, workers=1)
     return _samples(out / "roi-x3" / "tte-0")

@@ -10,7 +10,7 @@ import pytest
 
 from lcprep.pipeline.extract import extract
 from lcprep.prevention.model import Intrinsics
-from lcprep.prevention.undistort import disjoint_rects, region_undistorter, undistorter
+from lcprep.prevention.undistort import INTERPOLATIONS, _maps, disjoint_rects, region_undistorter, undistorter
 from tests.lcprep.test_extract import BOUND, FLOW, S, make_frames, window
 
 W, H = 200, 120
@@ -40,12 +40,19 @@ def test_disjoint_rects_cover_the_union_once():
     assert disjoint_rects([(10, 0, 50, 30), (10, 30, 50, 60), (20, 10, 40, 50)]) == [(10, 0, 50, 60)]
 
 
+def _full(img: np.ndarray, interp: str) -> np.ndarray:
+    if interp == "cubic":
+        return undistorter(LENS, W, H)(img)  # the toolkit's whole-frame call
+    return cv2.remap(img, *_maps(LENS, W, H), INTERPOLATIONS[interp])
+
+
+@pytest.mark.parametrize("interp", ["cubic", "linear"])
 @pytest.mark.parametrize("channels", [3, 1])
-def test_regions_are_byte_identical_to_the_whole_frame_remap(channels):
+def test_regions_are_byte_identical_to_the_whole_frame_remap(channels, interp):
     rng = np.random.default_rng(1)
     img = rng.integers(0, 256, (H, W, channels) if channels == 3 else (H, W), dtype=np.uint8)
-    full = undistorter(LENS, W, H)(img)
-    fix = region_undistorter(LENS, W, H)
+    full = _full(img, interp)
+    fix = region_undistorter(LENS, W, H, interp)
     # Corners, edges, single pixels and rows, overlapping boxes, and random ones.
     cases = [[(0, 0, 1, 1)], [(W - 1, H - 1, W, H)], [(0, 0, W, 1), (0, H - 1, W, H)], [(0, 0, 3, H)],
              [(5, 5, 60, 40), (30, 20, 90, 110), (150, 0, W, 50)]]
@@ -78,13 +85,14 @@ def test_extract_with_region_undistortion_equals_undistorted_frames():
     assert not np.array_equal(plain[0].rgb, want[0].rgb)  # the lens does move these pixels
 
 
-def test_cubic_remap_of_a_map_window_is_that_window_of_the_full_remap():
+@pytest.mark.parametrize("kernel", [cv2.INTER_CUBIC, cv2.INTER_LINEAR])
+def test_remap_of_a_map_window_is_that_window_of_the_full_remap(kernel):
     # The premise, on this process's OpenCV: cv2.remap's output pixel depends on its map entry only.
     rng = np.random.default_rng(2)
     img = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
     m1, m2 = cv2.initUndistortRectifyMap(LENS.camera_matrix, LENS.dist_coeffs, None, LENS.camera_matrix, (W, H),
                                          cv2.CV_32FC1)
-    full = cv2.remap(img, m1, m2, cv2.INTER_CUBIC)
+    full = cv2.remap(img, m1, m2, kernel)
     for y0, y1, x0, x1 in [(0, 7, 0, 9), (50, 51, 3, 199), (113, 120, 190, 200), (0, H, 17, 18)]:
-        sub = cv2.remap(img, m1[y0:y1, x0:x1], m2[y0:y1, x0:x1], cv2.INTER_CUBIC)
+        sub = cv2.remap(img, m1[y0:y1, x0:x1], m2[y0:y1, x0:x1], kernel)
         np.testing.assert_array_equal(sub, full[y0:y1, x0:x1])

@@ -27,15 +27,16 @@ def _key_parts(key: str) -> tuple[str, int, int]:
     return drive, int(track[1:]), int(last[1:])
 
 
-@pytest.fixture(scope="module")
-def raw_build(tmp_path_factory) -> tuple[Path, Path]:
+@pytest.fixture(scope="module", params=["cubic", "linear"])
+def raw_build(tmp_path_factory, request) -> tuple[Path, Path]:
+    # linear: --undistort-interp linear, which predict must follow from the manifest too.
     base = tmp_path_factory.mktemp("predraw")
     (d,) = generate(base / "raw", drives=1, frames=FRAMES, seed=4, raw=True)
     (d.path / "video_camera1.mp4").unlink()  # the toolkit layout alone: frames come from the raw
     out = base / "shards"
     try:
         lcprep_main(["build", str(base / "raw"), "--out", str(out), "--roi", "x3", "--tte", "0", "--horizon", "8",
-                     "--nlc-stride", "8", "--workers", "1", "-q"])
+                     "--nlc-stride", "8", "--workers", "1", "-q", "--undistort-interp", request.param])
     except SystemExit as exc:
         assert not exc.code, f"lcprep build exited {exc.code}"
     return base / "raw", out / "roi-x3" / "tte-0"
