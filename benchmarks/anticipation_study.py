@@ -273,10 +273,23 @@ class Task:
 
 
 def schedule(tasks: list[Task], jobs: int, after_each: Callable[[], None]) -> None:
-    """Run tasks on ``jobs`` threads (each task one child process), the first ready task of the
-    list first: the list is in order of importance, so a study cut short has its key figures."""
+    """Run tasks on ``jobs`` threads (each task one child process), the most important ready task
+    first: the list is in order of importance, so a study cut short has its key figures, and a
+    task is as important as the most important task that waits on it. Without that, a long chain
+    listed late (the jitter3 clip net at TTE 0, then at TTE 20, then its fused model) started
+    last and ran alone on one core: seed 53's timings give 39.7 min for two workers by list order
+    and 35.7 by inherited rank, with 34.8 min of CPU per core in all."""
+    rank = {t.name: i for i, t in enumerate(tasks)}
+    changed = True
+    while changed:  # each prerequisite takes the rank of its most important dependent
+        changed = False
+        for t in tasks:
+            for n in t.needs:
+                if n in rank and rank[n] > rank[t.name]:
+                    rank[n], changed = rank[t.name], True
+    order = {t.name: i for i, t in enumerate(tasks)}
     done: set[str] = set()
-    pending = list(tasks)
+    pending = sorted(tasks, key=lambda t: (rank[t.name], order[t.name]))
     lock = threading.Condition()
     failed: list[BaseException] = []
     running = [0]
