@@ -122,6 +122,16 @@ class _State:
     anchor: str = "vehicle"
     mark: bool = False
     size: int = 0
+    zero: tuple[np.ndarray, int, Any] | None = None  # the zero field's codes (flow_fn None)
+
+
+def _zero_field(st: _State, bound: float, encoder: Callable[[np.ndarray], Any] | None) -> tuple[np.ndarray, int, Any]:
+    """The zero field's codes, encoded, made once per extraction: what a window holds without flow."""
+    if st.zero is None:
+        codes, _ = quantise(np.zeros((st.size, st.size, 2), np.float32), bound)
+        codes.flags.writeable = False
+        st.zero = (codes, 0, encoder(codes) if encoder is not None else None)
+    return st.zero
 
 
 def _too_large(window: Window, scale: int, limit: int | None, anchor: str) -> Failed | None:
@@ -218,7 +228,7 @@ def extract(
     windows: Sequence[Window],
     scales: Sequence[int],
     size: int,
-    flow_fn: FlowFn,
+    flow_fn: FlowFn | None,
     bound: float,
     stats: ExtractStats | None = None,
     field_encoder: Callable[[np.ndarray], Any] | None = None,
@@ -240,7 +250,9 @@ def extract(
     a build and ``lctrain predict`` pass their BuildConfig's ``roi_anchor`` and ``mark_target``. ``undistort``
     (``lcprep.prevention.drive_region_undistorter``), if given, is applied to each frame with the
     image parts of the ROIs cut from it: only those pixels need the lens correction, and a frame
-    no ROI needs is not corrected at all.
+    no ROI needs is not corrected at all. ``flow_fn`` None: no flow is computed, for a reader that
+    reads none (``lctrain predict`` of an RGB or a box model): every field holds the codes of the
+    zero field, and ``stats.flows`` stays 0.
     """
     clips = itertools.count()
     st = _State(encoder=field_encoder, anchor=roi_anchor, mark=mark, size=size)
@@ -274,7 +286,7 @@ def extract(
                 frame = undistort(frame, _image_parts(need.values(), w, h))
             for ck, roi in need.items():
                 bgr = crop(frame, roi, size)
-                grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+                grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if flow_fn is not None else None
                 st.crops[ck] = _Crop(bgr, grey, roi, roi.padding_fraction(w, h))
                 stats.crops += 1
             pending.extend(pairs)
@@ -284,11 +296,16 @@ def extract(
             # enough are waiting: back-to-back Farneback calls keep their data in the caches that
             # decoding and cropping in between would otherwise evict (about 5 % of its time).
             ready = [(fk, st.crops.get(fk[0]), st.crops.get(fk[1])) for fk in pending]
-            fields = [(fk, flow_fn(a.grey, b.grey)) for fk, a, b in ready if a is not None and b is not None]
-            for fk, flow in fields:  # quantised and encoded after the run, for the same reason
-                codes, clipped = quantise(flow, bound)
-                st.flows[fk] = (codes, clipped, field_encoder(codes) if field_encoder is not None else None)
-            stats.flows += len(fields)
+            if flow_fn is None:
+                for fk, a, b in ready:
+                    if a is not None and b is not None:
+                        st.flows[fk] = _zero_field(st, bound, field_encoder)
+            else:
+                fields = [(fk, flow_fn(a.grey, b.grey)) for fk, a, b in ready if a is not None and b is not None]
+                for fk, flow in fields:  # quantised and encoded after the run, for the same reason
+                    codes, clipped = quantise(flow, bound)
+                    st.flows[fk] = (codes, clipped, field_encoder(codes) if field_encoder is not None else None)
+                stats.flows += len(fields)
             pending.clear()
         stats.peak_crops = max(stats.peak_crops, len(st.crops))
         stats.peak_flows = max(stats.peak_flows, len(st.flows))

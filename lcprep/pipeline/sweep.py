@@ -20,12 +20,13 @@ from lcprep.prevention.model import Drive
 
 def extract_windows(
     drive: Drive, windows: Sequence[Window], config: BuildConfig, scale: int, stats: ExtractStats | None = None,
-    *, undistort: bool | None = None,
+    *, undistort: bool | None = None, flow: bool = True,
 ) -> Iterator[Extracted | Failed]:
     """The windows of a parsed drive at ROI scale ``scale``, extracted as a build of ``config`` does
     (one sequential decode over the frames they span), in the order windows finish. ``stats`` is
     filled while the iterator is consumed. ``undistort``: the drive's decision when the caller has
-    made it already (None: decided here)."""
+    made it already (None: decided here). ``flow`` False: no flow is computed (a reader that reads
+    none; each field then holds the zero field's codes, ``lcprep.pipeline.extract``)."""
     from lcprep.prevention import decide_undistort, drive_region_undistorter
 
     # The build's own per-drive rule (its config's --undistort mode): a raw drive is cut from
@@ -36,7 +37,8 @@ def extract_windows(
         return iter(())
     start = min(w.first for w in windows)
     stop = max(w.last for w in windows) + 1
-    return _extract_counted(drive, start, stop, stats, windows, (scale,), config.size, flow_function(config.flow),
+    return _extract_counted(drive, start, stop, stats, windows, (scale,), config.size,
+                            flow_function(config.flow) if flow else None,
                             config.flow.bound, stats, max_side=max_roi_side(drive.width, drive.height),
                             roi_anchor=config.roi_anchor, mark=config.mark_target,
                             undistort=drive_region_undistorter(drive, config.undistort_interp) if undistort else None)

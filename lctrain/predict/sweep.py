@@ -41,6 +41,7 @@ from lcprep.pipeline import Extracted, ExtractStats, Failed, extract_windows, sw
 from lcprep.prevention import DriveFiles
 from lctrain.anticipation.score import CLASSES, COLUMNS, PROB_COLUMNS
 from lctrain.data.recipe import Recipe
+from lctrain.data.transforms import reads_flow
 from lctrain.fit.config import FitConfig
 from lctrain.fit.state import TrainingState
 from lctrain.models.bundle import fused_probs, part_logits, scored_logits
@@ -141,7 +142,9 @@ def sweep_inputs(recipe: Recipe, spec, drive, stride: int = 1,
     sw.maker = InputMaker(recipe, spec)
     # Cut exactly as the training dataset's build cut (its ROI size limit, anchor, box mark and
     # undistortion): a window it skips as roi-too-large is skipped here.
-    out = extract_windows(drive, sw.windows, recipe.build, recipe.scale, sw.stats, undistort=undistort)
+    # No Farneback for a model that reads no flow (its inputs do not depend on the fields).
+    out = extract_windows(drive, sw.windows, recipe.build, recipe.scale, sw.stats, undistort=undistort,
+                          flow=reads_flow(spec.model))
 
     def run() -> Iterator[tuple[Extracted, dict]]:
         for item in out:
@@ -233,7 +236,9 @@ def unit_batches(recipe: Recipe, spec, ds: DriveSweep, unit: int, batch_size: in
     stats = ExtractStats()
     # Cut exactly as the training dataset's build cut (its ROI size limit, anchor, box mark and
     # undistortion, decided once per drive): a window it skips as roi-too-large is skipped here.
-    out = extract_windows(ds.drive, windows, recipe.build, recipe.scale, stats, undistort=ds.undistort)
+    # No Farneback for a model that reads no flow (its inputs do not depend on the fields).
+    out = extract_windows(ds.drive, windows, recipe.build, recipe.scale, stats, undistort=ds.undistort,
+                          flow=reads_flow(spec.model))
     failed, seq, rows, inputs = 0, 0, [], []
 
     def batch() -> dict[str, Any]:

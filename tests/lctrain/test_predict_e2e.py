@@ -132,6 +132,43 @@ def test_inputs_equal_the_decoded_samples_of_every_input_kind(trained, synth_roo
     assert sweep.failed == 0 and sweep.stats.flows <= sweep.stats.crops
 
 
+def test_models_that_read_no_flow_are_swept_without_it(trained, synth_root, built_dataset) -> None:
+    """A clip model (fused: framepool + the box MLP) and the MLP read no flow: predict computes no
+    Farneback field for them, and their inputs are still the eval transform of the stored samples."""
+    from lctrain.data.recipe import recipe_from_checkpoint
+    from lctrain.data.transforms import ModelInputs
+    from lctrain.fit import checkpoint
+    from lctrain.fit.config import FitConfig
+    from lctrain.predict.sweep import sweep_inputs
+
+    state = checkpoint.load(trained)
+    recipe = recipe_from_checkpoint(state, "ckpt")
+    base = FitConfig.from_dict(state["config"])
+    stored = {}
+    for s in load_manifest(built_dataset / "roi-x3" / "tte-20").shards:
+        for raw in safe_tarfile_to_samples([{"url": s.url}]):
+            sample = decode_sample(raw)
+            if sample.key.startswith("r1d1-"):
+                stored[_key_parts(sample.key)] = sample
+    drive = open_drive(find_drives(synth_root / "RECORD1" / "DRIVE1")[0])
+    rng = np.random.default_rng(0)
+    for spec in (base.with_(model="fused", clip_frames=5).input_spec(train=False),
+                 base.with_(model="trajectory").input_spec(train=False)):
+        sweep, items = sweep_inputs(recipe, spec, drive)
+        matched = 0
+        for ex, got in items:
+            sample = stored.get((drive.name, ex.window.track_id, ex.window.last))
+            if sample is not None:
+                want = ModelInputs(spec)(sample, rng)
+                assert sorted(got) == sorted(want) and "temporal" not in got, spec.model
+                for k in ("spatial", "trajectory"):
+                    if k in want:
+                        assert torch.equal(got[k], want[k]), (spec.model, k, sample.key)
+                matched += 1
+        assert matched == len(stored) and sweep.failed == 0
+        assert sweep.stats.flows == 0 and sweep.stats.crops > 0, spec.model
+
+
 def test_mcap_holds_the_drive_and_its_predictions(predicted, synth_root) -> None:
     from lcprep.mcap.readback import read_mcap
     from lctrain.anticipation.score import read_predictions
