@@ -9,8 +9,9 @@ A second pin covers lctrain: a one-epoch `lctrain fit` of a small disjoint net o
 datasets (deterministic CPU, one thread) gives pinned checkpoints, metrics and report, and
 `lctrain predict` of that checkpoint over both drives a pinned prediction table, predict.json and
 MCAP files. JSON records are pinned with their version fields masked (``versions``,
-``lcprep_version``), so a library upgrade does not count as a change; every other file is pinned
-byte for byte.
+``lcprep_version``), and the prediction table by its decoded schema and values (a parquet file
+names the pyarrow that wrote it and follows that version's page layout), so a library upgrade does
+not count as a change; every other file is pinned byte for byte.
 """
 
 from __future__ import annotations
@@ -113,6 +114,19 @@ def _record_digest(p: Path) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def _table_digest(p: Path) -> str:
+    """sha256 of a parquet table's column names, types and values, not of the file's bytes."""
+    import pyarrow.parquet as pq
+
+    h = hashlib.sha256()
+    table = pq.read_table(p)
+    for name, column in zip(table.column_names, table.columns, strict=True):
+        h.update(f"{name}:{column.type}\n".encode())
+        values = column.to_numpy(zero_copy_only=False)
+        h.update("\0".join(values).encode() if column.type == "string" else values.tobytes())
+    return h.hexdigest()
+
+
 PINNED_LCTRAIN: dict[str, str] = {
     "run/best.pt": "27f65488dc49be67d9e8bae0051d0571568d10dfef112ca6ae4fc071ed88155e",
     "run/last.pt": "27f65488dc49be67d9e8bae0051d0571568d10dfef112ca6ae4fc071ed88155e",
@@ -120,7 +134,7 @@ PINNED_LCTRAIN: dict[str, str] = {
     "run/report.json": "fab0d7121fc656f17cba5e07a9569bb30f82cf8684024942c43e39ae5f6ae495",
     # issue 21: not_predicted, decoder_errors
     "pred/predict.json": "b772c4590e7cf4253fc21959de9aadd8cfca97093d6af5376aa5911c5393d220",
-    "pred/predictions.parquet": "20afc7e7be3c943b64446415b6642371824d79782f47168607f2140e135f5d29",
+    "pred/predictions.parquet": "78e862b4ef56727b2d67ce4daeb13109b24be6c1e40dae3daf6ff97ce7dcdd69",
     "pred/r1d1.mcap": "3bfa4976a225397d2b28e2d1ea638e179f5b6d27416bd213bdd97a4faadabbdd",
     "pred/r2d1.mcap": "0e49849b0856febcaa09054e4736272326e12535ebdb69e997902526a40c99a9",
 }
@@ -157,6 +171,7 @@ def test_fit_and_predict_bytes_are_pinned(tmp_path, monkeypatch):
         torch.set_num_threads(threads)
     got = {
         p.as_posix(): (_record_digest(p) if p.suffix in (".json", ".jsonl")
+                       else _table_digest(p) if p.suffix == ".parquet"
                        else hashlib.sha256(p.read_bytes()).hexdigest())
         for folder in ("run", "pred")
         for p in sorted(Path(folder).rglob("*"))
@@ -164,4 +179,4 @@ def test_fit_and_predict_bytes_are_pinned(tmp_path, monkeypatch):
     }
     assert sorted(got) == sorted(PINNED_LCTRAIN), "files differ"
     changed = [name for name in PINNED_LCTRAIN if got[name] != PINNED_LCTRAIN[name]]
-    assert changed == [], f"bytes changed in {changed}"
+    assert changed == [], f"bytes changed in {changed}: now {[got[name] for name in changed]}"
