@@ -41,7 +41,9 @@ A stage whose output exists is not run again, so an interrupted study continues 
     framepool-global  framepool with the spatial max over the whole map (--clip-pool global, the
                       first recipe; the anticipation TTE only)
     fused-scratch     fused trained from scratch (the first recipe; the anticipation TTE only)
-    r2plus1d          R(2+1)D-18 on the same clip (eighth width on CPU; the anticipation TTE only)
+    r2plus1d          R(2+1)D-18 on the same clip (the anticipation TTE only): the full budget's;
+                      the quick one trains it only with --also r2plus1d (at eighth width on CPU
+                      it stayed at the majority on every seed of 43-55, for 7-8 CPU min a seed)
     disjoint          the paper's disjoint two-stream net (spatial: the last frame; temporal: the
                       last 10 flow fields), quarter width on CPU
     framepool-<b>     framepool on the build variant b (--builds: anchor-last by default, mark-target)
@@ -104,6 +106,7 @@ class Budget:
     horizon: int = 20
     predict_stride: int = 1
     extra: dict = field(default_factory=dict)
+    optional: tuple[str, ...] = ()  # models trained only when --also names them
 
 
 # Every model on one schedule (the baseline too): with a constant rate a small clip net's validation
@@ -146,9 +149,11 @@ def _models(epochs: int, traj_epochs: int, fp_width: float, r3_width: float, r3_
 BUDGETS = {
     # 2-core CPU, one thread per process, two processes at once: <= 45 min with nothing else running.
     # 24 epochs for the clip nets: on seed 45 framepool was still climbing at 12 (0.49; 0.62 at 24).
+    # R(2+1)D-18 only on request: the large worlds (seeds 54, 55: 92-97 CPU min) need its 7-8 CPU
+    # min to fit 45 minutes on two cores, and at this width it never left the majority.
     "quick": Budget(drives=6, heldout=1, frames=1200, roi=1, size=112, ttes=(0, 20), anticipation_tte=20,
                     val_fraction=0.33, models=_models(24, 30, 0.5, 0.125, 8, 6),
-                    anticipation_models=("trajectory", "framepool", "fused")),
+                    anticipation_models=("trajectory", "framepool", "fused"), optional=("r2plus1d",)),
     # The script itself end to end in minutes (numbers meaningless): tiny drives, one epoch.
     "smoke": Budget(drives=2, heldout=1, frames=300, roi=1, size=56, ttes=(0, 20), anticipation_tte=20,
                     val_fraction=0.5, models=_models(1, 1, 0.125, 0.125, 1, 1, (1, 0.125)),
@@ -158,6 +163,9 @@ BUDGETS = {
                    val_fraction=0.33, models=_models(30, 60, 1.0, 1.0, 30, 10, (30, 1.0)),
                    anticipation_models=("trajectory", "framepool", "r2plus1d", "fused", "fused-scratch")),
 }
+
+
+DEFAULT_BUILDS = ["anchor-last", "anchor-last-x2", "jitter3"]
 
 
 class Stage:
@@ -342,7 +350,7 @@ def run_study(a: argparse.Namespace) -> dict:
     st = Stage(timings, out / "logs", a.device)
     t_start = time.perf_counter()
     build_drives, heldout = synth(out, a.seed, b, st)
-    specs = list(b.models)
+    specs = [s for s in b.models if s.name not in b.optional or s.name in a.also]
     base = next(s for s in b.models if s.name == "framepool")
     fused = next(s for s in b.models if s.name == "fused")
     two = next(s for s in b.models if s.name == "disjoint")
@@ -539,11 +547,22 @@ def _f(x, d: int = 3) -> str:
     return "–" if x is None else f"{x:.{d}f}"
 
 
+def _options(a: argparse.Namespace) -> str:
+    """The study's command-line options that decide its figures (the defaults left out)."""
+    opts = [f"--seed {a.seed}", f"--budget {a.budget}"]
+    for flag in ("models", "also", "anticipate"):
+        if getattr(a, flag):
+            opts.append(f"--{flag} {','.join(getattr(a, flag))}")
+    if a.builds != DEFAULT_BUILDS:
+        opts.append(f"--builds {','.join(a.builds) or chr(39) * 2}")
+    return " ".join(opts)
+
+
 def markdown(study: dict, rows: list[dict], majority: list[dict], antic: list[dict], b: Budget,
              a: argparse.Namespace, timings: dict, out: Path) -> str:
     lines = [f"# Anticipation study: seed {a.seed}, budget {a.budget}", "",
              "**Synthetic drives, not the paper's numbers.** Written by `benchmarks/anticipation_study.py "
-             f"--seed {a.seed} --budget {a.budget}`.", "",
+             f"{_options(a)}`.", "",
              f"Data: {b.drives} build drives + {b.heldout} held-out drive(s) × {b.frames} frames (`lcprep synth "
              f"--seed {a.seed}`), ROI x{b.roi}, {b.size} px, horizon {b.horizon}, TTE {', '.join(map(str, b.ttes))}, "
              f"{b.val_fraction:.0%} of the tracks for validation.", "",
@@ -587,16 +606,21 @@ def main() -> None:
     ap.add_argument("--device", default="cpu", help="lctrain --device of every run (cpu for the quick budget)")
     ap.add_argument("--models", type=lambda s: [x for x in s.split(",") if x], default=[],
                     help="only these model names (default: the budget's)")
+    ap.add_argument("--also", type=lambda s: [x for x in s.split(",") if x], default=[],
+                    help="also train these models that the budget leaves out (quick: r2plus1d)")
     ap.add_argument("--anticipate", type=lambda s: [x for x in s.split(",") if x], default=[],
                     help="also run predict + anticipation for these model names")
     ap.add_argument("--builds", type=lambda s: [x for x in s.split(",") if x],
-                    default=["anchor-last", "anchor-last-x2", "jitter3"],
+                    default=list(DEFAULT_BUILDS),
                     help=f"build variants ({', '.join(BUILD_VARIANTS)}; default anchor-last,anchor-last-x2,jitter3; "
                          "'' for none), each with its nets (BUILD_VARIANTS) at every TTE")
     a = ap.parse_args()
     unknown = sorted(set(a.builds) - set(BUILD_VARIANTS))
     if unknown:
         ap.error(f"unknown build variants {unknown}")
+    extra = sorted(set(a.also) - set(BUDGETS[a.budget].optional))
+    if extra:
+        ap.error(f"--also {extra}: the {a.budget} budget trains them already or has no such model")
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
     study = run_study(a)
     print(json.dumps(study["targets"], indent=1))
