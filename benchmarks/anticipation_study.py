@@ -268,7 +268,8 @@ def anticipate(out: Path, spec: ModelSpec, b: Budget, heldout: list[Path], st: S
     return {"model": spec.name, "kind": spec.kind, "median_anticipation_s": s["anticipation_s"]["median"],
             "recall": s["recall"], "false_alarms_per_hour": s["false_alarms_per_hour"],
             "run": run.relative_to(out).as_posix(), "_summary": s,
-            "_curve": rep["curves"]["recall_vs_anticipation_s"]}
+            "_curve": rep["curves"]["recall_vs_anticipation_s"],
+            "_thresholds": rep["curves"]["false_alarms_vs_threshold"]}
 
 
 @dataclass
@@ -441,7 +442,7 @@ def write_study(out: Path, a: argparse.Namespace, b: Budget, specs: list[ModelSp
     study = {"seed": a.seed, "budget": a.budget, "shards": "shards",
              "results": [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows + majority],
              "anticipation": [{k: v for k, v in r.items() if not k.startswith("_")} for r in ants],
-             "targets": targets(rows, ants, b)}
+             "targets": targets(rows, ants, b), "operating_points": operating_points(ants)}
     if not complete:
         study["incomplete"] = True  # absent once every stage has run
     _atomic_text(out / "study.json", json.dumps(study, indent=1, sort_keys=True) + "\n")
@@ -521,6 +522,26 @@ def targets(rows: list[dict], antic: list[dict], b: Budget) -> dict:
     return t
 
 
+def operating_points(antic: list[dict]) -> list[dict]:
+    """Each anticipation model at the kinematic baseline's false-alarm rate (its argmax rule's): the
+    earliest median among the model's argmax rule and its thresholds 0.05-0.95 within that rate,
+    the baseline too. The thresholds are chosen on the held-out drive itself, for every model alike:
+    a comparison of operating curves, not of a rule one could deploy, and not the target's test."""
+    from lctrain.anticipation.score import earliest_within
+
+    base = next((r for r in antic if r["kind"] == "kinematic"), None)
+    if base is None or base["false_alarms_per_hour"] is None:
+        return []
+    rate = base["false_alarms_per_hour"]
+    out = []
+    for r in antic:
+        p = earliest_within(r["_summary"], r["_thresholds"], rate)
+        out.append({"model": r["model"], "kind": r["kind"], "false_alarms_per_hour_at_most": rate,
+                    **({"threshold": None, "false_alarms_per_hour": None, "recall": None, "median_anticipation_s": None}
+                       if p is None else p)})
+    return out
+
+
 def plot(antic: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -583,7 +604,22 @@ def markdown(study: dict, rows: list[dict], majority: list[dict], antic: list[di
         lines.append(f"| {r['model']} | {r['kind']} | {s['events']} | {_f(r['recall'])} | {_f(q['median'], 2)} "
                      f"({_f(q['q1'], 2)}–{_f(q['q3'], 2)}) | {_f(r['false_alarms_per_hour'], 1)} | "
                      f"{s['wrong_direction']} | {r['run']} |")
-    lines += ["", "![recall against seconds before the crossing](recall_vs_anticipation.png)", "", "## Targets", ""]
+    lines += ["", "![recall against seconds before the crossing](recall_vs_anticipation.png)", ""]
+    if study["operating_points"]:
+        lines += [f"### At the kinematic baseline's false-alarm rate "
+                  f"({_f(study['operating_points'][0]['false_alarms_per_hour_at_most'], 1)} / h)", "",
+                  "Each model's earliest median among its argmax rule and the thresholds 0.05-0.95 that stay "
+                  "within that rate. The thresholds are picked on the held-out drive for every model alike: a "
+                  "comparison of operating curves, not a deployable rule and not the target's test.", "",
+                  "| model | kind | rule | recall | median s before fe | false alarms / h |",
+                  "|---|---|---|---|---|---|"]
+        for p in study["operating_points"]:
+            rule = "argmax" if p["threshold"] is None and p["recall"] is not None else (
+                "none within the rate" if p["threshold"] is None else f"p >= {p['threshold']:g}")
+            lines.append(f"| {p['model']} | {p['kind']} | {rule} | {_f(p['recall'])} | "
+                         f"{_f(p['median_anticipation_s'], 2)} | {_f(p['false_alarms_per_hour'], 1)} |")
+        lines.append("")
+    lines += ["## Targets", ""]
     for k, v in study["targets"].items():
         lines.append(f"- {k}: {'MET' if v['met'] else 'NOT MET'} — " + ", ".join(
             f"{kk} {_f(vv) if isinstance(vv, float) else vv}" for kk, vv in v.items() if kk != "met"))

@@ -140,6 +140,12 @@ def markdown(rep: dict[str, Any]) -> str:
         outcome = e["status"] + (" (wrong direction first)" if e["wrong_direction"] else "")
         lines.append(f"| {e['drive']} | {e['track_id']} | {e['class_name']} | {e['fe']} | {outcome} | "
                      f"{_f(e['anticipation_s'])} | {e['first_episode'] or '-'} |")
+    lines += ["", "## Operating points", "",
+              "The rule at each threshold T (LLC or RLC when its p >= T), beside the argmax rule above.", "",
+              "| threshold | recall | median anticipation, s | false alarms per hour |", "|---|---|---|---|"]
+    for p in rep["curves"]["false_alarms_vs_threshold"]:
+        lines.append(f"| {p['threshold']:g} | {_f(p['recall'], 3)} | {_f(p.get('median_anticipation_s'))} | "
+                     f"{_f(p['false_alarms_per_hour'], 1)} |")
     lines += ["", f"Curves: `{RECALL_PNG}`, `{FALSE_ALARM_PNG}`.", ""]
     return "\n".join(lines)
 

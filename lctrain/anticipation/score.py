@@ -320,13 +320,33 @@ def recall_curve(res: Evaluation, step_s: float = 0.1) -> list[tuple[float, floa
 
 def threshold_curve(pred: Predictions, events: Sequence[Event], lookahead_s: float,
                     thresholds: Sequence[float] = THRESHOLDS) -> list[dict[str, Any]]:
-    """False alarms per hour (and recall) of the thresholded rule at each threshold."""
+    """False alarms per hour, recall and median anticipation of the thresholded rule at each
+    threshold: the model's operating curve, so that two models can be compared at one false-alarm
+    rate rather than each at its own argmax."""
     out = []
     for t in thresholds:
         s = evaluate(pred, events, lookahead_s, float(t)).summary
         out.append({"threshold": float(t), "false_alarms_per_hour": s["false_alarms_per_hour"],
-                    "false_alarms": s["false_alarms"], "recall": s["recall"]})
+                    "false_alarms": s["false_alarms"], "recall": s["recall"],
+                    "median_anticipation_s": s["anticipation_s"]["median"]})
     return out
+
+
+def earliest_within(summary: Mapping[str, Any], curve: Sequence[Mapping[str, Any]],
+                    false_alarms_per_hour: float) -> dict[str, Any] | None:
+    """The operating point (the argmax rule or a threshold of ``curve``) with the largest median
+    anticipation among those at no more than ``false_alarms_per_hour``; ties go to the higher
+    recall, then to the argmax rule and the lower threshold. None when no point qualifies."""
+    points = [{"threshold": None, "false_alarms_per_hour": summary["false_alarms_per_hour"],
+               "recall": summary["recall"], "median_anticipation_s": summary["anticipation_s"]["median"]},
+              *curve]
+    ok = [p for p in points if p["false_alarms_per_hour"] is not None and p.get("median_anticipation_s") is not None
+          and p["false_alarms_per_hour"] <= false_alarms_per_hour]
+    if not ok:
+        return None
+    best = max(ok, key=lambda p: (p["median_anticipation_s"], p["recall"] or 0.0,
+                                  -(p["threshold"] if p["threshold"] is not None else 0.0)))
+    return {k: best[k] for k in ("threshold", "false_alarms_per_hour", "recall", "median_anticipation_s")}
 
 
 def check_drives(pred: Predictions, given: Mapping[str, Any], where: str) -> list[str]:

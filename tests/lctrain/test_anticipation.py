@@ -16,10 +16,12 @@ from lcprep.errors import ConfigError, FormatError  # noqa: E402
 from lctrain.anticipation.score import (  # noqa: E402
     Event,
     Predictions,
+    earliest_within,
     episodes,
     evaluate,
     read_predictions,
     row_classes,
+    threshold_curve,
 )
 
 NLC, LLC, RLC = (0.8, 0.1, 0.1), (0.1, 0.8, 0.1), (0.1, 0.1, 0.8)
@@ -103,6 +105,28 @@ def test_threshold_rule() -> None:
     res_t = run({("r1d1", 1): {f: weak for f in range(80, 101)}}, [Event("r1d1", 1, 3, 100)], threshold=0.3)
     assert res_argmax.outcomes[0].status == "missed"
     assert res_t.outcomes[0].anticipation_s == 2.0
+
+
+def test_operating_points_compare_models_at_one_false_alarm_rate() -> None:
+    # A weak early call (p_LLC 0.45, the argmax) from fe - 30 and a strong one from fe - 10; the
+    # same weak blip on another vehicle is a false alarm that only the weak rows raise.
+    weak, fe = (0.3, 0.45, 0.25), 100
+    tracks = {("r1d1", 1): {f: (weak if f < fe - 10 else LLC) for f in range(fe - 30, fe + 1)},
+              ("r1d1", 2): {f: weak for f in range(50, 56)}}
+    pred, events = table(tracks, range(0, 200)), [Event("r1d1", 1, 3, fe)]
+    s = evaluate(pred, events).summary
+    assert (s["anticipation_s"]["median"], s["false_alarms"]) == (3.0, 1)
+    curve = {p["threshold"]: p for p in threshold_curve(pred, events, 4.0)}
+    assert (curve[0.5]["median_anticipation_s"], curve[0.5]["false_alarms"], curve[0.5]["recall"]) == (1.0, 0, 1.0)
+    assert curve[0.45]["median_anticipation_s"] == 3.0 and curve[0.45]["false_alarms"] == 1
+    assert curve[0.85]["median_anticipation_s"] is None and curve[0.85]["recall"] == 0.0
+    # At the argmax's own rate the argmax rule is the earliest; with no false alarm allowed, the
+    # lowest threshold that raises none (0.5) is, at 1.0 s.
+    assert earliest_within(s, list(curve.values()), s["false_alarms_per_hour"]) == {
+        "threshold": None, "false_alarms_per_hour": s["false_alarms_per_hour"], "recall": 1.0,
+        "median_anticipation_s": 3.0}
+    assert earliest_within(s, list(curve.values()), 0.0)["threshold"] == 0.5
+    assert earliest_within(s, [], 0.0) is None
 
 
 def test_stride_two_runs_and_hours() -> None:
