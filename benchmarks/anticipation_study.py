@@ -39,7 +39,8 @@ A stage whose output exists is not run again, so an interrupted study continues 
                       sixth's sum), started from the two runs above at the same TTE (--init-from
                       both: a late fusion of experts) and trained as one model
     framepool-global  framepool with the spatial max over the whole map (--clip-pool global, the
-                      first recipe; the anticipation TTE only)
+                      first recipe; the anticipation TTE only); the quick budget trains it only
+                      with --also framepool-global (below framepool on every seed of 51-55)
     fused-scratch     fused trained from scratch (the first recipe; the anticipation TTE only)
     r2plus1d          R(2+1)D-18 on the same clip (the anticipation TTE only): the full budget's;
                       the quick one trains it only with --also r2plus1d (at eighth width on CPU
@@ -149,11 +150,13 @@ def _models(epochs: int, traj_epochs: int, fp_width: float, r3_width: float, r3_
 BUDGETS = {
     # 2-core CPU, one thread per process, two processes at once: <= 45 min with nothing else running.
     # 24 epochs for the clip nets: on seed 45 framepool was still climbing at 12 (0.49; 0.62 at 24).
-    # R(2+1)D-18 only on request: the large worlds (seeds 54, 55: 92-97 CPU min) need its 7-8 CPU
-    # min to fit 45 minutes on two cores, and at this width it never left the majority.
+    # Two ablations only on request (--also): the large worlds (seeds 54, 55: 92-97 CPU min) need
+    # their 11-13 CPU min to fit 45 minutes on two cores. R(2+1)D-18 at this width never left the
+    # majority; framepool-global stayed below framepool by 0.03-0.34 on every seed of 51-55.
     "quick": Budget(drives=6, heldout=1, frames=1200, roi=1, size=112, ttes=(0, 20), anticipation_tte=20,
                     val_fraction=0.33, models=_models(24, 30, 0.5, 0.125, 8, 6),
-                    anticipation_models=("trajectory", "framepool", "fused"), optional=("r2plus1d",)),
+                    anticipation_models=("trajectory", "framepool", "fused"),
+                    optional=("r2plus1d", "framepool-global")),
     # The script itself end to end in minutes (numbers meaningless): tiny drives, one epoch.
     "smoke": Budget(drives=2, heldout=1, frames=300, roi=1, size=56, ttes=(0, 20), anticipation_tte=20,
                     val_fraction=0.5, models=_models(1, 1, 0.125, 0.125, 1, 1, (1, 0.125)),
@@ -279,26 +282,46 @@ class Task:
     name: str
     run: Callable[[], None]
     needs: tuple[str, ...] = ()
+    cost: float = 1.0  # estimated CPU seconds (only the ratios matter)
+
+
+# CPU seconds per epoch of each model at the quick budget (seed 54, the largest world seen; fit with
+# its eval), and the windows of a build variant relative to the base build: the scheduler's cost
+# estimates. Only their ratios matter, and only to start the longest chain first.
+EPOCH_S = {"trajectory": 1.0, "framepool": 12.5, "fused": 12.0, "disjoint": 12.0, "r2plus1d": 56.0}
+BUILD_WINDOWS = {"jitter3": 1.7}
+BUILD_S, ANTICIPATE_S = 100.0, 70.0
+
+
+def fit_cost(spec: ModelSpec) -> float:
+    args = list(spec.args)
+    epochs = int(args[args.index("--epochs") + 1]) if "--epochs" in args else 1
+    return epochs * EPOCH_S.get(spec.model, 12.0) * BUILD_WINDOWS.get(spec.build, 1.0) + 8.0
 
 
 def schedule(tasks: list[Task], jobs: int, after_each: Callable[[], None]) -> None:
-    """Run tasks on ``jobs`` threads (each task one child process), the most important ready task
-    first: the list is in order of importance, so a study cut short has its key figures, and a
-    task is as important as the most important task that waits on it. Without that, a long chain
-    listed late (the jitter3 clip net at TTE 0, then at TTE 20, then its fused model) started
-    last and ran alone on one core: seed 53's timings give 39.7 min for two workers by list order
-    and 35.7 by inherited rank, with 34.8 min of CPU per core in all."""
-    rank = {t.name: i for i, t in enumerate(tasks)}
-    changed = True
-    while changed:  # each prerequisite takes the rank of its most important dependent
-        changed = False
-        for t in tasks:
-            for n in t.needs:
-                if n in rank and rank[n] > rank[t.name]:
-                    rank[n], changed = rank[t.name], True
+    """Run tasks on ``jobs`` threads (each task one child process), the ready task with the longest
+    chain of estimated cost ahead of it (itself and what waits on it) first, ties in list order
+    (the order of importance). A long chain listed late (the jitter3 clip net at TTE 0, then at
+    TTE 20, then its fused model and its predict, ~25 min of one core on seed 54) otherwise starts
+    last and runs alone: seed 54 took 54 min with each prerequisite ranked as its most important
+    dependent, the jitter3 chain starting 34 min in."""
     order = {t.name: i for i, t in enumerate(tasks)}
+    cost = {t.name: t.cost for t in tasks}
+    dependents: dict[str, list[str]] = {t.name: [] for t in tasks}
+    for t in tasks:
+        for n in t.needs:
+            if n in dependents:
+                dependents[n].append(t.name)
+    chain: dict[str, float] = {}
+
+    def ahead(name: str) -> float:
+        if name not in chain:
+            chain[name] = cost[name] + max((ahead(d) for d in dependents[name]), default=0.0)
+        return chain[name]
+
     done: set[str] = set()
-    pending = sorted(tasks, key=lambda t: (rank[t.name], order[t.name]))
+    pending = sorted(tasks, key=lambda t: (-ahead(t.name), order[t.name]))
     lock = threading.Condition()
     failed: list[BaseException] = []
     running = [0]
@@ -381,15 +404,16 @@ def run_study(a: argparse.Namespace) -> dict:
 
         def go() -> None:
             results[(spec.name, tte)] = fit_and_eval(out, spec, tte, a.seed, b, st)
-        return Task(f"fit/{spec.name}/{tte}", go, tuple(needs))
+        return Task(f"fit/{spec.name}/{tte}", go, tuple(needs), fit_cost(spec))
 
     def ant_task(spec: ModelSpec) -> Task:
         def go() -> None:
             antic[spec.name] = anticipate(out, spec, b, heldout, st)
-        return Task(f"anticipation/{spec.name}", go, (f"fit/{spec.name}/{b.anticipation_tte}",))
+        return Task(f"anticipation/{spec.name}", go, (f"fit/{spec.name}/{b.anticipation_tte}",), ANTICIPATE_S)
 
     def build_task(root: str, flags: tuple[str, ...], roi: int = 0) -> Task:
-        return Task(f"build/{root}", lambda: build(out, root, a.seed, b, build_drives, st, flags, roi))
+        return Task(f"build/{root}", lambda: build(out, root, a.seed, b, build_drives, st, flags, roi),
+                    cost=BUILD_S)
 
     # In order of importance (schedule() starts the first ready task first).
     hi = b.anticipation_tte
@@ -643,7 +667,7 @@ def main() -> None:
     ap.add_argument("--models", type=lambda s: [x for x in s.split(",") if x], default=[],
                     help="only these model names (default: the budget's)")
     ap.add_argument("--also", type=lambda s: [x for x in s.split(",") if x], default=[],
-                    help="also train these models that the budget leaves out (quick: r2plus1d)")
+                    help="also train these models that the budget leaves out (quick: r2plus1d, framepool-global)")
     ap.add_argument("--anticipate", type=lambda s: [x for x in s.split(",") if x], default=[],
                     help="also run predict + anticipation for these model names")
     ap.add_argument("--builds", type=lambda s: [x for x in s.split(",") if x],
