@@ -28,6 +28,7 @@ import numpy as np
 
 from lcprep.errors import ConfigError, VideoError
 from lcprep.prevention.model import Drive, Intrinsics
+from lcprep.prevention.plumb import PlumbEvidence, plumb_evidence
 
 UNDISTORT_MODES = ("auto", "on", "off")
 SAMPLE_FRAMES = 16  # frames scored per drive by ``auto``
@@ -42,6 +43,14 @@ MAX_SCORED_FRAMES = 256  # bounds auto's cost on a long drive (about 0.1 s a fra
 # Relative score difference below which the two are taken as indistinguishable. Measured on
 # synthetic drives (benchmarks/bench_undistort.py, tests): the right geometry wins by 16-50 %.
 MARGIN = 0.10
+# The plumb-line evidence (plumb.py) of a drive the contours leave undecided: PLUMB_FRAMES frames
+# spread over it; decided when at least PLUMB_SEGMENTS segments voted, the score is at least
+# PLUMB_MARGIN from 0 and PLUMB_Z standard errors (bench_undistort_auto.py).
+PLUMB_LINES = True  # the plumb-line step at all (tests of the contours' own rules turn it off)
+PLUMB_FRAMES = 16
+PLUMB_SEGMENTS = 30
+PLUMB_MARGIN = 0.2
+PLUMB_Z = 4.0
 
 
 @dataclass(frozen=True)
@@ -64,6 +73,9 @@ class UndistortDecision:
     # Decided by the pooled evidence of these drives of its record (pool_by_record); recorded
     # only when so (a drive decided alone has the record it always had).
     record_drives: tuple[str, ...] = ()
+    # The plumb-line evidence (plumb.py), only for a drive whose contours could not tell: its
+    # score (+: through the lens), standard error and voting segments.
+    plumb: PlumbEvidence | None = None
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -72,6 +84,12 @@ class UndistortDecision:
             d["record_drives"] = list(self.record_drives)
         else:
             del d["record_drives"]
+        if self.plumb is None:
+            del d["plumb"]
+        else:
+            p = self.plumb
+            d["plumb"] = {"score": round(p.score, 6), "se": round(p.se, 6) if np.isfinite(p.se) else None,
+                          "segments": p.segments, "frames": p.frames}
         return d
 
     @property
@@ -323,6 +341,22 @@ def verdict(sd: float, su: float, n: int) -> tuple[bool | None, float]:
     return su > sd, rel
 
 
+def plumb_frames(drive: Drive, n: int = PLUMB_FRAMES) -> list[int]:
+    """Up to ``n`` label frames spread evenly over the video (the plumb-line test needs no contour)."""
+    first = max(0, -drive.frame_offset)
+    last = drive.n_frames - 1 - drive.frame_offset
+    if last < first:
+        return []
+    return sorted({int(round(f)) for f in np.linspace(first, last, min(n, last - first + 1))})
+
+
+def plumb_verdict(ev: PlumbEvidence) -> bool | None:
+    """Undistort? from the plumb-line evidence; None when it cannot tell."""
+    if ev.segments < PLUMB_SEGMENTS or abs(ev.score) < PLUMB_MARGIN or not abs(ev.score) >= PLUMB_Z * ev.se:
+        return None
+    return ev.score > 0
+
+
 def gather(drive: Drive, read: Callable[[Drive, int], np.ndarray], sample: int = SAMPLE_FRAMES
            ) -> tuple[float, float, int, tuple[int, ...]]:
     """(score as decoded, score undistorted, points, frames scored): ``sample`` frames first, then,
@@ -401,7 +435,19 @@ def decide(
         why = (f"{n} contour points the lens moves by >= {MIN_SHIFT:g} px on {len(frames)} scored frames "
                f"(< {MIN_POINTS}; the most it moves any: {largest_shift(drive):.2f} px)") if n < MIN_POINTS \
             else f"scores within {abs(rel):.1%} (< {MARGIN:.0%})"
-        return UndistortDecision(mode, False, False, f"cannot tell: {why}; frames used as decoded", **scores)
+        if not PLUMB_LINES:
+            return UndistortDecision(mode, False, False, f"cannot tell: {why}; frames used as decoded", **scores)
+        ev = plumb_evidence(drive, plumb_frames(drive), read_frame, drive_undistorter(drive), distort_points)
+        told = plumb_verdict(ev)
+        se = f"{ev.se:.2f}" if np.isfinite(ev.se) else "-"
+        plumb = f"plumb-line score {ev.score:+.2f} (se {se}) over {ev.segments} segments on {ev.frames} frames"
+        if told is not None:
+            how = "undistorted frames" if told else "frames as decoded"
+            return UndistortDecision(
+                mode, told, True, f"the scene's edges are straighter in the {how} ({plumb}); the contours "
+                f"alone could not tell: {why}", **scores, plumb=ev)
+        return UndistortDecision(mode, False, False, f"cannot tell: {why}; {plumb}; frames used as decoded",
+                                 **scores, plumb=ev)
     if undistort:
         return UndistortDecision(
             mode, True, True, f"contours fit the undistorted frames better (+{rel:.1%})", **scores)

@@ -104,7 +104,9 @@ def test_more_frames_are_scored_until_the_scores_tell_or_the_drive_runs_out(tmp_
     telling = [f for f, cs in und._frame_points(drive).items()
                if len(und.telling_points(drive.intrinsics, np.concatenate(cs)))]
     assert len(telling) > und.SAMPLE_FRAMES
-    # Demand more points than the drive has: every frame with telling points is scored, once each.
+    # Demand more points than the drive has: every frame with telling points is scored, once each
+    # (and then no other evidence: the plumb-line step reads frames of its own).
+    monkeypatch.setattr(und, "PLUMB_LINES", False)
     monkeypatch.setattr(und, "MIN_POINTS", 10**6)
     monkeypatch.setattr(und, "ENOUGH_POINTS", 10**6)
     reads.clear()
@@ -164,6 +166,40 @@ def test_pooling_is_refused_when_the_record_disagrees_or_cannot_tell() -> None:
 # ------------------------------------------------------------------------------ build and predict
 
 
+@pytest.fixture
+def no_plumb(monkeypatch) -> None:
+    """The contours' evidence alone, as before the plumb-line test: pooling by record is what these
+    tests hold, on a blind drive whose own straight edges would otherwise decide it."""
+    monkeypatch.setattr(und, "PLUMB_LINES", False)
+
+
+def _blind(root: Path, through_lens: bool, seed: int) -> Path:
+    """One drive cut down to its track nearest the image centre, where the lens moves nothing."""
+    generate(root, drives=1, frames=20, seed=seed, config=replace(SynthConfig(), mp4_distorted=through_lens))
+    drive = open_drive(find_drives(root)[0])
+    centre = min(drive.tracks, key=lambda t: float(np.median(np.hypot(*(
+        und.distort_points(drive.intrinsics, np.concatenate(drive.tracks[t].contours).astype(float))
+        - np.concatenate(drive.tracks[t].contours)).T))))
+    det = drive.files.detections_tracked
+    det.write_text("".join(ln + "\n" for ln in det.read_text().splitlines() if int(ln.split()[1]) == centre))
+    drive.files.lane_changes.write_text("")
+    return root
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("through_lens", [True, False])
+def test_a_drive_the_contours_cannot_tell_is_decided_by_its_straight_edges(tmp_path, through_lens) -> None:
+    root = _blind(tmp_path / "drives", through_lens, seed=6)
+    (drive,) = [open_drive(f) for f in find_drives(root)]
+    d = decide_undistort(drive, "auto")
+    assert d.decided and d.apply == through_lens, d.reason
+    assert d.points < und.MIN_POINTS and "the contours alone could not tell" in d.reason
+    assert d.plumb is not None and (d.plumb.score > 0) == through_lens and "plumb-line score" in d.reason
+    rec = d.to_dict()["plumb"]
+    assert rec["segments"] == d.plumb.segments >= und.PLUMB_SEGMENTS
+    assert abs(rec["score"]) >= und.PLUMB_MARGIN and abs(rec["score"]) >= und.PLUMB_Z * rec["se"]
+
+
 @pytest.fixture(scope="module")
 def record_with_a_blind_drive(tmp_path_factory) -> Path:
     """Two drives through the lens; the second cut down to one track at the image centre, where
@@ -181,6 +217,7 @@ def record_with_a_blind_drive(tmp_path_factory) -> Path:
 
 
 @pytest.mark.slow
+@pytest.mark.usefixtures("no_plumb")
 def test_an_undecided_drive_says_how_far_the_lens_moves_its_contours(record_with_a_blind_drive) -> None:
     """"cannot tell" gives the most the lens moves any contour point: a few tenths of a pixel, far
     under the labels' own jitter, and no number of frames helps (bench_undistort_weak.py)."""
@@ -195,6 +232,7 @@ def test_an_undecided_drive_says_how_far_the_lens_moves_its_contours(record_with
 
 
 @pytest.mark.slow
+@pytest.mark.usefixtures("no_plumb")
 def test_the_build_decides_a_blind_drive_by_its_record_and_says_so(record_with_a_blind_drive, capsys) -> None:
     drives = [open_drive(f) for f in find_drives(record_with_a_blind_drive)]
     alone = [decide_undistort(d, "auto") for d in drives]
@@ -214,6 +252,7 @@ def test_the_build_decides_a_blind_drive_by_its_record_and_says_so(record_with_a
 
 @pytest.mark.slow
 @pytest.mark.torch
+@pytest.mark.usefixtures("no_plumb")
 def test_predict_decides_by_record_as_the_build_does(record_with_a_blind_drive) -> None:
     pytest.importorskip("torch")
     from lcprep.config import BuildConfig
@@ -226,6 +265,7 @@ def test_predict_decides_by_record_as_the_build_does(record_with_a_blind_drive) 
 
 
 @pytest.mark.slow
+@pytest.mark.usefixtures("no_plumb")
 def test_one_drive_given_alone_is_decided_by_its_record_on_disk(record_with_a_blind_drive, capsys) -> None:
     """preview, export-mcap and predict of the blind drive alone: its record's other drive lies
     beside it, so it is decided as the build of the whole record decides it (undistorted)."""
@@ -243,6 +283,7 @@ def test_one_drive_given_alone_is_decided_by_its_record_on_disk(record_with_a_bl
 
 @pytest.mark.slow
 @pytest.mark.torch
+@pytest.mark.usefixtures("no_plumb")
 def test_predict_of_the_blind_drive_alone_decides_it_by_its_record(record_with_a_blind_drive) -> None:
     pytest.importorskip("torch")
     from lcprep.config import BuildConfig
