@@ -480,9 +480,10 @@ def record_key(drive: Drive) -> tuple[int, Intrinsics] | None:
 def pool_by_record(members: Sequence[tuple[str, Any, UndistortDecision]]) -> list[UndistortDecision]:
     """``(drive name, record_key, decision)`` of each drive -> the decisions, with every undecided
     ``auto`` drive decided, where the pooled evidence can tell, by its record: the drives of the same
-    key, their telling contour points summed (score x points). Drives of the record that decided
-    alone keep their decision; pooling is refused when they disagree (their processing differs).
-    A pooled decision names the drives pooled (``record_drives``)."""
+    key, their telling contour points summed (score x points), and where those cannot tell, their
+    plumb-line evidence (``pooled_plumb``). Drives of the record that decided alone keep their
+    decision; pooling is refused when they disagree (their processing differs). A pooled decision
+    names the drives pooled (``record_drives``)."""
     groups: dict[Any, list[int]] = {}
     for i, (_, key, d) in enumerate(members):
         if key is not None and d.mode == "auto" and d.score_decoded is not None:
@@ -498,6 +499,9 @@ def pool_by_record(members: Sequence[tuple[str, Any, UndistortDecision]]) -> lis
         tot_u = sum((d.score_undistorted or 0.0) * d.points for d in ds)
         names = tuple(sorted(members[i][0] for i in idx))
         undistort, rel = verdict(tot_d / n, tot_u / n, n) if n else (None, 0.0)
+        with_lines = [i for i in idx if members[i][2].plumb is not None]
+        lines = pooled_plumb([members[i][2].plumb for i in with_lines]) if len(with_lines) > 1 else None
+        by_lines = plumb_verdict(lines) if lines is not None else None
         for i in idx:
             d = members[i][2]
             if d.decided:
@@ -511,7 +515,28 @@ def pool_by_record(members: Sequence[tuple[str, Any, UndistortDecision]]) -> lis
                                  reason=f"decided by its record: the {n} contour points of {', '.join(names)} fit the "
                                         f"{how} better (+{abs(rel):.1%}; this drive alone: "
                                         f"{d.reason.removesuffix('; frames used as decoded')})")
+            elif undistort is None and by_lines is not None and alone <= {by_lines}:
+                how = "undistorted frames" if by_lines else "frames as decoded"
+                pooled = tuple(sorted(members[j][0] for j in with_lines))
+                out[i] = replace(d, apply=by_lines, decided=True, record_drives=pooled,
+                                 reason=f"decided by its record: the scene's edges of {', '.join(pooled)} are "
+                                        f"straighter in the {how} (plumb-line score {lines.score:+.2f} "
+                                        f"(se {lines.se:.2f}) over {lines.segments} segments; this drive alone: "
+                                        f"{d.reason.removesuffix('; frames used as decoded')})")
     return out
+
+
+def pooled_plumb(evidence: Sequence[PlumbEvidence]) -> PlumbEvidence | None:
+    """The plumb-line evidence of several drives of one camera as one: their scores' mean weighted
+    by segments, its standard error from theirs (independent drives); None without any with a
+    standard error (fewer than 3 frames that voted)."""
+    evs = [e for e in evidence if e.segments and np.isfinite(e.se)]
+    if not evs:
+        return None
+    w = np.array([e.segments for e in evs], dtype=np.float64)
+    score = float(np.sum(w * np.array([e.score for e in evs])) / w.sum())
+    se = float(np.sqrt(np.sum((w * np.array([e.se for e in evs])) ** 2)) / w.sum())
+    return PlumbEvidence(score, se, int(sum(e.segments for e in evs)), int(sum(e.frames for e in evs)))
 
 
 def format_decision(d: dict) -> str:

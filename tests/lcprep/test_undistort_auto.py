@@ -163,6 +163,30 @@ def test_pooling_is_refused_when_the_record_disagrees_or_cannot_tell() -> None:
     assert not got[1].decided
 
 
+def test_undecided_drives_pool_their_straight_edges_by_record() -> None:
+    from lcprep.prevention.plumb import PlumbEvidence
+
+    # each alone: 0.3 from 0 but only 2.5 standard errors; pooled over 3 drives: se 0.069, 4.3
+    thin = replace(_dec(False, False, 5.0, 5.1, 10), plumb=PlumbEvidence(0.3, 0.12, 40, 16))
+    got = pool_by_record([(f"r1d{k}", KEY, thin) for k in (1, 2, 3)])
+    assert all(g.decided and g.apply and g.record_drives == ("r1d1", "r1d2", "r1d3") for g in got)
+    assert "the scene's edges of r1d1, r1d2, r1d3 are straighter in the undistorted frames" in got[0].reason
+    assert und.pooled_plumb([thin.plumb] * 3) == PlumbEvidence(0.3, pytest.approx(0.12 / 3**0.5), 120, 48)
+    # two of them: 3.5 standard errors, still undecided
+    assert pool_by_record([("r1d1", KEY, thin), ("r1d2", KEY, thin)]) == [thin, thin]
+    # the record's pooled contours come first: here they say "as decoded", and the lines are not asked
+    against = _dec(False, True, 8.0, 5.0, 300)
+    got = pool_by_record([("r1d1", KEY, against)] + [(f"r1d{k}", KEY, thin) for k in (2, 3, 4)])
+    assert all(g.decided and not g.apply and "contour points" in g.reason for g in got[1:])
+    # a drive decided alone against the lines' pooled verdict vetoes it
+    decided_no = _dec(False, True, 5.0, 5.0, 0)  # (by evidence the pool does not hold)
+    got = pool_by_record([("r1d1", KEY, decided_no)] + [(f"r1d{k}", KEY, thin) for k in (2, 3, 4)])
+    assert not any(g.decided for g in got[1:])
+    # evidence of fewer than 3 frames (no standard error) is not pooled
+    short = replace(thin, plumb=PlumbEvidence(0.9, float("inf"), 40, 2))
+    assert und.pooled_plumb([short.plumb, short.plumb]) is None
+
+
 # ------------------------------------------------------------------------------ build and predict
 
 
