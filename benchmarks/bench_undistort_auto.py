@@ -23,7 +23,9 @@ drive: right (decided, and right), undecided (then used as decoded), wrong (deci
 confident mistake). Run it on an older checkout (PYTHONPATH) to compare: without pooling the
 second table is left out. Each drive's row gives the most the lens moves any of its contour
 points: a drive left undecided whose contours it moves by a few tenths of a pixel is out of any
-contour test's reach (bench_undistort_weak.py).
+contour test's reach (bench_undistort_weak.py); where the contours left it undecided, its
+plumb-line score (the scene's straight edges: > 0 through the lens, < 0 undistorted), standard
+error and voting segments.
 
     python benchmarks/bench_undistort_auto.py [--records 24] [--seed 0] [--mode mixed|single] [--keep DIR]
 """
@@ -142,6 +144,14 @@ def roi_shift(drive, scale: float = 3.0) -> float:
     return best
 
 
+def _plumb(decision) -> str:
+    """The drive's plumb-line evidence, where the contours left it undecided (this lcprep has it)."""
+    ev = getattr(decision, "plumb", None)
+    if ev is None:
+        return "-"
+    return f"{ev.score:+.3f} ({ev.se:.3f}, {ev.segments})"
+
+
 def outcome(decision, truth: bool) -> str:
     if not decision.decided:
         return "undecided"
@@ -181,13 +191,13 @@ def main() -> None:
                     rescued[outcome(p, truth)] += 1
                 rows.append((f"case{i:03d}", ",".join(sorted(causes)), d.name, d.n_frames, len(d.tracks),
                              "lens" if truth else "undistorted", f"{largest_shift(d):.2f}", f"{roi_shift(d):.2f}",
-                             a.points,
+                             a.points, _plumb(a),
                              outcome(a, truth), outcome(p, truth) if pooling else "-"))
     print(f"{args.records} records ({args.mode}), {len(rows)} drives, seed {args.seed}; lcprep "
           f"{prevention.__name__} from {Path(prevention.__file__).parents[1]}; load {os.getloadavg()[0]:.2f}")
     print("| case | causes | drive | frames | tracks | mp4 | largest shift px | x3 ROI shift px | points >= 3 px "
-          "| alone | with its record |")
-    print("|---|---|---|---:|---:|---|---:|---:|---:|---|---|")
+          "| plumb-line score (se, segments) | alone | with its record |")
+    print("|---|---|---|---:|---:|---|---:|---:|---:|---|---|---|")
     for r in rows:
         print("| " + " | ".join(str(v) for v in r) + " |")
     print()
