@@ -36,12 +36,17 @@ FLOW_CODECS = ("npy", "png")
 # Where a window's ROI is cut: "vehicle" (the paper's: around each frame's box) or "last" (one ROI
 # for the whole window, around its last frame's box).
 ROI_ANCHORS = ("vehicle", "last")
-# The remap's kernel where frames are undistorted: "cubic" (the toolkit's) or "linear" (cheaper;
-# its crops stay 47-58 dB from the cubic ones: docs/performance.md, "Lens undistortion").
-UNDISTORT_INTERPS = ("cubic", "linear")
+# The remap's kernel where frames are undistorted: "linear" (the default: the build's CPU 1.1x that
+# without undistortion, and the same pixels on every OpenCV) or "cubic" (the toolkit's kernel, 1.3x;
+# its pixels under OpenCV 3.4-4.x). Crops of the two stay 47-58 dB apart, far closer than the JPEG
+# round trip of rgb.jpg: docs/performance.md, "Lens undistortion".
+UNDISTORT_INTERPS = ("linear", "cubic")
+# The kernel of a build recorded before "linear" became the default: its config has no
+# undistort_interp and its undistorted drives' records no "kernel" (lctrain.data.recipe).
+LEGACY_UNDISTORT_INTERP = "cubic"
 # Fields recorded (build.json, manifests, state, fingerprint) only when they differ from these
 # defaults, so that a build without them writes the bytes it wrote before they existed.
-RECORDED_WHEN_USED: dict[str, Any] = {"roi_anchor": "vehicle", "mark_target": False, "undistort_interp": "cubic"}
+RECORDED_WHEN_USED: dict[str, Any] = {"roi_anchor": "vehicle", "mark_target": False, "undistort_interp": "linear"}
 
 
 @dataclass(frozen=True)
@@ -75,7 +80,7 @@ class BuildConfig:
     # Lens undistortion of the frames before cropping: "auto" decides per drive from the data
     # (raw video: undistorted, as the toolkit does), "on" always, "off" never.
     undistort: str = "auto"
-    undistort_interp: str = "cubic"  # UNDISTORT_INTERPS; recorded only when used (RECORDED_WHEN_USED)
+    undistort_interp: str = "linear"  # UNDISTORT_INTERPS; recorded only when used (RECORDED_WHEN_USED)
     rgb_codec: str = "jpg"
     flow_codec: str = "png"  # by measurement: docs/performance.md "Build: codecs"
     jpeg_quality: int = 90

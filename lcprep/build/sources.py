@@ -69,7 +69,8 @@ def load_drives(
     # A drive the frames alone could not decide takes its record's pooled evidence (same camera).
     pooled = prevention.decide_undistort_drives([s.drive for s in found], config.undistort,
                                                 decisions=[s.undistort for s in found])
-    return [replace(s, undistort=d) for s, d in zip(found, pooled, strict=True)]
+    return [replace(s, undistort=replace(d, kernel=config.undistort_interp) if d is not None and d.apply else d)
+            for s, d in zip(found, pooled, strict=True)]
 
 
 def check_drive(drive: Drive) -> None:

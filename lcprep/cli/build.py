@@ -116,11 +116,11 @@ Examples:
 @click.option("--undistort", type=click.Choice(["auto", "on", "off"]), default=_D.undistort, show_default=True,
               help="Lens undistortion before cropping: auto decides per drive (contours against edges of sampled "
                    "frames; raw video is undistorted).")
-@click.option("--undistort-interp", type=click.Choice(["cubic", "linear"]), default=_D.undistort_interp,
+@click.option("--undistort-interp", type=click.Choice(["linear", "cubic"]), default=_D.undistort_interp,
               show_default=True,
-              help="The undistorting remap's kernel: cubic (the toolkit's pixels) or linear (about 1.1x the build's "
-                   "CPU without undistortion instead of 1.27x; crops 47-58 dB from cubic's). Recorded only when "
-                   "linear.")
+              help="The undistorting remap's kernel: linear (about 1.1x the build's CPU without undistortion, the "
+                   "same pixels on every OpenCV) or cubic (the toolkit's pixels under OpenCV 4.x, about 1.3x; crops "
+                   "47-58 dB from linear's). Recorded only when cubic.")
 @click.option("--roi-anchor", type=click.Choice(["vehicle", "last"]), default=_D.roi_anchor, show_default=True,
               help="Where a window's ROI is cut: vehicle (the paper's: around each frame's box, the vehicle stays "
                    "centred) or last (one ROI for the whole window, around the last frame's box, same scale, so the "

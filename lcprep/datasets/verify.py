@@ -89,16 +89,18 @@ def verify(root: str | Path, progress: bool = False, cache: str | Path | None = 
 
 
 def _note_lens_opencv(report: Report, build: dict) -> None:
-    """A warning when drives were undistorted under another remap than this OpenCV's (OpenCV 5 changed
-    cubic and linear alike): a rebuild here would give other pixels for them (nothing else in the
-    build depends on it)."""
+    """A warning when drives were undistorted under another remap than this OpenCV's (OpenCV 5
+    changed cubic, and float maps of either kernel): a rebuild here would give other pixels for them
+    (nothing else in the build depends on it). A drive recorded with the linear kernel was remapped
+    with fixed-point maps, whose bilinear pixels are the same on every OpenCV."""
     import cv2
 
     from lcprep.prevention.undistort import remap_family
 
     inputs = build.get("inputs") if isinstance(build.get("inputs"), list) else []
     lens = [i for i in inputs
-            if isinstance(i, dict) and isinstance(i.get("undistort"), dict) and i["undistort"].get("apply")]
+            if isinstance(i, dict) and isinstance(i.get("undistort"), dict) and i["undistort"].get("apply")
+            and i["undistort"].get("kernel") != "linear"]
     versions = build.get("versions") if isinstance(build.get("versions"), dict) else {}
     built = str(versions.get("opencv", "unknown"))
     if lens and remap_family(built) != remap_family(cv2.__version__):

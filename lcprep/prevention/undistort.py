@@ -76,9 +76,14 @@ class UndistortDecision:
     # The plumb-line evidence (plumb.py), only for a drive whose contours could not tell: its
     # score (+: through the lens), standard error and voting segments.
     plumb: PlumbEvidence | None = None
+    # The remap's kernel (BuildConfig.undistort_interp) of a drive a build undistorts; recorded
+    # only then. Builds made before it was recorded remapped with LEGACY_UNDISTORT_INTERP.
+    kernel: str | None = None
 
     def to_dict(self) -> dict:
         d = asdict(self)
+        if self.kernel is None:
+            del d["kernel"]
         d["frames"] = list(self.frames)
         if self.record_drives:
             d["record_drives"] = list(self.record_drives)
@@ -103,10 +108,15 @@ def has_distortion(intrinsics: Intrinsics | None) -> bool:
 
 @functools.lru_cache(maxsize=4)
 def _maps(intrinsics: Intrinsics, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
-    # Cached per process: a drive's chunks share one pair of maps (about 9 MB at 1920x600).
+    # Cached per process: a drive's chunks share one pair of maps (about 7 MB at 1920x600).
     k = intrinsics.camera_matrix
-    # The toolkit's call: new camera matrix = K, no rectification, float maps.
-    return cv2.initUndistortRectifyMap(k, intrinsics.dist_coeffs, None, k, (width, height), cv2.CV_32FC1)
+    # The toolkit's call: new camera matrix = K, no rectification, float maps ...
+    mx, my = cv2.initUndistortRectifyMap(k, intrinsics.dist_coeffs, None, k, (width, height), cv2.CV_32FC1)
+    # ... in the fixed-point form that OpenCV 3.4-4.x's remap converts float maps to before it
+    # interpolates (there: the same bytes as the toolkit's float maps). OpenCV 5 rewrote remap's
+    # float-map path, not its fixed-point one: with these maps bilinear gives the same bytes on
+    # 4.x and 5.x, and cubic differs on 0.02 % of values instead of 4 % (REMAP_CHANGED_MAJOR).
+    return cv2.convertMaps(mx, my, cv2.CV_16SC2)
 
 
 def undistorter(intrinsics: Intrinsics, width: int, height: int) -> Callable[[np.ndarray], np.ndarray]:
@@ -160,14 +170,14 @@ def disjoint_rects(rects: Sequence[Rect]) -> list[Rect]:
 
 
 # The remap's kernel per BuildConfig.undistort_interp (lcprep.config.UNDISTORT_INTERPS).
-INTERPOLATIONS = {"cubic": cv2.INTER_CUBIC, "linear": cv2.INTER_LINEAR}
+INTERPOLATIONS = {"linear": cv2.INTER_LINEAR, "cubic": cv2.INTER_CUBIC}
 
 
-def region_undistorter(intrinsics: Intrinsics, width: int, height: int, interp: str = "cubic") -> RegionUndistorter:
+def region_undistorter(intrinsics: Intrinsics, width: int, height: int, interp: str = "linear") -> RegionUndistorter:
     """A function (frame, regions) -> a frame that equals the undistorted frame byte for byte on
-    every pixel of the regions, and is 0 elsewhere: the toolkit's (the ``undistorter``'s) with
-    ``interp="cubic"``; with ``"linear"``, the same maps under a bilinear kernel (cheaper, crops
-    47-58 dB from the cubic ones, docs/performance.md).
+    every pixel of the regions, and is 0 elsewhere: with ``interp="linear"`` (the build's default)
+    the maps under a bilinear kernel (the same bytes on every OpenCV; crops 47-58 dB from the
+    cubic ones, docs/performance.md); with ``"cubic"``, the toolkit's (the ``undistorter``'s).
 
     Each output pixel of ``remap`` depends only on its own map entries and the whole source frame,
     so the same call on a window of the maps gives that window of the full remap, bytes included
@@ -189,16 +199,18 @@ def region_undistorter(intrinsics: Intrinsics, width: int, height: int, interp: 
     return fix
 
 
-# OpenCV 5.0 changed ``remap`` with float maps, cubic (the toolkit's) and linear alike: the toolkit's
-# OpenCV (3.4-4.x, byte-identical to one another) and 5.x differ by up to 1-3 grey levels on some
-# pixels (about 62-65 dB on a frame, benchmarks/bench_undistort.py --opencv). Only undistorted
-# frames depend on it; every other byte of a build is the same under both
+# OpenCV 5.0 changed ``remap``. With float maps (lcprep before its maps were fixed-point) cubic and
+# linear alike: 3.4-4.x (the toolkit's, byte-identical to one another) and 5.x differ by up to 1-3
+# grey levels on some pixels (about 62-65 dB on a frame). With the fixed-point maps of ``_maps``:
+# linear not at all, cubic by 1 on 0.02 % of values (benchmarks/bench_undistort.py --opencv). Only
+# undistorted frames depend on it; every other byte of a build is the same under both
 # (tests/project/test_byte_pin.py). Measured and chosen in issue 22.
 REMAP_CHANGED_MAJOR = 5
 
 
 def remap_family(opencv_version: str) -> str:
-    """Which remap an OpenCV version computes: "3.4-4.x" (the toolkit's) or "5.x"."""
+    """Which remap an OpenCV version computes: "3.4-4.x" (the toolkit's) or "5.x" (for the
+    kernels and maps whose pixels changed in 5.0: cubic, and float maps)."""
     try:
         major = int(str(opencv_version).split(".")[0])
     except ValueError:
@@ -206,7 +218,7 @@ def remap_family(opencv_version: str) -> str:
     return "5.x" if major >= REMAP_CHANGED_MAJOR else "3.4-4.x"
 
 
-def drive_region_undistorter(drive: Drive, interp: str = "cubic") -> RegionUndistorter:
+def drive_region_undistorter(drive: Drive, interp: str = "linear") -> RegionUndistorter:
     if drive.intrinsics is None:
         raise ConfigError(f"{drive.name}: undistortion needs camera1_intrinsic_calibration.dat")
     return region_undistorter(drive.intrinsics, drive.width, drive.height, interp)

@@ -13,7 +13,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from lcprep.config import RECORDED_WHEN_USED, BuildConfig, FlowConfig
+from lcprep.config import LEGACY_UNDISTORT_INTERP, RECORDED_WHEN_USED, BuildConfig, FlowConfig
 from lcprep.errors import ConfigError, IntegrityError
 
 _TUPLES = ("scales", "ttes", "event_types", "categories")
@@ -72,9 +72,20 @@ def build_config(doc: dict[str, Any], where: str) -> BuildConfig:
     try:
         flow = cfg["flow"]
         kw = {k: (tuple(int(x) for x in v) if k in _TUPLES else v) for k, v in cfg.items() if k != "flow"}
+        if "undistort_interp" not in kw and legacy_kernel(doc.get("inputs")):
+            kw["undistort_interp"] = LEGACY_UNDISTORT_INTERP
         return BuildConfig(**kw, flow=FlowConfig(str(flow["algorithm"]), dict(flow["params"]), float(flow["bound"])))
     except (KeyError, TypeError, ValueError) as exc:
         raise IntegrityError(f"{where}: the dataset manifest's build config is malformed ({exc})") from None
+
+
+def legacy_kernel(inputs: Any) -> bool:
+    """Whether a manifest's inputs say it was built before the remap's kernel was recorded: an
+    undistorted drive without a ``kernel`` (then the kernel was LEGACY_UNDISTORT_INTERP, the
+    default of that time, whatever the config records or omits)."""
+    records = inputs if isinstance(inputs, list) else []
+    return any(isinstance(r, dict) and isinstance(r.get("undistort"), dict) and r["undistort"].get("apply") is True
+               and "kernel" not in r["undistort"] for r in records)
 
 
 def _check_inputs(b: BuildConfig) -> None:

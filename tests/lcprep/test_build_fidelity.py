@@ -109,30 +109,35 @@ def _psnr(a: np.ndarray, b: np.ndarray) -> float:
     return float("inf") if mse == 0 else 10 * np.log10(255.0**2 / mse)
 
 
-def test_linear_undistortion_is_recorded_and_keeps_the_crops_within_the_bar(scene):
-    # --undistort-interp linear: a cheaper kernel, whose crops must stay within issue 22's bar of
-    # the toolkit's (cubic) ones on lossless filmstrips: 45 dB median, 40 dB worst.
+def test_the_kernels_are_recorded_and_keep_the_crops_within_the_bar(scene):
+    # The default kernel, linear, is cheaper than the toolkit's cubic: its crops must stay within
+    # issue 22's bar of the cubic ones on lossless filmstrips (45 dB median, 40 dB worst).
     base, _, _ = scene
-    cubic = _samples_of(base, "raw", CFG)
-    linear = _samples_of(base, "raw", replace(CFG, undistort_interp="linear"))
+    linear = _samples_of(base, "raw", CFG)
+    cubic = _samples_of(base, "raw", replace(CFG, undistort_interp="cubic"))
+    assert CFG.undistort_interp == "linear"
     assert sorted(linear) == sorted(cubic) and cubic
     db = [_psnr(_rgb(linear[k]), _rgb(cubic[k])) for k in cubic]
     assert np.median(db) >= 45.0 and min(db) >= 40.0
     assert any(np.isfinite(v) for v in db)  # the kernel does change the pixels
     for k in cubic:  # only the pixels: labels and flow's geometry are the same windows
         assert json.loads(linear[k]["json"])["boxes"] == json.loads(cubic[k]["json"])["boxes"]
-    out = base / "out-raw-auto-linear"
-    build_json = json.loads((out / "build.json").read_text())
-    assert build_json["config"]["undistort_interp"] == "linear"
-    assert "undistort_interp" not in json.loads((base / "out-raw-auto" / "build.json").read_text())["config"]
     from lcprep.format.manifest import parse_manifest
 
-    body = (out / "roi-x3" / "tte-0" / "manifest.json").read_bytes()
-    assert parse_manifest(body, schema=True).raw["config"]["undistort_interp"] == "linear"
+    for out, kernel in ((base / "out-raw-auto", "linear"), (base / "out-raw-auto-cubic", "cubic")):
+        config = json.loads((out / "build.json").read_text())["config"]
+        # The config names the kernel only when it is not the default; every undistorted drive does.
+        assert config.get("undistort_interp", "linear") == kernel
+        assert ("undistort_interp" in config) == (kernel != "linear")
+        body = (out / "roi-x3" / "tte-0" / "manifest.json").read_bytes()
+        raw = parse_manifest(body, schema=True).raw
+        assert raw["config"].get("undistort_interp", "linear") == kernel
+        lens = [i["undistort"] for i in raw["inputs"] if i["undistort"]["apply"]]
+        assert lens and all(u["kernel"] == kernel for u in lens)
 
 
 def _samples_of(base: Path, which: str, cfg: BuildConfig) -> dict[str, dict]:
-    interp = "" if cfg.undistort_interp == "cubic" else f"-{cfg.undistort_interp}"
+    interp = "" if cfg.undistort_interp == "linear" else f"-{cfg.undistort_interp}"
     out = base / f"out-{which}-{cfg.undistort}{interp}"
     if not out.exists():
         build([base / which], out, cfg, workers=1)

@@ -120,7 +120,7 @@ def test_raw_undistortion_uses_the_intrinsics(tmp_path):
     fixed = read_frame(drive, 1, undistort=True)
     k, dist = drive.intrinsics.camera_matrix, drive.intrinsics.dist_coeffs
     m1, m2 = cv2.initUndistortRectifyMap(k, dist, None, k, (W, H), cv2.CV_32FC1)
-    np.testing.assert_array_equal(fixed, cv2.remap(plain, m1, m2, cv2.INTER_CUBIC))
+    np.testing.assert_array_equal(fixed, cv2.remap(plain, *cv2.convertMaps(m1, m2, cv2.CV_16SC2), cv2.INTER_CUBIC))
     assert not np.array_equal(fixed, plain)
     web = open_drive(make_drive(tmp_path / "w", n_frames=2))
     with pytest.raises(ConfigError, match="intrinsic"):

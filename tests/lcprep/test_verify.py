@@ -305,15 +305,21 @@ def test_build_json_fields_are_checked(build):
     assert any(m.startswith("build.json") and "['versions']" in m and "['created']" in m for m in msgs), msgs
 
 
-@pytest.mark.parametrize(("opencv", "apply", "warned"), [("4.10.0", True, True), ("5.0.0", True, False),
-                                                         ("4.10.0", False, False)])
-def test_undistorted_drives_built_under_another_cubic_remap_are_named(build, monkeypatch, opencv, apply, warned):
-    # What a rebuild would change is said, not failed: the build is still valid as built.
+@pytest.mark.parametrize(("opencv", "apply", "kernel", "warned"),
+                         [("4.10.0", True, "cubic", True), ("4.10.0", True, None, True),
+                          ("5.0.0", True, "cubic", False), ("4.10.0", False, None, False),
+                          ("4.10.0", True, "linear", False)])
+def test_undistorted_drives_built_under_another_cubic_remap_are_named(build, monkeypatch, opencv, apply, kernel,
+                                                                      warned):
+    # What a rebuild would change is said, not failed: the build is still valid as built. The linear
+    # kernel's fixed-point remap gives the same pixels on every OpenCV; cubic, and a drive built
+    # before the kernel was recorded (float maps), do not.
     import cv2
 
     monkeypatch.setattr(cv2, "__version__", "5.1.0")
     names = json.loads((build / "build.json").read_text())["datasets"]
-    inputs = [{"drive": "r1d1", "undistort": {"mode": "auto", "apply": apply}}, {"drive": "r1d2", "undistort": None}]
+    undistort = {"mode": "auto", "apply": apply, **({"kernel": kernel} if kernel else {})}
+    inputs = [{"drive": "r1d1", "undistort": undistort}, {"drive": "r1d2", "undistort": None}]
     manifests = {n: (build / n / "manifest.json").read_bytes() for n in names}
     write_build_json(build, CONFIG, inputs, names, versions_={**VERSIONS, "opencv": opencv}, manifests=manifests)
     r = verify(build)

@@ -27,9 +27,9 @@ def _key_parts(key: str) -> tuple[str, int, int]:
     return drive, int(track[1:]), int(last[1:])
 
 
-@pytest.fixture(scope="module", params=["cubic", "linear"])
+@pytest.fixture(scope="module", params=["linear", "cubic"])
 def raw_build(tmp_path_factory, request) -> tuple[Path, Path]:
-    # linear: --undistort-interp linear, which predict must follow from the manifest too.
+    # cubic: --undistort-interp cubic, which predict must follow from the manifest too.
     base = tmp_path_factory.mktemp("predraw")
     (d,) = generate(base / "raw", drives=1, frames=FRAMES, seed=4, raw=True)
     (d.path / "video_camera1.mp4").unlink()  # the toolkit layout alone: frames come from the raw
@@ -75,3 +75,25 @@ def test_raw_drive_inputs_equal_the_undistorted_training_samples(raw_build) -> N
         matched += 1
     assert matched == len(stored)
     assert sweep.failed == 0
+
+
+def test_predict_takes_the_kernel_the_drives_were_undistorted_with(raw_build) -> None:
+    import copy
+
+    from lctrain.data.recipe import recipe_from_manifest
+
+    _, ds = raw_build
+    doc = json.loads((ds / "manifest.json").read_bytes())
+    kernel = doc["config"].get("undistort_interp", "linear")  # recorded only when not the default
+    lens = [i for i in doc["inputs"] if (i.get("undistort") or {}).get("apply")]
+    assert lens and all(i["undistort"]["kernel"] == kernel for i in lens)
+    assert recipe_from_manifest(doc, "0" * 64, "manifest").build.undistort_interp == kernel
+    # A manifest written before the kernel was recorded (no kernel on its undistorted drives) was
+    # remapped with the default of that time, cubic, unless its config names linear.
+    legacy = copy.deepcopy(doc)
+    legacy["config"].pop("undistort_interp", None)
+    for i in legacy["inputs"]:
+        (i.get("undistort") or {}).pop("kernel", None)
+    assert recipe_from_manifest(legacy, "0" * 64, "manifest").build.undistort_interp == "cubic"
+    legacy["config"]["undistort_interp"] = "linear"
+    assert recipe_from_manifest(legacy, "0" * 64, "manifest").build.undistort_interp == "linear"
