@@ -19,10 +19,12 @@ overlapping, then a whole-height band), so FULL_FRAME_SHARE comes from a measure
 ``--auto``: the ``--undistort auto`` decision of a raw, an undistorted mp4 and a distorted mp4.
 ``--interp``: crops of ``--undistort-interp linear`` against cubic on lossless filmstrips (x1..x4,
 PSNR median / p5 / worst per scale); with ``--opencv DIR`` also against the cubic crops of DIR's
-OpenCV (a 4.x: the toolkit's pixels). The default build table has an ``on, linear`` build too.
+OpenCV (a 4.x: the toolkit's pixels); and, for scale, the default rgb.jpg (q90) against lossless.
+The default build table has an ``on, cubic`` build too.
 ``--opencv DIR``: whole-frame undistortion of 10 frames of a synthetic raw drive with this OpenCV
-and with the one installed in DIR (``pip install --target DIR opencv-python-headless==4.14.0.94``):
-CPU ms per frame of each, and how their frames differ (max |d|, share of equal values, PSNR).
+and with the one installed in DIR (``pip install --target DIR opencv-python-headless==4.14.0.94``),
+per kernel, with lcprep's fixed-point maps and with the toolkit's float maps: CPU ms per frame of
+each, and how their frames differ (max |d|, share of equal values, PSNR).
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ def shard_digests(out: Path) -> dict[str, str]:
             for p in sorted(out.rglob("*.tar"))}
 
 
-def child_build(src: Path, out: Path, mode: str, share: str, interp: str = "cubic", codec: str = "jpg",
+def child_build(src: Path, out: Path, mode: str, share: str, interp: str = "linear", codec: str = "jpg",
                 scales: str = "3", opencv: str | None = None) -> dict:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (opencv, str(ROOT)) if p)) if opencv else None
     res = subprocess.run([sys.executable, "-c", CHILD, str(src), str(out), mode, share, interp, codec, scales],
@@ -112,7 +114,7 @@ def bench_build(args) -> None:
     print(f"build: {args.frames}-frame raw drive, x3, TTE 20, 1 worker, OpenCV 1 thread, best of {args.repeat}")
     print(f"load average at start: {load()}")
     print("| traffic (vehicles) | frames with ROIs | mean share undistorted | off CPU s | on CPU s | "
-          "on, whole frame CPU s | on, linear CPU s | on / off | whole frame / off | linear / off | shards equal |")
+          "on, whole frame CPU s | on, cubic CPU s | on / off | whole frame / off | cubic / off | shards equal |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for vehicles in (float(v) for v in args.densities.split(",")):
@@ -121,16 +123,16 @@ def bench_build(args) -> None:
             best: dict[str, float] = {}
             digests: dict[str, dict[str, str]] = {}
             for rep in range(args.repeat):
-                for name, mode, full, interp in (("off", "off", "-", "cubic"), ("on", "on", "-", "cubic"),
-                                                 ("whole", "on", "0", "cubic"), ("linear", "on", "-", "linear")):
+                for name, mode, full, interp in (("off", "off", "-", "linear"), ("on", "on", "-", "linear"),
+                                                 ("whole", "on", "0", "linear"), ("cubic", "on", "-", "cubic")):
                     out = Path(tmp) / f"out-{vehicles:g}-{name}-{rep}"
                     r = child_build(src, out, mode, full, interp)
                     best[name] = min(best.get(name, float("inf")), r["cpu"])
                     digests.setdefault(name, shard_digests(out))
             same = digests["on"] == digests["whole"] and bool(digests["on"])
             print(f"| {vehicles:g} | {n_frames} | {share:.1%} | {best['off']:.2f} | {best['on']:.2f} | "
-                  f"{best['whole']:.2f} | {best['linear']:.2f} | **{best['on'] / best['off']:.2f}** | "
-                  f"{best['whole'] / best['off']:.2f} | **{best['linear'] / best['off']:.2f}** | "
+                  f"{best['whole']:.2f} | {best['cubic']:.2f} | **{best['on'] / best['off']:.2f}** | "
+                  f"{best['whole'] / best['off']:.2f} | {best['cubic'] / best['off']:.2f} | "
                   f"{'yes' if same else 'NO'} |", flush=True)
     print(f"load average at end: {load()}")
 
@@ -227,13 +229,16 @@ OTHER = r"""
 import sys, time, numpy as np, cv2
 cv2.setNumThreads(1)
 from lcprep.prevention import iter_frames, open_drive
+from lcprep.prevention.undistort import INTERPOLATIONS, _maps
 d = open_drive(sys.argv[1], video=sys.argv[1] + "/video_camera1.raw")
 frames = [f for _, f in iter_frames(d, 0, 10)]
-from lcprep.prevention.undistort import undistorter
-fix = undistorter(d.intrinsics, d.width, d.height)
-fix(frames[0])
+kernel, maps = INTERPOLATIONS[sys.argv[3]], sys.argv[4]
+k = d.intrinsics.camera_matrix
+m1, m2 = (_maps(d.intrinsics, d.width, d.height) if maps == "fixed" else  # lcprep's
+          cv2.initUndistortRectifyMap(k, d.intrinsics.dist_coeffs, None, k, (d.width, d.height), cv2.CV_32FC1))
+cv2.remap(frames[0], m1, m2, kernel)
 t = time.process_time()
-out = np.stack([fix(f) for f in frames])
+out = np.stack([cv2.remap(f, m1, m2, kernel) for f in frames])
 ms = (time.process_time() - t) / len(frames) * 1e3
 np.save(sys.argv[2], out)
 print(cv2.__version__, ms)
@@ -243,31 +248,32 @@ print(cv2.__version__, ms)
 def bench_opencv(args) -> None:
     import numpy as np
 
+    print(f"whole-frame undistortion of 10 synthetic raw frames (1920x600), CPU ms/frame, 1 thread; load {load()}")
+    print("maps: float = the toolkit's call (CV_32FC1); fixed = lcprep's (convertMaps to CV_16SC2)")
+    print("| kernel | maps | OpenCV A | ms/frame | OpenCV B | ms/frame | max abs d | values equal | PSNR dB |")
+    print("|---|---|---|---:|---|---:|---:|---:|---:|")
     with tempfile.TemporaryDirectory() as tmp:
         src = raw_drive(Path(tmp) / "d", 12, 8.0, args.seed)
-        runs = []
-        for path in ("", args.opencv):
-            env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (path, str(ROOT)) if p))
-            out = Path(tmp) / f"u{len(runs)}.npy"
-            r = subprocess.run([sys.executable, "-c", OTHER, str(src), str(out)], check=True, capture_output=True,
-                               text=True, env=env, cwd=ROOT)
-            version, ms = r.stdout.split()
-            runs.append((version, float(ms), np.load(out).astype(np.int16)))
-        (va, ma, a), (vb, mb, b) = runs
-        d = np.abs(a - b)
-        mse = float((d.astype(np.float64) ** 2).mean())
-        psnr = float("inf") if mse == 0 else 10 * np.log10(255.0 ** 2 / mse)
-        print(f"whole-frame undistortion of 10 synthetic raw frames (1920x600), CPU ms/frame, 1 thread; load {load()}")
-        print("| OpenCV | ms/frame |")
-        print("|---|---:|")
-        print(f"| {va} | {ma:.2f} |")
-        print(f"| {vb} | {mb:.2f} |")
-        print(f"{va} against {vb}: max |d| {int(d.max())}, {float((d == 0).mean()):.1%} of values equal, "
-              f"PSNR {psnr:.1f} dB")
+        for kernel in ("linear", "cubic"):
+            for maps in ("fixed", "float"):
+                runs = []
+                for path in ("", args.opencv):
+                    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (path, str(ROOT)) if p))
+                    out = Path(tmp) / f"u{len(runs)}.npy"
+                    r = subprocess.run([sys.executable, "-c", OTHER, str(src), str(out), kernel, maps], check=True,
+                                       capture_output=True, text=True, env=env, cwd=ROOT)
+                    version, ms = r.stdout.split()
+                    runs.append((version, float(ms), np.load(out).astype(np.int16)))
+                (va, ma, a), (vb, mb, b) = runs
+                d = np.abs(a - b)
+                mse = float((d.astype(np.float64) ** 2).mean())
+                psnr = "inf" if mse == 0 else f"{10 * np.log10(255.0 ** 2 / mse):.1f}"
+                print(f"| {kernel} | {maps} | {va} | {ma:.2f} | {vb} | {mb:.2f} | {int(d.max())} | "
+                      f"{float((d == 0).mean()):.2%} | {psnr} |", flush=True)
 
 
 def filmstrips(ds: Path) -> dict:
-    """Every sample's lossless RGB filmstrip (rgb.png) of a dataset, by key."""
+    """Every sample's RGB filmstrip (rgb.png, or rgb.jpg decoded) of a dataset, by key."""
     import tarfile
 
     import cv2
@@ -277,7 +283,7 @@ def filmstrips(ds: Path) -> dict:
     for shard in sorted(ds.glob("*.tar")):
         with tarfile.open(shard) as tar:
             for m in tar:
-                if m.name.endswith(".rgb.png"):
+                if m.name.endswith((".rgb.png", ".rgb.jpg")):
                     data = np.frombuffer(tar.extractfile(m).read(), np.uint8)
                     out[m.name.split(".", 1)[0]] = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
     return out
@@ -301,26 +307,31 @@ def bench_interp(args) -> None:
     scales = "1,2,3,4"
     print(f"crops, {args.frames}-frame raw drive, TTE 20, rgb.png (lossless), PSNR dB median / p5 / worst over "
           f"samples; load {load()}")
+    # The last column is the scale of it all: what the default rgb.jpg (quality 90) does to the same
+    # linear crops.
     cols = ["linear vs cubic (this OpenCV)"]
     if args.opencv:
         cols += ["linear vs the toolkit's cubic (OpenCV in DIR)", "cubic vs the toolkit's cubic"]
+    cols += ["rgb.jpg (q90) vs lossless, linear"]
     print("| traffic (vehicles) | ROI | samples | " + " | ".join(cols) + " |")
     print("|---|---|---:|" + "---|" * len(cols))
     with tempfile.TemporaryDirectory() as tmp:
         for vehicles in (float(v) for v in args.densities.split(",")):
             src = raw_drive(Path(tmp) / f"v{vehicles:g}", args.frames, vehicles, args.seed)
             outs = {}
-            for name, interp, opencv in (("cubic", "cubic", None), ("linear", "linear", None),
-                                         ("toolkit", "cubic", args.opencv)):
+            for name, interp, opencv, codec in (("cubic", "cubic", None, "png"), ("linear", "linear", None, "png"),
+                                                ("toolkit", "cubic", args.opencv, "png"),
+                                                ("jpg", "linear", None, "jpg")):
                 if opencv is None and name == "toolkit":
                     continue
                 outs[name] = Path(tmp) / f"out-{vehicles:g}-{name}"
-                child_build(src, outs[name], "on", "-", interp, "png", scales, opencv)
+                child_build(src, outs[name], "on", "-", interp, codec, scales, opencv)
             for k in scales.split(","):
                 got = {n: filmstrips(o / f"roi-x{k}" / "tte-20") for n, o in outs.items()}
                 row = [psnr_stats(got["linear"], got["cubic"])]
                 if "toolkit" in got:
                     row += [psnr_stats(got["linear"], got["toolkit"]), psnr_stats(got["cubic"], got["toolkit"])]
+                row += [psnr_stats(got["jpg"], got["linear"])]
                 print(f"| {vehicles:g} | x{k} | {len(got['cubic'])} | " + " | ".join(row) + " |", flush=True)
 
 
