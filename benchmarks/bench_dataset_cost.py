@@ -181,7 +181,7 @@ def main() -> None:
         print(f"| {name} | {unit} | {sec * 1e3:.2f} | {n:,} | {n * k:,.0f} | {real / 3600:.2f} |")
     units = -(-a.real_frames // 2000)
     ray = total / 64 + a.ray_startup_s + a.ray_unit_s * units
-    print(f"| **grid build** | | | | **{total / 3600:.2f}** |")
+    print(f"| **grid build** | | | | | **{total / 3600:.2f}** |")
     print()
     print(f"| machine | wall hours (CPU bound, {units}+ units of 2,000 frames) |")
     print("|---|---:|")
