@@ -126,9 +126,13 @@ def roi_shift(drive, scale: float = 3.0) -> float:
     frame), px: how far from right an undecided drive's crops (cut as decoded) can be. The lens
     displacement grows with the radius here, so each square's largest is on its border (sampled
     every 4 px and at the corners)."""
+    import cv2
+
     from lcprep.pipeline.roi import square_rois
 
-    m1, m2 = undistort._maps(drive.intrinsics, drive.width, drive.height)
+    k = drive.intrinsics.camera_matrix  # the float maps (lcprep keeps them fixed-point, to 1/32 px)
+    m1, m2 = cv2.initUndistortRectifyMap(k, drive.intrinsics.dist_coeffs, None, k, (drive.width, drive.height),
+                                         cv2.CV_32FC1)
     grid_u, grid_v = np.meshgrid(np.arange(drive.width), np.arange(drive.height))
     disp = np.hypot(m1 - grid_u, m2 - grid_v)
     best = 0.0
