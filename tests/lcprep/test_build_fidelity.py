@@ -136,6 +136,27 @@ def test_the_kernels_are_recorded_and_keep_the_crops_within_the_bar(scene):
         assert lens and all(u["kernel"] == kernel for u in lens)
 
 
+def test_a_lens_build_from_before_the_kernel_was_recorded_is_not_taken_for_this_one(scene, tmp_path):
+    # A build made while cubic was the default records no kernel; its config's fingerprint is the
+    # same as today's linear default. Its undistorted drives' records tell it apart, so the same
+    # command over it is refused as a different build, not a no-op over cubic crops.
+    import shutil
+
+    from lcprep.errors import ConfigError
+
+    base, _, _ = scene
+    _samples_of(base, "raw", CFG)
+    old = tmp_path / "old"
+    shutil.copytree(base / "out-raw-auto", old)
+    record = json.loads((old / "build.json").read_text())
+    for i in record["inputs"]:
+        i["undistort"].pop("kernel", None)
+    (old / "build.json").write_text(json.dumps(record))
+    with pytest.raises(ConfigError, match="inputs differ"):
+        build([base / "raw"], old, CFG, workers=1)
+    build([base / "raw"], base / "out-raw-auto", CFG, workers=1)  # today's build over itself: a no-op
+
+
 def _samples_of(base: Path, which: str, cfg: BuildConfig) -> dict[str, dict]:
     interp = "" if cfg.undistort_interp == "linear" else f"-{cfg.undistort_interp}"
     out = base / f"out-{which}-{cfg.undistort}{interp}"
