@@ -38,7 +38,7 @@ FLOW_CODECS = ("npy", "png")
 ROI_ANCHORS = ("vehicle", "last")
 # The remap's kernel where frames are undistorted: "linear" (the default: the build's CPU 1.1x that
 # without undistortion, and the same pixels on every OpenCV) or "cubic" (the toolkit's kernel, 1.3x;
-# its pixels under OpenCV 3.4-4.x). Crops of the two stay 47-58 dB apart, far closer than the JPEG
+# its pixels under OpenCV 3.4-4.x). Crops of the two stay 48-60 dB apart, far closer than the JPEG
 # round trip of rgb.jpg: docs/performance.md, "Lens undistortion".
 UNDISTORT_INTERPS = ("linear", "cubic")
 # The kernel of a build recorded before "linear" became the default: its config has no

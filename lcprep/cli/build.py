@@ -120,7 +120,7 @@ Examples:
               show_default=True,
               help="The undistorting remap's kernel: linear (about 1.1x the build's CPU without undistortion, the "
                    "same pixels on every OpenCV) or cubic (the toolkit's pixels under OpenCV 4.x, about 1.3x; crops "
-                   "47-58 dB from linear's). Recorded only when cubic.")
+                   "48-60 dB from linear's). Recorded only when cubic.")
 @click.option("--roi-anchor", type=click.Choice(["vehicle", "last"]), default=_D.roi_anchor, show_default=True,
               help="Where a window's ROI is cut: vehicle (the paper's: around each frame's box, the vehicle stays "
                    "centred) or last (one ROI for the whole window, around the last frame's box, same scale, so the "

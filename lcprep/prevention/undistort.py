@@ -115,7 +115,7 @@ def _maps(intrinsics: Intrinsics, width: int, height: int) -> tuple[np.ndarray, 
     # ... in the fixed-point form that OpenCV 3.4-4.x's remap converts float maps to before it
     # interpolates (there: the same bytes as the toolkit's float maps). OpenCV 5 rewrote remap's
     # float-map path, not its fixed-point one: with these maps bilinear gives the same bytes on
-    # 4.x and 5.x, and cubic differs on 0.02 % of values instead of 4 % (REMAP_CHANGED_MAJOR).
+    # 4.x and 5.x, and cubic differs by 1 on about 0.1 % of values instead of 2-4 % (REMAP_CHANGED_MAJOR).
     return cv2.convertMaps(mx, my, cv2.CV_16SC2)
 
 
@@ -176,7 +176,7 @@ INTERPOLATIONS = {"linear": cv2.INTER_LINEAR, "cubic": cv2.INTER_CUBIC}
 def region_undistorter(intrinsics: Intrinsics, width: int, height: int, interp: str = "linear") -> RegionUndistorter:
     """A function (frame, regions) -> a frame that equals the undistorted frame byte for byte on
     every pixel of the regions, and is 0 elsewhere: with ``interp="linear"`` (the build's default)
-    the maps under a bilinear kernel (the same bytes on every OpenCV; crops 47-58 dB from the
+    the maps under a bilinear kernel (the same bytes on every OpenCV; crops 48-60 dB from the
     cubic ones, docs/performance.md); with ``"cubic"``, the toolkit's (the ``undistorter``'s).
 
     Each output pixel of ``remap`` depends only on its own map entries and the whole source frame,
@@ -202,7 +202,7 @@ def region_undistorter(intrinsics: Intrinsics, width: int, height: int, interp: 
 # OpenCV 5.0 changed ``remap``. With float maps (lcprep before its maps were fixed-point) cubic and
 # linear alike: 3.4-4.x (the toolkit's, byte-identical to one another) and 5.x differ by up to 1-3
 # grey levels on some pixels (about 62-65 dB on a frame). With the fixed-point maps of ``_maps``:
-# linear not at all, cubic by 1 on 0.02 % of values (benchmarks/bench_undistort.py --opencv). Only
+# linear not at all, cubic by 1 on about 0.1 % of values (benchmarks/bench_undistort.py --opencv). Only
 # undistorted frames depend on it; every other byte of a build is the same under both
 # (tests/project/test_byte_pin.py). Measured and chosen in issue 22.
 REMAP_CHANGED_MAJOR = 5

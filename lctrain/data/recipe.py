@@ -81,8 +81,8 @@ def build_config(doc: dict[str, Any], where: str) -> BuildConfig:
 
 def legacy_kernel(inputs: Any) -> bool:
     """Whether a manifest's inputs say it was built before the remap's kernel was recorded: an
-    undistorted drive without a ``kernel`` (then the kernel was LEGACY_UNDISTORT_INTERP, the
-    default of that time, whatever the config records or omits)."""
+    undistorted drive without a ``kernel``. Unless such a config names the kernel, it was
+    LEGACY_UNDISTORT_INTERP, the default of that time."""
     records = inputs if isinstance(inputs, list) else []
     return any(isinstance(r, dict) and isinstance(r.get("undistort"), dict) and r["undistort"].get("apply") is True
                and "kernel" not in r["undistort"] for r in records)
